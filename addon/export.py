@@ -1,0 +1,627 @@
+"""Blender depsgraph -> tessera.core.scene.Scene.
+
+`export_scene(depsgraph)` turns an evaluated depsgraph (the render depsgraph a
+RenderEngine receives, or a viewport one) into the plain arrays core/ consumes:
+world-space triangles with corner normals, a material table, the camera and the world.
+Whatever Tessera cannot render is approximated and reported once in `scene.warnings`
+(and through `warnings.warn`); what cannot be approximated raises SceneError.
+"""
+from __future__ import annotations
+
+import os
+import warnings
+
+import bpy
+import mathutils
+import numpy as np
+
+from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
+                          World, default_material)
+
+__all__ = ["export_scene", "export_file", "ExportWarning"]
+
+# Object types Blender can turn into a mesh with to_mesh().
+MESHABLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+# Geometry Tessera ignores (reported once per type).
+UNSUPPORTED_GEOMETRY = {"CURVES": "hair curves", "POINTCLOUD": "point clouds",
+                        "VOLUME": "volumes", "GREASEPENCIL": "grease pencil"}
+
+
+class ExportWarning(RuntimeWarning):
+    """Something in the Blender scene that Tessera approximates or ignores."""
+
+
+class _Log:
+    """Collects warnings, each message once, and emits each through `warnings.warn`."""
+
+    def __init__(self):
+        self.messages: list[str] = []
+        self._seen: set[str] = set()
+
+    def __call__(self, msg: str) -> None:
+        if msg not in self._seen:
+            self._seen.add(msg)
+            self.messages.append(msg)
+            warnings.warn(msg, ExportWarning, stacklevel=3)
+
+
+# --------------------------------------------------------------------------- public API
+
+def export_scene(depsgraph) -> Scene:
+    """Export the evaluated depsgraph's scene. Raises SceneError on unrenderable input."""
+    log = _Log()
+    scene_eval = depsgraph.scene_eval
+    camera = _export_camera(depsgraph, scene_eval, log)
+    world = _export_world(scene_eval, log)
+    materials = _MaterialTable(log)
+    positions, normals, material_ids, names = _export_geometry(depsgraph, materials, log)
+    if not positions:
+        log(f"scene {scene_eval.name!r} has no visible mesh geometry")
+    scene = Scene(
+        positions=_concat(positions, (0, 3, 3), np.float32),
+        normals=_concat(normals, (0, 3, 3), np.float32),
+        material_ids=_concat(material_ids, (0,), np.int32),
+        materials=Materials.from_list(materials.rows),
+        camera=camera, world=world, object_names=names, warnings=log.messages)
+    return scene.validate()
+
+
+def export_file(path: str, for_render: bool = True) -> Scene:
+    """Open a .blend (replacing the current file) and export its active scene.
+
+    Outside a render only a viewport depsgraph is available, so with `for_render` the
+    freshly loaded data is switched to its render settings first (visibility, modifier
+    toggles, subdivision levels, curve/metaball resolution) to match what Cycles renders.
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise SceneError(f"no such .blend file: {path}")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    if for_render:
+        _use_render_settings(bpy.context.scene, bpy.context.view_layer)
+    return export_scene(bpy.context.evaluated_depsgraph_get())
+
+
+def _use_render_settings(scene, view_layer) -> None:
+    """Make the viewport depsgraph evaluate like a render one (loops per datablock)."""
+    for ob in scene.objects:
+        ob.hide_viewport = ob.hide_render
+        if not ob.hide_render and ob.name in view_layer.objects:
+            ob.hide_set(False, view_layer=view_layer)  # the eye icon only affects viewports
+        for md in ob.modifiers:
+            md.show_viewport = md.show_render
+            if md.type in ("SUBSURF", "MULTIRES"):
+                md.levels = md.render_levels
+        for ps in getattr(ob, "particle_systems", ()):
+            ps.settings.display_percentage = 100
+            ps.settings.child_percent = ps.settings.rendered_child_count
+    for coll in bpy.data.collections:
+        coll.hide_viewport = coll.hide_render
+
+    def unhide(layer_collection):
+        layer_collection.hide_viewport = False
+        for child in layer_collection.children:
+            unhide(child)
+    unhide(view_layer.layer_collection)
+    for curve in bpy.data.curves:
+        if curve.render_resolution_u:
+            curve.resolution_u = curve.render_resolution_u
+        if curve.render_resolution_v:
+            curve.resolution_v = curve.render_resolution_v
+    for mball in bpy.data.metaballs:
+        mball.resolution = mball.render_resolution
+    r = scene.render
+    r.simplify_subdivision = r.simplify_subdivision_render
+    r.simplify_child_particles = r.simplify_child_particles_render
+
+
+# --------------------------------------------------------------------------- geometry
+
+def _export_geometry(depsgraph, materials: "_MaterialTable", log):
+    # Instances are grouped by the geometry they share and transformed in one batch each.
+    groups: dict = {}  # geometry key -> _Group
+    slots: dict = {}  # (object, data) pointers -> (materials per slot, holdout)
+    # Since Blender 3.0 the evaluated mesh of a curve, text, surface or metaball comes as
+    # a MESH instance whose original is that object (this is what Cycles renders); the
+    # object's own to_mesh() is only a fallback for when no such instance shows up.
+    meshed: set = set()
+    viewport = depsgraph.mode == "VIEWPORT"
+
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type in UNSUPPORTED_GEOMETRY:
+            log(f"{UNSUPPORTED_GEOMETRY[obj.type]} are not supported (object {obj.name!r}): skipped")
+            continue
+        if obj.type not in MESHABLE:
+            continue
+        parent = inst.parent if inst.is_instance else None
+        if parent is not None:
+            if viewport and _hidden_for_render(inst, parent):
+                continue
+            # A curve's own mesh is "instanced" by the curve itself: keep its plain name.
+            label = obj.name if parent.original == obj.original else f"{parent.name}/{obj.name}"
+        else:
+            if not inst.show_self or (viewport and obj.original.hide_render):
+                continue
+            label = obj.name
+        _report_visibility(obj, label, log)
+        # Evaluated objects are only valid during the iteration: copy everything now.
+        data_ptr = obj.data.as_pointer() if obj.data is not None else 0
+        slot_key = (obj.as_pointer(), data_ptr)
+        if slot_key not in slots:
+            slots[slot_key] = ([s.material.original if s.material else None
+                                for s in obj.material_slots], obj.is_holdout)
+        key = _geometry_key(obj)
+        group = groups.get(key)
+        if group is None:
+            group = groups[key] = _Group(_local_geometry(obj), obj.original.as_pointer(),
+                                         fallback=obj.type != "MESH")
+        if obj.type == "MESH" and obj.original.type != "MESH":
+            meshed.add(obj.original.as_pointer())
+        group.matrices.append(np.array(inst.matrix_world, np.float64))
+        group.slots.append(slot_key)
+        group.labels.append(label)
+
+    positions, normals, material_ids, names = [], [], [], []
+    for group in groups.values():
+        if group.fallback and group.source in meshed:
+            continue
+        for pos, nrm, ids, labels in group.transformed(slots, materials, log):
+            positions.append(pos)
+            normals.append(nrm)
+            material_ids.append(ids)
+            names.extend(labels)
+    return positions, normals, material_ids, names
+
+
+class _Group:
+    """One object-space geometry and the instances (transform, slot materials) using it."""
+
+    CHUNK = 1 << 20  # triangles transformed at once: bounds the float64 temporaries
+
+    def __init__(self, geometry, source: int, fallback: bool):
+        self.geometry, self.source, self.fallback = geometry, source, fallback
+        self.matrices, self.slots, self.labels = [], [], []
+
+    def transformed(self, slots: dict, materials: "_MaterialTable", log):
+        local_pos, local_nrm, slot_index = self.geometry
+        t_count = local_pos.shape[0]
+        if t_count == 0:
+            return
+        m = np.stack(self.matrices)
+        det = np.linalg.det(m[:, :3, :3])
+        singular = ~np.isfinite(det) | (np.abs(det) < 1e-30)
+        for i in np.flatnonzero(singular):
+            log(f"object {self.labels[i]!r} has a singular transform (zero scale): skipped")
+        keep = np.flatnonzero(~singular)
+        # Blender clamps out-of-range material indices to the last slot; all instances of
+        # one geometry have the same number of slots. Only used slots get a material row.
+        slot_count = max(1, min(len(slots[k][0]) for k in self.slots))
+        slot_index = np.clip(slot_index, 0, slot_count - 1)
+        used = np.unique(slot_index)
+        tables = {}
+        for key in set(self.slots):
+            mats, holdout = slots[key]
+            table = np.zeros(slot_count, np.int32)
+            for i in used:
+                table[i] = materials.id_of(mats[i] if i < len(mats) else None, holdout)
+            tables[key] = table
+        step = max(1, self.CHUNK // t_count)
+        for start in range(0, len(keep), step):
+            sel = keep[start:start + step]
+            m3, t = m[sel, :3, :3], m[sel, :3, 3]
+            pos = np.einsum("nij,tcj->ntci", m3, local_pos) + t[:, None, None, :]
+            # Normals transform by the inverse transpose: n' = M^-T n (n @ M^-1 as rows).
+            nrm = np.einsum("tcj,nji->ntci", local_nrm, np.linalg.inv(m3))
+            nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
+            mirror = det[sel] < 0
+            if mirror.any():
+                # A mirroring transform reverses the winding; swap two corners to keep the
+                # geometric normal on the side of the shading normals.
+                pos[mirror] = pos[mirror][:, :, [0, 2, 1]]
+                nrm[mirror] = nrm[mirror][:, :, [0, 2, 1]]
+            ids = np.stack([tables[self.slots[i]] for i in sel])[:, slot_index]
+            yield (pos.reshape(-1, 3, 3).astype(np.float32), nrm.reshape(-1, 3, 3).astype(np.float32),
+                   ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel])
+
+
+def _hidden_for_render(inst, parent) -> bool:
+    """In a viewport depsgraph, instances a render depsgraph would not have.
+
+    An instancer hidden for render makes no instances; objects hidden for render inside
+    an instanced collection are not instanced (geometry-nodes and particle instances of
+    hidden objects do render, so only collection instances check the object itself)."""
+    if parent.original.hide_render:
+        return True
+    return parent.original.instance_type == "COLLECTION" and inst.object.original.hide_render
+
+
+def _report_visibility(obj, label: str, log) -> None:
+    if obj.is_holdout:
+        log(f"object {label!r} is a holdout: not supported, rendered as black diffuse")
+    off = [name for name in ("camera", "diffuse", "glossy", "shadow")
+           if not getattr(obj, "visible_" + name, True)]
+    if off:
+        log(f"object {label!r}: ray visibility ({', '.join(off)} off) is ignored")
+
+
+def _geometry_key(obj):
+    # An evaluated MESH object's data is its evaluated mesh (modifiers applied), shared by
+    # every instance of it; other types are converted with to_mesh(), per object.
+    if obj.type == "MESH":
+        return "mesh", obj.data.as_pointer()
+    return "obj", obj.as_pointer(), obj.data.as_pointer() if obj.data is not None else 0
+
+
+def _local_geometry(obj):
+    """(T,3,3) float64 positions and normals in object space, (T,) slot indices."""
+    if obj.type == "MESH":
+        return _mesh_arrays(obj.data)
+    mesh = obj.to_mesh()
+    try:
+        return _mesh_arrays(mesh) if mesh is not None else _empty_geometry()
+    finally:
+        obj.to_mesh_clear()
+
+
+def _empty_geometry():
+    return np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32)
+
+
+def _mesh_arrays(mesh):
+    tris = mesh.loop_triangles
+    n = len(tris)
+    if n == 0:
+        return _empty_geometry()
+    verts = np.empty(3 * n, np.int32)
+    tris.foreach_get("vertices", verts)
+    loops = np.empty(3 * n, np.int32)
+    tris.foreach_get("loops", loops)
+    slots = np.empty(n, np.int32)
+    tris.foreach_get("material_index", slots)
+    co = np.empty(3 * len(mesh.vertices), np.float32)
+    mesh.vertices.foreach_get("co", co)
+    # corner_normals (4.1+) already encodes flat/smooth shading, sharp edges and custom normals.
+    cn = np.empty(3 * len(mesh.loops), np.float32)
+    mesh.corner_normals.foreach_get("vector", cn)
+    pos = co.reshape(-1, 3)[verts].reshape(n, 3, 3).astype(np.float64)
+    nrm = cn.reshape(-1, 3)[loops].reshape(n, 3, 3).astype(np.float64)
+    return pos, nrm, slots
+
+
+def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(empty_shape, dtype)
+
+
+# --------------------------------------------------------------------------- materials
+
+class _MaterialTable:
+    """Material rows deduplicated per datablock; index 0.. into Materials."""
+
+    def __init__(self, log):
+        self.log = log
+        self.rows: list[dict] = []
+        self._index: dict = {}
+
+    def id_of(self, mat, holdout: bool = False) -> int:
+        if holdout:
+            key, make = "<holdout>", lambda: dict(default_material("holdout"), base_color=(0, 0, 0))
+        elif mat is None:
+            key, make = None, default_material
+        else:
+            key, make = ("mat", mat.name_full), lambda: _material_row(mat, self.log)
+        if key not in self._index:
+            self._index[key] = len(self.rows)
+            self.rows.append(make())
+        return self._index[key]
+
+
+def _follow(socket):
+    """(node, output socket) linked into an input socket, through reroutes; None if unlinked."""
+    seen = 0
+    while socket.is_linked and seen < 100:
+        link = socket.links[0]
+        if link.is_muted or not link.is_valid:
+            return None
+        node = link.from_node
+        if node.type == "REROUTE":
+            socket, seen = node.inputs[0], seen + 1
+            continue
+        return node, link.from_socket
+    return None
+
+
+def _surface_node(tree):
+    """The shader node feeding the active Cycles output's Surface, or (None, reason)."""
+    out = tree.get_output_node("CYCLES")
+    if out is None:
+        return None, "has no active output node for Cycles"
+    src = _follow(out.inputs["Surface"])
+    if src is None:
+        return None, "has nothing connected to its output's Surface"
+    return src[0], None
+
+
+def _inputs(mat_name: str, node, names: list[str], log) -> dict:
+    """Default values of the named inputs; linked ones are reported (textures not supported)."""
+    values, linked = {}, []
+    for name in names:
+        sock = node.inputs.get(name)
+        if sock is None:
+            continue
+        if _follow(sock) is not None:
+            linked.append(name)
+        v = sock.default_value
+        values[name] = tuple(float(x) for x in v) if hasattr(v, "__len__") else float(v)
+    if linked:
+        log(f"material {mat_name!r}: node {node.name!r} ({node.type}) has linked "
+            f"input(s) {', '.join(linked)}; textures are not supported yet, using the "
+            "socket default value(s)")
+    return values
+
+
+def _rgb(v) -> tuple:
+    return tuple(float(x) for x in v[:3])
+
+
+def _material_row(mat, log) -> dict:
+    name = mat.name
+    tree = mat.node_tree
+    if tree is None or len(tree.nodes) == 0:
+        return dict(name=name, kind=DIFFUSE, base_color=_rgb(mat.diffuse_color),
+                    roughness=0.5, metallic=0.0, ior=1.5)
+    node, problem = _surface_node(tree)
+    if node is None:
+        log(f"material {name!r} {problem}: rendered black as in Cycles")
+        return dict(name=name, kind=DIFFUSE, base_color=(0.0, 0.0, 0.0),
+                    roughness=0.5, metallic=0.0, ior=1.5)
+    kind = node.type  # bl_idname is unreliable: Glossy BSDF is ShaderNodeBsdfAnisotropic
+    if node.mute or kind not in ("BSDF_DIFFUSE", "BSDF_GLOSSY", "BSDF_PRINCIPLED"):
+        what = f"muted {kind}" if node.mute else kind
+        if kind == "GROUP" and node.node_tree is not None:
+            what += f" {node.node_tree.name!r}"
+        log(f"material {name!r}: node {node.name!r} of type {what} is not supported; "
+            "rendered as grey diffuse (0.8)")
+        return dict(default_material(name))
+
+    common = ["Normal"]
+    if kind == "BSDF_DIFFUSE":
+        v = _inputs(name, node, ["Color", "Roughness"] + common, log)
+        if v.get("Roughness", 0.0) > 0.0:
+            log(f"material {name!r}: Diffuse BSDF roughness (Oren-Nayar) is ignored: Lambert")
+        return dict(name=name, kind=DIFFUSE, base_color=_rgb(v["Color"]),
+                    roughness=0.5, metallic=0.0, ior=1.5)
+
+    if kind == "BSDF_GLOSSY":
+        v = _inputs(name, node, ["Color", "Roughness", "Anisotropy"] + common, log)
+        if v.get("Anisotropy", 0.0) != 0.0:
+            log(f"material {name!r}: Glossy BSDF anisotropy is ignored (isotropic GGX)")
+        if node.distribution != "GGX":
+            log(f"material {name!r}: Glossy BSDF distribution {node.distribution} is "
+                "rendered as GGX")
+        return dict(name=name, kind=GLOSSY, base_color=_rgb(v["Color"]),
+                    roughness=v["Roughness"], metallic=0.0, ior=1.5)
+
+    features = {  # input: (ignored when it differs from this default, label)
+        "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
+        "Coat Weight": (0.0, "coat"), "Sheen Weight": (0.0, "sheen"),
+        "Emission Strength": (0.0, "emission"), "Alpha": (1.0, "alpha"),
+        "Anisotropic": (0.0, "anisotropy"), "Thin Film Thickness": (0.0, "thin film"),
+        "Specular IOR Level": (0.5, "specular IOR level"),
+        "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
+        "Diffuse Roughness": (0.0, "diffuse roughness"),
+    }
+    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR"] + common, log)
+    ignored = []
+    for sock_name, (default, label) in features.items():
+        sock = node.inputs.get(sock_name)
+        if sock is None:
+            continue
+        value = sock.default_value
+        value = tuple(value) if hasattr(value, "__len__") else value
+        differs = (_follow(sock) is not None
+                   or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
+        if sock_name == "Emission Strength" and differs and _follow(sock) is None:
+            differs = max(node.inputs["Emission Color"].default_value[:3]) > 0.0
+        if differs:
+            ignored.append(label)
+    if ignored:
+        log(f"material {name!r}: Principled BSDF {', '.join(ignored)} not supported, ignored")
+    if node.distribution != "GGX":
+        log(f"material {name!r}: Principled BSDF distribution {node.distribution} is "
+            "rendered as GGX")
+    return dict(name=name, kind=PRINCIPLED, base_color=_rgb(v["Base Color"]),
+                roughness=v["Roughness"], metallic=v["Metallic"], ior=v["IOR"])
+
+
+# --------------------------------------------------------------------------- camera
+
+def _export_camera(depsgraph, scene_eval, log) -> Camera:
+    cam_obj = scene_eval.camera
+    if cam_obj is None:
+        raise SceneError(f"scene {scene_eval.name!r} has no camera")
+    cam_obj = cam_obj.evaluated_get(depsgraph)
+    # Cycles renders from the camera's location and orientation only: drop its scale.
+    m = np.array(cam_obj.matrix_world, np.float64)
+    lengths = np.linalg.norm(m[:3, :3], axis=0)
+    if not np.all(lengths > 1e-12):
+        raise SceneError(f"camera {cam_obj.name!r} has zero scale")
+    m[:3, :3] /= lengths
+    r = scene_eval.render
+    cam = Camera(matrix_world=m, resolution_x=int(r.resolution_x),
+                 resolution_y=int(r.resolution_y),
+                 resolution_percentage=int(r.resolution_percentage),
+                 pixel_aspect_x=float(r.pixel_aspect_x), pixel_aspect_y=float(r.pixel_aspect_y))
+    if cam_obj.type != "CAMERA":
+        log(f"scene camera {cam_obj.name!r} is a {cam_obj.type} object: default lens used")
+        return cam
+    data = cam_obj.data
+    if data.type not in ("PERSP", "ORTHO"):
+        raise SceneError(f"camera {cam_obj.name!r} is {data.type} "
+                         "(panoramic/custom cameras are not supported; use PERSP or ORTHO)")
+    cam.type = data.type
+    cam.lens = float(data.lens)
+    cam.sensor_width, cam.sensor_height = float(data.sensor_width), float(data.sensor_height)
+    cam.sensor_fit = data.sensor_fit
+    cam.shift_x, cam.shift_y = float(data.shift_x), float(data.shift_y)
+    cam.ortho_scale = float(data.ortho_scale)
+    cam.clip_start, cam.clip_end = float(data.clip_start), float(data.clip_end)
+    if data.dof.use_dof:
+        log(f"camera {cam_obj.name!r}: depth of field is ignored (pinhole camera)")
+    if r.use_motion_blur:
+        log("motion blur is ignored")
+    return cam
+
+
+# --------------------------------------------------------------------------- world
+
+def _export_world(scene_eval, log) -> World:
+    world = scene_eval.world
+    if world is None:
+        return World(color=np.zeros(3, np.float32), name="(no world)")
+    name = world.name
+    tree = world.node_tree
+    if tree is None or len(tree.nodes) == 0:
+        return World(color=np.array(_rgb(world.color), np.float32), name=name)
+    node, problem = _surface_node(tree)
+    if node is None:
+        log(f"world {name!r} {problem}: black")
+        return World(color=np.zeros(3, np.float32), name=name)
+    if node.mute or node.type not in ("BACKGROUND", "EMISSION"):
+        color = node.inputs.get("Color")
+        log(f"world {name!r}: node {node.name!r} of type {node.type} is not supported; "
+            "using a constant " + ("colour (its Color default)" if color is not None else "black"))
+        rgb = _rgb(color.default_value) if color is not None and hasattr(
+            color, "default_value") else (0.0, 0.0, 0.0)
+        return World(color=np.array(rgb, np.float32), name=name)
+
+    strength_sock = node.inputs["Strength"]
+    if _follow(strength_sock) is not None:
+        log(f"world {name!r}: linked Strength of {node.name!r} is not supported; "
+            "using its default value")
+    strength = float(strength_sock.default_value)
+    color_sock = node.inputs["Color"]
+    constant = np.array(_rgb(color_sock.default_value), np.float32)
+    src = _follow(color_sock)
+    if src is None:
+        return World(color=constant, strength=strength, name=name)
+    tex, out_sock = src
+    if tex.type != "TEX_ENVIRONMENT" or tex.mute:
+        log(f"world {name!r}: {tex.type} node {tex.name!r} feeding the background "
+            "colour is not supported; using the Background's constant colour "
+            f"{tuple(round(float(c), 4) for c in constant)}")
+        return World(color=constant, strength=strength, name=name)
+    if tex.projection != "EQUIRECTANGULAR":
+        raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} uses "
+                         f"{tex.projection} projection; only EQUIRECTANGULAR is supported")
+    if out_sock.name != "Color":
+        log(f"world {name!r}: {tex.name!r} output {out_sock.name!r} used as colour")
+    image = tex.image
+    if image is None:
+        raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} has no image")
+    rotation, scale, location = _mapping(name, tex, log)
+    return World(color=constant, image=_image_pixels(image, name, log), strength=strength,
+                 rotation=rotation, mapping_scale=scale, mapping_location=location, name=name)
+
+
+def _mapping(world_name: str, tex, log):
+    """Rotation (3x3), scale and location of an optional Mapping node before the texture,
+    in the POINT form lookup = R (v * scale) + location."""
+    eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
+    src = _follow(tex.inputs["Vector"])
+    if src is None:
+        return eye, ones, zeros  # unlinked: the ray direction (Generated)
+    node, sock = src
+    if node.type == "TEX_COORD":
+        _check_coords(world_name, node, sock, log)
+        return eye, ones, zeros
+    if node.type != "MAPPING" or node.mute:
+        log(f"world {world_name!r}: {node.type} node {node.name!r} feeding the "
+            "environment's Vector is not supported; using the ray direction")
+        return eye, ones, zeros
+    v = {}
+    for key in ("Location", "Rotation", "Scale"):
+        s = node.inputs.get(key)
+        if s is None:
+            continue  # VECTOR/NORMAL types have no Location input
+        if _follow(s) is not None:
+            log(f"world {world_name!r}: linked {key} of Mapping {node.name!r} is not "
+                "supported; using its default value")
+        v[key] = np.array(s.default_value, np.float64)
+    loc = v.get("Location", zeros)
+    scale = v.get("Scale", ones)
+    rot = np.array(mathutils.Euler(tuple(v.get("Rotation", zeros)), "XYZ").to_matrix(), np.float64)
+    vin = _follow(node.inputs["Vector"])
+    if vin is None:
+        log(f"world {world_name!r}: Mapping {node.name!r} has no input vector (Cycles would "
+            "look up one constant direction); assuming Generated coordinates")
+    elif vin[0].type == "TEX_COORD":
+        _check_coords(world_name, vin[0], vin[1], log)
+    else:
+        log(f"world {world_name!r}: {vin[0].type} node {vin[0].name!r} feeding Mapping "
+            f"{node.name!r} is not supported; assuming Generated coordinates")
+    kind = node.vector_type
+    if kind == "POINT":
+        return rot, scale, loc
+    if kind == "VECTOR":
+        return rot, scale, zeros
+    if kind == "NORMAL":
+        # normalize(R (v / scale)): the lookup ignores the length.
+        return rot, 1.0 / np.where(scale == 0, 1e-30, scale), zeros
+    # TEXTURE is the inverse: R^T (v - location) / scale; exact in POINT form when the
+    # scale is uniform (a uniform factor commutes with the rotation).
+    if not np.allclose(scale, scale[0]):
+        log(f"world {world_name!r}: Mapping {node.name!r} of type TEXTURE with non-uniform "
+            "scale is approximated with its mean scale")
+    s = float(np.mean(scale)) or 1e-30
+    return rot.T, np.full(3, 1.0 / s), -(rot.T @ loc) / s
+
+
+def _check_coords(world_name: str, node, sock, log) -> None:
+    if sock.name != "Generated":
+        log(f"world {world_name!r}: Texture Coordinate output {sock.name!r} is not "
+            "supported; using Generated (the ray direction)")
+
+
+def _image_path(image) -> str:
+    if image.packed_file is not None:
+        return "<packed>"
+    return os.path.normpath(bpy.path.abspath(image.filepath, library=image.library)) \
+        if image.filepath else "<no path>"
+
+
+def _srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def _image_pixels(image, world_name: str, log) -> np.ndarray:
+    """(H, W, 3) float32 linear RGB, row 0 at the top."""
+    w, h = image.size  # reading the size loads the image
+    if w * h == 0:
+        image.reload()
+        w, h = image.size
+    if w * h == 0 or not image.has_data:
+        raise SceneError(f"world {world_name!r}: image {image.name!r} could not be loaded "
+                         f"(file missing or unreadable: {_image_path(image)})")
+    if image.source not in ("FILE", "GENERATED"):
+        log(f"world {world_name!r}: image {image.name!r} source {image.source}: only its "
+            "current frame/tile is used")
+    n = len(image.pixels)
+    channels = n // (w * h)
+    buf = np.empty(n, np.float32)
+    image.pixels.foreach_get(buf)
+    # Blender stores rows bottom first; core wants row 0 at the top.
+    px = buf.reshape(h, w, channels)[::-1]
+    if channels >= 3:
+        rgb = px[..., :3]
+    else:
+        rgb = np.repeat(px[..., :1], 3, axis=2)
+    cs = image.colorspace_settings
+    # Float buffers are converted to scene linear when Blender loads them; byte buffers
+    # come back as stored (value / 255), still in the image's colour space.
+    if not image.is_float and not cs.is_data and cs.name not in ("Linear Rec.709", "scene_linear"):
+        if cs.name != "sRGB":
+            log(f"world {world_name!r}: 8-bit image {image.name!r} in colour space "
+                f"{cs.name!r} is decoded as sRGB")
+        rgb = _srgb_to_linear(rgb)
+    return np.ascontiguousarray(rgb, dtype=np.float32)

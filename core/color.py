@@ -1,0 +1,17 @@
+"""Colour helpers shared by samplers and metrics."""
+from __future__ import annotations
+
+import numpy as np
+
+# Rec.709 / sRGB primaries: Blender's default scene-linear space
+LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
+
+
+def luminance(rgb: np.ndarray) -> np.ndarray:
+    return np.asarray(rgb, np.float64) @ LUMINANCE
+
+
+def linear_to_srgb(x: np.ndarray) -> np.ndarray:
+    """The 'Standard' view transform: sRGB OETF on clipped linear values."""
+    x = np.clip(np.nan_to_num(x, nan=0.0), 0.0, 1.0)
+    return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)

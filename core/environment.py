@@ -1,0 +1,431 @@
+"""The environment: radiance of a `World` as Cycles' Environment Texture node sees it, and
+an importance sampler for it.
+
+Cycles facts reproduced here (intern/cycles, Blender 5.0):
+- Mapping node, type POINT (kernel/svm/mapping_util.h): ``p = R @ (v * scale) + location``
+  with ``R = euler_to_transform(rot) = Rz @ Ry @ Rx`` (Euler XYZ). The world's lookup vector
+  v is the (unit) ray direction; `World.rotation` holds R.
+- Environment Texture (kernel/svm/image.h, svm_node_tex_environment): ``co = safe_normalize(p)``
+  then direction_to_equirectangular (kernel/camera/projection.h):
+  ``u = 0.5 - atan2(y, x) / 2pi``, ``v = 1 - acos(z) / pi``; a zero vector gives (u, v) = (0, 0).
+  So +X is the image centre, +Y is u = 0.25 (left of centre), +Z is the top row.
+- Texture lookup (kernel/device/cpu/image.h, interp_linear): texel centres at (i + 0.5) / N,
+  ``x = u * W - 0.5``, bilinear between floor(x) and floor(x) + 1, and the environment node
+  registers its image with EXTENSION_REPEAT (scene/shader_nodes.cpp), so both u AND v wrap
+  periodically: within half a texel of a pole the top row blends with the bottom row.
+- Cycles' texture row 0 is the bottom of the picture; `World.image` has row 0 at the top
+  (OpenImageIO order), so Cycles' texel row iy is our row H - 1 - iy.
+
+Map space is the space of the lookup vector after the Mapping node; world space is the
+ray direction. For pixel (row i from the top, column j) of an H x W map:
+  theta in [pi i / H, pi (i + 1) / H] (polar angle from +Z), cos theta decreasing with i,
+  phi = pi - 2 pi u with u in [j / W, (j + 1) / W]  (so phi decreases with j).
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from .scene import World
+
+# Rec.709 luminance: Cycles' default scene linear space.
+LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
+
+FOUR_PI = 4.0 * np.pi
+
+
+def luminance(rgb) -> np.ndarray:
+    """Rec.709 luminance of (..., 3) linear RGB (same dtype family as the input)."""
+    rgb = np.asarray(rgb)
+    w = LUMINANCE_WEIGHTS.astype(np.result_type(rgb.dtype, np.float32))
+    return rgb @ w
+
+
+def safe_normalize(d: np.ndarray) -> np.ndarray:
+    """Unit vectors (float64); zero (or non-finite) vectors give zero, as Cycles does."""
+    d = np.nan_to_num(np.asarray(d, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
+    # pre-scale by the largest component so huge finite vectors don't overflow the norm
+    m = np.abs(d).max(axis=-1, keepdims=True)
+    d = d / np.where(m > 0, m, 1.0)
+    n = np.sqrt((d * d).sum(axis=-1, keepdims=True))
+    return np.where(n > 0, d / np.where(n > 0, n, 1.0), 0.0)
+
+
+def direction_to_equirect(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Cycles' direction_to_equirectangular for unit (or zero) map-space vectors."""
+    zero = ~(np.abs(m) > 0).any(axis=-1)
+    u = 0.5 - np.arctan2(m[..., 1], m[..., 0]) / (2 * np.pi)
+    v = 1.0 - np.arccos(np.clip(m[..., 2], -1.0, 1.0)) / np.pi
+    return np.where(zero, 0.0, u), np.where(zero, 0.0, v)
+
+
+def equirect_to_direction(phi: np.ndarray, cos_theta: np.ndarray) -> np.ndarray:
+    z = np.clip(cos_theta, -1.0, 1.0)
+    s = np.sqrt(np.maximum(0.0, (1.0 - z) * (1.0 + z)))
+    return np.stack(np.broadcast_arrays(s * np.cos(phi), s * np.sin(phi), z), axis=-1)
+
+
+def _uniform_sphere(u: np.ndarray) -> np.ndarray:
+    z = 1.0 - 2.0 * u[..., 1]
+    return equirect_to_direction(2 * np.pi * u[..., 0], z)
+
+
+class Environment:
+    """Radiance of a World as a function of world-space direction, Cycles-exact."""
+
+    def __init__(self, world: World):
+        self.world = world
+        self.strength = float(world.strength)
+        self.color = np.asarray(world.color, np.float64).reshape(-1)[:3]
+        img = None if world.image is None else np.asarray(world.image, np.float32)
+        if img is not None:
+            if img.ndim == 2:
+                img = img[..., None]
+            if img.shape[2] == 1:
+                img = np.repeat(img, 3, axis=2)
+            img = np.ascontiguousarray(img[..., :3])
+        self.image = img
+        self.rotation = np.asarray(world.rotation, np.float64).reshape(3, 3)
+        self.scale = np.asarray(world.mapping_scale, np.float64).reshape(3)
+        self.location = np.asarray(world.mapping_location, np.float64).reshape(3)
+        self._matrix = self.rotation * self.scale[None, :]      # R @ diag(scale)
+        self._identity = (np.array_equal(self._matrix, np.eye(3))
+                          and not self.location.any())
+        # A mapping that is a rotation (or reflection) up to a positive factor preserves
+        # solid angle, so the sampler can work in map space and rotate.
+        mtm = self._matrix.T @ self._matrix
+        c2 = float(np.trace(mtm)) / 3.0
+        self._orthogonal = (c2 > 0 and not self.location.any()
+                            and np.allclose(mtm, c2 * np.eye(3), rtol=0, atol=1e-9 * c2))
+        self._q = self._matrix / np.sqrt(c2) if self._orthogonal else None
+        self._sampler: Optional[EnvironmentSampler] = None
+
+    # -- basic properties ------------------------------------------------------------
+    @property
+    def is_constant(self) -> bool:
+        return self.image is None
+
+    @property
+    def is_rotation_only(self) -> bool:
+        """True when the Mapping node preserves solid angle (map <-> world by a rotation)."""
+        return self._orthogonal
+
+    @property
+    def height(self) -> int:
+        return 0 if self.image is None else self.image.shape[0]
+
+    @property
+    def width(self) -> int:
+        return 0 if self.image is None else self.image.shape[1]
+
+    # -- spaces ----------------------------------------------------------------------
+    def to_map(self, dirs) -> np.ndarray:
+        """World directions -> unit map-space lookup vectors (Mapping node, then normalize).
+
+        The input is normalized first because Cycles feeds the mapping the unit ray
+        direction (this only matters when location is non-zero)."""
+        d = safe_normalize(dirs)
+        if self._identity:
+            return d
+        p = d @ self._matrix.T + self.location
+        return safe_normalize(p)
+
+    def to_world(self, map_dirs) -> np.ndarray:
+        """Map-space directions -> world directions; only for rotation-only mappings."""
+        if not self._orthogonal:
+            raise ValueError("mapping with location or non-uniform scale has no inverse "
+                             "on directions")
+        m = safe_normalize(map_dirs)
+        return m if self._identity else m @ self._q      # q is orthogonal: inverse = q.T
+
+    # -- radiance --------------------------------------------------------------------
+    def radiance(self, dirs) -> np.ndarray:
+        """(..., 3) world directions -> (..., 3) float32 RGB radiance, strength included."""
+        dirs = np.asarray(dirs)
+        shape = dirs.shape[:-1]
+        if self.image is None:
+            c = (self.color * self.strength).astype(np.float32)
+            return np.broadcast_to(c, shape + (3,)).copy()
+        m = self.to_map(dirs.reshape(-1, 3))
+        u, v = direction_to_equirect(m)
+        return (self.lookup(u, v) * self.strength).astype(np.float32).reshape(shape + (3,))
+
+    def lookup(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Bilinear texture lookup at Cycles (u, v) (v = 0 at the bottom), REPEAT wrap.
+
+        Returns float64 (n, 3), without strength."""
+        img = self.image
+        H, W = img.shape[:2]
+        x = np.asarray(u, np.float64) * W - 0.5
+        y = np.asarray(v, np.float64) * H - 0.5
+        x0 = np.floor(x)
+        y0 = np.floor(y)
+        tx = (x - x0)[..., None]
+        ty = (y - y0)[..., None]
+        ix = np.mod(x0.astype(np.int64), W)
+        iy = np.mod(y0.astype(np.int64), H)
+        nix = np.mod(ix + 1, W)
+        niy = np.mod(iy + 1, H)
+        r0 = H - 1 - iy          # Cycles counts rows from the bottom
+        r1 = H - 1 - niy
+        return ((1 - ty) * ((1 - tx) * img[r0, ix] + tx * img[r0, nix])
+                + ty * ((1 - tx) * img[r1, ix] + tx * img[r1, nix]))
+
+    # -- per-pixel helpers (map space) -----------------------------------------------
+    def pixel_edges(self) -> tuple[np.ndarray, np.ndarray]:
+        """(cos_theta_edges (H+1,) decreasing from 1 to -1, phi_edges (W+1,) decreasing from
+        pi to -pi): the bounds of every pixel in map space."""
+        H, W = self.height, self.width
+        theta = np.pi * np.arange(H + 1) / H
+        z = np.cos(theta)
+        z[0], z[-1] = 1.0, -1.0
+        phi = np.pi - 2 * np.pi * np.arange(W + 1) / W
+        return z, phi
+
+    def pixel_directions(self, space: str = "map") -> np.ndarray:
+        """(H, W, 3) float64 direction of each pixel centre, in "map" or "world" space.
+
+        Pixel centre = texel centre: u = (j + 0.5) / W, theta = pi (i + 0.5) / H. "world"
+        needs a rotation-only mapping. Meant for downsampled maps (8k x 4k is 800 MB)."""
+        H, W = self.height, self.width
+        theta = np.pi * (np.arange(H) + 0.5) / H
+        phi = np.pi - 2 * np.pi * (np.arange(W) + 0.5) / W
+        d = equirect_to_direction(phi[None, :], np.cos(theta)[:, None])
+        if space == "map":
+            return d
+        if space == "world":
+            return self.to_world(d.reshape(-1, 3)).reshape(H, W, 3)
+        raise ValueError(f"space must be 'map' or 'world', got {space!r}")
+
+    def pixel_solid_angles(self) -> np.ndarray:
+        """(H, W) float64 solid angle of each pixel (a broadcast view; the same in map and
+        world space for a rotation-only mapping). Sums to 4 pi."""
+        z, _ = self.pixel_edges()
+        row = (z[:-1] - z[1:]) * (2 * np.pi / self.width)
+        return np.broadcast_to(row[:, None], (self.height, self.width))
+
+    def luminance_image(self) -> np.ndarray:
+        """(H, W) float32 pixel luminance including strength."""
+        return (luminance(self.image) * np.float32(self.strength)).astype(np.float32)
+
+    def integral(self) -> np.ndarray:
+        """(3,) float64 integral of radiance over the sphere, pixels taken as constant."""
+        if self.image is None:
+            return self.color * self.strength * FOUR_PI
+        z, _ = self.pixel_edges()
+        row = (z[:-1] - z[1:]) * (2 * np.pi / self.width)
+        sums = self.image.sum(axis=1, dtype=np.float64)          # (H, 3)
+        return (sums * row[:, None]).sum(axis=0) * self.strength
+
+    def downsample(self, factor: Optional[float] = None,
+                   target_width: Optional[int] = None) -> "Environment":
+        """A smaller lat-long map with the same mean radiance per solid angle in every
+        output pixel (area-weighted box filter with fractional coverage, so any size
+        works). Mapping and strength are kept. A constant world is returned as is."""
+        if self.image is None:
+            return self
+        H, W = self.height, self.width
+        if target_width is None:
+            if factor is None or factor <= 0:
+                raise ValueError("give factor > 0 or target_width")
+            target_width = int(round(W / factor))
+        Wt = max(1, int(target_width))
+        Ht = max(1, int(round(H * Wt / W)))
+        img = self.image
+        # along u the measure is uniform, along theta it is (1 - cos theta)
+        tmp = np.empty((H, Wt, 3), np.float64)
+        src_u = np.arange(W + 1) / W
+        dst_u = np.arange(Wt + 1) / Wt
+        chunk = max(1, (1 << 20) // max(W, 1))
+        for r in range(0, H, chunk):
+            tmp[r:r + chunk] = _box_reduce(img[r:r + chunk].astype(np.float64), 1,
+                                           src_u, dst_u)
+        src_m = 1.0 - np.cos(np.pi * np.arange(H + 1) / H)
+        dst_m = 1.0 - np.cos(np.pi * np.arange(Ht + 1) / Ht)
+        src_m[-1] = dst_m[-1] = 2.0
+        out = _box_reduce(tmp, 0, src_m, dst_m)
+        w = World(color=self.world.color, image=out.astype(np.float32),
+                  strength=self.strength, rotation=self.rotation,
+                  mapping_scale=self.scale, mapping_location=self.location,
+                  name=self.world.name)
+        return Environment(w)
+
+    # -- sampling --------------------------------------------------------------------
+    @property
+    def sampler(self) -> "EnvironmentSampler":
+        if self._sampler is None:
+            self._sampler = EnvironmentSampler(self)
+        return self._sampler
+
+    def sample(self, u):
+        return self.sampler.sample(u)
+
+    def pdf(self, wi):
+        return self.sampler.pdf(wi)
+
+
+def _box_reduce(a: np.ndarray, axis: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """Mean of the piecewise-constant function `a` (cells bounded by increasing `src`
+    along `axis`) over the cells bounded by `dst` (same range), measure-weighted."""
+    a = np.moveaxis(a, axis, 0)
+    widths = np.diff(src).reshape((-1,) + (1,) * (a.ndim - 1))
+    cum = np.concatenate([np.zeros((1,) + a.shape[1:]), np.cumsum(a * widths, axis=0)])
+    k = np.clip(np.searchsorted(src, dst, side="right") - 1, 0, len(src) - 2)
+    frac = ((dst - src[k]) / (src[k + 1] - src[k])).reshape((-1,) + (1,) * (a.ndim - 1))
+    # exact integral of a piecewise-constant function at each dst edge
+    at = cum[k] + frac * (cum[k + 1] - cum[k])
+    out = np.diff(at, axis=0) / np.diff(dst).reshape((-1,) + (1,) * (a.ndim - 1))
+    return np.moveaxis(out, 0, axis)
+
+
+class EnvironmentSampler:
+    """Piecewise-constant importance sampling of an Environment in solid angle.
+
+    The sphere is cut into cells of a lat-long grid (cos theta edges `z_edges`, phi edges
+    `phi_edges`); a cell is chosen from a marginal (rows) / conditional (columns) CDF and a
+    direction drawn uniformly in solid angle inside it (uniform in phi and in cos theta),
+    so pdf = P(cell) / solid_angle(cell), exactly. Both CDFs are slices of one float64
+    cumulative sum over all cells in row-major order.
+
+    Rotation-only mapping: the grid is the map's own pixels (pixel blocks for maps over
+    `max_cells`), in map space; samples are rotated to world and pdf() rotates back.
+    Each pixel's weight is its luminance filtered by the exact pixel-mean weights of the
+    bilinear reconstruction ([1, 6, 1] / 8 on each axis, wrapping in u and, like Cycles'
+    REPEAT extension, in v), so every pixel where radiance can be non-zero gets weight,
+    plus a floor of `floor` times the mean, so pdf > 0 everywhere.
+    Other mappings (location, non-uniform scale): a world-space grid of up to
+    `world_grid` rows, weighted by radiance at 4 x 4 points per cell, with a larger floor.
+    Constant or black worlds sample the sphere uniformly.
+    """
+
+    def __init__(self, env: Environment, max_cells: int = 4096 * 2048, floor: float = 1e-3,
+                 world_grid: int = 256):
+        self.env = env
+        self.uniform = True
+        self.in_map_space = False
+        if env.image is None or env.strength <= 0 or not env.image.any():
+            return
+        if env.is_rotation_only:
+            self.in_map_space = True
+            weights, rows, cols = self._map_weights(env, max_cells)
+            H, W = env.height, env.width
+            theta = np.pi * rows / H
+            phi_u = cols / W
+            floor_frac = floor
+        else:
+            weights, theta, phi_u = self._world_weights(env, world_grid)
+            floor_frac = max(floor, 1e-2)
+        z = np.cos(theta)
+        z[0], z[-1] = 1.0, -1.0
+        area = np.outer(z[:-1] - z[1:], np.diff(phi_u) * 2 * np.pi)     # (Hs, Ws)
+        lum_mass = weights * area
+        total = float(lum_mass.sum())
+        if not np.isfinite(total) or total <= 0:
+            return
+        # floor relative to the mean radiance luminance over the sphere
+        mass = lum_mass + floor_frac * total / FOUR_PI * area
+        self.uniform = False
+        self.z_edges = z                            # (Hs+1,) decreasing
+        self.u_edges = phi_u                        # (Ws+1,) increasing, phi = pi - 2 pi u
+        self.shape = mass.shape
+        self.cdf = np.concatenate([[0.0], np.cumsum(mass.reshape(-1), dtype=np.float64)])
+        self.total = float(self.cdf[-1])
+        Ws = self.shape[1]
+        self.row_cdf = self.cdf[::Ws]               # (Hs+1,) marginal, slices of cdf
+        self.cell_solid_angle = area
+
+    @staticmethod
+    def _map_weights(env: Environment, max_cells: int):
+        lum = luminance(env.image).astype(np.float32)
+        np.maximum(lum, 0, out=lum)
+        # pixel mean of the bilinear reconstruction: [1, 6, 1] / 8, both axes wrapping
+        a = lum * np.float32(0.75)
+        a += np.float32(0.125) * (np.roll(lum, 1, axis=1) + np.roll(lum, -1, axis=1))
+        del lum
+        b = a * np.float32(0.75)
+        b[1:] += np.float32(0.125) * a[:-1]; b[:-1] += np.float32(0.125) * a[1:]
+        del a
+        H, W = b.shape
+        f = 1
+        while (H // f) * (W // f) > max_cells and f < min(H, W):
+            f *= 2
+        rows = np.unique(np.round(np.linspace(0, H, max(1, H // f) + 1)).astype(np.int64))
+        cols = np.unique(np.round(np.linspace(0, W, max(1, W // f) + 1)).astype(np.int64))
+        if f > 1:
+            # block-mean in solid angle: weight rows by their solid angle first
+            z = np.cos(np.pi * np.arange(H + 1) / H)
+            row_area = (z[:-1] - z[1:])[:, None]
+            m = np.add.reduceat(np.add.reduceat(b * row_area.astype(np.float32), rows[:-1],
+                                                axis=0, dtype=np.float64), cols[:-1], axis=1)
+            zb = np.cos(np.pi * rows / H)
+            blk_area = np.outer(zb[:-1] - zb[1:], np.diff(cols))
+            b = m / blk_area
+        return b.astype(np.float64), rows.astype(np.float64), cols.astype(np.float64)
+
+    @staticmethod
+    def _world_weights(env: Environment, n_rows: int):
+        Hs = max(2, min(n_rows, env.height))
+        Ws = 2 * Hs
+        theta = np.pi * np.arange(Hs + 1) / Hs
+        phi_u = np.arange(Ws + 1) / Ws
+        s = (np.arange(4) + 0.5) / 4
+        zc = np.cos(theta)
+        z = zc[:-1, None] + (zc[1:] - zc[:-1])[:, None] * s[None, :]        # (Hs, 4)
+        uu = phi_u[:-1, None] + (1.0 / Ws) * s[None, :]                     # (Ws, 4)
+        phi = np.pi - 2 * np.pi * uu
+        d = equirect_to_direction(phi[None, None, :, :], z[:, :, None, None])
+        lum = luminance(env.radiance(d.reshape(-1, 3)).astype(np.float64))
+        w = lum.reshape(Hs, 4, Ws, 4).mean(axis=(1, 3))
+        return w, theta, phi_u
+
+    # -- sampling ----------------------------------------------------------------------
+    def sample(self, u) -> tuple[np.ndarray, np.ndarray]:
+        """u (..., 2) in [0, 1) -> (wi (..., 3) float64 unit world directions, pdf (...))."""
+        u = np.asarray(u, np.float64)
+        shape = u.shape[:-1]
+        u = np.clip(np.nan_to_num(u.reshape(-1, 2)), 0.0, 1.0)
+        if self.uniform:
+            wi = _uniform_sphere(u)
+            return wi.reshape(shape + (3,)), np.full(shape, 1.0 / FOUR_PI)
+        Hs, Ws = self.shape
+        cdf, rc = self.cdf, self.row_cdf
+        # row from the marginal
+        t1 = np.minimum(u[:, 1] * self.total, np.nextafter(self.total, 0))
+        i = np.clip(np.searchsorted(rc, t1, side="right") - 1, 0, Hs - 1)
+        r0, r1 = rc[i], rc[i + 1]
+        fy = np.clip((t1 - r0) / (r1 - r0), 0.0, 1.0)
+        # column from the row's conditional: same cumulative sum, restricted to the row
+        t0 = np.clip(r0 + u[:, 0] * (r1 - r0), r0, np.nextafter(r1, 0))
+        c = np.clip(np.searchsorted(cdf, t0, side="right") - 1, i * Ws, i * Ws + Ws - 1)
+        fx = np.clip((t0 - cdf[c]) / (cdf[c + 1] - cdf[c]), 0.0, 1.0)
+        j = c - i * Ws
+        ze, ue = self.z_edges, self.u_edges
+        z = ze[i] + fy * (ze[i + 1] - ze[i])
+        uu = ue[j] + fx * (ue[j + 1] - ue[j])
+        d = equirect_to_direction(np.pi - 2 * np.pi * uu, z)
+        pdf = (cdf[c + 1] - cdf[c]) / (self.total * self.cell_solid_angle[i, j])
+        if self.in_map_space:
+            d = self.env.to_world(d)
+        return d.reshape(shape + (3,)), pdf.reshape(shape)
+
+    def pdf(self, wi) -> np.ndarray:
+        """Solid-angle density (float64) of world directions wi (..., 3); any length,
+        zero vectors give 0."""
+        wi = np.asarray(wi, np.float64)
+        shape = wi.shape[:-1]
+        d = safe_normalize(wi.reshape(-1, 3))
+        valid = (np.abs(d) > 0).any(axis=-1)
+        if self.uniform:
+            return np.where(valid, 1.0 / FOUR_PI, 0.0).reshape(shape)
+        if self.in_map_space and not self.env._identity:
+            d = d @ self.env._q.T
+        Hs, Ws = self.shape
+        z = np.clip(d[:, 2], -1.0, 1.0)
+        # z_edges decrease: row i holds z_edges[i+1] <= z <= z_edges[i]
+        i = np.clip(np.searchsorted(-self.z_edges, -z, side="right") - 1, 0, Hs - 1)
+        uu = np.mod(0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi), 1.0)
+        j = np.clip(np.searchsorted(self.u_edges, uu, side="right") - 1, 0, Ws - 1)
+        c = i * Ws + j
+        p = (self.cdf[c + 1] - self.cdf[c]) / (self.total * self.cell_solid_angle[i, j])
+        return np.where(valid, p, 0.0).reshape(shape)

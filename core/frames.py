@@ -1,0 +1,55 @@
+"""Small vector helpers shared by the shading code: safe normalisation, reflection, ONBs.
+
+All functions broadcast over leading dimensions; vectors live on the last axis (..., 3).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dot product over the last axis, keeping broadcasting (..., 3) x (..., 3) -> (...)."""
+    return np.einsum("...i,...i->...", *np.broadcast_arrays(a, b))
+
+
+def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
+    """v / |v|; zero, tiny or non-finite vectors become `fallback` (no NaN ever comes out)."""
+    v = np.asarray(v, np.float64)
+    length = np.sqrt(dot(v, v))
+    ok = np.isfinite(length) & (length > 1e-30)
+    out = v / np.where(ok, length, 1.0)[..., None]
+    return np.where(ok[..., None], out, np.asarray(fallback, np.float64))
+
+
+def reflect(wo: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Mirror direction of wo (pointing away from the surface) about n: 2 (wo.n) n - wo."""
+    wo = np.asarray(wo, np.float64)
+    n = np.asarray(n, np.float64)
+    return 2.0 * dot(wo, n)[..., None] * n - wo
+
+
+def frame_from_normal(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Tangent t and bitangent b with (t, b, n) right-handed orthonormal, for unit n.
+
+    Branchless construction of Duff et al. 2017 ("Building an Orthonormal Basis,
+    Revisited", JCGT 6(1)); continuous except across n.z = 0 where the sign flips.
+    """
+    n = np.asarray(n, np.float64)
+    x, y, z = n[..., 0], n[..., 1], n[..., 2]
+    # copysign keeps the z = -0.0 case on the -1 branch, where the formula stays finite
+    s = np.copysign(1.0, z)
+    a = -1.0 / (s + z)
+    c = x * y * a
+    t = np.stack([1.0 + s * x * x * a, s * c, -s * x], axis=-1)
+    b = np.stack([c, s + y * y * a, -y], axis=-1)
+    return t, b
+
+
+def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """World vector -> coordinates in the frame (t, b, n)."""
+    return np.stack([dot(v, t), dot(v, b), dot(v, n)], axis=-1)
+
+
+def to_world(v_local: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Coordinates in the frame (t, b, n) -> world vector."""
+    return v_local[..., 0:1] * t + v_local[..., 1:2] * b + v_local[..., 2:3] * n

@@ -1,0 +1,311 @@
+"""The integrator: camera samples over tiles and passes, shaded by a sampling strategy.
+
+Each pass adds a few samples to every pixel; inside a pass, tiles are shaded in parallel
+threads (NumPy and Embree release the GIL in their heavy calls). A camera sample is one
+jittered primary ray; at its hit point the strategy draws one direction per technique,
+shadow rays test visibility, and delta (mirror) lobes add their reflection exactly.
+Per-pixel means and variances are kept with Chan's parallel update, so the image, its
+noise estimate and the sample counts come out together.
+
+Random numbers are keyed by (seed, pixel, sample index), so the image is the same for any
+tile size or thread count.
+"""
+from __future__ import annotations
+
+import concurrent.futures
+import dataclasses
+import os
+import threading
+import time
+from typing import Callable, Optional
+
+import numpy as np
+
+from . import brdf, rng
+from .camera import generate_rays
+from .color import luminance
+from .environment import Environment, EnvironmentSampler
+from .scene import Scene
+from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, ShadingPoints, estimate, make_strategy
+from .tracing import Tracer
+
+
+@dataclasses.dataclass
+class RenderSettings:
+    samples: int = 16              # per pixel; 0 = until the time limit
+    time_limit: float = 0.0        # seconds of rendering (build excluded); 0 = none
+    strategy: str = "mis"
+    seed: int = 0
+    tile_size: int = 64
+    threads: int = 0               # 0 = one per core
+    mis_heuristic: str = "power"
+    defensive_share: float = 0.1   # BSDF share in product samplers
+    pixel_map_width: int = 32      # cells across the `pixel` strategy's grid
+    max_pass_samples: int = 8      # samples per pixel added by one pass at most
+
+    def validate(self) -> "RenderSettings":
+        if self.strategy not in STRATEGIES:
+            raise ValueError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
+        if self.samples < 0 or self.time_limit < 0:
+            raise ValueError("samples and time limit must not be negative")
+        if self.samples == 0 and self.time_limit <= 0:
+            raise ValueError("give a sample count, a time limit, or both")
+        if self.tile_size < 1:
+            raise ValueError("tile size must be at least 1")
+        if self.mis_heuristic not in ("power", "balance"):
+            raise ValueError("MIS heuristic must be 'power' or 'balance'")
+        if not 0.0 < self.defensive_share <= 1.0:
+            raise ValueError("defensive share must be in (0, 1]")
+        return self
+
+
+@dataclasses.dataclass
+class RenderResult:
+    rgba: np.ndarray        # (H, W, 4) float32, linear, row 0 at the top
+    variance: np.ndarray    # (H, W, 3) float32, variance of each pixel's mean
+    samples: np.ndarray     # (H, W) int32 samples per pixel
+    albedo: np.ndarray      # (H, W, 3) float32, Denoising Albedo
+    normal: np.ndarray      # (H, W, 3) float32, world-space shading normal
+    stats: dict
+
+
+class _Accumulator:
+    """Per-pixel running mean / M2 (Chan et al.) plus the auxiliary passes."""
+
+    def __init__(self, h: int, w: int):
+        self.count = np.zeros((h, w), np.int64)
+        self.mean = np.zeros((h, w, 3))
+        self.m2 = np.zeros((h, w, 3))
+        self.albedo = np.zeros((h, w, 3))
+        self.normal = np.zeros((h, w, 3))
+
+    def add(self, ys: slice, xs: slice, values: np.ndarray, albedo: np.ndarray, normal: np.ndarray):
+        """values: (th, tw, m, 3) new samples of this tile."""
+        m = values.shape[2]
+        b_mean = values.mean(axis=2)
+        b_m2 = ((values - b_mean[:, :, None, :]) ** 2).sum(axis=2)
+        n_a = self.count[ys, xs][..., None].astype(np.float64)
+        n = n_a + m
+        delta = b_mean - self.mean[ys, xs]
+        self.mean[ys, xs] += delta * (m / n)
+        self.m2[ys, xs] += b_m2 + delta ** 2 * (n_a * m / n)
+        self.albedo[ys, xs] += (albedo.sum(axis=2) - m * self.albedo[ys, xs]) / n
+        self.normal[ys, xs] += (normal.sum(axis=2) - m * self.normal[ys, xs]) / n
+        self.count[ys, xs] += m
+
+    def variance_of_mean(self) -> np.ndarray:
+        c = self.count[..., None].astype(np.float64)
+        return np.where(c > 1, self.m2 / np.maximum(c - 1, 1) / np.maximum(c, 1), 0.0)
+
+
+def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
+    """Expected relMSE of the image from its own variance (the metric benchmarks report)."""
+    return float(np.mean(variance_of_mean / (mean ** 2 + 1e-2)))
+
+
+class Renderer:
+    """Everything built once for a scene: BVH, environment, strategy. Render many times."""
+
+    def __init__(self, scene: Scene, settings: RenderSettings):
+        self.scene, self.settings = scene, settings.validate()
+        self.timings: dict[str, float] = {}
+        self.built: list[str] = []
+        self.skipped: list[str] = []
+        t = time.perf_counter()
+        self.tracer = Tracer(scene.positions, scene.extent())
+        self._stage("bvh", t, f"Embree BVH over {scene.triangle_count} triangles",
+                    "no triangles: every camera ray sees the world" if scene.triangle_count == 0 else None)
+        t = time.perf_counter()
+        self.environment = Environment(scene.world)
+        self.env_sampler = EnvironmentSampler(self.environment)
+        self._stage("environment", t, "environment lookup and importance sampling tables"
+                    if not scene.world.is_constant else None,
+                    "constant world: uniform sphere sampling" if scene.world.is_constant else None)
+        t = time.perf_counter()
+        self.strategy = make_strategy(settings.strategy, self.environment, self.env_sampler, settings)
+        self._stage("strategy", t, f"strategy {self.strategy.name}: "
+                    + ", ".join(getattr(x, "name", type(x).__name__) for x in self.strategy.techniques))
+        self.params_table = brdf.SurfaceParams.from_materials(
+            scene.materials, np.arange(len(scene.materials)))
+        self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))
+
+    def _stage(self, name: str, t0: float, built: Optional[str], skipped: Optional[str] = None):
+        self.timings[name] = time.perf_counter() - t0
+        if built:
+            self.built.append(built)
+        if skipped:
+            self.skipped.append(skipped)
+
+    # -- shading ---------------------------------------------------------------------
+
+    def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray):
+        """Radiance, albedo and normal of one camera sample per entry. Returns arrays and ray counts."""
+        sc, cam = self.scene, self.scene.camera
+        m = pixel_ids.shape[0]
+        keys = rng.stream_keys(self.settings.seed, pixel_ids, sample_idx)
+        jitter = rng.uniforms(keys, rng.Dimensions.PIXEL, 2)
+        origins, dirs = generate_rays(cam, (pixel_ids % cam.width).astype(np.float64),
+                                      (pixel_ids // cam.width).astype(np.float64), jitter)
+        hits = self.tracer.intersect(origins, dirs)
+        value = np.zeros((m, 3))
+        albedo = np.zeros((m, 3))
+        normal = np.zeros((m, 3))
+        miss = ~hits.hit
+        value[miss] = self.environment.radiance(dirs[miss])
+        shadow_rays = 0
+        h = np.nonzero(hits.hit)[0]
+        if h.size:
+            tri = hits.prim[h]
+            u, v = hits.u[h].astype(np.float64), hits.v[h].astype(np.float64)
+            bary = np.stack([1.0 - u - v, u, v], axis=1)[:, :, None]
+            corners = sc.positions[tri].astype(np.float64)
+            position = (bary * corners).sum(axis=1)
+            ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+            ng /= np.linalg.norm(ng, axis=1, keepdims=True)
+            ns = (bary * sc.normals[tri].astype(np.float64)).sum(axis=1)
+            ns /= np.maximum(np.linalg.norm(ns, axis=1, keepdims=True), 1e-20)
+            wo = -dirs[h]
+            # a back face is shaded as its front: Cycles flips both normals toward the ray
+            flip = np.where((ng * wo).sum(axis=1) < 0, -1.0, 1.0)[:, None]
+            ng, ns = ng * flip, ns * flip
+            params = self.params_table.take(sc.material_ids[tri]).expand()
+            points = ShadingPoints(position, ng, ns, wo, params, h)
+            dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
+            u_dir = rng.uniforms(keys[h], rng.Dimensions.STRATEGY, dims)[:, None, :]
+            total = np.zeros((h.size, 3))
+            for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
+                wi, contrib = wi[:, 0], contrib[:, 0]
+                total += self._visible(position, ng, wi, contrib)
+                shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
+            if self.has_delta:
+                wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
+                wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
+                contrib = np.where(mask[:, None], throughput * self.environment.radiance(wi), 0.0)
+                total += self._visible(position, ng, wi, contrib)
+                shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
+            value[h] = total
+            albedo[h] = brdf.albedo(params, ns[:, None], wo[:, None])[:, 0]
+            normal[h] = ns
+        # non-finite values never reach the image (a guard; each stage already avoids them)
+        value = np.where(np.isfinite(value), value, 0.0)
+        return value, albedo, normal, m, shadow_rays
+
+    def _visible(self, position, ng, wi, contrib):
+        """contrib where the shadow ray along wi escapes to the world, else 0."""
+        active = np.nonzero(contrib.any(axis=1))[0]
+        if active.size == 0:
+            return np.zeros_like(contrib)
+        side = np.where((ng[active] * wi[active]).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
+        origin = position[active] + ng[active] * (side * self.tracer.ray_offset)
+        blocked = self.tracer.occluded(origin, wi[active])
+        out = np.zeros_like(contrib)
+        out[active] = np.where(blocked[:, None], 0.0, contrib[active])
+        return out
+
+    # -- passes and tiles ----------------------------------------------------------
+
+    def render(self, progress: Optional[Callable[[float, dict], None]] = None,
+               should_stop: Optional[Callable[[], bool]] = None,
+               tile_done: Optional[Callable[[int, int, int, int, "Renderer"], None]] = None
+               ) -> RenderResult:
+        st, cam = self.settings, self.scene.camera
+        W, H = cam.width, cam.height
+        acc = _Accumulator(H, W)
+        self.acc = acc
+        ts = st.tile_size
+        tiles = [(x, y, min(x + ts, W), min(y + ts, H)) for y in range(0, H, ts) for x in range(0, W, ts)]
+        threads = st.threads or os.cpu_count() or 1
+        t_start = time.perf_counter()
+        deadline = t_start + st.time_limit if st.time_limit > 0 else None
+        target = st.samples if st.samples > 0 else None
+        counters = {"camera_rays": 0, "shadow_rays": 0}
+        lock = threading.Lock()
+        stop = threading.Event()
+        done_samples = 0
+        passes = 0
+
+        def out_of_time() -> bool:
+            return (deadline is not None and time.perf_counter() >= deadline) or \
+                   (should_stop is not None and should_stop())
+
+        def run_tile(tile, s0: int, count: int):
+            if stop.is_set() or out_of_time():
+                stop.set()
+                return False
+            x0, y0, x1, y1 = tile
+            ys, xs = np.arange(y0, y1), np.arange(x0, x1)
+            pid = (ys[:, None] * W + xs[None, :]).reshape(-1)
+            pids = np.repeat(pid, count)
+            sidx = np.tile(np.arange(s0, s0 + count), pid.size)
+            value, albedo, normal, cams, shadows = self.shade(pids, sidx)
+            shape = (y1 - y0, x1 - x0, count, 3)
+            acc.add(slice(y0, y1), slice(x0, x1), value.reshape(shape),
+                    albedo.reshape(shape), normal.reshape(shape))
+            with lock:
+                counters["camera_rays"] += cams
+                counters["shadow_rays"] += shadows
+            if tile_done is not None:
+                tile_done(x0, y0, x1, y1, self)
+            return True
+
+        pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
+        try:
+            while not stop.is_set():
+                remaining = (target - done_samples) if target is not None else st.max_pass_samples
+                if remaining <= 0:
+                    break
+                # short first passes give a quick full-frame preview; later ones amortise overhead
+                count = int(min(remaining, st.max_pass_samples, max(1, 2 ** max(passes - 1, 0))))
+                if pool is None:
+                    finished = [run_tile(t, done_samples, count) for t in tiles]
+                else:
+                    finished = list(pool.map(lambda t: run_tile(t, done_samples, count), tiles))
+                if any(finished):
+                    passes += 1
+                if not all(finished):
+                    break
+                done_samples += count
+                if progress is not None:
+                    frac = done_samples / target if target else \
+                        min(1.0, (time.perf_counter() - t_start) / max(st.time_limit, 1e-9))
+                    progress(frac, {"samples": done_samples, "passes": passes,
+                                    "elapsed": time.perf_counter() - t_start,
+                                    "est_relmse": relmse_estimate(acc.mean, acc.variance_of_mean())})
+        finally:
+            if pool is not None:
+                pool.shutdown(wait=True)
+        elapsed = time.perf_counter() - t_start
+        return self._result(acc, elapsed, counters, passes, stop.is_set())
+
+    def _result(self, acc: _Accumulator, elapsed: float, counters: dict, passes: int, stopped: bool):
+        H, W = acc.count.shape
+        var = acc.variance_of_mean()
+        rgba = np.ones((H, W, 4), np.float32)
+        rgba[..., :3] = acc.mean
+        total_samples = int(acc.count.sum())
+        timings = dict(self.timings)
+        timings["render"] = elapsed
+        stats = {
+            "strategy": self.strategy.name,
+            "resolution": [W, H],
+            "samples_per_pixel": {"min": int(acc.count.min()), "max": int(acc.count.max()),
+                                  "mean": float(acc.count.mean())},
+            "passes": passes,
+            "stopped_early": bool(stopped),
+            "time": timings,
+            "rays": dict(counters, total=counters["camera_rays"] + counters["shadow_rays"]),
+            "samples_per_second": total_samples / elapsed if elapsed > 0 else 0.0,
+            "rays_per_second": (counters["camera_rays"] + counters["shadow_rays"]) / elapsed
+            if elapsed > 0 else 0.0,
+            "est_relmse": relmse_estimate(acc.mean, var),
+            "mean_luminance": float(luminance(acc.mean).mean()),
+            "built": list(self.built),
+            "skipped": list(self.skipped),
+            "warnings": list(self.scene.warnings),
+        }
+        return RenderResult(rgba, var.astype(np.float32), acc.count.astype(np.int32),
+                            acc.albedo.astype(np.float32), acc.normal.astype(np.float32), stats)
+
+
+def render(scene: Scene, settings: RenderSettings, **callbacks) -> RenderResult:
+    return Renderer(scene, settings).render(**callbacks)

@@ -1,0 +1,242 @@
+"""The scene as plain NumPy arrays: what every other core module consumes.
+
+A scene is a triangle soup (positions and corner shading normals per triangle, one
+material id per triangle), a table of materials, a camera and an environment. The
+exporter in addon/ builds one from a Blender depsgraph; tests build them from arrays.
+"""
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from typing import Optional
+
+import numpy as np
+
+# Material kinds. Values are stored in arrays, so they are small ints, not an Enum.
+DIFFUSE = 0     # Diffuse BSDF (Lambert)
+GLOSSY = 1      # Glossy BSDF, GGX, no Fresnel
+PRINCIPLED = 2  # Principled BSDF approximation: diffuse + GGX specular + metallic
+KIND_NAMES = {DIFFUSE: "diffuse", GLOSSY: "glossy", PRINCIPLED: "principled"}
+
+
+class SceneError(ValueError):
+    """Input that cannot be rendered; the message names the offending object."""
+
+
+@dataclasses.dataclass
+class Materials:
+    """One row per material, as arrays (struct of arrays)."""
+    names: list
+    kind: np.ndarray        # (K,) int32, one of DIFFUSE / GLOSSY / PRINCIPLED
+    base_color: np.ndarray  # (K, 3) float32, linear
+    roughness: np.ndarray   # (K,) float32 in [0, 1] (Blender's roughness, alpha = r^2)
+    metallic: np.ndarray    # (K,) float32 in [0, 1]
+    ior: np.ndarray         # (K,) float32 >= 1
+
+    @staticmethod
+    def from_list(rows: list[dict]) -> "Materials":
+        """Build from dicts with keys name, kind, base_color, roughness, metallic, ior."""
+        if not rows:
+            rows = [default_material()]
+        return Materials(
+            names=[r.get("name", f"material_{i}") for i, r in enumerate(rows)],
+            kind=np.array([r.get("kind", DIFFUSE) for r in rows], np.int32),
+            base_color=np.array([r.get("base_color", (0.8, 0.8, 0.8)) for r in rows],
+                                np.float32).reshape(-1, 3),
+            roughness=np.array([r.get("roughness", 0.5) for r in rows], np.float32),
+            metallic=np.array([r.get("metallic", 0.0) for r in rows], np.float32),
+            ior=np.array([r.get("ior", 1.5) for r in rows], np.float32),
+        )
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+
+def default_material(name: str = "default") -> dict:
+    """Blender's look for faces with no material: grey diffuse."""
+    return dict(name=name, kind=DIFFUSE, base_color=(0.8, 0.8, 0.8),
+                roughness=0.5, metallic=0.0, ior=1.5)
+
+
+@dataclasses.dataclass
+class Camera:
+    """A Blender camera, in Blender's own terms (see core/camera.py for rays)."""
+    matrix_world: np.ndarray          # (4, 4) camera-to-world; camera looks down -Z, +Y up
+    type: str = "PERSP"               # "PERSP" or "ORTHO"
+    lens: float = 50.0                # focal length, mm
+    sensor_width: float = 36.0        # mm
+    sensor_height: float = 24.0       # mm
+    sensor_fit: str = "AUTO"          # "AUTO", "HORIZONTAL", "VERTICAL"
+    shift_x: float = 0.0              # fraction of the larger frame side
+    shift_y: float = 0.0
+    ortho_scale: float = 6.0          # frame size along the fitted side, scene units
+    clip_start: float = 0.1
+    clip_end: float = 1000.0
+    resolution_x: int = 640
+    resolution_y: int = 480
+    resolution_percentage: int = 100
+    pixel_aspect_x: float = 1.0
+    pixel_aspect_y: float = 1.0
+
+    @property
+    def width(self) -> int:
+        return max(1, int(self.resolution_x * self.resolution_percentage / 100))
+
+    @property
+    def height(self) -> int:
+        return max(1, int(self.resolution_y * self.resolution_percentage / 100))
+
+
+@dataclasses.dataclass
+class World:
+    """Light from infinitely far away, a function of direction only (claim 24).
+
+    Either an equirectangular image (linear RGB, row 0 at the top, as OpenImageIO reads
+    it) or a constant colour; both scaled by the Background strength. `rotation` is the
+    3x3 matrix of the Mapping node (applied to the lookup vector, as Cycles does);
+    `mapping_scale` and `mapping_location` follow the Mapping node of type POINT.
+    """
+    color: np.ndarray = dataclasses.field(
+        default_factory=lambda: np.zeros(3, np.float32))          # used when image is None
+    image: Optional[np.ndarray] = None                               # (H, W, 3) float32
+    strength: float = 1.0
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    mapping_scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    mapping_location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    name: str = "World"
+
+    @property
+    def is_constant(self) -> bool:
+        return self.image is None
+
+
+@dataclasses.dataclass
+class Scene:
+    positions: np.ndarray     # (T, 3, 3) float32: triangle, corner, xyz (world space)
+    normals: np.ndarray       # (T, 3, 3) float32: shading normal per corner
+    material_ids: np.ndarray  # (T,) int32 into materials
+    materials: Materials
+    camera: Camera
+    world: World
+    object_names: list = dataclasses.field(default_factory=list)  # for messages
+    warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
+
+    @property
+    def triangle_count(self) -> int:
+        return int(self.positions.shape[0])
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        if self.triangle_count == 0:
+            return np.zeros(3), np.zeros(3)
+        p = self.positions.reshape(-1, 3)
+        return p.min(axis=0).astype(np.float64), p.max(axis=0).astype(np.float64)
+
+    def extent(self) -> float:
+        """Largest absolute coordinate or size of the scene: sets the ray offset."""
+        lo, hi = self.bounds()
+        cam = np.abs(self.camera.matrix_world[:3, 3])
+        return float(max(np.abs(lo).max(), np.abs(hi).max(), (hi - lo).max(), cam.max(), 1e-3))
+
+    def validate(self) -> "Scene":
+        """Check shapes and clean bad data in place; raise SceneError on what can't be fixed.
+
+        Cleaning (each with a warning): non-finite vertices drop their triangle,
+        zero-area triangles are dropped, zero or non-finite normals fall back to the
+        face normal, material ids out of range use a grey diffuse, non-finite or
+        negative environment pixels become zero, material parameters are clamped.
+        """
+        def warn(msg: str) -> None:
+            self.warnings.append(msg)
+            warnings.warn(msg, RuntimeWarning, stacklevel=3)
+
+        pos = np.asarray(self.positions, np.float32)
+        nrm = np.asarray(self.normals, np.float32)
+        if pos.ndim != 3 or pos.shape[1:] != (3, 3):
+            raise SceneError(f"positions must have shape (T, 3, 3), got {pos.shape}")
+        if nrm.shape != pos.shape:
+            raise SceneError(f"normals must match positions {pos.shape}, got {nrm.shape}")
+        mids = np.asarray(self.material_ids, np.int32).reshape(-1)
+        if mids.shape[0] != pos.shape[0]:
+            raise SceneError(f"material_ids has {mids.shape[0]} entries for {pos.shape[0]} triangles")
+
+        finite = np.isfinite(pos).all(axis=(1, 2))
+        face_n = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]).astype(np.float64)
+        area2 = np.linalg.norm(face_n, axis=1)
+        scale = max(float(np.abs(pos[finite]).max()) if finite.any() else 1.0, 1e-30)
+        nondegenerate = area2 > (scale * 1e-7) ** 2
+        keep = finite & nondegenerate
+        if (~finite).any():
+            warn(f"{int((~finite).sum())} triangles with non-finite vertices were dropped")
+        if (finite & ~nondegenerate).any():
+            warn(f"{int((finite & ~nondegenerate).sum())} zero-area triangles were dropped")
+        pos, nrm, mids, face_n, area2 = pos[keep], nrm[keep], mids[keep], face_n[keep], area2[keep]
+        face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
+
+        nlen = np.linalg.norm(nrm, axis=2)
+        bad_n = ~np.isfinite(nlen) | (nlen < 1e-12)
+        if bad_n.any():
+            warn(f"{int(bad_n.sum())} zero or non-finite shading normals replaced by face normals")
+            nrm = np.where(bad_n[..., None], face_n[:, None, :], nrm)
+            nlen = np.linalg.norm(nrm, axis=2)
+        nrm = nrm / nlen[..., None]
+
+        mats = self.materials
+        if len(mats) == 0:
+            self.materials = mats = Materials.from_list([])
+        out_of_range = (mids < 0) | (mids >= len(mats))
+        if out_of_range.any():
+            warn(f"{int(out_of_range.sum())} triangles have no valid material: grey diffuse")
+            rows = [material_row(mats, i) for i in range(len(mats))] + [default_material()]
+            self.materials = mats = Materials.from_list(rows)
+            mids = np.where(out_of_range, len(mats) - 1, mids).astype(np.int32)
+        for field, lo, hi in (("roughness", 0.0, 1.0), ("metallic", 0.0, 1.0), ("ior", 1.0, 1e3)):
+            arr = getattr(mats, field)
+            clean = np.clip(np.nan_to_num(arr, nan=lo), lo, hi).astype(np.float32)
+            if not np.array_equal(clean, arr):
+                warn(f"material {field} outside [{lo}, {hi}] was clamped")
+            setattr(mats, field, clean)
+        bc = np.clip(np.nan_to_num(mats.base_color, nan=0.0, posinf=1.0), 0.0, None)
+        mats.base_color = bc.astype(np.float32)
+        unknown = ~np.isin(mats.kind, list(KIND_NAMES))
+        if unknown.any():
+            raise SceneError(f"material {mats.names[int(np.argmax(unknown))]!r} has an unknown kind")
+
+        self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
+        self.world = clean_world(self.world, warn)
+        cam = self.camera
+        if not np.isfinite(np.asarray(cam.matrix_world, np.float64)).all():
+            raise SceneError("camera matrix is not finite")
+        if cam.type not in ("PERSP", "ORTHO"):
+            raise SceneError(f"camera type {cam.type!r} is not supported (PERSP or ORTHO)")
+        if cam.width < 1 or cam.height < 1:
+            raise SceneError("resolution must be at least 1x1")
+        return self
+
+
+def material_row(mats: Materials, i: int) -> dict:
+    return dict(name=mats.names[i], kind=int(mats.kind[i]), base_color=tuple(mats.base_color[i]),
+                roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
+                ior=float(mats.ior[i]))
+
+
+def clean_world(world: World, warn) -> World:
+    """Make the environment safe to sample: finite, non-negative radiance."""
+    if not np.isfinite(world.strength) or world.strength < 0:
+        warn(f"world {world.name!r}: strength {world.strength} replaced by 0")
+        world.strength = 0.0
+    world.color = np.clip(np.nan_to_num(np.asarray(world.color, np.float32)[:3], nan=0.0,
+                                        posinf=0.0), 0.0, None)
+    if world.image is not None:
+        img = np.asarray(world.image, np.float32)
+        if img.ndim == 2:
+            img = img[..., None]
+        if img.shape[2] == 1:
+            img = np.repeat(img, 3, axis=2)
+        img = img[..., :3]
+        bad = ~np.isfinite(img) | (img < 0)
+        if bad.any():
+            warn(f"world {world.name!r}: {int(bad.any(axis=2).sum())} NaN/Inf/negative "
+                 "environment pixels set to 0")
+            img = np.where(bad, 0.0, img).astype(np.float32)
+        world.image = np.ascontiguousarray(img)
+    return world

@@ -1,0 +1,179 @@
+"""Sampling strategies: how a shading point picks the directions it sends shadow rays along.
+
+A *technique* draws directions with a known density (`sample`, `pdf`). A *strategy* is
+a list of techniques, one sample each per camera sample, combined with multiple
+importance sampling (claim 15's estimator with MIS weights):
+
+    contribution_i = f(wi) * L(wi) * w_i(wi) / p_i(wi),   w_i = heuristic over all p_j
+
+A `Mixture` of techniques is itself a technique (one-sample MIS with the balance
+heuristic: the pdf is the weighted sum), which is how a defensive share of BSDF sampling
+keeps a product sampler unbiased where its approximation is zero.
+
+Delta (mirror) lobes are excluded here: no technique can sample them with a density, so
+the integrator evaluates them exactly with their single reflection ray.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import brdf
+from .pixel_sampler import PixelTechnique
+
+STRATEGIES = ("env", "brdf", "mis", "pixel")
+DIMS_PER_TECHNIQUE = 4
+
+
+@dataclasses.dataclass
+class ShadingPoints:
+    """A batch of n surface points seen by camera samples; arrays are (n, ...)."""
+    position: np.ndarray   # (n, 3) float64
+    ng: np.ndarray         # (n, 3) geometric normal, on the side of wo
+    ns: np.ndarray         # (n, 3) shading normal, on the side of wo
+    wo: np.ndarray         # (n, 3) toward the camera
+    params: "brdf.SurfaceParams"   # arrays shaped (n, 1, ...) so they broadcast over samples
+    pixel_index: np.ndarray  # (n,) which pixel of the tile-pass each point belongs to
+
+    def __len__(self) -> int:
+        return self.position.shape[0]
+
+
+@dataclasses.dataclass
+class DirectionSamples:
+    wi: np.ndarray    # (n, k, 3)
+    pdf: np.ndarray   # (n, k) density of the technique that drew them
+    value: np.ndarray | None = None  # (n, k, 3) bsdf_eval(wi) when the technique knows it
+
+
+class EnvironmentTechnique:
+    """Environment importance sampling: independent of the shading point."""
+    name = "env"
+
+    def __init__(self, sampler):
+        self.sampler = sampler
+
+    def prepare(self, points: ShadingPoints) -> None:
+        pass
+
+    def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        wi, pdf = self.sampler.sample(u[..., :2])
+        return DirectionSamples(wi, pdf)
+
+    def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        return self.sampler.pdf(wi)
+
+
+class BsdfTechnique:
+    """BSDF importance sampling. Delta picks carry no density and are dropped (pdf 0):
+    the integrator adds delta lobes exactly."""
+    name = "brdf"
+
+    def prepare(self, points: ShadingPoints) -> None:
+        pass
+
+    def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        n, wo = points.ns[:, None, :], points.wo[:, None, :]
+        s = brdf.bsdf_sample(points.params, n, wo, u[..., :3])
+        keep = s.valid & ~s.delta & (s.pdf > 0)
+        pdf = np.where(keep, s.pdf, 0.0)
+        value = s.weight * pdf[..., None]
+        return DirectionSamples(s.wi, pdf, value)
+
+    def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        return brdf.bsdf_pdf(points.params, points.ns[:, None, :], points.wo[:, None, :], wi)
+
+
+class Mixture:
+    """Pick one of several techniques with fixed probabilities; pdf is the mixture's."""
+
+    def __init__(self, parts: list, weights: list[float]):
+        w = np.asarray(weights, np.float64)
+        self.parts, self.weights = parts, w / w.sum()
+        self.cdf = np.cumsum(self.weights)
+        self.name = "+".join(f"{p.name}:{wt:.2f}" for p, wt in zip(parts, self.weights))
+
+    def prepare(self, points: ShadingPoints) -> None:
+        for p in self.parts:
+            p.prepare(points)
+
+    def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        choice = np.minimum(np.searchsorted(self.cdf, u[..., 0], side="right"), len(self.parts) - 1)
+        lo = np.concatenate([[0.0], self.cdf])[choice]
+        # reuse the choosing number, renormalised inside its interval (claim 8's trick)
+        u_re = u.copy()
+        u_re[..., 0] = np.clip((u[..., 0] - lo) / self.weights[choice], 0.0, np.nextafter(1.0, 0))
+        u_re = np.concatenate([u_re[..., 1:], u_re[..., :1]], axis=-1)
+        wi = np.zeros(u.shape[:-1] + (3,))
+        for i, part in enumerate(self.parts):
+            # every part samples the whole batch: cheaper in NumPy than gathering subsets
+            # for the few techniques a mixture holds
+            s = part.sample(points, u_re)
+            wi = np.where((choice == i)[..., None], s.wi, wi)
+        return DirectionSamples(wi, self.pdf(points, wi))
+
+    def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        total = np.zeros(wi.shape[:-1])
+        for part, w in zip(self.parts, self.weights):
+            total = total + w * part.pdf(points, wi)
+        return total
+
+
+@dataclasses.dataclass
+class Strategy:
+    name: str
+    techniques: list
+    heuristic: str = "power"   # or "balance"
+
+    @property
+    def rays_per_sample(self) -> int:
+        return len(self.techniques)
+
+    def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
+        if len(all_pdfs) == 1:
+            return (own > 0).astype(np.float64)
+        if self.heuristic == "balance":
+            den = sum(all_pdfs)
+            return np.where(den > 0, own / np.where(den > 0, den, 1.0), 0.0)
+        den = sum(p * p for p in all_pdfs)
+        return np.where(den > 0, own * own / np.where(den > 0, den, 1.0), 0.0)
+
+
+def make_strategy(name: str, environment, env_sampler, settings) -> Strategy:
+    """Build the named strategy for a scene. `settings` supplies heuristic and map sizes."""
+    heuristic = getattr(settings, "mis_heuristic", "power")
+    if name == "env":
+        return Strategy("env", [EnvironmentTechnique(env_sampler)], heuristic)
+    if name == "brdf":
+        return Strategy("brdf", [BsdfTechnique()], heuristic)
+    if name == "mis":
+        return Strategy("mis", [EnvironmentTechnique(env_sampler), BsdfTechnique()], heuristic)
+    if name == "pixel":
+        share = float(getattr(settings, "defensive_share", 0.1))
+        pixel = PixelTechnique(environment, int(getattr(settings, "pixel_map_width", 64)))
+        return Strategy("pixel", [Mixture([pixel, BsdfTechnique()], [1 - share, share])],
+                        heuristic)
+    raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
+
+
+def estimate(strategy: Strategy, points: ShadingPoints, environment, u: np.ndarray):
+    """Per technique: directions (n, k, 3) and unoccluded contributions (n, k, 3).
+
+    u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms.
+    """
+    out = []
+    techs = strategy.techniques
+    for t in techs:
+        t.prepare(points)
+    for i, t in enumerate(techs):
+        ui = u[..., i * DIMS_PER_TECHNIQUE:(i + 1) * DIMS_PER_TECHNIQUE]
+        s = t.sample(points, ui)
+        pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
+        w = strategy.mis_weight(s.pdf, pdfs)
+        f = s.value if s.value is not None else brdf.bsdf_eval(
+            points.params, points.ns[:, None, :], points.wo[:, None, :], s.wi)
+        radiance = environment.radiance(s.wi)
+        scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)
+        out.append((s.wi, f * radiance * scale[..., None]))
+    return out

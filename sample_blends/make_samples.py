@@ -1,0 +1,301 @@
+"""Build the sample scenes: small .blend files lit only by one of Blender's bundled HDRIs.
+
+    python sample_blends/make_samples.py [OUTDIR]      (default: this directory)
+
+Each HDRI is packed into its .blend, so the files are self-contained. The render settings
+make Cycles compute what Tessera computes, for reference renders: direct lighting from the
+world only (all bounces 0), a 1-pixel box filter, no denoising or adaptive sampling, CPU.
+Everything is built from fixed numbers, so the files are the same on every run.
+"""
+from __future__ import annotations
+
+import math
+import os
+import sys
+
+import bpy
+from mathutils import Vector
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+RESOLUTION = (320, 240)
+REFERENCE_SAMPLES = 1024
+
+
+# --------------------------------------------------------------------------- helpers
+
+def new_file(name: str) -> bpy.types.Scene:
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.name = name
+    r = scene.render
+    r.engine = "CYCLES"
+    r.resolution_x, r.resolution_y = RESOLUTION
+    r.resolution_percentage = 100
+    r.pixel_aspect_x = r.pixel_aspect_y = 1.0
+    r.film_transparent = False
+    r.use_motion_blur = False
+    r.filepath = "//render/" + name  # relative: no machine path in the file
+    r.image_settings.file_format = "OPEN_EXR"
+    r.image_settings.color_depth = "32"
+    scene.view_settings.view_transform = "Standard"  # compare radiance, not a film look
+    c = scene.cycles
+    c.device = "CPU"
+    c.samples = REFERENCE_SAMPLES
+    c.use_adaptive_sampling = False
+    c.use_denoising = False
+    c.use_preview_denoising = False
+    c.max_bounces = 0
+    c.diffuse_bounces = c.glossy_bounces = c.transmission_bounces = 0
+    c.volume_bounces = c.transparent_max_bounces = 0
+    c.pixel_filter_type = "BOX"
+    c.filter_width = 1.0
+    c.sample_clamp_direct = c.sample_clamp_indirect = 0.0  # no clamping: unbiased reference
+    c.seed = 0
+    bpy.context.view_layer.cycles.use_denoising = False
+    return scene
+
+
+def hdri_world(scene, hdri: str, strength: float = 1.0, rotation=None) -> bpy.types.World:
+    """Background <- Environment Texture (packed bundled HDRI) [<- Mapping <- Generated]."""
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    image = bpy.data.images.load(os.path.join(folder, hdri + ".exr"), check_existing=False)
+    image.name = hdri
+    image.pack()
+    # Keep no machine path in the file: the pixels are packed, the path is only a label.
+    image.filepath_raw = image.packed_files[0].filepath = "//" + hdri + ".exr"
+    world = bpy.data.worlds.new(hdri)
+    scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputWorld")
+    bg = nodes.new("ShaderNodeBackground")
+    bg.inputs["Strength"].default_value = strength
+    env = nodes.new("ShaderNodeTexEnvironment")
+    env.image = image
+    links.new(env.outputs["Color"], bg.inputs["Color"])
+    links.new(bg.outputs["Background"], out.inputs["Surface"])
+    if rotation is not None:
+        coords = nodes.new("ShaderNodeTexCoord")
+        mapping = nodes.new("ShaderNodeMapping")
+        mapping.vector_type = "POINT"
+        mapping.inputs["Rotation"].default_value = [math.radians(a) for a in rotation]
+        links.new(coords.outputs["Generated"], mapping.inputs["Vector"])
+        links.new(mapping.outputs["Vector"], env.inputs["Vector"])
+    for x, node in enumerate((out, bg, env) + ((mapping, coords) if rotation else ())):
+        node.location = (-250 * x, 0)
+    return world
+
+
+def material(name: str, kind: str, **inputs) -> bpy.types.Material:
+    """A material whose Surface is one BSDF node with the given input values."""
+    mat = bpy.data.materials.new(name)
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nodes.new({"diffuse": "ShaderNodeBsdfDiffuse", "glossy": "ShaderNodeBsdfGlossy",
+                      "principled": "ShaderNodeBsdfPrincipled"}[kind])
+    bsdf.location = (-300, 0)
+    if kind != "diffuse":
+        bsdf.distribution = "GGX"  # Tessera's microfacet model; default is multiscatter
+    for key, value in inputs.items():
+        bsdf.inputs[key].default_value = value
+    links.new(bsdf.outputs[0], out.inputs["Surface"])
+    colour = inputs.get("Color", inputs.get("Base Color"))
+    if colour is not None:
+        mat.diffuse_color = colour  # viewport colour
+    return mat
+
+
+def rgba(r, g, b):
+    return (r, g, b, 1.0)
+
+
+def link(obj, collection=None):
+    (collection or bpy.context.scene.collection).objects.link(obj)
+    return obj
+
+
+def mesh_object(name: str, op, mat=None, smooth=False, subdivide=0, collection=None, **kw):
+    """A primitive from a bpy.ops.mesh operator, moved to `collection` if given."""
+    op(**kw)
+    obj = bpy.context.object
+    obj.name = obj.data.name = name
+    if smooth:
+        obj.data.shade_smooth()
+    if subdivide:
+        mod = obj.modifiers.new("Subdivision", "SUBSURF")
+        mod.levels = mod.render_levels = subdivide  # same in viewport and render
+    if mat is not None:
+        obj.data.materials.append(mat)
+    if collection is not None:
+        for c in list(obj.users_collection):
+            c.objects.unlink(obj)
+        collection.objects.link(obj)
+    return obj
+
+
+def uv_sphere(name: str, mat, segments=32, rings=16, radius=1.0, location=(0, 0, 0),
+              smooth=True, subdivide=0, collection=None) -> bpy.types.Object:
+    """A UV sphere built from arrays: primitive_uv_sphere_add merges its poles in a
+    run-dependent vertex order, which would make the files differ between runs."""
+    verts = [(0.0, 0.0, radius)]
+    for i in range(1, rings):
+        theta = math.pi * i / rings
+        for j in range(segments):
+            phi = 2.0 * math.pi * j / segments
+            verts.append((radius * math.sin(theta) * math.cos(phi),
+                          radius * math.sin(theta) * math.sin(phi), radius * math.cos(theta)))
+    verts.append((0.0, 0.0, -radius))
+    bottom = len(verts) - 1
+
+    def ring(i, j):  # vertex j (mod segments) of latitude ring i (1 .. rings-1)
+        return 1 + (i - 1) * segments + j % segments
+    faces = [(0, ring(1, j), ring(1, j + 1)) for j in range(segments)]
+    faces += [(ring(i, j), ring(i + 1, j), ring(i + 1, j + 1), ring(i, j + 1))
+              for i in range(1, rings - 1) for j in range(segments)]
+    faces += [(ring(rings - 1, j + 1), ring(rings - 1, j), bottom) for j in range(segments)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.validate()
+    if smooth:
+        mesh.shade_smooth()
+    if mat is not None:
+        mesh.materials.append(mat)
+    obj = link(bpy.data.objects.new(name, mesh), collection)
+    obj.location = location
+    if subdivide:
+        mod = obj.modifiers.new("Subdivision", "SUBSURF")
+        mod.levels = mod.render_levels = subdivide
+    return obj
+
+
+def box_room(name: str, size, mat) -> bpy.types.Object:
+    """Floor, ceiling and three walls of a box, open towards -Y (single-sided quads)."""
+    sx, sy, sz = size
+    v = [(-sx, -sy, 0), (sx, -sy, 0), (sx, sy, 0), (-sx, sy, 0),
+         (-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)]
+    # Faces wound so their normals point into the room.
+    faces = [(0, 1, 2, 3), (4, 7, 6, 5), (3, 2, 6, 7), (0, 3, 7, 4), (1, 5, 6, 2)]
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(v, [], faces)
+    mesh.validate()
+    mesh.materials.append(mat)
+    return link(bpy.data.objects.new(name, mesh))
+
+
+def camera(scene, location, target, lens=50.0) -> bpy.types.Object:
+    data = bpy.data.cameras.new("Camera")
+    data.lens = lens
+    data.sensor_fit = "AUTO"
+    data.clip_start, data.clip_end = 0.1, 100.0
+    cam = link(bpy.data.objects.new("Camera", data))
+    cam.location = location
+    direction = Vector(target) - Vector(location)
+    cam.rotation_euler = direction.to_track_quat("-Z", "Y").to_euler()
+    scene.camera = cam
+    return cam
+
+
+def ground(mat, size=20.0):
+    return mesh_object("Ground", bpy.ops.mesh.primitive_plane_add, mat, size=size)
+
+
+def save(outdir: str, name: str) -> str:
+    path = os.path.join(outdir, name + ".blend")
+    bpy.context.preferences.filepaths.save_version = 0  # no .blend1 backups
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=True, relative_remap=False)
+    return path
+
+
+# --------------------------------------------------------------------------- scenes
+
+def diffuse(outdir):
+    scene = new_file("diffuse")
+    hdri_world(scene, "courtyard")
+    uv_sphere("Sphere", material("SphereDiffuse", "diffuse", Color=rgba(0.8, 0.35, 0.2)),
+              subdivide=1, location=(0, 0, 1.0))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
+    camera(scene, (0.0, -6.5, 2.6), (0, 0, 0.8))
+    return save(outdir, "diffuse")
+
+
+def glossy(outdir):
+    scene = new_file("glossy")
+    hdri_world(scene, "city")
+    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
+                         material("GlossyGGX", "glossy", Color=rgba(0.9, 0.9, 0.9), Roughness=0.2),
+                         smooth=True, subdivide=2, size=2.0, location=(0, 0, 1.0))
+    monkey.rotation_euler = (math.radians(-20), 0, math.radians(15))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.45, 0.45, 0.45)))
+    camera(scene, (1.2, -6.0, 2.2), (0, 0, 0.9))
+    return save(outdir, "glossy")
+
+
+def occlusion(outdir):
+    """A room open on one side with pillars (an Array modifier and collection instances)
+    inside; the only light enters through the opening. The world uses a rotated Mapping."""
+    scene = new_file("occlusion")
+    hdri_world(scene, "sunset", rotation=(0.0, 0.0, 120.0))
+    wall = material("Walls", "diffuse", Color=rgba(0.75, 0.75, 0.7))
+    box_room("Room", (3.0, 3.0, 3.0), wall)
+    pillar_mat = material("Pillars", "diffuse", Color=rgba(0.3, 0.5, 0.8))
+    row = mesh_object("PillarRow", bpy.ops.mesh.primitive_cylinder_add, pillar_mat,
+                      vertices=16, radius=0.25, depth=2.0, location=(-1.8, 1.8, 1.0))
+    array = row.modifiers.new("Array", "ARRAY")
+    array.count = 4
+    array.use_relative_offset = False
+    array.use_constant_offset = True
+    array.constant_offset_displace = (1.2, 0.0, 0.0)
+
+    # A collection (excluded from the view layer) instanced twice by empties.
+    props = bpy.data.collections.new("Props")
+    scene.collection.children.link(props)
+    bpy.context.view_layer.layer_collection.children[props.name].exclude = True
+    mesh_object("Block", bpy.ops.mesh.primitive_cube_add,
+                material("Blocks", "diffuse", Color=rgba(0.8, 0.8, 0.8)),
+                collection=props, size=0.8, location=(0, 0, 0.4))
+    uv_sphere("Ball", material("Balls", "diffuse", Color=rgba(0.8, 0.25, 0.25)),
+              segments=24, rings=12, radius=0.35, location=(0, 0, 1.15), collection=props)
+    for i, (loc, angle) in enumerate((((-1.0, -0.3, 0.0), 20.0), ((1.2, 0.2, 0.0), -35.0))):
+        empty = link(bpy.data.objects.new(f"PropsInstance{i}", None))
+        empty.instance_type = "COLLECTION"
+        empty.instance_collection = props
+        empty.location = loc
+        empty.rotation_euler = (0, 0, math.radians(angle))
+    camera(scene, (0.8, -8.5, 1.8), (0, 0, 1.2), lens=35.0)
+    return save(outdir, "occlusion")
+
+
+def principled(outdir):
+    scene = new_file("principled")
+    hdri_world(scene, "studio")
+    spheres = (
+        ("DielectricRough", dict(**{"Base Color": rgba(0.8, 0.2, 0.15)}, Roughness=0.6,
+                                 Metallic=0.0, IOR=1.45)),
+        ("Metallic", dict(**{"Base Color": rgba(0.95, 0.75, 0.35)}, Roughness=0.25,
+                          Metallic=1.0, IOR=1.45)),
+        ("DielectricGlossy", dict(**{"Base Color": rgba(0.15, 0.3, 0.8)}, Roughness=0.15,
+                                  Metallic=0.0, IOR=1.45)),
+    )
+    for i, (name, inputs) in enumerate(spheres):
+        uv_sphere(name, material(name, "principled", **inputs), radius=0.9, subdivide=1,
+                  location=(2.1 * (i - 1), 0, 0.9))
+    ground(material("GroundPrincipled", "principled", **{"Base Color": rgba(0.5, 0.5, 0.5)},
+                    Roughness=0.8, Metallic=0.0, IOR=1.45))
+    camera(scene, (0.0, -9.0, 3.0), (0, 0, 0.7))
+    return save(outdir, "principled")
+
+
+SCENES = (diffuse, glossy, occlusion, principled)
+
+
+def main(argv) -> None:
+    outdir = os.path.abspath(argv[0]) if argv else HERE
+    os.makedirs(outdir, exist_ok=True)
+    for make in SCENES:
+        path = make(outdir)
+        print(f"{path}  {os.path.getsize(path) / 1024:.0f} KiB")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

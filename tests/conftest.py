@@ -1,0 +1,20 @@
+import os
+import sys
+
+import pytest
+
+# tests import the package as `tessera` (installed editable by setup.sh)
+sys.path.insert(0, os.path.dirname(__file__))
+
+
+def pytest_addoption(parser):
+    parser.addoption("--runslow", action="store_true", help="also run tests marked slow")
+    parser.addoption("--benchmark", action="store_true", help="also run benchmark-marked tests")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if "slow" in item.keywords and not config.getoption("--runslow"):
+            item.add_marker(pytest.mark.skip(reason="slow: run with --runslow"))
+        if "benchmark" in item.keywords and not config.getoption("--benchmark"):
+            item.add_marker(pytest.mark.skip(reason="benchmark: run with --benchmark"))

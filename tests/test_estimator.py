@@ -1,0 +1,88 @@
+"""The estimator's mean equals a brute-force quadrature of the reflected radiance integral,
+for every strategy, at single shading points (no occlusion), including a sun 10^5 x the sky."""
+import numpy as np
+import pytest
+
+from support.scenes import sun_sky_image
+from tessera.core import brdf, rng
+from tessera.core.environment import Environment, EnvironmentSampler
+from tessera.core.integrator import RenderSettings
+from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
+from tessera.core.strategies import DIMS_PER_TECHNIQUE, ShadingPoints, estimate, make_strategy
+
+
+def quadrature(params, n, wo, env, axis, k=1500, m=1500):
+    """∫ f(wi) L(wi) dω over the sphere on a polar grid about `axis` whose rings crowd
+    near the axis (theta ~ s^2): resolves narrow lobes centred there."""
+    axis = np.asarray(axis, float) / np.linalg.norm(axis)
+    a = np.array([1.0, 0, 0]) if abs(axis[0]) < 0.9 else np.array([0, 1.0, 0])
+    t = np.cross(a, axis); t /= np.linalg.norm(t)
+    b = np.cross(axis, t)
+    s = (np.arange(k) + 0.5) / k
+    theta = s * s * np.pi
+    dtheta = 2 * s * np.pi / k
+    phi = (np.arange(m) + 0.5) / m * 2 * np.pi
+    total = np.zeros(3)
+    for i in range(0, k, 100):
+        th = theta[i:i + 100, None]
+        d = (np.sin(th)[..., None] * (np.cos(phi)[None, :, None] * t + np.sin(phi)[None, :, None] * b)
+             + np.cos(th)[..., None] * axis)
+        f = brdf.bsdf_eval(params, n, wo, d)
+        L = env.radiance(d)
+        w = (np.sin(th) * dtheta[i:i + 100, None] * (2 * np.pi / m))[..., None]
+        total += (f * L * w).sum(axis=(0, 1))
+    return total
+
+
+def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3):
+    settings = RenderSettings(strategy=strategy_name, pixel_map_width=32)
+    strategy = make_strategy(strategy_name, env, EnvironmentSampler(env), settings)
+    nvec = np.broadcast_to(n, (count, 3)).copy()
+    wov = np.broadcast_to(wo, (count, 3)).copy()
+    p = brdf.SurfaceParams(kind=np.full((count, 1), params.kind), base_color=np.broadcast_to(
+        params.base_color, (count, 1, 3)), roughness=np.full((count, 1), params.roughness),
+        metallic=np.full((count, 1), params.metallic), ior=np.full((count, 1), params.ior))
+    points = ShadingPoints(np.zeros((count, 3)), nvec, nvec, wov, p, np.arange(count))
+    keys = rng.stream_keys(seed, np.arange(count), 0)
+    u = rng.uniforms(keys, 0, DIMS_PER_TECHNIQUE * len(strategy.techniques))[:, None, :]
+    total = sum(c[:, 0] for _, c in estimate(strategy, points, env, u))
+    return total.mean(axis=0), total.std(axis=0) / np.sqrt(count)
+
+
+def world_sun():
+    return World(image=sun_sky_image(256, 128, sun_dir=(0.4, -0.3, 0.6), sun_ratio=1e5), strength=1.0)
+
+
+def world_sky():
+    rng_ = np.random.default_rng(5)
+    img = (0.3 + rng_.random((64, 128, 3)) * 2).astype(np.float32)
+    return World(image=img, strength=1.5, rotation=np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1.0]]))
+
+
+CASES = [
+    ("diffuse-sun", DIFFUSE, 1.0, (0, 0, 1), (0.3, -0.2, 0.93), world_sun),
+    ("diffuse-tilted", DIFFUSE, 1.0, (0.6, 0, 0.8), (0, 0.6, 0.8), world_sky),
+    ("glossy-0.2-sun", GLOSSY, 0.2, (0, 0, 1), (-0.4, 0.3, 0.6), world_sun),
+    ("glossy-0.5-grazing", GLOSSY, 0.5, (0, 0, 1), (0.99, 0.0, 0.14), world_sky),
+    ("glossy-0.05", GLOSSY, 0.05, (0, 0, 1), (0.5, 0.1, 0.86), world_sky),
+    ("principled-0.3-sun", PRINCIPLED, 0.3, (0, 0, 1), (-0.4, 0.3, 0.6), world_sun),
+    ("principled-1.0", PRINCIPLED, 1.0, (0, 0.6, 0.8), (0.2, 0.3, 0.93), world_sky),
+]
+
+
+@pytest.mark.parametrize("strategy", ["env", "brdf", "mis", "pixel"])
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_estimator_mean_matches_quadrature(strategy, case):
+    name, kind, rough, n, wo, make_world = case
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    wo = np.asarray(wo, float) / np.linalg.norm(wo)
+    env = Environment(make_world())
+    params = brdf.SurfaceParams(kind=np.array(kind), base_color=np.array([0.8, 0.6, 0.4]),
+                                roughness=np.array(rough), metallic=np.array(0.0),
+                                ior=np.array(1.5))
+    axis = n if kind == DIFFUSE else brdf.reflect(wo, n)
+    ref = quadrature(params, n, wo, env, axis)
+    mean, se = mean_estimate(strategy, params, n, wo, env)
+    # within 4.5 standard errors (plus the quadrature's own 0.3 %)
+    tol = 4.5 * se + 3e-3 * np.abs(ref)
+    assert np.all(np.abs(mean - ref) <= tol), (strategy, name, mean, ref, se)

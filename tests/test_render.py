@@ -1,0 +1,111 @@
+"""Whole renders of synthetic scenes: furnace, determinism, bad data, extremes."""
+import numpy as np
+import pytest
+
+from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
+from tessera.core.integrator import Renderer, RenderSettings, render
+from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
+
+WHITE = dict(name="white", kind=DIFFUSE, base_color=(1.0, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("strategy", ["env", "brdf", "mis", "pixel"])
+def test_white_furnace_white_lambert_sphere_renders_one(strategy):
+    # a convex sphere sees only the world: every visible point reflects exactly 1.0
+    scene = make_scene([(*uv_sphere(), 0)], [WHITE], World(color=np.ones(3, np.float32)),
+                       eye=(0, -5, 0), target=(0, 0, 0), res=(32, 32))
+    res = render(scene, RenderSettings(samples=16, strategy=strategy))
+    rgb = res.rgba[..., :3]
+    assert np.isfinite(rgb).all()
+    # BSDF sampling of a Lambert lobe under a constant world is exact: tight tolerance for
+    # it; the others carry MIS noise but their mean is still 1
+    tol = 1e-4 if strategy == "brdf" else 0.02
+    assert abs(rgb.mean() - 1.0) < tol, rgb.mean()
+    assert np.percentile(np.abs(rgb - 1.0), 95) < (1e-3 if strategy == "brdf" else 0.25)
+
+
+def test_same_seed_same_image_for_any_tile_size_and_thread_count():
+    world = World(image=sun_sky_image(64, 32, sun_ratio=1e3))
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.3)
+    scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
+                       [glossy, WHITE], world, res=(40, 30))
+    base = render(scene, RenderSettings(samples=3, tile_size=64, threads=1, seed=9)).rgba
+    for tile, threads in ((7, 2), (16, 1), (13, 2)):
+        other = render(scene, RenderSettings(samples=3, tile_size=tile, threads=threads, seed=9)).rgba
+        assert np.array_equal(base, other), (tile, threads)
+    different = render(scene, RenderSettings(samples=3, seed=10)).rgba
+    assert not np.array_equal(base, different)
+
+
+def test_nan_inf_negative_hdri_pixels_never_reach_the_image():
+    img = sun_sky_image(64, 32)
+    img[3, 5] = np.nan
+    img[10, 20] = [np.inf, 1, 1]
+    img[20, 40] = -5.0
+    img[0, :] = np.nan        # a whole pole row
+    scene = None
+    with pytest.warns(RuntimeWarning, match="NaN/Inf/negative"):
+        scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 0)], [WHITE],
+                           World(image=img), res=(24, 16))
+    for strategy in ("env", "brdf", "mis", "pixel"):
+        res = render(scene, RenderSettings(samples=4, strategy=strategy))
+        assert np.isfinite(res.rgba).all(), strategy
+        assert (res.rgba[..., :3] >= 0).all()
+
+
+def test_empty_scene_shows_the_world_and_builds_no_bvh():
+    world = World(color=np.array([0.2, 0.4, 0.6], np.float32), strength=2.0)
+    scene = make_scene([], [], world, res=(8, 6))
+    r = Renderer(scene, RenderSettings(samples=1))
+    res = r.render()
+    np.testing.assert_allclose(res.rgba[..., :3], np.broadcast_to([0.4, 0.8, 1.2], (6, 8, 3)), rtol=1e-6)
+    assert res.rgba[..., 3].min() == 1.0
+    assert any("no triangles" in s for s in res.stats["skipped"])
+    assert res.stats["rays"]["shadow_rays"] == 0
+
+
+def test_black_world_renders_black_without_nan():
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(image=np.zeros((16, 32, 3), np.float32)), res=(16, 16))
+    for strategy in ("env", "brdf", "mis", "pixel"):
+        res = render(scene, RenderSettings(samples=2, strategy=strategy))
+        assert np.array_equal(res.rgba[..., :3], np.zeros((16, 16, 3), np.float32)), strategy
+
+
+def test_one_sample_and_the_time_limit():
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(color=np.ones(3, np.float32)), res=(16, 12))
+    one = render(scene, RenderSettings(samples=1))
+    assert one.samples.min() == one.samples.max() == 1
+    assert np.isfinite(one.rgba).all()
+    timed = render(scene, RenderSettings(samples=0, time_limit=0.5))
+    assert timed.samples.min() >= 1
+    assert timed.stats["time"]["render"] < 3.0
+
+
+def test_mirror_reflects_the_world_exactly():
+    # roughness 0 is a delta lobe: a mirror plane seen from above shows the world colour
+    # times the mirror colour with no noise at all
+    mirror = dict(name="m", kind=GLOSSY, base_color=(0.5, 0.7, 0.9), roughness=0.0)
+    world = World(color=np.array([1.0, 2.0, 3.0], np.float32))
+    scene = make_scene([(*plane(size=100), 0)], [mirror], world, eye=(0, 0, 3), target=(0, 0.001, 0),
+                       res=(8, 8))
+    for strategy in ("env", "brdf", "mis", "pixel"):
+        res = render(scene, RenderSettings(samples=2, strategy=strategy))
+        np.testing.assert_allclose(res.rgba[..., :3], np.broadcast_to([0.5, 1.4, 2.7], (8, 8, 3)),
+                                   rtol=1e-5, err_msg=strategy)
+
+
+def test_occluder_casts_a_shadow_and_the_ground_does_not_shadow_itself():
+    # a diffuse ground under a constant sky: unoccluded points receive exactly albedo x sky
+    # (no self-intersection darkening); points under a sphere receive less
+    scene = make_scene([(*plane(size=40), 0), (*uv_sphere(center=(0, 0, 1.2), radius=1.0), 0)],
+                       [dict(name="d", kind=DIFFUSE, base_color=(0.5, 0.5, 0.5))],
+                       World(color=np.ones(3, np.float32)), eye=(0, 0, 30), target=(0, 0.0001, 0),
+                       res=(64, 64), lens=120.0)
+    res = render(scene, RenderSettings(samples=64, strategy="brdf"))
+    img = res.rgba[..., 0]
+    corner = img[:6, :6].mean()
+    centre_ring = img[24:28, 40:44].mean()
+    assert abs(corner - 0.5) < 0.02, corner
+    assert centre_ring < 0.45
