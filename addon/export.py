@@ -84,7 +84,7 @@ def export_file(path: str, for_render: bool = True) -> Scene:
 
 def _use_render_settings(scene, view_layer) -> None:
     """Make the viewport depsgraph evaluate like a render one (loops per datablock)."""
-    for ob in scene.objects:
+    for ob in bpy.data.objects:  # all of them: instanced collections need not be in the scene
         ob.hide_viewport = ob.hide_render
         if not ob.hide_render and ob.name in view_layer.objects:
             ob.hide_set(False, view_layer=view_layer)  # the eye icon only affects viewports
@@ -121,8 +121,8 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
     # Instances are grouped by the geometry they share and transformed in one batch each.
     groups: dict = {}  # geometry key -> _Group
     slots: dict = {}  # (object, data) pointers -> (materials per slot, holdout)
-    # Since Blender 3.0 the evaluated mesh of a curve, text, surface or metaball comes as
-    # a MESH instance whose original is that object (this is what Cycles renders); the
+    # Blender hands the evaluated mesh of a curve, text, surface or metaball over as a
+    # MESH instance whose original is that object (this is what Cycles renders); the
     # object's own to_mesh() is only a fallback for when no such instance shows up.
     meshed: set = set()
     viewport = depsgraph.mode == "VIEWPORT"
@@ -130,7 +130,8 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type in UNSUPPORTED_GEOMETRY:
-            log(f"{UNSUPPORTED_GEOMETRY[obj.type]} are not supported (object {obj.name!r}): skipped")
+            log(f"{UNSUPPORTED_GEOMETRY[obj.type]} are not supported "
+                f"(object {obj.name!r}): skipped")
             continue
         if obj.type not in MESHABLE:
             continue
@@ -221,7 +222,8 @@ class _Group:
                 pos[mirror] = pos[mirror][:, :, [0, 2, 1]]
                 nrm[mirror] = nrm[mirror][:, :, [0, 2, 1]]
             ids = np.stack([tables[self.slots[i]] for i in sel])[:, slot_index]
-            yield (pos.reshape(-1, 3, 3).astype(np.float32), nrm.reshape(-1, 3, 3).astype(np.float32),
+            yield (pos.reshape(-1, 3, 3).astype(np.float32),
+                   nrm.reshape(-1, 3, 3).astype(np.float32),
                    ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel])
 
 
@@ -290,7 +292,9 @@ def _mesh_arrays(mesh):
 
 
 def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
-    return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(empty_shape, dtype)
+    if not parts:
+        return np.zeros(empty_shape, dtype)
+    return np.concatenate(parts).astype(dtype, copy=False)
 
 
 # --------------------------------------------------------------------------- materials
@@ -422,7 +426,8 @@ def _material_row(mat, log) -> dict:
         differs = (_follow(sock) is not None
                    or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
         if sock_name == "Emission Strength" and differs and _follow(sock) is None:
-            differs = max(node.inputs["Emission Color"].default_value[:3]) > 0.0
+            emission = node.inputs["Emission Color"]
+            differs = _follow(emission) is not None or max(emission.default_value[:3]) > 0.0
         if differs:
             ignored.append(label)
     if ignored:
@@ -470,6 +475,8 @@ def _export_camera(depsgraph, scene_eval, log) -> Camera:
         log(f"camera {cam_obj.name!r}: depth of field is ignored (pinhole camera)")
     if r.use_motion_blur:
         log("motion blur is ignored")
+    if r.use_border:
+        log("the render region (border) is ignored: the full frame is rendered")
     return cam
 
 

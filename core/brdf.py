@@ -31,21 +31,24 @@ Cycles facts used (files in intern/cycles/kernel of Blender 5.0):
   (svm/types.h; roughness <= 0.00376) is singular: a mirror about N, weight F(cos_v).
 - Lobe choice is by Cycles' sample weights: average(closure weight * albedo estimate),
   where bsdf_microfacet_estimate_albedo assumes a microfacet albedo of 1 and uses the
-  s tables (ggx_gen_schlick_s at z = 0.5 for the metallic closure).
-  We rebuild both tables on first use with our own stratified VNDF integration
-  (same grid and parameterisation as app/cycles_precompute.cpp), so values agree with
-  Cycles' to about 1e-3.
+  s tables (for the metallic closure ggx_gen_schlick_s read at z = 0.5, i.e. the mean
+  of the Schlick-exponent 5.71 and 4.38 slices). We rebuild both tables on first use
+  with our own stratified VNDF integration (same grid and parameterisation as
+  app/cycles_precompute.cpp); they agree with Cycles' shipped tables
+  (scene/shader.tables) to 5e-3 (mean 3e-4).
 
 Differences to Cycles (to be measured against Cycles renders):
 - Single-scatter GGX only. Blender 4+/5 defaults Glossy and Principled to Multiscatter
   GGX, which scales the lobe by 1 + (1 - E)/E (energy compensation) and, for
   Fresnel, a multi-bounce tint; scenes must use distribution 'GGX' to match.
+- Our albedo tables are our own integration, not Cycles' numbers: the Principled
+  diffuse layering weight 1 - E_spec can differ from Cycles' by up to ~5e-3.
+- Lambert evaluates for a view below the shading normal, as Cycles does (the brief
+  asked for 0 there; flip DIFFUSE_ACCEPTS_BACKFACING_VIEW to get that).
 - Principled: no coat, sheen, transmission, subsurface, emission, alpha, thin film or
   anisotropy; Specular IOR Level 0.5 and white Specular Tint assumed (then F82-tint is
   plain Schlick and the dielectric Fresnel is exact). Diffuse Roughness 0 assumed
-  (Lambert; Cycles uses Oren-Nayar above 0). The metallic albedo estimate uses exponent
-  5 on both neighbouring table slices (Cycles interpolates slices at exponent 5.71 and
-  4.38); this only shifts lobe-selection probabilities and the albedo pass.
+  (Lambert; Cycles uses Oren-Nayar above 0). ior < 1 is clamped to 1.
 - Diffuse BSDF roughness is ignored (Cycles: Oren-Nayar when roughness > 1e-5).
 - No geometric normal here: Cycles also rejects samples below Ng, bends specular
   normals with ensure_valid_specular_reflection (when Bump Map Correction is on) and
@@ -61,7 +64,7 @@ import numpy as np
 from .frames import dot, frame_from_normal, reflect, safe_normalize, to_local, to_world
 from .scene import DIFFUSE, GLOSSY, PRINCIPLED
 
-ROUGHNESS_SQ_THRESH = 1e-10   # Cycles BSDF_ROUGHNESS_SQ_THRESH on alpha_x * alpha_y
+ROUGHNESS_SQ_THRESH = 2e-10   # Cycles BSDF_ROUGHNESS_SQ_THRESH on alpha_x * alpha_y
 WEIGHT_CUTOFF = 1e-5          # Cycles CLOSURE_WEIGHT_CUTOFF (metallic closure threshold)
 # Cycles' Lambert evaluates even when the view is below the shading normal (smooth
 # normals at silhouettes); microfacet lobes never do.
@@ -100,6 +103,16 @@ class SurfaceParams:
                              roughness=scalar(self.roughness), metallic=scalar(self.metallic),
                              ior=scalar(self.ior))
 
+    def take(self, index) -> "SurfaceParams":
+        """Rows `index` (int array or slice) along the first axis of every per-point array.
+        0-d scalars and a single (3,) colour are shared by all points and kept as they are."""
+        def rows(x, shared_ndim):
+            x = np.asarray(x)
+            return x if x.ndim <= shared_ndim else x[index]
+        return SurfaceParams(kind=rows(self.kind, 0), base_color=rows(self.base_color, 1),
+                             roughness=rows(self.roughness, 0), metallic=rows(self.metallic, 0),
+                             ior=rows(self.ior, 0))
+
     @property
     def alpha2(self) -> np.ndarray:
         """alpha_x * alpha_y = roughness^4 (Blender: alpha = roughness^2)."""
@@ -110,14 +123,19 @@ class SurfaceParams:
     def has_specular(self) -> np.ndarray:
         """Points with a GGX lobe (Glossy, or Principled with metal or ior != 1)."""
         kind = np.asarray(self.kind)
-        m = np.asarray(self.metallic, np.float64)
-        ior = np.asarray(self.ior, np.float64)
-        return (kind == GLOSSY) | ((kind == PRINCIPLED) & ((m > WEIGHT_CUTOFF) | (ior != 1.0)))
+        m = np.nan_to_num(np.asarray(self.metallic, np.float64))
+        principled_spec = (m > WEIGHT_CUTOFF) | (_ior(self) != 1.0)
+        return (kind == GLOSSY) | ((kind == PRINCIPLED) & principled_spec)
 
     @property
     def is_delta(self) -> np.ndarray:
         """Points whose GGX lobe is a perfect mirror (Cycles' singular threshold)."""
         return self.has_specular & (self.alpha2 <= ROUGHNESS_SQ_THRESH)
+
+
+def _ior(p: SurfaceParams) -> np.ndarray:
+    # scenes clamp ior to >= 1; Cycles' ior < 1 (inverted Principled) is not supported
+    return np.maximum(np.nan_to_num(np.asarray(p.ior, np.float64), nan=1.5), 1.0)
 
 
 @dataclasses.dataclass
@@ -299,9 +317,13 @@ class _Lobes:
     p_spec: np.ndarray
 
     def fresnel(self, cos_vh: np.ndarray) -> np.ndarray:
-        return (self.f_const
-                + (self.w_diel * fresnel_principled_dielectric(cos_vh, self.ior))[..., None]
-                + self.w_metal[..., None] * fresnel_schlick(cos_vh, self.f0_metal))
+        f = self.f_const + np.zeros(np.shape(cos_vh) + (1,))
+        # whole-batch skips: most batches have no Principled points
+        if np.any(self.w_diel > 0.0):
+            f = f + (self.w_diel * fresnel_principled_dielectric(cos_vh, self.ior))[..., None]
+        if np.any(self.w_metal > 0.0):
+            f = f + self.w_metal[..., None] * fresnel_schlick(cos_vh, self.f0_metal)
+        return f
 
 
 def _lobes(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
@@ -312,7 +334,7 @@ def _lobes(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
     base = np.maximum(np.nan_to_num(np.asarray(p.base_color, np.float64)), 0.0)
     rough = np.clip(np.nan_to_num(np.asarray(p.roughness, np.float64)), 0.0, 1.0)
     metallic = np.clip(np.nan_to_num(np.asarray(p.metallic, np.float64)), 0.0, 1.0)
-    ior = np.maximum(np.nan_to_num(np.asarray(p.ior, np.float64), nan=1.5), 1.0)
+    ior = _ior(p)
     alpha2 = p.alpha2
     is_g = kind == GLOSSY
     is_p = kind == PRINCIPLED
@@ -367,6 +389,8 @@ def _eval_pdf(lo: _Lobes, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     pdf = lo.p_diffuse * lambert
 
     spec_ok = lo.spec_on & ~lo.singular & light_up
+    if not np.any(spec_ok):
+        return value, pdf
     h = safe_normalize(lo.v + l)
     cos_v = np.maximum(lo.cos_v, _COS_FLOOR)
     d = ggx_d(lo.alpha2, dot(lo.n, h))
@@ -439,10 +463,33 @@ def bsdf_sample(p: SurfaceParams, n, wo, u) -> BsdfSample:
         valid = valid & np.isfinite(weight).all(axis=-1)
         weight = np.where(valid[..., None], weight, 0.0)
         pdf = np.where(valid & ~pick_delta, pdf, 0.0)
-    return BsdfSample(wi=np.broadcast_to(l, shape + (3,)), weight=_clean(weight),
-                      pdf=np.broadcast_to(_clean(pdf), shape),
-                      delta=np.broadcast_to(pick_delta & valid, shape),
-                      valid=np.broadcast_to(valid, shape))
+    return BsdfSample(wi=_full(l, shape + (3,)), weight=_full(_clean(weight), shape + (3,)),
+                      pdf=_full(_clean(pdf), shape), delta=_full(pick_delta & valid, shape),
+                      valid=_full(valid, shape))
+
+
+def _full(x: np.ndarray, shape: tuple) -> np.ndarray:
+    """x at the full broadcast shape, as a writable array (callers may update in place)."""
+    return x if x.shape == shape else np.broadcast_to(x, shape).copy()
+
+
+def has_delta_lobe(p: SurfaceParams) -> np.ndarray:
+    """(...,) bool: points whose GGX lobe is a mirror (view independent)."""
+    return p.is_delta
+
+
+def delta_lobe(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mirror lobe for exact evaluation: (wi, throughput, mask), shapes (..., 3),
+    (..., 3), (...,). throughput = F(cos_v) with the closure weights (Glossy colour;
+    Principled (1 - metallic) F_dielectric + metallic Schlick), not divided by any
+    selection probability; 0 where mask is False (no mirror lobe, or view below n)."""
+    with np.errstate(all="ignore"):
+        lo = _lobes(p, n, wo)
+        wi = safe_normalize(reflect(lo.v, lo.n))
+        mask = lo.singular & lo.spec_on & (dot(lo.n, wi) > 0.0)
+        throughput = np.where(mask[..., None], _clean(lo.fresnel(lo.cos_v)), 0.0)
+    shape = mask.shape
+    return _full(wi, shape + (3,)), _full(throughput, shape + (3,)), mask
 
 
 def lobe_albedo(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray]:

@@ -27,16 +27,15 @@ from typing import Optional
 
 import numpy as np
 
+from .color import LUMINANCE as LUMINANCE_WEIGHTS   # Rec.709, Cycles' default scene linear
 from .scene import World
-
-# Rec.709 luminance: Cycles' default scene linear space.
-LUMINANCE_WEIGHTS = np.array([0.2126, 0.7152, 0.0722])
 
 FOUR_PI = 4.0 * np.pi
 
 
 def luminance(rgb) -> np.ndarray:
-    """Rec.709 luminance of (..., 3) linear RGB (same dtype family as the input)."""
+    """Rec.709 luminance of (..., 3) linear RGB; float32 stays float32 (big maps), unlike
+    color.luminance."""
     rgb = np.asarray(rgb)
     w = LUMINANCE_WEIGHTS.astype(np.result_type(rgb.dtype, np.float32))
     return rgb @ w
@@ -282,10 +281,11 @@ def _box_reduce(a: np.ndarray, axis: int, src: np.ndarray, dst: np.ndarray) -> n
 class EnvironmentSampler:
     """Piecewise-constant importance sampling of an Environment in solid angle.
 
-    The sphere is cut into cells of a lat-long grid (cos theta edges `z_edges`, phi edges
-    `phi_edges`); a cell is chosen from a marginal (rows) / conditional (columns) CDF and a
-    direction drawn uniformly in solid angle inside it (uniform in phi and in cos theta),
-    so pdf = P(cell) / solid_angle(cell), exactly. Both CDFs are slices of one float64
+    The sphere is cut into cells of a lat-long grid (cos theta edges `z_edges`, u edges
+    `u_edges` with phi = pi - 2 pi u, in the sampler's own space); a cell is chosen from a
+    marginal (rows) / conditional (columns) CDF and a direction drawn uniformly in solid
+    angle inside it (uniform in phi and in cos theta), so pdf = P(cell) / solid_angle(cell),
+    exactly. Both CDFs are slices of one float64
     cumulative sum over all cells in row-major order.
 
     Rotation-only mapping: the grid is the map's own pixels (pixel blocks for maps over
@@ -295,7 +295,8 @@ class EnvironmentSampler:
     REPEAT extension, in v), so every pixel where radiance can be non-zero gets weight,
     plus a floor of `floor` times the mean, so pdf > 0 everywhere.
     Other mappings (location, non-uniform scale): a world-space grid of up to
-    `world_grid` rows, weighted by radiance at 4 x 4 points per cell, with a larger floor.
+    `world_grid` rows, weighted by radiance at 4 x 4 points per cell; there the floor (at
+    least 1e-2) is what guarantees pdf > 0 wherever radiance > 0.
     Constant or black worlds sample the sphere uniformly.
     """
 
@@ -319,12 +320,13 @@ class EnvironmentSampler:
         z = np.cos(theta)
         z[0], z[-1] = 1.0, -1.0
         area = np.outer(z[:-1] - z[1:], np.diff(phi_u) * 2 * np.pi)     # (Hs, Ws)
-        lum_mass = weights * area
-        total = float(lum_mass.sum())
+        mass = weights * area
+        total = float(mass.sum())
         if not np.isfinite(total) or total <= 0:
             return
         # floor relative to the mean radiance luminance over the sphere
-        mass = lum_mass + floor_frac * total / FOUR_PI * area
+        mass += floor_frac * total / FOUR_PI * area
+        del area
         self.uniform = False
         self.z_edges = z                            # (Hs+1,) decreasing
         self.u_edges = phi_u                        # (Ws+1,) increasing, phi = pi - 2 pi u
@@ -333,7 +335,11 @@ class EnvironmentSampler:
         self.total = float(self.cdf[-1])
         Ws = self.shape[1]
         self.row_cdf = self.cdf[::Ws]               # (Hs+1,) marginal, slices of cdf
-        self.cell_solid_angle = area
+        self._dz = z[:-1] - z[1:]                   # cell solid angle = dz[i] * dphi[j]
+        self._dphi = np.diff(phi_u) * 2 * np.pi
+
+    def cell_solid_angle(self, i, j) -> np.ndarray:
+        return self._dz[i] * self._dphi[j]
 
     @staticmethod
     def _map_weights(env: Environment, max_cells: int):
@@ -344,7 +350,7 @@ class EnvironmentSampler:
         a += np.float32(0.125) * (np.roll(lum, 1, axis=1) + np.roll(lum, -1, axis=1))
         del lum
         b = a * np.float32(0.75)
-        b[1:] += np.float32(0.125) * a[:-1]; b[:-1] += np.float32(0.125) * a[1:]
+        b += np.float32(0.125) * (np.roll(a, 1, axis=0) + np.roll(a, -1, axis=0))
         del a
         H, W = b.shape
         f = 1
@@ -404,7 +410,7 @@ class EnvironmentSampler:
         z = ze[i] + fy * (ze[i + 1] - ze[i])
         uu = ue[j] + fx * (ue[j + 1] - ue[j])
         d = equirect_to_direction(np.pi - 2 * np.pi * uu, z)
-        pdf = (cdf[c + 1] - cdf[c]) / (self.total * self.cell_solid_angle[i, j])
+        pdf = (cdf[c + 1] - cdf[c]) / (self.total * self.cell_solid_angle(i, j))
         if self.in_map_space:
             d = self.env.to_world(d)
         return d.reshape(shape + (3,)), pdf.reshape(shape)
@@ -427,5 +433,5 @@ class EnvironmentSampler:
         uu = np.mod(0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi), 1.0)
         j = np.clip(np.searchsorted(self.u_edges, uu, side="right") - 1, 0, Ws - 1)
         c = i * Ws + j
-        p = (self.cdf[c + 1] - self.cdf[c]) / (self.total * self.cell_solid_angle[i, j])
+        p = (self.cdf[c + 1] - self.cdf[c]) / (self.total * self.cell_solid_angle(i, j))
         return np.where(valid, p, 0.0).reshape(shape)

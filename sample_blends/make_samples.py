@@ -58,11 +58,15 @@ def new_file(name: str) -> bpy.types.Scene:
 def hdri_world(scene, hdri: str, strength: float = 1.0, rotation=None) -> bpy.types.World:
     """Background <- Environment Texture (packed bundled HDRI) [<- Mapping <- Generated]."""
     folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
-    image = bpy.data.images.load(os.path.join(folder, hdri + ".exr"), check_existing=False)
-    image.name = hdri
-    image.pack()
-    # Keep no machine path in the file: the pixels are packed, the path is only a label.
-    image.filepath_raw = image.packed_files[0].filepath = "//" + hdri + ".exr"
+    with open(os.path.join(folder, hdri + ".exr"), "rb") as f:
+        data = f.read()
+    # Pack the file's bytes into an image that never held the machine path (images.load
+    # would leave it in the file: Blender saves the whole fixed-size path buffer).
+    image = bpy.data.images.new(hdri, 1, 1, float_buffer=True)
+    image.source = "FILE"
+    image.filepath_raw = "//" + hdri + ".exr"  # only a label: the pixels are packed
+    image.pack(data=data, data_len=len(data))
+    image.colorspace_settings.name = "Linear Rec.709"
     world = bpy.data.worlds.new(hdri)
     scene.world = world
     nodes, links = world.node_tree.nodes, world.node_tree.links

@@ -1,4 +1,4 @@
-"""core/brdf.py: sampling vs pdf (chi-square), normalisation, energy, Cycles spot checks, extremes."""
+"""core/brdf.py: sampling vs pdf (chi-square), normalisation, energy, Cycles checks, extremes."""
 import math
 
 import numpy as np
@@ -410,6 +410,28 @@ def test_principled_delta_weights():
     s = brdf.bsdf_sample(params(PRINCIPLED, c, rough=0.0, metal=1.0), N_UP, v, u)
     assert s.delta.all()
     assert np.allclose(s.weight, c + (1 - c) * (1 - cos_v) ** 5)
+
+
+def test_delta_lobe_for_exact_evaluation():
+    """delta_lobe gives the mirror's full throughput: E[sample weight over delta picks]."""
+    mats = Materials.from_list([
+        dict(kind=GLOSSY, base_color=(0.2, 0.5, 0.9), roughness=0.0),
+        dict(kind=PRINCIPLED, base_color=(0.9, 0.6, 0.2), roughness=0.002, metallic=0.4),
+        dict(kind=GLOSSY, roughness=0.3), dict(kind=DIFFUSE, roughness=0.0)])
+    table = brdf.SurfaceParams.from_materials(mats, np.arange(4))
+    assert list(brdf.has_delta_lobe(table)) == [True, True, False, False]
+    p = table.take(np.array([0, 1, 2, 3, 1])).expand()
+    assert p.kind.shape == (5, 1) and p.take(slice(1, 3)).base_color.shape == (2, 1, 3)
+    nrm = np.broadcast_to(N_UP, (5, 1, 3))
+    wo = np.array([view(30), view(60), view(30), view(30), view(-100)])[:, None]
+    wi, thr, mask = brdf.delta_lobe(p, nrm, wo)
+    assert wi.shape == (5, 1, 3) and thr.shape == (5, 1, 3) and mask.shape == (5, 1)
+    assert list(mask[:, 0]) == [True, True, False, False, False]   # last: view below n
+    assert np.allclose(wi[0, 0], mirror(view(30))) and np.allclose(thr[0, 0], [0.2, 0.5, 0.9])
+    assert (thr[~mask] == 0).all()
+    s = brdf.bsdf_sample(p, nrm, wo, np.random.default_rng(0).random((5, 20_000, 3)))
+    delta_mean = np.where(s.delta[..., None], s.weight, 0).mean(axis=1)
+    assert np.allclose(delta_mean[:4], thr[:4, 0], atol=0.02)
 
 
 # --- albedo --------------------------------------------------------------------------

@@ -67,7 +67,8 @@ def pixel_quadrature(env: Environment, sub: int = 4):
     s = (np.arange(sub) + 0.5) / sub
     z = (z_e[:-1, None] + (z_e[1:] - z_e[:-1])[:, None] * s).reshape(-1)
     phi = (phi_e[:-1, None] + (phi_e[1:] - phi_e[:-1])[:, None] * s).reshape(-1)
-    w = np.repeat((z_e[:-1] - z_e[1:]) / sub, sub)[:, None] * np.full(len(phi), 2 * np.pi / len(phi))
+    dz = np.repeat((z_e[:-1] - z_e[1:]) / sub, sub)
+    w = dz[:, None] * np.full(len(phi), 2 * np.pi / len(phi))
     d = envmod.equirect_to_direction(phi[None, :], z[:, None])
     return d.reshape(-1, 3), w.reshape(-1)
 
@@ -114,7 +115,8 @@ def exact_chi2(monkeypatch, sampler: EnvironmentSampler, **kw):
     if sampler.uniform:
         return chi2_test(lambda u: sampler.sample(u)[0], sampler.pdf, **kw)
     phi_cells = np.pi - 2 * np.pi * sampler.u_edges
-    monkeypatch.setattr(chi2mod, "integrate_pdf_bins", exact_bin_integrals(sampler.z_edges, phi_cells))
+    monkeypatch.setattr(chi2mod, "integrate_pdf_bins",
+                        exact_bin_integrals(sampler.z_edges, phi_cells))
     if sampler.in_map_space:
         return chi2_test(lambda u: env.to_map(sampler.sample(u)[0]),
                          lambda m: sampler.pdf(env.to_world(m)), **kw)
@@ -253,6 +255,14 @@ def test_chi2_rotated_mapping_plain_bins_in_world_space():
     env = env_of(img.astype(np.float32), rotation=ROT)
     r = chi2_test(lambda u: env.sample(u)[0], env.pdf, n_samples=200_000, axis=(1, 2, 3),
                   n_theta=16, n_phi=32, seed=14)
+    assert r.p_value > P_MIN, r
+
+
+def test_chi2_coarse_map_uniform_in_solid_angle_inside_pixels(monkeypatch):
+    # 45 degree pixels: bins much finer than a pixel see how samples spread inside it
+    img = np.random.default_rng(24).random((4, 8, 3)).astype(np.float32) + 0.05
+    env = env_of(img)
+    r = exact_chi2(monkeypatch, env.sampler, n_samples=400_000, seed=25, n_theta=40, n_phi=80)
     assert r.p_value > P_MIN, r
 
 

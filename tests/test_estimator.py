@@ -74,6 +74,10 @@ CASES = [
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_estimator_mean_matches_quadrature(strategy, case):
     name, kind, rough, n, wo, make_world = case
+    if strategy == "brdf" and "sun" in name:
+        # BSDF sampling alone meets a 10^5 sun in a few samples out of 10^5: its mean is
+        # right but the sample standard error is no measure of its error (heavy tail)
+        pytest.skip("pure BSDF sampling is checked on smooth maps")
     n = np.asarray(n, float) / np.linalg.norm(n)
     wo = np.asarray(wo, float) / np.linalg.norm(wo)
     env = Environment(make_world())

@@ -121,6 +121,11 @@ def test_collection_instances_and_array_modifier():
     for coll in list(c.users_collection):
         coll.objects.unlink(c)
     src.objects.link(c)
+    ghost = cube("Ghost", location=(0, 0, 5))  # hidden for render: not instanced either
+    for coll in list(ghost.users_collection):
+        coll.objects.unlink(ghost)
+    src.objects.link(ghost)
+    ghost.hide_render = True
     transforms = [((10, 0, 0), (0, 0, math.radians(30)), (1, 1, 1)),
                   ((0, 10, 0), (math.radians(45), 0, 0), (2, 1, 0.5))]
     for i, (loc, rot, scale) in enumerate(transforms):
@@ -175,17 +180,43 @@ def test_geometry_nodes_instances():
     np.testing.assert_allclose(scene.materials.base_color[0], (1, 0, 0))
 
 
-def test_subdivision_modifier_and_render_levels(tmp_path):
+def test_curves_text_and_metaballs_exported_once():
+    add_camera()
+    bpy.ops.curve.primitive_bezier_circle_add(radius=1.0)
+    bpy.context.object.data.extrude = 0.2
+    bpy.ops.object.text_add(location=(3, 0, 0))
+    bpy.context.object.data.extrude = 0.05
+    bpy.ops.object.metaball_add(location=(-3, 0, 0))
+    objects = [o for o in bpy.context.scene.objects if o.type != "CAMERA"]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    expected = 0
+    for obj in objects:
+        evaluated = obj.evaluated_get(depsgraph)
+        tris = evaluated.to_mesh().loop_triangles
+        area = np.empty(len(tris), np.float32)
+        tris.foreach_get("area", area)
+        expected += int((area > 1e-9).sum())  # validate() drops the text's zero-area ones
+        evaluated.to_mesh_clear()
+    scene = export()
+    assert expected > 100 and scene.triangle_count == expected
+
+
+def test_subdivision_modifier_and_render_settings(tmp_path):
     add_camera()
     obj = cube()
     assert export().triangle_count == 12
     mod = obj.modifiers.new("Subdivision", "SUBSURF")
     mod.levels, mod.render_levels = 1, 2
     assert export().triangle_count == 6 * 4 * 2  # viewport depsgraph: viewport levels
+    cube("NotInViewport", location=(5, 0, 0)).hide_viewport = True  # but rendered
+    cube("EyeClosed", location=(-5, 0, 0)).hide_set(True)  # viewport-only hiding
+    cube("NotRendered", location=(0, 5, 0)).hide_render = True
     path = str(tmp_path / "subsurf.blend")
     bpy.ops.wm.save_as_mainfile(filepath=path)
     # export_file evaluates with the render settings, as Cycles would.
-    assert export_file(path).triangle_count == 6 * 16 * 2
+    scene = export_file(path)
+    assert scene.triangle_count == 6 * 16 * 2 + 12 + 12
+    assert sorted(scene.object_names) == ["Cube", "EyeClosed", "NotInViewport"]
     assert export_file(path, for_render=False).triangle_count == 6 * 4 * 2
 
 
@@ -201,7 +232,8 @@ def test_flat_and_smooth_shading():
     # Smooth corner normals of a sphere at the origin point along the vertex position.
     radial = smooth.positions / np.linalg.norm(smooth.positions, axis=2, keepdims=True)
     assert np.all(np.sum(smooth.normals * radial, axis=2) > 0.999)
-    assert np.abs(smooth.normals - np.repeat(face_normals(smooth.positions)[:, None], 3, 1)).max() > 0.05
+    faceted = np.repeat(face_normals(smooth.positions)[:, None], 3, 1)
+    assert np.abs(smooth.normals - faceted).max() > 0.05
 
 
 def test_normals_under_rotation_and_nonuniform_scale():
@@ -220,8 +252,8 @@ def test_normals_under_rotation_and_nonuniform_scale():
     names = np.repeat(scene.object_names, [counts[n] for n in scene.object_names])
     flat = scene.normals[names == "Icosphere"]
     # Flat faces: the transformed corner normals must still be the world-space face normal.
-    np.testing.assert_allclose(flat, np.repeat(face_normals(scene.positions[names == "Icosphere"])[:, None], 3, 1),
-                               atol=1e-5)
+    faceted = face_normals(scene.positions[names == "Icosphere"])
+    np.testing.assert_allclose(flat, np.repeat(faceted[:, None], 3, 1), atol=1e-5)
     # Smooth: world normal = normalize(M^-T n_local), from Blender's own corner normals.
     me = ball.data
     me.calc_loop_triangles()
@@ -342,7 +374,8 @@ def test_camera_parameters():
     c = export().camera
     assert (c.type, c.lens, c.sensor_width, c.sensor_height, c.sensor_fit) == \
         ("PERSP", 35.0, 30.0, 20.0, "VERTICAL")
-    assert (c.shift_x, c.shift_y, c.clip_start, c.clip_end) == pytest.approx((0.1, -0.05, 0.5, 250.0))
+    assert (c.shift_x, c.shift_y, c.clip_start, c.clip_end) == \
+        pytest.approx((0.1, -0.05, 0.5, 250.0))
     assert (c.resolution_x, c.resolution_y, c.resolution_percentage, c.width, c.height) == \
         (200, 100, 50, 100, 50)
     assert (c.pixel_aspect_x, c.pixel_aspect_y) == (2.0, 1.0)
@@ -474,9 +507,11 @@ def test_sample_blends(name):
     assert os.path.getsize(path) < 4 * 1024 * 1024
     scene = export_file(path)
     s = bpy.context.scene
-    assert (s.render.resolution_x, s.render.resolution_y, s.render.resolution_percentage) == (320, 240, 100)
+    r = s.render
+    assert (r.resolution_x, r.resolution_y, r.resolution_percentage) == (320, 240, 100)
     cy = s.cycles
-    assert (cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces, cy.transmission_bounces) == (0, 0, 0, 0)
+    assert (cy.max_bounces, cy.diffuse_bounces, cy.glossy_bounces, cy.transmission_bounces,
+            cy.volume_bounces, cy.transparent_max_bounces) == (0,) * 6
     assert (cy.pixel_filter_type, cy.filter_width, cy.use_denoising, cy.use_adaptive_sampling,
             cy.device) == ("BOX", 1.0, False, False, "CPU")
     assert all(img.packed_file is not None for img in bpy.data.images)
@@ -493,3 +528,20 @@ def test_sample_blends(name):
     if name == "principled":
         assert set(scene.materials.kind) == {PRINCIPLED}
         np.testing.assert_allclose(scene.materials.ior, 1.45, rtol=1e-6)
+
+
+def test_make_samples_writes_no_machine_path(tmp_path, monkeypatch):
+    # Blender saves whole fixed-size path buffers, so a path once held by an image can
+    # survive in the file after the visible path is changed. Build a sample world the way
+    # make_samples.py does, save it uncompressed and search the bytes.
+    monkeypatch.syspath_prepend(SAMPLES)
+    import make_samples
+    scene = make_samples.new_file("probe")
+    make_samples.hdri_world(scene, "city", rotation=(0, 0, 30))
+    path = str(tmp_path / "probe.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, compress=False)
+    with open(path, "rb") as f:
+        data = f.read()
+    install = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    assert b"studiolights" not in data and install.encode() not in data
+    assert len(data) < 4 * 1024 * 1024

@@ -19,9 +19,16 @@ def test_white_furnace_white_lambert_sphere_renders_one(strategy):
     assert np.isfinite(rgb).all()
     # BSDF sampling of a Lambert lobe under a constant world is exact: tight tolerance for
     # it; the others carry MIS noise but their mean is still 1
-    tol = 1e-4 if strategy == "brdf" else 0.02
-    assert abs(rgb.mean() - 1.0) < tol, rgb.mean()
-    assert np.percentile(np.abs(rgb - 1.0), 95) < (1e-3 if strategy == "brdf" else 0.25)
+    sphere = res.samples > 0
+    err = np.abs(rgb - 1.0)
+    if strategy == "brdf":
+        assert err.max() < 1e-4, err.max()
+    else:
+        # each pixel is within a few of its own estimated standard errors of 1, and the
+        # frame's mean within a few of the mean's
+        se = np.sqrt(res.variance)
+        assert np.mean(err <= 4 * se + 1e-6) > 0.995
+        assert abs(rgb.mean() - 1.0) < 4 * np.sqrt(res.variance.mean() / rgb[..., 0].size) + 1e-6
 
 
 def test_same_seed_same_image_for_any_tile_size_and_thread_count():

@@ -16,6 +16,8 @@ def uv_sphere(center=(0, 0, 0), radius=1.0, rings=48, segments=96):
     c, d = n[1:, 1:], n[:-1, 1:]
     tris = np.concatenate([np.stack([a, b, c], 2).reshape(-1, 3, 3),
                            np.stack([a, c, d], 2).reshape(-1, 3, 3)])
+    area = np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    tris = tris[area > 1e-12]          # the pole rings' fans have one degenerate half
     nrm = tris.copy()
     pos = tris * radius + np.asarray(center, float)
     return pos.astype(np.float32), nrm.astype(np.float32)

@@ -1,0 +1,84 @@
+"""Tessera against Cycles (rendered in the test through bpy): the same integral, the same image.
+
+Cycles runs direct lighting only (addon/reference.py). Block means of 8x8 pixels remove
+most sampling noise, so what is left is a difference of conventions or of the estimate.
+"""
+import math
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from tessera.addon import export, reference
+from tessera.addon.pipeline import render_scene
+from tessera.core.integrator import RenderSettings
+from tessera.core.metrics import block_means, block_relative_difference
+
+SAMPLES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "sample_blends")
+
+
+def background_blend(tmp_path, rotation):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location = (0.3, -0.2, 0.5)
+    cam.rotation_euler = (math.radians(70), 0.2, math.radians(30))
+    cam.data.lens = 18
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 128, 96
+    world = bpy.data.worlds.new("w")
+    scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    nodes.clear()
+    out = nodes.new("ShaderNodeOutputWorld")
+    bg = nodes.new("ShaderNodeBackground")
+    bg.inputs["Strength"].default_value = 1.7
+    tex = nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    tex.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
+    links.new(tex.outputs["Color"], bg.inputs["Color"])
+    links.new(bg.outputs["Background"], out.inputs["Surface"])
+    if rotation is not None:
+        coord = nodes.new("ShaderNodeTexCoord")
+        mapping = nodes.new("ShaderNodeMapping")
+        mapping.inputs["Rotation"].default_value = rotation
+        links.new(coord.outputs["Generated"], mapping.inputs["Vector"])
+        links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    path = str(tmp_path / "bg.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+@pytest.mark.parametrize("rotation", [None, (0.4, -0.7, 1.3)], ids=["plain", "rotated"])
+def test_directly_visible_background_equals_cycles(tmp_path, rotation):
+    path = background_blend(tmp_path, rotation)
+    scene = export.export_file(path)
+    ours = render_scene(scene, RenderSettings(samples=64, seed=1)).rgba
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles, _ = reference.render_cycles(samples=64)
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 1e-3)
+    assert rel.mean() < 0.005, rel.mean()
+    assert np.percentile(rel, 99) < 0.03
+
+
+def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), strategy="mis"):
+    path = os.path.join(SAMPLES_DIR, name)
+    scene = export.export_file(path)
+    ours = render_scene(scene, RenderSettings(samples=tessera_samples, strategy=strategy, seed=2),
+                        camera_overrides=dict(resolution_x=resolution[0], resolution_y=resolution[1],
+                                              resolution_percentage=100)).rgba
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles, _ = reference.render_cycles(samples=cycles_samples, resolution=resolution)
+    return ours, cycles
+
+
+@pytest.mark.parametrize("name", ["diffuse.blend", "glossy.blend"])
+def test_converged_sample_scene_agrees_with_cycles(name):
+    ours, cycles = converged_pair(name, 128, 256)
+    assert np.isfinite(ours).all()
+    diff = block_relative_difference(ours, cycles)
+    assert diff < 0.02, diff
