@@ -106,12 +106,18 @@ class Mixture:
         u_re[..., 0] = np.clip((u[..., 0] - lo) / self.weights[choice], 0.0, np.nextafter(1.0, 0))
         u_re = np.concatenate([u_re[..., 1:], u_re[..., :1]], axis=-1)
         wi = np.zeros(u.shape[:-1] + (3,))
+        valid = np.zeros(u.shape[:-1], bool)
         for i, part in enumerate(self.parts):
             # every part samples the whole batch: cheaper in NumPy than gathering subsets
             # for the few techniques a mixture holds
             s = part.sample(points, u_re)
-            wi = np.where((choice == i)[..., None], s.wi, wi)
-        return DirectionSamples(wi, self.pdf(points, wi))
+            mine = choice == i
+            wi = np.where(mine[..., None], s.wi, wi)
+            valid |= mine & (s.pdf > 0)
+        # a part's failed sample (e.g. a reflection below the horizon) stays a failure:
+        # it must not borrow the other parts' density at wherever it points
+        wi = np.where(valid[..., None], wi, 0.0)
+        return DirectionSamples(wi, np.where(valid, self.pdf(points, wi), 0.0))
 
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
         total = np.zeros(wi.shape[:-1])

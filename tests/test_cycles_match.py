@@ -56,9 +56,9 @@ def background_blend(tmp_path, rotation):
 def test_directly_visible_background_equals_cycles(tmp_path, rotation):
     path = background_blend(tmp_path, rotation)
     scene = export.export_file(path)
-    ours = render_scene(scene, RenderSettings(samples=64, seed=1)).rgba
+    ours = render_scene(scene, RenderSettings(samples=256, seed=1)).rgba
     bpy.ops.wm.open_mainfile(filepath=path)
-    cycles, _ = reference.render_cycles(samples=64)
+    cycles, _ = reference.render_cycles(samples=256)
     a, b = block_means(ours), block_means(cycles)
     rel = np.abs(a - b) / np.maximum(b, 1e-3)
     assert rel.mean() < 0.005, rel.mean()

@@ -86,7 +86,8 @@ def test_estimator_mean_matches_quadrature(strategy, case):
                                 ior=np.array(1.5))
     axis = n if kind == DIFFUSE else brdf.reflect(wo, n)
     ref = quadrature(params, n, wo, env, axis)
-    mean, se = mean_estimate(strategy, params, n, wo, env)
+    # the pixel strategy evaluates the BSDF at every grid cell per point: fewer points
+    mean, se = mean_estimate(strategy, params, n, wo, env, count=40_000 if strategy == "pixel" else 200_000)
     # within 4.5 standard errors (plus the quadrature's own 0.3 %)
     tol = 4.5 * se + 3e-3 * np.abs(ref)
     assert np.all(np.abs(mean - ref) <= tol), (strategy, name, mean, ref, se)

@@ -63,9 +63,8 @@ def sun_sky_image(width=256, height=128, sun_dir=(0.3, -0.4, 0.85), sun_ratio=1e
     img[..., 2] *= 1.4
     d = np.asarray(sun_dir, float)
     d /= np.linalg.norm(d)
-    # pixel centres -> directions with Blender's convention is the environment module's
-    # business; here the sun only needs to be somewhere bright and small
-    row = int((np.arccos(d[2]) / np.pi) * height)
-    col = int(((np.arctan2(d[1], d[0]) / (2 * np.pi)) % 1.0) * width)
+    # Cycles' equirectangular convention: u = 0.5 - atan2(y, x) / 2pi, row 0 at +Z
+    row = min(int((np.arccos(d[2]) / np.pi) * height), height - 2)
+    col = min(int(((0.5 - np.arctan2(d[1], d[0]) / (2 * np.pi)) % 1.0) * width), width - 2)
     img[row:row + 2, col:col + 2] = sky * sun_ratio
     return img

@@ -1,0 +1,99 @@
+"""Speed and accuracy against Cycles on the sample scenes; prints a table.
+
+    .venv/bin/python benchmarks/compare_cycles.py [--samples 16] [--resolution 160x120]
+        [--reference-samples 4096] [--scenes diffuse glossy ...] [--strategies env mis ...]
+
+For every sample scene: a high-sample Cycles render is the reference (cached under
+benchmarks/out/); then Cycles and each Tessera strategy render at equal samples, and each
+Tessera strategy again with Cycles' wall time as its time limit (equal time). relMSE is
+mean((x - ref)^2 / (ref^2 + 0.01)). Times are wall-clock of the render call, Tessera's
+excluding scene export and including its per-render setup (BVH, tables).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+OUT = os.path.join(HERE, "out")
+
+
+def parse_args():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=16)
+    p.add_argument("--resolution", default="160x120")
+    p.add_argument("--reference-samples", type=int, default=4096)
+    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p.add_argument("--strategies", nargs="+", default=["env", "brdf", "mis", "pixel"])
+    p.add_argument("--no-equal-time", action="store_true")
+    return p.parse_args()
+
+
+def cycles_render(blend: str, samples: int, resolution, seed: int = 0):
+    import bpy
+    from tessera.addon import reference
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    return reference.render_cycles(samples=samples, resolution=resolution, seed=seed)
+
+
+def cycles_reference(name: str, blend: str, samples: int, resolution):
+    from tessera.core.image_io import read_image, write_image
+    os.makedirs(OUT, exist_ok=True)
+    path = os.path.join(OUT, f"ref_{name}_{resolution[0]}x{resolution[1]}_{samples}.exr")
+    if not os.path.exists(path):
+        print(f"  rendering the Cycles reference for {name} ({samples} spp)...", file=sys.stderr)
+        rgba, _ = cycles_render(blend, samples, resolution, seed=12345)
+        write_image(path, rgba)
+    return read_image(path)
+
+
+def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):
+    import copy
+    from tessera.core.integrator import Renderer, RenderSettings
+    settings = RenderSettings(samples=samples, time_limit=time_limit, strategy=strategy, seed=1)
+    t = time.perf_counter()
+    result = Renderer(copy.deepcopy(scene), settings).render()
+    return result, time.perf_counter() - t
+
+
+def main() -> int:
+    args = parse_args()
+    from tessera.addon import export
+    from tessera.core.metrics import relmse
+    w, h = (int(x) for x in args.resolution.split("x"))
+    res = (w, h)
+    rows = []
+    for name in args.scenes:
+        blend = os.path.join(ROOT, "sample_blends", name + ".blend")
+        ref = cycles_reference(name, blend, args.reference_samples, res)
+        cyc, t_cyc = cycles_render(blend, args.samples, res)
+        base = relmse(cyc, ref)
+        rows.append((name, "cycles", args.samples, t_cyc, base, 1.0, ""))
+        scene = export.export_file(blend)
+        from dataclasses import replace
+        scene.camera = replace(scene.camera, resolution_x=w, resolution_y=h, resolution_percentage=100)
+        for strategy in args.strategies:
+            r, t = tessera_render(scene, strategy, args.samples)
+            e = relmse(r.rgba, ref)
+            rows.append((name, strategy, args.samples, t, e, e / base, "equal spp"))
+            if not args.no_equal_time:
+                r, t = tessera_render(scene, strategy, 0, time_limit=t_cyc)
+                e = relmse(r.rgba, ref)
+                rows.append((name, strategy, round(r.stats["samples_per_pixel"]["mean"], 1), t, e,
+                             e / base, "equal time"))
+    print(f"\nresolution {w}x{h}, reference Cycles {args.reference_samples} spp, "
+          f"{os.cpu_count()} cores\n")
+    print("| scene | renderer | spp | time s | relMSE | relMSE / Cycles | |")
+    print("|---|---|---|---|---|---|---|")
+    for name, who, spp, t, e, ratio, note in rows:
+        print(f"| {name} | {who} | {spp} | {t:.2f} | {e:.3e} | {ratio:.2f} | {note} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
