@@ -1,0 +1,70 @@
+"""The `tessera` command as a user runs it: outputs, stats, and one-line errors."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tessera.core.image_io import read_image
+
+ROOT = os.path.dirname(os.path.dirname(__file__))
+GLOSSY = os.path.join(ROOT, "sample_blends", "glossy.blend")
+
+
+def tessera(*args):
+    return subprocess.run([sys.executable, "-m", "tessera.addon.cli", *args],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_render_exr_with_stats(tmp_path):
+    out, stats = tmp_path / "g.exr", tmp_path / "s.json"
+    r = tessera("render", GLOSSY, "-o", str(out), "--samples", "2", "--resolution", "40x30",
+                "--seed", "4", "--stats-json", str(stats), "--strategy", "pixel")
+    assert r.returncode == 0, r.stderr
+    img = read_image(str(out))
+    assert img.shape == (30, 40, 4)
+    assert np.isfinite(img).all() and (img[..., 3] == 1).all()
+    assert img[..., :3].mean() > 0.05      # lit, not a black frame
+    s = json.loads(stats.read_text())
+    assert s["strategy"] == "pixel" and s["resolution"] == [40, 30]
+    assert s["samples_per_pixel"]["min"] == 2
+    for key in ("bvh", "environment", "render", "export"):
+        assert key in s["time"]
+    assert s["rays"]["shadow_rays"] > 0 and s["est_relmse"] > 0
+
+
+def test_png_percentage_and_same_seed_same_pixels(tmp_path):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    for path in (a, b):
+        r = tessera("render", GLOSSY, "-o", str(path), "--samples", "1", "--percentage", "10",
+                    "--quiet")
+        assert r.returncode == 0, r.stderr
+    ia, ib = read_image(str(a)), read_image(str(b))
+    assert ia.shape == (24, 32, 4)
+    assert np.array_equal(ia, ib)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["render", "missing.blend", "-o", "x.exr"], "does not exist"),
+    (["render", GLOSSY, "-o", "x.jpg"], ".exr or .png"),
+    (["render", GLOSSY, "-o", "x.exr", "--samples", "0"], "sample count, a time limit"),
+    (["render", GLOSSY, "-o", "x.exr", "--percentage", "0"], "percentage"),
+])
+def test_user_errors_are_one_line_and_exit_2(args, words):
+    r = tessera(*args)
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    lines = [l for l in r.stderr.splitlines() if l.startswith("tessera: error")]
+    assert len(lines) == 1 and words in lines[0], r.stderr
+
+
+def test_scene_without_camera_is_a_clear_error(tmp_path):
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    path = str(tmp_path / "nocam.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    r = tessera("render", path, "-o", str(tmp_path / "x.exr"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "no camera" in r.stderr
