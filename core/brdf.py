@@ -429,10 +429,28 @@ def bsdf_eval_pdf(p: SurfaceParams, n, wo, wi) -> tuple[np.ndarray, np.ndarray]:
     return _clean(value), _clean(pdf)
 
 
+def prepare(p: SurfaceParams, n, wo) -> _Lobes:
+    """The per-view part of every BSDF query (lobe weights, Fresnel mode, albedo tables),
+    computed once per shading point and reused for all of its directions."""
+    with np.errstate(all="ignore"):
+        return _lobes(p, n, wo)
+
+
+def eval_pdf_prepared(lo: _Lobes, wi) -> tuple[np.ndarray, np.ndarray]:
+    """bsdf_eval and bsdf_pdf for a prepared view."""
+    with np.errstate(all="ignore"):
+        value, pdf = _eval_pdf(lo, safe_normalize(wi, fallback=(0.0, 0.0, 0.0)))
+    return _clean(value), _clean(pdf)
+
+
 def bsdf_sample(p: SurfaceParams, n, wo, u) -> BsdfSample:
     """One-sample mixture: u[..., 0] picks the lobe, u[..., 1:3] the direction."""
+    return sample_prepared(prepare(p, n, wo), u)
+
+
+def sample_prepared(lo: _Lobes, u) -> BsdfSample:
+    """bsdf_sample for a prepared view."""
     with np.errstate(all="ignore"):
-        lo = _lobes(p, n, wo)
         u = np.asarray(u, np.float64)
         u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]
         shape = np.broadcast_shapes(lo.p_diffuse.shape, u0.shape)
@@ -497,6 +515,11 @@ def lobe_albedo(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray]:
     with np.errstate(all="ignore"):
         lo = _lobes(p, n, wo)
     return _clean(lo.diffuse), _clean(lo.spec_albedo)
+
+
+def albedo_prepared(lo: _Lobes) -> np.ndarray:
+    """albedo() for a prepared view."""
+    return _clean(lo.diffuse) + _clean(lo.spec_albedo)
 
 
 def albedo(p: SurfaceParams, n, wo) -> np.ndarray:

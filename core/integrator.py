@@ -184,7 +184,7 @@ class Renderer:
                 total += self._visible(position, ng, wi, contrib)
                 shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
             value[h] = total
-            albedo[h] = brdf.albedo(params, ns[:, None], wo[:, None])[:, 0]
+            albedo[h] = brdf.albedo_prepared(points.bsdf)[:, 0]
             normal[h] = ns
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)

@@ -73,7 +73,6 @@ class PixelTechnique:
     def __init__(self, environment, width: int = 32):
         self.grid = LatLongGrid(width)
         self.env_weight = luminance(self.grid.cell_radiance(environment)) * self.grid.solid_angle
-        self._table = None   # (n, P) cell probabilities of the prepared points
 
     def prepare(self, points) -> None:
         n = len(points)
@@ -82,18 +81,19 @@ class PixelTechnique:
         for a in range(0, n, _PREPARE_CHUNK):
             b = min(n, a + _PREPARE_CHUNK)
             p = points.params.take(slice(a, b))
-            f = brdf.bsdf_eval(p, points.ns[a:b, None, :], points.wo[a:b, None, :], cells)
+            lobes = brdf.prepare(p, points.ns[a:b, None, :], points.wo[a:b, None, :])
+            f, _ = brdf.eval_pdf_prepared(lobes, cells)
             table[a:b] = luminance(f) * self.env_weight[None, :]
         total = table.sum(axis=1, keepdims=True)
         # a point whose product vanishes everywhere falls back to the solid-angle measure,
         # so the technique stays a valid density (its samples then carry f = 0 or tiny)
         flat = (self.grid.solid_angle / (4 * np.pi))[None, :]
-        self._table = np.where(total > 0, table / np.where(total > 0, total, 1.0), flat)
+        points.scratch[self] = np.where(total > 0, table / np.where(total > 0, total, 1.0), flat)
 
     def sample(self, points, u: np.ndarray):
         from .strategies import DirectionSamples
         n, k = u.shape[0], u.shape[1]
-        probs = self._table
+        probs = points.scratch[self]   # (n, P) cell probabilities of these points
         cdf = np.cumsum(probs, axis=1)
         cdf[:, -1] = 1.0
         # one flat searchsorted over all points: offset each point's CDF by its index
@@ -112,4 +112,4 @@ class PixelTechnique:
     def pdf(self, points, wi: np.ndarray) -> np.ndarray:
         cell = self.grid.cell_of(wi)
         point = np.arange(wi.shape[0]).reshape((-1,) + (1,) * (wi.ndim - 2))
-        return self._table[point, cell] / self.grid.solid_angle[cell]
+        return points.scratch[self][point, cell] / self.grid.solid_angle[cell]

@@ -35,9 +35,24 @@ class ShadingPoints:
     wo: np.ndarray         # (n, 3) toward the camera
     params: "brdf.SurfaceParams"   # arrays shaped (n, 1, ...) so they broadcast over samples
     pixel_index: np.ndarray  # (n,) which pixel of the tile-pass each point belongs to
+    _bsdf: object = None
+    # per-batch tables of techniques (e.g. the pixel sampler's cell probabilities): kept
+    # here, never on the technique, because one strategy serves every tile thread
+    scratch: dict = dataclasses.field(default_factory=dict)
 
     def __len__(self) -> int:
         return self.position.shape[0]
+
+    @property
+    def bsdf(self):
+        """The prepared BSDF of every point, shaped to broadcast over a sample axis."""
+        if self._bsdf is None:
+            self._bsdf = brdf.prepare(self.params, self.ns[:, None, :], self.wo[:, None, :])
+        return self._bsdf
+
+    def eval_pdf(self, wi: np.ndarray):
+        """f*cos (n, k, 3) and BSDF pdf (n, k) for directions wi (n, k, 3)."""
+        return brdf.eval_pdf_prepared(self.bsdf, wi)
 
 
 @dataclasses.dataclass
@@ -74,15 +89,14 @@ class BsdfTechnique:
         pass
 
     def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
-        n, wo = points.ns[:, None, :], points.wo[:, None, :]
-        s = brdf.bsdf_sample(points.params, n, wo, u[..., :3])
+        s = brdf.sample_prepared(points.bsdf, u[..., :3])
         keep = s.valid & ~s.delta & (s.pdf > 0)
         pdf = np.where(keep, s.pdf, 0.0)
         value = s.weight * pdf[..., None]
         return DirectionSamples(s.wi, pdf, value)
 
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
-        return brdf.bsdf_pdf(points.params, points.ns[:, None, :], points.wo[:, None, :], wi)
+        return points.eval_pdf(wi)[1]
 
 
 class Mixture:
@@ -175,10 +189,11 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u: np.ndarr
     for i, t in enumerate(techs):
         ui = u[..., i * DIMS_PER_TECHNIQUE:(i + 1) * DIMS_PER_TECHNIQUE]
         s = t.sample(points, ui)
-        pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
+        f, pdf_bsdf = (s.value, None) if s.value is not None else points.eval_pdf(s.wi)
+        pdfs = [s.pdf if j == i else
+                (pdf_bsdf if pdf_bsdf is not None and isinstance(techs[j], BsdfTechnique)
+                 else techs[j].pdf(points, s.wi)) for j in range(len(techs))]
         w = strategy.mis_weight(s.pdf, pdfs)
-        f = s.value if s.value is not None else brdf.bsdf_eval(
-            points.params, points.ns[:, None, :], points.wo[:, None, :], s.wi)
         radiance = environment.radiance(s.wi)
         scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)
         out.append((s.wi, f * radiance * scale[..., None]))

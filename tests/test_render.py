@@ -31,16 +31,20 @@ def test_white_furnace_white_lambert_sphere_renders_one(strategy):
         assert abs(rgb.mean() - 1.0) < 4 * np.sqrt(res.variance.mean() / rgb[..., 0].size) + 1e-6
 
 
-def test_same_seed_same_image_for_any_tile_size_and_thread_count():
+@pytest.mark.parametrize("strategy", ["mis", "pixel"])
+def test_same_seed_same_image_for_any_tile_size_and_thread_count(strategy):
     world = World(image=sun_sky_image(64, 32, sun_ratio=1e3))
     glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.3)
     scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
                        [glossy, WHITE], world, res=(40, 30))
-    base = render(scene, RenderSettings(samples=3, tile_size=64, threads=1, seed=9)).rgba
+    def run(**kw):
+        return render(scene, RenderSettings(samples=3, strategy=strategy, **kw)).rgba
+    base = run(tile_size=64, threads=1, seed=9)
+    # small tiles on two threads: techniques must keep no per-batch state of their own
     for tile, threads in ((7, 2), (16, 1), (13, 2)):
-        other = render(scene, RenderSettings(samples=3, tile_size=tile, threads=threads, seed=9)).rgba
+        other = run(tile_size=tile, threads=threads, seed=9)
         assert np.array_equal(base, other), (tile, threads)
-    different = render(scene, RenderSettings(samples=3, seed=10)).rgba
+    different = run(seed=10)
     assert not np.array_equal(base, different)
 
 
