@@ -95,8 +95,13 @@ class Environment:
         # solid angle, so the sampler can work in map space and rotate.
         mtm = self._matrix.T @ self._matrix
         c2 = float(np.trace(mtm)) / 3.0
+        # Blender hands over float32 rotations: accept float32 rounding, then snap to the
+        # nearest scaled orthogonal matrix so that lookups, sampling and pdf agree exactly
         self._orthogonal = (c2 > 0 and not self.location.any()
-                            and np.allclose(mtm, c2 * np.eye(3), rtol=0, atol=1e-9 * c2))
+                            and np.allclose(mtm, c2 * np.eye(3), rtol=0, atol=1e-5 * c2))
+        if self._orthogonal and not self._identity:
+            u_, _, vt = np.linalg.svd(self._matrix)
+            self._matrix = (u_ @ vt) * np.sqrt(c2)
         self._q = self._matrix / np.sqrt(c2) if self._orthogonal else None
         self._sampler: Optional[EnvironmentSampler] = None
 

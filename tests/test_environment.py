@@ -444,3 +444,16 @@ def test_large_map_sampler():
     assert np.allclose(pdf, s.pdf(wi), rtol=1e-9)
     sun = envmod.equirect_to_direction(np.pi - 2 * np.pi * 6000.5 / W, np.cos(np.pi * 1000.5 / H))
     assert (wi @ sun > np.cos(0.01)).mean() > 0.3
+
+
+def test_float32_rotation_from_blender_is_sampled_in_map_space():
+    # mathutils hands over float32 matrices; their rounding must not push the sampler onto
+    # its slow, blurrier world-space fallback
+    import math
+    c, s = math.cos(2.0944), math.sin(2.0944)
+    rot = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]], np.float32).astype(np.float64)
+    env = Environment(World(image=np.random.default_rng(0).random((16, 32, 3)).astype(np.float32),
+                            rotation=rot))
+    assert env.is_rotation_only and env.sampler.in_map_space
+    q = env._matrix
+    np.testing.assert_allclose(q.T @ q, np.eye(3), atol=1e-12)
