@@ -146,10 +146,6 @@ class Strategy:
     techniques: list
     heuristic: str = "power"   # or "balance"
 
-    @property
-    def rays_per_sample(self) -> int:
-        return len(self.techniques)
-
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
             return (own > 0).astype(np.float64)
