@@ -76,7 +76,11 @@ def export_file(path: str, for_render: bool = True) -> Scene:
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise SceneError(f"no such .blend file: {path}")
-    bpy.ops.wm.open_mainfile(filepath=path)
+    try:
+        bpy.ops.wm.open_mainfile(filepath=path)
+    except RuntimeError as e:     # not a .blend, truncated, or from a newer Blender
+        reason = str(e).strip().splitlines()[-1] if str(e).strip() else "unreadable"
+        raise SceneError(f"cannot open {path}: {reason}") from None
     if for_render:
         _use_render_settings(bpy.context.scene, bpy.context.view_layer)
     return export_scene(bpy.context.evaluated_depsgraph_get())

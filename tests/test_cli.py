@@ -60,6 +60,14 @@ def test_user_errors_are_one_line_and_exit_2(args, words):
     assert len(lines) == 1 and words in lines[0], r.stderr
 
 
+def test_a_file_that_is_not_a_blend_is_a_clear_error(tmp_path):
+    bad = tmp_path / "bad.blend"
+    bad.write_bytes(b"BLENDER-but-not-really" * 10)
+    r = tessera("render", str(bad), "-o", str(tmp_path / "x.exr"))
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "cannot open" in r.stderr
+
+
 def test_scene_without_camera_is_a_clear_error(tmp_path):
     bpy = pytest.importorskip("bpy")
     bpy.ops.wm.read_factory_settings(use_empty=True)
