@@ -196,7 +196,8 @@ class Renderer:
         if active.size == 0:
             return np.zeros_like(contrib)
         side = np.where((ng[active] * wi[active]).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
-        origin = position[active] + ng[active] * (side * self.tracer.ray_offset)
+        offset = self.tracer.offset_at(position[active])
+        origin = position[active] + ng[active] * side * offset[:, None]
         blocked = self.tracer.occluded(origin, wi[active])
         out = np.zeros_like(contrib)
         out[active] = np.where(blocked[:, None], 0.0, contrib[active])
@@ -224,12 +225,14 @@ class Renderer:
         done_samples = 0
         passes = 0
 
-        def out_of_time() -> bool:
-            return (deadline is not None and time.perf_counter() >= deadline) or \
-                   (should_stop is not None and should_stop())
+        def must_stop(s0: int) -> bool:
+            # the first pass always completes (a time limit never yields a black frame);
+            # a user's cancel stops at once
+            late = deadline is not None and s0 > 0 and time.perf_counter() >= deadline
+            return late or (should_stop is not None and should_stop())
 
         def run_tile(tile, s0: int, count: int):
-            if stop.is_set() or out_of_time():
+            if stop.is_set() or must_stop(s0):
                 stop.set()
                 return False
             x0, y0, x1, y1 = tile
@@ -271,9 +274,12 @@ class Renderer:
                     progress(frac, {"samples": done_samples, "passes": passes,
                                     "elapsed": time.perf_counter() - t_start,
                                     "est_relmse": relmse_estimate(acc.mean, acc.variance_of_mean())})
+        except BaseException:
+            stop.set()          # queued tiles return at once (Ctrl-C, an error in a tile)
+            raise
         finally:
             if pool is not None:
-                pool.shutdown(wait=True)
+                pool.shutdown(wait=True, cancel_futures=True)
         elapsed = time.perf_counter() - t_start
         return self._result(acc, elapsed, counters, passes, stop.is_set())
 

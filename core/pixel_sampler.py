@@ -96,15 +96,11 @@ class PixelTechnique:
         probs = points.scratch[self]   # (n, P) cell probabilities of these points
         cdf = np.cumsum(probs, axis=1)
         cdf[:, -1] = 1.0
-        # one flat searchsorted over all points: offset each point's CDF by its index
-        flat = (cdf + np.arange(n)[:, None]).reshape(-1)
-        target = u[..., 0] + np.arange(n)[:, None]
-        idx = np.searchsorted(flat, target, side="right")
-        idx = np.minimum(idx, flat.size - 1)
+        # per point, the first cell whose CDF exceeds u (a count, so the choice depends on
+        # nothing but the point's own table: same image for any batch layout)
+        cell = (cdf[:, None, :] <= u[..., :1]).sum(axis=-1)
+        cell = np.minimum(cell, self.grid.size - 1)
         point = np.arange(n)[:, None]
-        cell = idx - point * self.grid.size
-        cell = np.clip(cell, 0, self.grid.size - 1)
-        # skip cells of zero probability that searchsorted can land on at the edges
         wi = self.grid.sample_in_cell(cell, u[..., 1:3])
         pdf = probs[point, cell] / self.grid.solid_angle[cell]
         return DirectionSamples(wi, pdf)

@@ -132,10 +132,9 @@ class Scene:
         return p.min(axis=0).astype(np.float64), p.max(axis=0).astype(np.float64)
 
     def extent(self) -> float:
-        """Largest absolute coordinate or size of the scene: sets the ray offset."""
+        """Size of the geometry's bounding box (the camera's position plays no part)."""
         lo, hi = self.bounds()
-        cam = np.abs(self.camera.matrix_world[:3, 3])
-        return float(max(np.abs(lo).max(), np.abs(hi).max(), (hi - lo).max(), cam.max(), 1e-3))
+        return float(max((hi - lo).max(), 1e-6))
 
     def validate(self) -> "Scene":
         """Check shapes and clean bad data in place; raise SceneError on what can't be fixed.

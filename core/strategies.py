@@ -192,5 +192,8 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u: np.ndarr
         w = strategy.mis_weight(s.pdf, pdfs)
         radiance = environment.radiance(s.wi)
         scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)
-        out.append((s.wi, f * radiance * scale[..., None]))
+        # a zero weight must not meet an overflowing radiance (0 * inf = NaN)
+        with np.errstate(invalid="ignore", over="ignore"):
+            c = np.where((scale > 0)[..., None], f * radiance * scale[..., None], 0.0)
+        out.append((s.wi, np.where(np.isfinite(c), c, 0.0)))
     return out

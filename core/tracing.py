@@ -29,9 +29,10 @@ class Tracer:
     def __init__(self, positions: np.ndarray, extent: float = 1.0):
         """positions: (T, 3, 3) world-space triangle corners."""
         self.triangle_count = int(positions.shape[0])
-        # Offsets for spawned rays: large enough to clear float32 rounding of a hit
-        # point at this scene's scale, small enough not to leak through thin walls.
-        self.ray_offset = float(extent) * 2e-5
+        # Spawned rays start off the surface by a distance that clears the float32
+        # rounding of the hit point (relative to its own coordinates) and stays far below
+        # any feature size; `extent` (the geometry's size) only sets a floor near the origin.
+        self.min_offset = float(extent) * 1e-6
         self.rays_traced = 0
         self._scene = None
         if self.triangle_count:
@@ -41,6 +42,10 @@ class Tracer:
             idx = np.arange(verts.shape[0], dtype=np.int32).reshape(-1, 3)
             self._scene = rtcore_scene.EmbreeScene()
             self._mesh = TriangleMesh(self._scene, verts, idx)
+
+    def offset_at(self, points: np.ndarray) -> np.ndarray:
+        """(n,) distance to move a spawned ray's origin off the surface at points (n, 3)."""
+        return np.maximum(np.abs(points).max(axis=1) * 2e-5, self.min_offset)
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         n = origins.shape[0]

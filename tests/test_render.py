@@ -89,6 +89,9 @@ def test_one_sample_and_the_time_limit():
     one = render(scene, RenderSettings(samples=1))
     assert one.samples.min() == one.samples.max() == 1
     assert np.isfinite(one.rgba).all()
+    # however small the limit, the first pass completes: never a black frame
+    tiny = render(scene, RenderSettings(samples=0, time_limit=1e-6, tile_size=4))
+    assert tiny.samples.min() == 1
     timed = render(scene, RenderSettings(samples=0, time_limit=0.5))
     assert timed.samples.min() >= 1
     assert timed.stats["time"]["render"] < 3.0
