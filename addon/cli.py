@@ -25,7 +25,7 @@ def _resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _positive_int(text: str) -> int:
+def _non_negative_int(text: str) -> int:
     v = int(text)
     if v < 0:
         raise argparse.ArgumentTypeError("must not be negative")
@@ -42,7 +42,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "transform, values clipped to [0, 1]).")
     r.add_argument("blend", help="the .blend file")
     r.add_argument("-o", "--output", required=True, help="OUT.exr or OUT.png")
-    r.add_argument("--samples", type=_positive_int, default=None,
+    r.add_argument("--samples", type=_non_negative_int, default=None,
                    help="samples per pixel (default 16; 0 = until --time-limit)")
     r.add_argument("--time-limit", type=float, default=0.0, metavar="S",
                    help="stop after S seconds of rendering")

@@ -12,6 +12,7 @@ excluding scene export and including its per-render setup (BVH, tables).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -53,11 +54,10 @@ def cycles_reference(name: str, blend: str, samples: int, resolution):
 
 
 def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):
-    import copy
     from tessera.core.integrator import Renderer, RenderSettings
     settings = RenderSettings(samples=samples, time_limit=time_limit, strategy=strategy, seed=1)
     t = time.perf_counter()
-    result = Renderer(copy.deepcopy(scene), settings).render()
+    result = Renderer(scene, settings).render()   # a Renderer never modifies its scene
     return result, time.perf_counter() - t
 
 
@@ -71,12 +71,12 @@ def main() -> int:
     for name in args.scenes:
         blend = os.path.join(ROOT, "sample_blends", name + ".blend")
         ref = cycles_reference(name, blend, args.reference_samples, res)
+        cycles_render(blend, 1, res)   # warm-up: the first Cycles render in a process pays set-up
         cyc, t_cyc = cycles_render(blend, args.samples, res)
         base = relmse(cyc, ref)
         rows.append((name, "cycles", args.samples, t_cyc, base, 1.0, ""))
         scene = export.export_file(blend)
-        from dataclasses import replace
-        scene.camera = replace(scene.camera, resolution_x=w, resolution_y=h, resolution_percentage=100)
+        scene.camera = dataclasses.replace(scene.camera, resolution_x=w, resolution_y=h, resolution_percentage=100)
         for strategy in args.strategies:
             r, t = tessera_render(scene, strategy, args.samples)
             e = relmse(r.rgba, ref)

@@ -410,23 +410,17 @@ def _clean(x: np.ndarray) -> np.ndarray:
 
 def bsdf_eval(p: SurfaceParams, n, wo, wi) -> np.ndarray:
     """f(wo, wi) * max(n.wi, 0) of the non-delta lobes, (..., 3)."""
-    with np.errstate(all="ignore"):
-        value, _ = _eval_pdf(_lobes(p, n, wo), safe_normalize(wi, fallback=(0.0, 0.0, 0.0)))
-    return _clean(value)
+    return eval_pdf_prepared(prepare(p, n, wo), wi)[0]
 
 
 def bsdf_pdf(p: SurfaceParams, n, wo, wi) -> np.ndarray:
     """Solid-angle density of bsdf_sample's non-delta part, lobe selection included."""
-    with np.errstate(all="ignore"):
-        _, pdf = _eval_pdf(_lobes(p, n, wo), safe_normalize(wi, fallback=(0.0, 0.0, 0.0)))
-    return _clean(pdf)
+    return eval_pdf_prepared(prepare(p, n, wo), wi)[1]
 
 
 def bsdf_eval_pdf(p: SurfaceParams, n, wo, wi) -> tuple[np.ndarray, np.ndarray]:
     """bsdf_eval and bsdf_pdf in one pass (they share all the work)."""
-    with np.errstate(all="ignore"):
-        value, pdf = _eval_pdf(_lobes(p, n, wo), safe_normalize(wi, fallback=(0.0, 0.0, 0.0)))
-    return _clean(value), _clean(pdf)
+    return eval_pdf_prepared(prepare(p, n, wo), wi)
 
 
 def prepare(p: SurfaceParams, n, wo) -> _Lobes:
@@ -512,8 +506,7 @@ def delta_lobe(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 def lobe_albedo(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray]:
     """Cycles-style albedo estimates (diffuse, GGX), each (..., 3), as used for lobe choice."""
-    with np.errstate(all="ignore"):
-        lo = _lobes(p, n, wo)
+    lo = prepare(p, n, wo)
     return _clean(lo.diffuse), _clean(lo.spec_albedo)
 
 
@@ -524,8 +517,7 @@ def albedo_prepared(lo: _Lobes) -> np.ndarray:
 
 def albedo(p: SurfaceParams, n, wo) -> np.ndarray:
     """Directional albedo estimate (Denoising Albedo pass), as Cycles' bsdf_albedo sum."""
-    d, s = lobe_albedo(p, n, wo)
-    return d + s
+    return albedo_prepared(prepare(p, n, wo))
 
 
 def lobe_probabilities(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray]:

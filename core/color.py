@@ -8,7 +8,9 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
-    return np.asarray(rgb, np.float64) @ LUMINANCE
+    """Rec.709 luminance of (..., 3) linear RGB; float32 stays float32 (8k maps), else float64."""
+    rgb = np.asarray(rgb)
+    return rgb @ LUMINANCE.astype(np.result_type(rgb.dtype, np.float32))
 
 
 def linear_to_srgb(x: np.ndarray) -> np.ndarray:

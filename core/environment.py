@@ -27,28 +27,16 @@ from typing import Optional
 
 import numpy as np
 
-from .color import LUMINANCE as LUMINANCE_WEIGHTS   # Rec.709, Cycles' default scene linear
+from . import frames
+from .color import luminance
 from .scene import World
 
 FOUR_PI = 4.0 * np.pi
 
 
-def luminance(rgb) -> np.ndarray:
-    """Rec.709 luminance of (..., 3) linear RGB; float32 stays float32 (big maps), unlike
-    color.luminance."""
-    rgb = np.asarray(rgb)
-    w = LUMINANCE_WEIGHTS.astype(np.result_type(rgb.dtype, np.float32))
-    return rgb @ w
-
-
 def safe_normalize(d: np.ndarray) -> np.ndarray:
     """Unit vectors (float64); zero (or non-finite) vectors give zero, as Cycles does."""
-    d = np.nan_to_num(np.asarray(d, np.float64), nan=0.0, posinf=0.0, neginf=0.0)
-    # pre-scale by the largest component so huge finite vectors don't overflow the norm
-    m = np.abs(d).max(axis=-1, keepdims=True)
-    d = d / np.where(m > 0, m, 1.0)
-    n = np.sqrt((d * d).sum(axis=-1, keepdims=True))
-    return np.where(n > 0, d / np.where(n > 0, n, 1.0), 0.0)
+    return frames.safe_normalize(d, fallback=(0.0, 0.0, 0.0))
 
 
 def direction_to_equirect(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,10 +13,18 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """v / |v|; zero, tiny or non-finite vectors become `fallback` (no NaN ever comes out)."""
+    """v / |v|; zero or non-finite vectors become `fallback` (no NaN ever comes out)."""
     v = np.asarray(v, np.float64)
-    length = np.sqrt(dot(v, v))
-    ok = np.isfinite(length) & (length > 1e-30)
+    with np.errstate(over="ignore", invalid="ignore"):
+        length = np.sqrt(dot(v, v))
+        # the squared length overflows for huge vectors and underflows for tiny ones:
+        # rescale just those by their largest component (any finite non-zero v has a direction)
+        odd = ((np.isinf(length) | (length < 1e-150)) & np.isfinite(v).all(axis=-1)
+               & (v != 0).any(axis=-1))
+        if np.any(odd):
+            v = np.where(odd[..., None], v / np.abs(v).max(axis=-1, keepdims=True), v)
+            length = np.sqrt(dot(v, v))
+    ok = np.isfinite(length) & (length > 0)
     out = v / np.where(ok, length, 1.0)[..., None]
     return np.where(ok[..., None], out, np.asarray(fallback, np.float64))
 

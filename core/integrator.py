@@ -24,9 +24,10 @@ import numpy as np
 from . import brdf, rng
 from .camera import generate_rays
 from .color import luminance
-from .environment import Environment, EnvironmentSampler
+from .environment import Environment
 from .scene import Scene
-from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, ShadingPoints, estimate, make_strategy
+from .shading import ShadingPoints
+from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, estimate, make_strategy
 from .tracing import Tracer
 
 
@@ -117,7 +118,7 @@ class Renderer:
                     "no triangles: every camera ray sees the world" if scene.triangle_count == 0 else None)
         t = time.perf_counter()
         self.environment = Environment(scene.world)
-        self.env_sampler = EnvironmentSampler(self.environment)
+        self.env_sampler = self.environment.sampler
         self._stage("environment", t, "environment lookup and importance sampling tables"
                     if not scene.world.is_constant else None,
                     "constant world: uniform sphere sampling" if scene.world.is_constant else None)

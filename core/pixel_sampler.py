@@ -14,6 +14,7 @@ import numpy as np
 
 from . import brdf
 from .color import luminance
+from .shading import DirectionSamples
 
 _PREPARE_CHUNK = 2048
 
@@ -58,7 +59,7 @@ class LatLongGrid:
         phi = self.phi_edges[col] + (2 * np.pi / self.width) * u[..., 1]
         return self.directions(z, phi)
 
-    def cell_radiance(self, environment, per_cell: int = 8, seed: int = 7) -> np.ndarray:
+    def cell_radiance(self, environment, per_cell: int = 8) -> np.ndarray:
         """Mean radiance (P, 3) of each cell from per_cell^2 stratified lookups."""
         g = (np.arange(per_cell) + 0.5) / per_cell
         uu = np.stack(np.meshgrid(g, g, indexing="ij"), -1).reshape(-1, 2)
@@ -91,7 +92,6 @@ class PixelTechnique:
         points.scratch[self] = np.where(total > 0, table / np.where(total > 0, total, 1.0), flat)
 
     def sample(self, points, u: np.ndarray):
-        from .strategies import DirectionSamples
         n, k = u.shape[0], u.shape[1]
         probs = points.scratch[self]   # (n, P) cell probabilities of these points
         cdf = np.cumsum(probs, axis=1)

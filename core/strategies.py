@@ -21,45 +21,10 @@ import numpy as np
 
 from . import brdf
 from .pixel_sampler import PixelTechnique
+from .shading import DirectionSamples, ShadingPoints
 
 STRATEGIES = ("env", "brdf", "mis", "pixel")
 DIMS_PER_TECHNIQUE = 4
-
-
-@dataclasses.dataclass
-class ShadingPoints:
-    """A batch of n surface points seen by camera samples; arrays are (n, ...)."""
-    position: np.ndarray   # (n, 3) float64
-    ng: np.ndarray         # (n, 3) geometric normal, on the side of wo
-    ns: np.ndarray         # (n, 3) shading normal, on the side of wo
-    wo: np.ndarray         # (n, 3) toward the camera
-    params: "brdf.SurfaceParams"   # arrays shaped (n, 1, ...) so they broadcast over samples
-    pixel_index: np.ndarray  # (n,) which pixel of the tile-pass each point belongs to
-    _bsdf: object = None
-    # per-batch tables of techniques (e.g. the pixel sampler's cell probabilities): kept
-    # here, never on the technique, because one strategy serves every tile thread
-    scratch: dict = dataclasses.field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return self.position.shape[0]
-
-    @property
-    def bsdf(self):
-        """The prepared BSDF of every point, shaped to broadcast over a sample axis."""
-        if self._bsdf is None:
-            self._bsdf = brdf.prepare(self.params, self.ns[:, None, :], self.wo[:, None, :])
-        return self._bsdf
-
-    def eval_pdf(self, wi: np.ndarray):
-        """f*cos (n, k, 3) and BSDF pdf (n, k) for directions wi (n, k, 3)."""
-        return brdf.eval_pdf_prepared(self.bsdf, wi)
-
-
-@dataclasses.dataclass
-class DirectionSamples:
-    wi: np.ndarray    # (n, k, 3)
-    pdf: np.ndarray   # (n, k) density of the technique that drew them
-    value: np.ndarray | None = None  # (n, k, 3) bsdf_eval(wi) when the technique knows it
 
 
 class EnvironmentTechnique:
@@ -185,10 +150,9 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u: np.ndarr
     for i, t in enumerate(techs):
         ui = u[..., i * DIMS_PER_TECHNIQUE:(i + 1) * DIMS_PER_TECHNIQUE]
         s = t.sample(points, ui)
-        f, pdf_bsdf = (s.value, None) if s.value is not None else points.eval_pdf(s.wi)
-        pdfs = [s.pdf if j == i else
-                (pdf_bsdf if pdf_bsdf is not None and isinstance(techs[j], BsdfTechnique)
-                 else techs[j].pdf(points, s.wi)) for j in range(len(techs))]
+        f = s.value if s.value is not None else points.eval_pdf(s.wi)[0]
+        # a BSDF technique's pdf here reuses the evaluation just made (ShadingPoints keeps it)
+        pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
         w = strategy.mis_weight(s.pdf, pdfs)
         radiance = environment.radiance(s.wi)
         scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)

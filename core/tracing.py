@@ -33,7 +33,6 @@ class Tracer:
         # rounding of the hit point (relative to its own coordinates) and stays far below
         # any feature size; `extent` (the geometry's size) only sets a floor near the origin.
         self.min_offset = float(extent) * 1e-6
-        self.rays_traced = 0
         self._scene = None
         if self.triangle_count:
             from embreex import rtcore_scene
@@ -49,7 +48,6 @@ class Tracer:
 
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         n = origins.shape[0]
-        self.rays_traced += n
         if self._scene is None or n == 0:
             return Hits(np.full(n, -1, np.int64), np.full(n, FAR, np.float32),
                         np.zeros(n, np.float32), np.zeros(n, np.float32))
@@ -67,7 +65,6 @@ class Tracer:
     def occluded(self, origins: np.ndarray, dirs: np.ndarray, tmax=None) -> np.ndarray:
         """True where something lies along the ray before tmax (default: infinity)."""
         n = origins.shape[0]
-        self.rays_traced += n
         if self._scene is None or n == 0:
             return np.zeros(n, bool)
         out = np.empty(n, bool)
