@@ -72,7 +72,7 @@ def settings_from_args(args) -> RenderSettings:
 class _Progress:
     """A tqdm bar on a terminal, nothing otherwise."""
 
-    def __init__(self, enabled: bool, total: int):
+    def __init__(self, enabled: bool, total: int | None):
         self.bar = None
         if enabled and sys.stderr.isatty():
             from tqdm import tqdm
@@ -108,7 +108,7 @@ def run_render(args) -> int:
         if not 1 <= args.percentage <= 1000:
             raise SceneError("percentage must be between 1 and 1000")
         overrides["resolution_percentage"] = args.percentage
-    bar = _Progress(not args.quiet, settings.samples or 0)
+    bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended (time limit)
     try:
         result = pipeline.render_file(args.blend, settings, camera_overrides=overrides, progress=bar)
     finally:

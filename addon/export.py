@@ -8,7 +8,9 @@ Whatever Tessera cannot render is approximated and reported once in `scene.warni
 """
 from __future__ import annotations
 
+import contextlib
 import os
+import sys
 import warnings
 
 import bpy
@@ -77,13 +79,29 @@ def export_file(path: str, for_render: bool = True) -> Scene:
     if not os.path.isfile(path):
         raise SceneError(f"no such .blend file: {path}")
     try:
-        bpy.ops.wm.open_mainfile(filepath=path)
+        with _blender_stdout_silenced():
+            bpy.ops.wm.open_mainfile(filepath=path)
     except RuntimeError as e:     # not a .blend, truncated, or from a newer Blender
         reason = str(e).strip().splitlines()[-1] if str(e).strip() else "unreadable"
         raise SceneError(f"cannot open {path}: {reason}") from None
     if for_render:
         _use_render_settings(bpy.context.scene, bpy.context.view_layer)
     return export_scene(bpy.context.evaluated_depsgraph_get())
+
+
+@contextlib.contextmanager
+def _blender_stdout_silenced():
+    """Blender logs 'Read blend: ...' straight to file descriptor 1; a headless render's
+    stdout should carry only what Tessera says. Errors still reach us as exceptions."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
 
 
 def _use_render_settings(scene, view_layer) -> None:

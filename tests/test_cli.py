@@ -23,6 +23,7 @@ def test_render_exr_with_stats(tmp_path):
     r = tessera("render", GLOSSY, "-o", str(out), "--samples", "2", "--resolution", "40x30",
                 "--seed", "4", "--stats-json", str(stats), "--strategy", "pixel")
     assert r.returncode == 0, r.stderr
+    assert "Read blend" not in r.stdout      # Blender's own log stays out of our output
     img = read_image(str(out))
     assert img.shape == (30, 40, 4)
     assert np.isfinite(img).all() and (img[..., 3] == 1).all()
