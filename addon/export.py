@@ -56,13 +56,14 @@ def export_scene(depsgraph) -> Scene:
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log)
     materials = _MaterialTable(log)
-    positions, normals, material_ids, names = _export_geometry(depsgraph, materials, log)
+    positions, normals, material_ids, object_ids, names = _export_geometry(depsgraph, materials, log)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
     scene = Scene(
         positions=_concat(positions, (0, 3, 3), np.float32),
         normals=_concat(normals, (0, 3, 3), np.float32),
         material_ids=_concat(material_ids, (0,), np.int32),
+        object_ids=_concat(object_ids, (0,), np.int32),
         materials=Materials.from_list(materials.rows),
         camera=camera, world=world, object_names=names, warnings=log.messages)
     return scene.validate()
@@ -185,7 +186,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group.slots.append(slot_key)
         group.labels.append(label)
 
-    positions, normals, material_ids, names = [], [], [], []
+    positions, normals, material_ids, object_ids, names = [], [], [], [], []
     for group in groups.values():
         if group.fallback and group.source in meshed:
             continue
@@ -193,8 +194,11 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
             positions.append(pos)
             normals.append(nrm)
             material_ids.append(ids)
+            # a chunk holds its instances one after another, the same triangle count each
+            object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
+                                        pos.shape[0] // len(labels)))
             names.extend(labels)
-    return positions, normals, material_ids, names
+    return positions, normals, material_ids, object_ids, names
 
 
 class _Group:

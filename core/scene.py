@@ -119,6 +119,7 @@ class Scene:
     camera: Camera
     world: World
     object_names: list = dataclasses.field(default_factory=list)  # for messages
+    object_ids: Optional[np.ndarray] = None  # (T,) int32 into object_names, if known
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
 
     @property
@@ -157,6 +158,21 @@ class Scene:
         mids = np.asarray(self.material_ids, np.int32).reshape(-1)
         if mids.shape[0] != pos.shape[0]:
             raise SceneError(f"material_ids has {mids.shape[0]} entries for {pos.shape[0]} triangles")
+        oids = self.object_ids
+        if oids is not None:
+            oids = np.asarray(oids, np.int32).reshape(-1)
+            if oids.shape[0] != pos.shape[0]:
+                raise SceneError(f"object_ids has {oids.shape[0]} entries for {pos.shape[0]} triangles")
+
+        def objects(mask: np.ndarray) -> str:
+            """' in objects 'A', 'B'' for the triangles in mask, when names are known."""
+            if oids is None or not self.object_names:
+                return ""
+            ids = np.unique(oids[mask])
+            ids = ids[(ids >= 0) & (ids < len(self.object_names))]
+            shown = ", ".join(repr(self.object_names[i]) for i in ids[:3])
+            more = f" and {len(ids) - 3} more" if len(ids) > 3 else ""
+            return f" (in {shown}{more})" if shown else ""
 
         finite = np.isfinite(pos).all(axis=(1, 2))
         face_n = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]).astype(np.float64)
@@ -165,16 +181,21 @@ class Scene:
         nondegenerate = area2 > (scale * 1e-7) ** 2
         keep = finite & nondegenerate
         if (~finite).any():
-            warn(f"{int((~finite).sum())} triangles with non-finite vertices were dropped")
+            warn(f"{int((~finite).sum())} triangles with non-finite vertices were dropped"
+                 + objects(~finite))
         if (finite & ~nondegenerate).any():
-            warn(f"{int((finite & ~nondegenerate).sum())} zero-area triangles were dropped")
+            warn(f"{int((finite & ~nondegenerate).sum())} zero-area triangles were dropped"
+                 + objects(finite & ~nondegenerate))
         pos, nrm, mids, face_n, area2 = pos[keep], nrm[keep], mids[keep], face_n[keep], area2[keep]
+        if oids is not None:
+            oids = oids[keep]
         face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
 
         nlen = np.linalg.norm(nrm, axis=2)
         bad_n = ~np.isfinite(nlen) | (nlen < 1e-12)
         if bad_n.any():
-            warn(f"{int(bad_n.sum())} zero or non-finite shading normals replaced by face normals")
+            warn(f"{int(bad_n.sum())} zero or non-finite shading normals replaced by face normals"
+                 + objects(bad_n.any(axis=1)))
             nrm = np.where(bad_n[..., None], face_n[:, None, :], nrm)
             nlen = np.linalg.norm(nrm, axis=2)
         nrm = nrm / nlen[..., None]
@@ -184,7 +205,8 @@ class Scene:
             self.materials = mats = Materials.from_list([])
         out_of_range = (mids < 0) | (mids >= len(mats))
         if out_of_range.any():
-            warn(f"{int(out_of_range.sum())} triangles have no valid material: grey diffuse")
+            warn(f"{int(out_of_range.sum())} triangles have no valid material: grey diffuse"
+                 + objects(out_of_range))
             rows = [material_row(mats, i) for i in range(len(mats))] + [default_material()]
             self.materials = mats = Materials.from_list(rows)
             mids = np.where(out_of_range, len(mats) - 1, mids).astype(np.int32)
@@ -201,6 +223,7 @@ class Scene:
             raise SceneError(f"material {mats.names[int(np.argmax(unknown))]!r} has an unknown kind")
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
+        self.object_ids = oids
         self.world = clean_world(self.world, warn)
         cam = self.camera
         if not np.isfinite(np.asarray(cam.matrix_world, np.float64)).all():

@@ -123,3 +123,16 @@ def test_occluder_casts_a_shadow_and_the_ground_does_not_shadow_itself():
     centre_ring = img[24:28, 40:44].mean()
     assert abs(corner - 0.5) < 0.02, corner
     assert centre_ring < 0.45
+
+
+def test_cleaning_warnings_name_the_objects():
+    from tessera.core import scene as sc
+    pos, nrm = plane()
+    bad = pos.copy()
+    bad[0, 1] = bad[0, 0]                     # a zero-area triangle in the second object
+    s = sc.Scene(np.concatenate([pos, bad]), np.concatenate([nrm, nrm]), np.zeros(4, np.int32),
+                 sc.Materials.from_list([WHITE]), make_scene([], [], World()).camera, World(),
+                 object_names=["Ground", "Broken"], object_ids=np.array([0, 0, 1, 1]))
+    with pytest.warns(RuntimeWarning, match=r"1 zero-area triangles were dropped \(in 'Broken'\)"):
+        s.validate()
+    assert s.triangle_count == 3 and list(s.object_ids) == [0, 0, 1]
