@@ -13,6 +13,7 @@ import warnings
 
 from ..core.integrator import RenderSettings
 from ..core.strategies import STRATEGIES
+from ..core.tessellation import MAX_REGIONS
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -46,9 +47,24 @@ def build_parser() -> argparse.ArgumentParser:
                    help="samples per pixel (default 16; 0 = until --time-limit)")
     r.add_argument("--time-limit", type=float, default=0.0, metavar="S",
                    help="stop after S seconds of rendering")
-    r.add_argument("--strategy", choices=STRATEGIES, default="mis",
-                   help="direction sampling: env, brdf, mis (env+brdf, Cycles-like), "
-                   "pixel (per-pixel BRDF x environment product); default mis")
+    d = RenderSettings()
+    r.add_argument("--strategy", choices=STRATEGIES, default=d.strategy,
+                   help="direction sampling: regions (BRDF x environment product over "
+                   "spherical triangles, the default), env, brdf, mis (env+brdf, "
+                   "Cycles-like), pixel (per-pixel product, slow)")
+    r.add_argument("--regions", type=int, default=d.regions, metavar="M",
+                   help=f"spherical triangles of the regions strategy (1..{MAX_REGIONS}, "
+                   f"default {d.regions})")
+    r.add_argument("--map-res", type=int, default=d.map_res, metavar="R",
+                   help=f"convolution map resolution, 2R x R texels (default {d.map_res})")
+    r.add_argument("--light-samples", type=int, default=d.light_samples, metavar="K",
+                   help="directions per camera sample (default 1)")
+    r.add_argument("--no-horizon-split", action="store_true",
+                   help="sample whole triangles cut by the horizon (for comparisons)")
+    r.add_argument("--cache-dir", default=None, metavar="DIR",
+                   help="precompute cache folder (default $TESSERA_CACHE_DIR or the user cache)")
+    r.add_argument("--no-cache", action="store_true",
+                   help="neither read nor write the precompute cache")
     r.add_argument("--seed", type=int, default=0)
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
@@ -66,7 +82,12 @@ def settings_from_args(args) -> RenderSettings:
     if samples is None:
         samples = 0 if args.time_limit > 0 else 16
     return RenderSettings(samples=samples, time_limit=args.time_limit, strategy=args.strategy,
-                          seed=args.seed, tile_size=args.tile_size, threads=args.threads).validate()
+                          seed=args.seed, tile_size=args.tile_size, threads=args.threads,
+                          regions=args.regions, map_res=args.map_res,
+                          light_samples=args.light_samples,
+                          horizon_split=not args.no_horizon_split,
+                          precompute_cache=not args.no_cache,
+                          cache_dir=args.cache_dir).validate()
 
 
 class _Progress:

@@ -27,15 +27,23 @@ from .color import luminance
 from .environment import Environment
 from .scene import Scene
 from .shading import ShadingPoints
+from .precompute_cache import PrecomputeCache
+from .region_plan import build_region_plan
 from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, estimate, make_strategy
+from .tessellation import MAX_REGIONS
 from .tracing import Tracer
+
+MIN_MAP_RES, MAX_MAP_RES = 2, 256
+# points shaded together are capped so that per-point region tables (points x triangles)
+# stay near this many entries
+_REGION_TABLE_ENTRIES = 1 << 21
 
 
 @dataclasses.dataclass
 class RenderSettings:
     samples: int = 16              # per pixel; 0 = until the time limit
     time_limit: float = 0.0        # seconds of rendering (build excluded); 0 = none
-    strategy: str = "mis"
+    strategy: str = "regions"
     seed: int = 0
     tile_size: int = 64
     threads: int = 0               # 0 = one per core
@@ -43,6 +51,12 @@ class RenderSettings:
     defensive_share: float = 0.1   # BSDF share in product samplers
     pixel_map_width: int = 32      # cells across the `pixel` strategy's grid
     max_pass_samples: int = 8      # samples per pixel added by one pass at most
+    light_samples: int = 1         # directions drawn per camera sample (shares its setup)
+    regions: int = 256             # M spherical triangles of the region sampler
+    map_res: int = 32              # convolution map rows (columns are twice that)
+    horizon_split: bool = True     # clip triangles cut by the horizon (claim 12)
+    precompute_cache: bool = True  # read/write tessellations and maps on disk
+    cache_dir: Optional[str] = None  # None: $TESSERA_CACHE_DIR or the user cache folder
 
     def validate(self) -> "RenderSettings":
         if self.strategy not in STRATEGIES:
@@ -57,6 +71,12 @@ class RenderSettings:
             raise ValueError("MIS heuristic must be 'power' or 'balance'")
         if not 0.0 < self.defensive_share <= 1.0:
             raise ValueError("defensive share must be in (0, 1]")
+        if self.light_samples < 1:
+            raise ValueError("light samples must be at least 1")
+        if not 1 <= self.regions <= MAX_REGIONS:
+            raise ValueError(f"regions must be in [1, {MAX_REGIONS}]")
+        if not MIN_MAP_RES <= self.map_res <= MAX_MAP_RES:
+            raise ValueError(f"map resolution must be in [{MIN_MAP_RES}, {MAX_MAP_RES}]")
         return self
 
 
@@ -110,6 +130,7 @@ class Renderer:
     def __init__(self, scene: Scene, settings: RenderSettings):
         self.scene, self.settings = scene, settings.validate()
         self.timings: dict[str, float] = {}
+        self.precompute: dict = {}
         self.built: list[str] = []
         self.skipped: list[str] = []
         t = time.perf_counter()
@@ -122,13 +143,42 @@ class Renderer:
         self._stage("environment", t, "environment lookup and importance sampling tables"
                     if not scene.world.is_constant else None,
                     "constant world: uniform sphere sampling" if scene.world.is_constant else None)
+        strategy_name = self._choose_strategy()
+        plan = self._region_plan() if strategy_name == "regions" else None
         t = time.perf_counter()
-        self.strategy = make_strategy(settings.strategy, self.environment, self.env_sampler, settings)
+        self.strategy = make_strategy(strategy_name, self.environment, self.env_sampler, settings,
+                                      region_plan=plan)
         self._stage("strategy", t, f"strategy {self.strategy.name}: "
                     + ", ".join(getattr(x, "name", type(x).__name__) for x in self.strategy.techniques))
+        self._chunk = (max(256, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
+                       if plan is not None else None)
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))
+
+    def _choose_strategy(self) -> str:
+        """The settings' strategy, unless the scene makes its precomputation pointless."""
+        name = self.settings.strategy
+        if name == "regions" and self.environment.is_constant:
+            self.skipped.append("regions: a constant world makes the product BRDF-shaped; "
+                                "BSDF sampling used")
+            return "brdf"
+        if name == "regions" and self.scene.triangle_count == 0:
+            self.skipped.append("regions: no surfaces to shade")
+            return "env"
+        return name
+
+    def _region_plan(self):
+        st = self.settings
+        cache = PrecomputeCache(st.cache_dir, enabled=st.precompute_cache)
+        plan, report = build_region_plan(self.environment, self.scene.materials,
+                                         self.scene.material_ids, st.regions, st.map_res, cache)
+        self.timings.update(report["timings"])
+        self.built.extend(report["built"])
+        self.skipped.extend(report.get("skipped", []))
+        self.precompute = {"cache": report["cache"], "bytes": plan.nbytes,
+                           "cache_dir": str(cache.directory) if st.precompute_cache else None}
+        return plan
 
     def _stage(self, name: str, t0: float, built: Optional[str], skipped: Optional[str] = None):
         self.timings[name] = time.perf_counter() - t0
@@ -170,14 +220,23 @@ class Renderer:
             flip = np.where((ng * wo).sum(axis=1) < 0, -1.0, 1.0)[:, None]
             ng, ns = ng * flip, ns * flip
             params = self.params_table.take(sc.material_ids[tri]).expand()
-            points = ShadingPoints(position, ng, ns, wo, params, h)
-            dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
-            u_dir = rng.uniforms(keys[h], rng.Dimensions.STRATEGY, dims)[:, None, :]
             total = np.zeros((h.size, 3))
-            for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
-                wi, contrib = wi[:, 0], contrib[:, 0]
-                total += self._visible(position, ng, wi, contrib)
-                shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
+            k = self.settings.light_samples
+            dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
+            chunk = self._chunk or h.size
+            for a in range(0, h.size, chunk):
+                part = slice(a, min(h.size, a + chunk))
+                points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
+                                       params.take(part), h[part])
+                u_dir = rng.uniforms(keys[h[part]], rng.Dimensions.STRATEGY, dims * k)
+                u_dir = u_dir.reshape(-1, k, dims)
+                origin = np.repeat(position[part], k, axis=0)
+                normal_g = np.repeat(ng[part], k, axis=0)
+                for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
+                    seen = self._visible(origin, normal_g, wi.reshape(-1, 3), contrib.reshape(-1, 3))
+                    total[part] += seen.reshape(-1, k, 3).mean(axis=1)
+                    shadow_rays += int(np.count_nonzero(contrib.any(axis=-1)))
+                albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
             if self.has_delta:
                 wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
@@ -185,7 +244,6 @@ class Renderer:
                 total += self._visible(position, ng, wi, contrib)
                 shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
             value[h] = total
-            albedo[h] = brdf.albedo_prepared(points.bsdf)[:, 0]
             normal[h] = ns
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
@@ -306,6 +364,8 @@ class Renderer:
             if elapsed > 0 else 0.0,
             "est_relmse": relmse_estimate(acc.mean, var),
             "mean_luminance": float(luminance(acc.mean).mean()),
+            "precompute": dict(self.precompute),
+            "light_samples": self.settings.light_samples,
             "built": list(self.built),
             "skipped": list(self.skipped),
             "warnings": list(self.scene.warnings),

@@ -21,9 +21,10 @@ import numpy as np
 
 from . import brdf
 from .pixel_sampler import PixelTechnique
+from .region_sampler import RegionTechnique
 from .shading import DirectionSamples, ShadingPoints
 
-STRATEGIES = ("env", "brdf", "mis", "pixel")
+STRATEGIES = ("regions", "env", "brdf", "mis", "pixel")
 DIMS_PER_TECHNIQUE = 4
 
 
@@ -121,9 +122,19 @@ class Strategy:
         return np.where(den > 0, own * own / np.where(den > 0, den, 1.0), 0.0)
 
 
-def make_strategy(name: str, environment, env_sampler, settings) -> Strategy:
-    """Build the named strategy for a scene. `settings` supplies heuristic and map sizes."""
+def make_strategy(name: str, environment, env_sampler, settings, region_plan=None) -> Strategy:
+    """Build the named strategy for a scene. `settings` supplies heuristic and map sizes;
+    `regions` needs the scene's RegionPlan (core.region_plan.build_region_plan)."""
     heuristic = getattr(settings, "mis_heuristic", "power")
+    if name == "regions":
+        if region_plan is None:
+            raise ValueError("the regions strategy needs a region plan")
+        # the product sampler, with BSDF sampling (lobes sharper than its triangles or
+        # maps) and environment sampling (bright details smaller than its triangles),
+        # one sample each, weighted by the power heuristic
+        regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)))
+        return Strategy("regions", [regions, BsdfTechnique(), EnvironmentTechnique(env_sampler)],
+                        heuristic)
     if name == "env":
         return Strategy("env", [EnvironmentTechnique(env_sampler)], heuristic)
     if name == "brdf":

@@ -7,6 +7,19 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _private_precompute_cache(tmp_path_factory):
+    """Renders in tests cache their precomputation in a folder of the session, never in
+    the user's cache."""
+    old = os.environ.get("TESSERA_CACHE_DIR")
+    os.environ["TESSERA_CACHE_DIR"] = str(tmp_path_factory.mktemp("precompute-cache"))
+    yield
+    if old is None:
+        os.environ.pop("TESSERA_CACHE_DIR", None)
+    else:
+        os.environ["TESSERA_CACHE_DIR"] = old
+
+
 def pytest_addoption(parser):
     parser.addoption("--runslow", action="store_true", help="also run tests marked slow")
     parser.addoption("--benchmark", action="store_true", help="also run benchmark-marked tests")

@@ -3,6 +3,7 @@
 Cycles runs direct lighting only (addon/reference.py). Block means of 8x8 pixels remove
 most sampling noise, so what is left is a difference of conventions or of the estimate.
 """
+import functools
 import math
 import os
 
@@ -65,20 +66,25 @@ def test_directly_visible_background_equals_cycles(tmp_path, rotation):
     assert np.percentile(rel, 99) < 0.03
 
 
-def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), strategy="mis"):
+@functools.lru_cache(maxsize=None)
+def cycles_reference(name, samples, resolution):
+    bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES_DIR, name))
+    return reference.render_cycles(samples=samples, resolution=resolution)[0]
+
+
+def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), strategy="regions"):
     path = os.path.join(SAMPLES_DIR, name)
     scene = export.export_file(path)
     ours = render_scene(scene, RenderSettings(samples=tessera_samples, strategy=strategy, seed=2),
                         camera_overrides=dict(resolution_x=resolution[0], resolution_y=resolution[1],
                                               resolution_percentage=100)).rgba
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles, _ = reference.render_cycles(samples=cycles_samples, resolution=resolution)
-    return ours, cycles
+    return ours, cycles_reference(name, cycles_samples, resolution)
 
 
+@pytest.mark.parametrize("strategy", ["regions", "mis"])
 @pytest.mark.parametrize("name", ["diffuse.blend", "glossy.blend"])
-def test_converged_sample_scene_agrees_with_cycles(name):
-    ours, cycles = converged_pair(name, 128, 256)
+def test_converged_sample_scene_agrees_with_cycles(name, strategy):
+    ours, cycles = converged_pair(name, 128, 256, strategy=strategy)
     assert np.isfinite(ours).all()
     diff = block_relative_difference(ours, cycles)
     assert diff < 0.02, diff

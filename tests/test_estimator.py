@@ -7,7 +7,9 @@ from support.scenes import sun_sky_image
 from tessera.core import brdf, rng
 from tessera.core.environment import Environment, EnvironmentSampler
 from tessera.core.integrator import RenderSettings
-from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
+from tessera.core.precompute_cache import PrecomputeCache
+from tessera.core.region_plan import build_region_plan
+from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, Materials, World
 from tessera.core.strategies import DIMS_PER_TECHNIQUE, ShadingPoints, estimate, make_strategy
 
 
@@ -34,9 +36,18 @@ def quadrature(params, n, wo, env, axis, k=1500, m=1500):
     return total
 
 
-def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3):
+def region_plan(env, params, regions=256, map_res=32):
+    mats = Materials.from_list([dict(kind=int(params.kind), roughness=float(params.roughness),
+                                     metallic=float(params.metallic))])
+    plan, _ = build_region_plan(env, mats, np.zeros(1, np.int64), regions, map_res,
+                                PrecomputeCache(enabled=False))
+    return plan
+
+
+def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3, **plan_args):
     settings = RenderSettings(strategy=strategy_name, pixel_map_width=32)
-    strategy = make_strategy(strategy_name, env, EnvironmentSampler(env), settings)
+    plan = region_plan(env, params, **plan_args) if strategy_name == "regions" else None
+    strategy = make_strategy(strategy_name, env, EnvironmentSampler(env), settings, region_plan=plan)
     nvec = np.broadcast_to(n, (count, 3)).copy()
     wov = np.broadcast_to(wo, (count, 3)).copy()
     p = brdf.SurfaceParams(kind=np.full((count, 1), params.kind), base_color=np.broadcast_to(
@@ -53,6 +64,12 @@ def world_sun():
     return World(image=sun_sky_image(256, 128, sun_dir=(0.4, -0.3, 0.6), sun_ratio=1e5), strength=1.0)
 
 
+def world_one_pixel():
+    img = np.zeros((64, 128, 3), np.float32)
+    img[20, 70] = 2e4
+    return World(image=img)
+
+
 def world_sky():
     rng_ = np.random.default_rng(5)
     img = (0.3 + rng_.random((64, 128, 3)) * 2).astype(np.float32)
@@ -67,13 +84,20 @@ CASES = [
     ("glossy-0.05", GLOSSY, 0.05, (0, 0, 1), (0.5, 0.1, 0.86), world_sky),
     ("principled-0.3-sun", PRINCIPLED, 0.3, (0, 0, 1), (-0.4, 0.3, 0.6), world_sun),
     ("principled-1.0", PRINCIPLED, 1.0, (0, 0.6, 0.8), (0.2, 0.3, 0.93), world_sky),
+    ("glossy-0.02-sun", GLOSSY, 0.02, (0, 0, 1), (-0.4, 0.3, 0.6), world_sun),
+    ("glossy-0.8-sun", GLOSSY, 0.8, (0, 0, 1), (-0.4, 0.3, 0.6), world_sun),
+    ("glossy-0.2-grazing-sun", GLOSSY, 0.2, (0, 0, 1), (0.98, -0.1, 0.17), world_sun),
+    ("glossy-1.0", GLOSSY, 1.0, (0, 0, 1), (0.5, 0.1, 0.86), world_sky),
+    ("diffuse-one-pixel", DIFFUSE, 1.0, (0.2, 0, 0.98), (0, 0, 1), world_one_pixel),
 ]
 
 
-@pytest.mark.parametrize("strategy", ["env", "brdf", "mis", "pixel"])
+@pytest.mark.parametrize("strategy", ["regions", "env", "brdf", "mis", "pixel"])
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
 def test_estimator_mean_matches_quadrature(strategy, case):
     name, kind, rough, n, wo, make_world = case
+    if strategy != "regions" and case not in CASES[:7]:
+        pytest.skip("the extra cases are for the region sampler")
     if strategy == "brdf" and "sun" in name:
         # BSDF sampling alone meets a 10^5 sun in a few samples out of 10^5: its mean is
         # right but the sample standard error is no measure of its error (heavy tail)

@@ -31,7 +31,7 @@ def test_white_furnace_white_lambert_sphere_renders_one(strategy):
         assert abs(rgb.mean() - 1.0) < 4 * np.sqrt(res.variance.mean() / rgb[..., 0].size) + 1e-6
 
 
-@pytest.mark.parametrize("strategy", ["mis", "pixel"])
+@pytest.mark.parametrize("strategy", ["regions", "mis", "pixel"])
 def test_same_seed_same_image_for_any_tile_size_and_thread_count(strategy):
     world = World(image=sun_sky_image(64, 32, sun_ratio=1e3))
     glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.3)
@@ -48,6 +48,48 @@ def test_same_seed_same_image_for_any_tile_size_and_thread_count(strategy):
     assert not np.array_equal(base, different)
 
 
+@pytest.mark.parametrize("regions", [1, 64])
+@pytest.mark.parametrize("light_samples", [1, 3])
+def test_white_furnace_with_the_region_sampler(regions, light_samples):
+    # a white *image* world (not a constant colour, which would skip the regions)
+    world = World(image=np.ones((16, 32, 3), np.float32))
+    scene = make_scene([(*uv_sphere(), 0)], [WHITE], world, eye=(0, -5, 0), target=(0, 0, 0),
+                       res=(32, 32))
+    r = Renderer(scene, RenderSettings(samples=8, regions=regions, light_samples=light_samples))
+    assert r.strategy.name == "regions"
+    res = r.render()
+    rgb = res.rgba[..., :3]
+    se = np.sqrt(res.variance)
+    assert np.mean(np.abs(rgb - 1.0) <= 4 * se + 1e-6) > 0.99
+    assert abs(rgb.mean() - 1.0) < 4 * np.sqrt(res.variance.mean() / rgb[..., 0].size) + 1e-6
+    assert res.stats["light_samples"] == light_samples
+
+
+def test_regions_are_skipped_where_they_cannot_help():
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(color=np.ones(3, np.float32)), res=(8, 8))
+    r = Renderer(scene, RenderSettings(samples=1))
+    assert r.strategy.name == "brdf"
+    assert any("constant world" in s for s in r.skipped)
+    empty = Renderer(make_scene([], [], World(image=sun_sky_image(32, 16))), RenderSettings(samples=1))
+    assert any("no surfaces" in s for s in empty.skipped)
+    assert "tessellation" not in empty.timings
+
+
+def test_the_second_render_reads_the_precompute_cache(tmp_path):
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(image=sun_sky_image(64, 32)), res=(8, 8))
+    settings = RenderSettings(samples=1, regions=128, cache_dir=str(tmp_path))
+    first = Renderer(scene, settings)
+    second = Renderer(scene, settings)
+    assert first.precompute["cache"] and not any(c["hit"] for c in first.precompute["cache"])
+    assert all(c["hit"] for c in second.precompute["cache"])
+    assert np.array_equal(first.render().rgba, second.render().rgba)
+    off = Renderer(scene, RenderSettings(samples=1, regions=128, cache_dir=str(tmp_path / "x"),
+                                         precompute_cache=False))
+    assert not (tmp_path / "x").exists() and not any(c["hit"] for c in off.precompute["cache"])
+
+
 def test_nan_inf_negative_hdri_pixels_never_reach_the_image():
     img = sun_sky_image(64, 32)
     img[3, 5] = np.nan
@@ -58,7 +100,7 @@ def test_nan_inf_negative_hdri_pixels_never_reach_the_image():
     with pytest.warns(RuntimeWarning, match="NaN/Inf/negative"):
         scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 0)], [WHITE],
                            World(image=img), res=(24, 16))
-    for strategy in ("env", "brdf", "mis", "pixel"):
+    for strategy in ("regions", "env", "brdf", "mis", "pixel"):
         res = render(scene, RenderSettings(samples=4, strategy=strategy))
         assert np.isfinite(res.rgba).all(), strategy
         assert (res.rgba[..., :3] >= 0).all()
@@ -78,7 +120,7 @@ def test_empty_scene_shows_the_world_and_builds_no_bvh():
 def test_black_world_renders_black_without_nan():
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(image=np.zeros((16, 32, 3), np.float32)), res=(16, 16))
-    for strategy in ("env", "brdf", "mis", "pixel"):
+    for strategy in ("regions", "env", "brdf", "mis", "pixel"):
         res = render(scene, RenderSettings(samples=2, strategy=strategy))
         assert np.array_equal(res.rgba[..., :3], np.zeros((16, 16, 3), np.float32)), strategy
 
@@ -104,7 +146,7 @@ def test_mirror_reflects_the_world_exactly():
     world = World(color=np.array([1.0, 2.0, 3.0], np.float32))
     scene = make_scene([(*plane(size=100), 0)], [mirror], world, eye=(0, 0, 3), target=(0, 0.001, 0),
                        res=(8, 8))
-    for strategy in ("env", "brdf", "mis", "pixel"):
+    for strategy in ("regions", "env", "brdf", "mis", "pixel"):
         res = render(scene, RenderSettings(samples=2, strategy=strategy))
         np.testing.assert_allclose(res.rgba[..., :3], np.broadcast_to([0.5, 1.4, 2.7], (8, 8, 3)),
                                    rtol=1e-5, err_msg=strategy)

@@ -1,0 +1,96 @@
+"""The region sampler against `mis` and `pixel` at equal samples, across M; prints a table.
+
+    .venv/bin/python benchmarks/regions.py [--samples 16] [--resolution 160x120]
+        [--regions 16 64 256 1024 4096] [--map-res 32] [--seeds 3] [--scenes ...]
+
+For every sample scene the reference is the cached high-sample Cycles render of
+compare_cycles.py. Each configuration renders with several seeds; the table gives the
+median relMSE (a sun makes single-seed errors heavy-tailed), its ratio to `mis`'s median,
+the render time, the precompute time (tessellation + convolution maps, cache off) and the
+memory the plan holds while rendering.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import os
+import statistics
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, HERE)
+
+from compare_cycles import cycles_reference  # noqa: E402
+
+
+def parse_args():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=16)
+    p.add_argument("--resolution", default="160x120")
+    p.add_argument("--reference-samples", type=int, default=2048)
+    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p.add_argument("--regions", nargs="+", type=int, default=[16, 64, 256, 1024, 4096])
+    p.add_argument("--map-res", type=int, default=32)
+    p.add_argument("--light-samples", type=int, default=1)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--no-pixel", action="store_true", help="skip the (slow) pixel strategy")
+    return p.parse_args()
+
+
+def run(scene, ref, seeds: int, **settings):
+    """Median relMSE over seeds, median render time, and the first renderer's report."""
+    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.metrics import relmse
+    errors, times, first = [], [], None
+    for seed in range(seeds):
+        t = time.perf_counter()
+        r = Renderer(scene, RenderSettings(seed=seed + 1, precompute_cache=False, **settings))
+        build = time.perf_counter() - t
+        t = time.perf_counter()
+        result = r.render()
+        times.append(time.perf_counter() - t)
+        errors.append(relmse(result.rgba, ref))
+        if first is None:
+            precompute = sum(r.timings.get(k, 0.0) for k in ("tessellation", "convolution_maps"))
+            first = dict(build=build, precompute=precompute,
+                         mbytes=r.precompute.get("bytes", 0) / 2 ** 20)
+    return statistics.median(errors), statistics.median(times), first
+
+
+def main() -> int:
+    args = parse_args()
+    from tessera.addon import export
+    w, h = (int(x) for x in args.resolution.split("x"))
+    rows = []
+    for name in args.scenes:
+        blend = os.path.join(ROOT, "sample_blends", name + ".blend")
+        ref = cycles_reference(name, blend, args.reference_samples, (w, h))
+        scene = export.export_file(blend)
+        scene.camera = dataclasses.replace(scene.camera, resolution_x=w, resolution_y=h,
+                                           resolution_percentage=100)
+        common = dict(samples=args.samples, light_samples=args.light_samples)
+        base, t_mis, _ = run(scene, ref, args.seeds, strategy="mis", **common)
+        rows.append((name, "mis", "", base, 1.0, t_mis, 0.0, 0.0))
+        if not args.no_pixel:
+            e, t, _ = run(scene, ref, 1, strategy="pixel", **common)
+            rows.append((name, "pixel", "", e, e / base, t, 0.0, 0.0))
+        for m in args.regions:
+            e, t, info = run(scene, ref, args.seeds, strategy="regions", regions=m,
+                             map_res=args.map_res, **common)
+            rows.append((name, "regions", m, e, e / base, t, info["precompute"], info["mbytes"]))
+            print(f"  {name} M={m}: relMSE {e:.3e} ({e / base:.2f} x mis)", file=sys.stderr)
+    print(f"\nresolution {w}x{h}, {args.samples} spp, light samples {args.light_samples}, "
+          f"map {2 * args.map_res}x{args.map_res}, median of {args.seeds} seeds "
+          f"(pixel: 1), reference Cycles {args.reference_samples} spp, {os.cpu_count()} cores\n")
+    print("| scene | strategy | M | relMSE | / mis | render s | precompute s | plan MiB |")
+    print("|---|---|---|---|---|---|---|---|")
+    for name, strategy, m, e, ratio, t, pre, mb in rows:
+        print(f"| {name} | {strategy} | {m} | {e:.3e} | {ratio:.2f} | {t:.2f} | "
+              f"{pre:.2f} | {mb:.1f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,437 @@
+"""BRDF x environment convolution maps (claims 13, 14, 16), built once before rendering.
+
+For every spherical triangle t of a tessellation and one BRDF lobe, a small lat-long map
+over the lobe's free direction f (the normal for diffuse, the mirror direction for glossy)
+holds C_t(f) = integral over t of lobe(f, w) Lum(w) dw, with Lum the luminance of what the
+renderer sees (Environment.radiance: bilinear lookup, strength included). At render time
+the region sampler reads every triangle's C_t at a shading point's free direction.
+
+Construction (vectorised over groups of triangles that share grid sizes):
+1. each triangle is cut into K x K cells: the images of a grid on the unit square under
+   the area-preserving map `spherical_triangle.sample_uniform`, so a cell's solid angle
+   is exactly its share of the square. K is chosen so that a cell is at most about a
+   third as wide as the lobe. The grid is uniform in u0 and quadratic in u1, which keeps the
+   cells at the vertex where u1 = 0 as compact as the rest.
+2. each cell is supersampled (S x S points, about half an environment pixel apart, so
+   that a sun smaller than a cell is neither missed nor aliased; sample_uniform is
+   called on the grid's two u1 edges only and the rest filled in, see _grid_points). The samples give the
+   cell's energy E (integral of Lum) and the luminance-weighted mean and covariance of
+   its directions: a sun acts from where it is, not from the cell centre.
+3. C_t(f) = sum over t's cells of E x (mean of the lobe over the cell), the mean taken
+   from the mean and variance of f . w over the cell (exact to second order in the cell
+   size; see LobeSpec._cell_mean), at every texel direction and at the two poles (stored
+   so that lookups are continuous there).
+The cost is dominated by the environment lookups (~5 x its pixel count, capped at
+MAX_ENVIRONMENT_LOOKUPS).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import spherical_triangle as sph
+from .color import luminance
+
+# Narrowest glossy lobe a map of resolution R represents: alpha_min = ALPHA_TEXELS / R.
+# The lobe is ~2 alpha wide in w and a texel ~pi / R: at alpha = 2 / R the lobe spans
+# ~1.3 texels, and the bilinear lookup of a point light's map is ~10 % off in L1 and keeps
+# >= 2/3 of the peak; at 1 / R it is ~30 % off with the peak down to ~1/4 (measured in
+# test_minimum_alpha_resolves_the_lobe).
+ALPHA_TEXELS = 2.0
+
+# Quadrature cells: at most this fraction of the lobe's width in w, K clamped to the range.
+CELL_PER_LOBE_WIDTH = 0.35
+DIFFUSE_LOBE_WIDTH = 0.25        # radians: what the clamped cosine's kink needs, not its size
+MIN_CELLS_PER_SIDE = 2
+MAX_CELLS_PER_SIDE = 48
+# Energy supersamples: spacing in environment pixels, of the pixel's narrower side. A
+# one-pixel sun's energy in a cell, over random positions: 1 px apart, up to 17 % off
+# (rms 5 %); 0.5 px apart, up to 4 % (rms 1.4 %). At least 2 per side (for the
+# covariance), at most this many.
+SUPERSAMPLE_SPACING_PIXELS = 0.5
+MAX_SUPERSAMPLES_PER_SIDE = 64
+# Beyond this many environment lookups (maps over ~2k x 1k) the spacing grows instead.
+MAX_ENVIRONMENT_LOOKUPS = 1 << 22
+# Memory bounds: supersamples per chunk (~100 MB of temporaries), and float32 entries per
+# (nodes x texels) block (4M entries = 16 MB; three are alive at a time).
+_SAMPLES_PER_CHUNK = 1 << 18
+_BLOCK_ENTRIES = 1 << 22
+_LOOKUP_BLOCK_ENTRIES = 1 << 17
+_FLOAT32_MAX = np.finfo(np.float32).max
+
+
+@dataclasses.dataclass(frozen=True)
+class LobeSpec:
+    """A BRDF lobe as a normalised density over the sphere of w, a function of c = f . w.
+
+    diffuse: max(0, c) / pi. glossy(alpha): the mirror reflections of GGX normals at
+    normal incidence, D(theta_h) / 4 with cos^2 theta_h = (1 + c) / 2 (alpha = roughness^2).
+    """
+    kind: str
+    alpha: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in ("diffuse", "glossy"):
+            raise ValueError(f"lobe kind must be 'diffuse' or 'glossy', got {self.kind!r}")
+        alpha = float(self.alpha)
+        if self.kind == "diffuse":
+            alpha = 0.0                    # so that equal lobes compare and hash equal
+        elif not (np.isfinite(alpha) and alpha > 0.0):
+            raise ValueError(f"glossy lobe needs a finite alpha > 0, got {self.alpha!r}")
+        object.__setattr__(self, "alpha", alpha)
+
+    @property
+    def width(self) -> float:
+        """Angular size in w (radians) the quadrature has to resolve."""
+        return DIFFUSE_LOBE_WIDTH if self.kind == "diffuse" else 2.0 * self.alpha
+
+    def density(self, cos_angle: np.ndarray) -> np.ndarray:
+        """Density at c = f . w (any shape); float32 in gives float32 out, else float64."""
+        c = np.asarray(cos_angle)
+        c = np.clip(c, -1.0, 1.0).astype(np.result_type(c.dtype, np.float32))
+        one = c.dtype.type(1.0)
+        if self.kind == "diffuse":
+            return np.maximum(c, 0) * c.dtype.type(1.0 / np.pi)
+        a2 = self.alpha * self.alpha
+        # D/4 = alpha^2 / (pi t^2) with t = (1 - c) + alpha^2 (1 + c): no cancellation at c = 1
+        t = (one - c) + c.dtype.type(a2) * (one + c)
+        return c.dtype.type(a2 / np.pi) / (t * t)
+
+    def _cell_mean(self, x: np.ndarray, spread: np.ndarray) -> tuple[np.ndarray, float]:
+        """Mean density over a cell across which c = f . w has mean x and half-range
+        `spread`, taking c uniform on [x - spread, x + spread]: exact to second order in
+        the cell size (and exact for the kink of the clamped cosine under that model).
+        Returns (mean / scale, scale); x and spread are overwritten (big blocks)."""
+        if self.kind == "diffuse":
+            above = x >= spread                     # the cell lies wholly above the horizon
+            out = np.add(x, spread)
+            np.maximum(out, 0, out=out)
+            out *= out
+            np.maximum(spread, np.float32(1e-30), out=spread)
+            spread *= 4
+            out /= spread                           # (x + s)^2 / 4s where the horizon cuts
+            np.copyto(out, x, where=above)
+            return out, 1.0 / np.pi
+        # glossy: 1/t^2 averaged over t uniform on [t0 - B s, t0 + B s] is exactly
+        # 1 / ((t0 - B s)(t0 + B s)); t never falls below its value at c = 1 (2 alpha^2)
+        a2 = self.alpha * self.alpha
+        A, B = np.float32(1.0 + a2), np.float32(1.0 - a2)
+        x *= -B
+        x += A                                        # t0
+        spread *= B
+        low = np.subtract(x, spread)
+        np.maximum(low, np.float32(2.0 * a2), out=low)
+        x += spread
+        x *= low
+        np.reciprocal(x, out=x)
+        return x, a2 / np.pi
+
+    def key(self) -> tuple:
+        """Identifies the lobe in cache keys."""
+        return (self.kind, float(self.alpha))
+
+
+def minimum_alpha(map_res: int) -> float:
+    """The narrowest glossy lobe (alpha) a map with `map_res` rows represents."""
+    return float(ALPHA_TEXELS / max(1, int(map_res)))
+
+
+def texel_directions(map_res: int) -> np.ndarray:
+    """(R, 2R, 3) float64 texel-centre directions, lat-long about world +Z: row i has
+    theta = pi (i + 0.5) / R, column j has phi = 2 pi (j + 0.5) / (2R)."""
+    R = int(map_res)
+    theta = np.pi * (np.arange(R) + 0.5) / R
+    phi = np.pi * (np.arange(2 * R) + 0.5) / R
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    return np.stack(np.broadcast_arrays(st * np.cos(phi), st * np.sin(phi), ct), axis=-1)
+
+
+class ConvolutionMap:
+    """C_t over free directions for one lobe: `values` (R, 2R, T) float32 at texel centres
+    and `pole_values` (2, T) at +Z and -Z.
+
+    `lookup` is bilinear between texel centres, wrapping in phi. Between the first (last)
+    row centre and the pole it blends towards the pole value instead of clamping to the
+    row, so that it is continuous everywhere on the sphere (a clamped row varies with phi
+    right up to the pole, where phi is meaningless)."""
+
+    def __init__(self, lobe: LobeSpec, map_res: int, values: np.ndarray,
+                 pole_values: np.ndarray | None = None):
+        R = int(map_res)
+        values = np.asarray(values, np.float32)
+        if values.ndim != 3 or values.shape[:2] != (R, 2 * R):
+            raise ValueError(f"values must have shape ({R}, {2 * R}, T), got {values.shape}")
+        T = values.shape[2]
+        if pole_values is None:
+            # maps from elsewhere without poles: the ring of row centres around each pole
+            pole_values = np.stack([values[0].mean(axis=0), values[-1].mean(axis=0)])
+        pole_values = np.asarray(pole_values, np.float32).reshape(2, T)
+        # one table with a pole row on either side, so a lookup is always 4 row gathers
+        table = np.empty((R + 2, 2 * R, T), np.float32)
+        table[1:R + 1] = values
+        table[0] = pole_values[0]
+        table[R + 1] = pole_values[1]
+        self.lobe = lobe
+        self.map_res = R
+        self._table = table
+        self._rows = table.reshape(-1, T)
+
+    @property
+    def values(self) -> np.ndarray:
+        return self._table[1:self.map_res + 1]
+
+    @property
+    def pole_values(self) -> np.ndarray:
+        return self._table[[0, self.map_res + 1], 0]
+
+    @property
+    def triangle_count(self) -> int:
+        return self._table.shape[2]
+
+    def lookup(self, free_dirs: np.ndarray) -> np.ndarray:
+        """(n, 3) unit directions -> (n, T) float32 interpolated C_t."""
+        d = np.asarray(free_dirs, np.float64).reshape(-1, 3)
+        R = self.map_res
+        x, y, z = d[:, 0], d[:, 1], d[:, 2]
+        theta = np.nan_to_num(np.arctan2(np.hypot(x, y), z))
+        phi = np.nan_to_num(np.arctan2(y, x))
+        # row coordinate: row i's centre at i, poles at -0.5 and R - 0.5
+        ry = np.clip(theta * (R / np.pi) - 0.5, -0.5, R - 0.5)
+        i0 = np.minimum(np.floor(ry), R - 1)
+        ty = ry - i0
+        # the pole segments are half a row long
+        ty = np.where(i0 < 0, 2.0 * ty - 1.0, np.where(i0 >= R - 1, 2.0 * ty, ty))
+        cx = phi * (R / np.pi) - 0.5
+        j0f = np.floor(cx)
+        tx = cx - j0f
+        j0 = np.mod(j0f.astype(np.int64), 2 * R)
+        j1 = np.where(j0 == 2 * R - 1, 0, j0 + 1)
+        r0 = (i0.astype(np.int64) + 1) * (2 * R)       # table row of the upper neighbour
+        r1 = r0 + 2 * R
+        corners = (r0 + j0, r0 + j1, r1 + j0, r1 + j1)
+        ty = ty.astype(np.float32)[:, None]
+        tx = tx.astype(np.float32)[:, None]
+        weights = ((1 - ty) * (1 - tx), (1 - ty) * tx, ty * (1 - tx), ty * tx)
+        rows = self._rows
+        T = rows.shape[1]
+        out = np.empty((d.shape[0], T), np.float32)
+        # blocks of points small enough for the scratch rows to stay in cache (~2x faster
+        # than whole-array passes for n x T in the hundreds of MB)
+        step = max(16, _LOOKUP_BLOCK_ENTRIES // max(1, T))
+        scratch = np.empty((min(step, d.shape[0]), T), np.float32)
+        for s in range(0, d.shape[0], step):
+            e = min(d.shape[0], s + step)
+            o, tmp = out[s:e], scratch[:e - s]
+            np.take(rows, corners[0][s:e], axis=0, out=o, mode="clip")
+            o *= weights[0][s:e]
+            for idx, w in zip(corners[1:], weights[1:]):
+                np.take(rows, idx[s:e], axis=0, out=tmp, mode="clip")
+                tmp *= w[s:e]
+                o += tmp
+        return out
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        return {"kind": np.array(self.lobe.kind), "alpha": np.array(self.lobe.alpha),
+                "map_res": np.array(self.map_res, np.int64),
+                "values": np.ascontiguousarray(self.values),
+                "pole_values": np.ascontiguousarray(self.pole_values)}
+
+    @classmethod
+    def from_arrays(cls, arrays) -> "ConvolutionMap":
+        lobe = LobeSpec(str(np.asarray(arrays["kind"])), float(np.asarray(arrays["alpha"])))
+        poles = arrays["pole_values"] if "pole_values" in arrays else None
+        return cls(lobe, int(np.asarray(arrays["map_res"])), arrays["values"], poles)
+
+
+# -- building ----------------------------------------------------------------------------
+def _free_directions(map_res: int) -> np.ndarray:
+    """(2 R^2 + 2, 3) float64: every texel centre, then +Z and -Z."""
+    tex = texel_directions(map_res).reshape(-1, 3)
+    return np.concatenate([tex, [[0.0, 0.0, 1.0], [0.0, 0.0, -1.0]]])
+
+
+def _quadratic_forms(f: np.ndarray) -> np.ndarray:
+    """(n, 6) so that forms @ [Cxx, Cyy, Czz, Cxy, Cxz, Cyz] = f^T C f."""
+    x, y, z = f[:, 0], f[:, 1], f[:, 2]
+    return np.stack([x * x, y * y, z * z, 2 * x * y, 2 * x * z, 2 * y * z], axis=-1)
+
+
+def _sample_spacing(environment, tris: np.ndarray, omega: np.ndarray,
+                    max_lookups: int) -> np.ndarray:
+    """(T,) angular spacing of the energy supersamples: half an environment pixel where the
+    triangle is, its narrower side (columns narrow with sin(theta) in map space, down to
+    half their equator width), widened for all triangles alike if over budget."""
+    if environment.is_constant:
+        return np.full(len(tris), np.inf)
+    H, W = max(1, environment.height), max(1, environment.width)
+    centre = environment.to_map(tris.sum(axis=1))
+    sin_theta = np.sqrt(np.clip(1.0 - centre[:, 2] ** 2, 0.0, 1.0))
+    pixel = np.minimum(np.pi / H, 2 * np.pi / W * np.maximum(sin_theta, 0.5))
+    spacing = SUPERSAMPLE_SPACING_PIXELS * pixel
+    lookups = float(np.sum(omega / spacing ** 2))
+    if lookups > max_lookups:
+        spacing = spacing * np.sqrt(lookups / max(1, max_lookups))
+    return spacing
+
+
+def _luminance(environment, dirs: np.ndarray) -> np.ndarray:
+    lum = luminance(environment.radiance(dirs)).astype(np.float64)
+    return np.where(np.isfinite(lum) & (lum > 0), lum, 0.0)
+
+
+def _cell_grid(K: int, S: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Supersample coordinates (K*S,) along u0 and u1, and each cell's area share (K, K).
+
+    sample_uniform puts u1 = 0 on a vertex, with the distance from it growing like
+    sqrt(u1); uniform u1 steps would make the cells at that vertex slivers sqrt(K) times
+    longer than the rest. Quadratic steps in u1 keep the cells about as long as wide;
+    the map preserves area, so a cell's weight is still exactly its share of the square."""
+    e0 = np.arange(K + 1) / K
+    e1 = e0 ** 2
+    s = (np.arange(S) + 0.5) / S
+    u0 = (e0[:-1, None] + np.diff(e0)[:, None] * s).reshape(-1)
+    u1 = (e1[:-1, None] + np.diff(e1)[:, None] * s).reshape(-1)
+    return u0, u1, np.outer(np.diff(e0), np.diff(e1))
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def _grid_points(tris: np.ndarray, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
+    """sample_uniform on the product grid g0 x g1 for each triangle: (n, len(g0), len(g1), 3).
+
+    Calls sample_uniform only at u1 = 0 and 1 and fills in u1 the way Arvo's map does:
+    for fixed u0 the sample lies on the arc from B (u1 = 0) to C' (u1 = 1) with
+    1 - cos(angle from B) proportional to u1. Triangles so small that sample_uniform
+    maps them flat (u1 = 0 is then not one point) are filled in linearly along the chord.
+    A test checks that this equals sample_uniform."""
+    n = tris.shape[0]
+    u = np.stack(np.broadcast_arrays(g0[:, None], np.array([0.0, 1.0])), axis=-1)
+    a, b, c = (tris[:, None, None, k] for k in range(3))
+    ends = np.nan_to_num(sph.sample_uniform(a, b, c, u[None]))         # (n, G0, 2, 3)
+    start, end = ends[:, :, 0], ends[:, :, 1]
+    # (n, G0, 1) x (1, 1, G1) broadcasting from here on
+    t = g1[None, None, :, None]
+    one_minus_cos = t[..., 0] * (0.5 * np.sum((end - start) ** 2, axis=-1))[..., None]
+    sin_angle = np.sqrt(np.clip(one_minus_cos * (2.0 - one_minus_cos), 0.0, 1.0))
+    side = _unit(end - np.sum(end * start, axis=-1, keepdims=True) * start)
+    p = ((1.0 - one_minus_cos)[..., None] * start[:, :, None]
+         + sin_angle[..., None] * side[:, :, None])
+    flat = np.abs(start - start[:, :1]).max(axis=(1, 2)) > 1e-12
+    if flat.any():
+        chord = _unit((1.0 - t) * start[flat][:, :, None] + t * end[flat][:, :, None])
+        p[flat] = chord
+    return p.reshape(n, g0.size, g1.size, 3)
+
+
+def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
+                  environment, constant_lum: float | None):
+    """Per cell of triangles sharing grid K x K (S x S supersamples, S >= 2): the
+    luminance-weighted mean direction (n, K*K, 3) (not normalised: |m| < 1 carries the
+    spread along the mean), covariance (n, K*K, 6) and energy (n, K*K)."""
+    n = tris.shape[0]
+    g0, g1, share = _cell_grid(K, S)
+    p = _grid_points(tris, g0, g1).reshape(n, K, S, K, S, 3)
+    if constant_lum is None:
+        lum = _luminance(environment, p.reshape(-1, 3)).reshape(n, K, S, K, S, 1)
+    else:
+        lum = np.ones((n, K, S, K, S, 1))
+    cell_area = solid_angles[:, None] * share.reshape(1, K * K)
+    total = lum.sum(axis=(2, 4), keepdims=True)                       # (n, K, 1, K, 1, 1)
+    energy = total.reshape(n, K * K) * (cell_area / (S * S))
+    if constant_lum is not None:
+        energy = energy * constant_lum
+    # moments about the plain centre keep their precision for tiny cells
+    centre = p.mean(axis=(2, 4), keepdims=True)
+    v = p - centre
+    vv = np.concatenate([v * v, v[..., :1] * v[..., 1:], v[..., 1:2] * v[..., 2:]], axis=-1)
+    plain_cov = vv.mean(axis=(2, 4), keepdims=True)
+    lit = total > 0
+    safe_total = np.where(lit, total, 1.0)
+    shift = np.where(lit, (lum * v).sum(axis=(2, 4), keepdims=True) / safe_total, 0.0)
+    lum_cov = np.where(lit, (lum * vv).sum(axis=(2, 4), keepdims=True) / safe_total, plain_cov)
+    outer = np.concatenate([shift * shift, shift[..., :1] * shift[..., 1:],
+                            shift[..., 1:2] * shift[..., 2:]], axis=-1)
+    # each supersample stands for a sub-cell S^2 times smaller than the cell, whose own
+    # spread the samples cannot see: the plain samples' spread is (1 - 1/S^2) of the cell's
+    sub_cov = plain_cov / (S * S - 1)
+    cov = lum_cov - outer + sub_cov
+    # and a sub-cell's mean direction is shorter than its centre by half its spread
+    mean = (centre + shift) * (1.0 - 0.5 * sub_cov[..., :3].sum(axis=-1, keepdims=True))
+    return mean.reshape(n, K * K, 3), cov.reshape(n, K * K, 6), energy
+
+
+def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: np.ndarray,
+                          environment, map_res: int,
+                          max_lookups: int = MAX_ENVIRONMENT_LOOKUPS) -> ConvolutionMap:
+    """The map of `lobe` for triangles (T, 3, 3) (unit, counter-clockwise) with solid
+    angles (T,), lit by `environment` (core.environment.Environment)."""
+    tris = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
+    omega = np.nan_to_num(np.asarray(solid_angles, np.float64).reshape(-1))
+    omega = np.maximum(omega, 0.0)
+    T = tris.shape[0]
+    R = int(map_res)
+    if R < 1:
+        raise ValueError(f"map_res must be >= 1, got {map_res}")
+    F = _free_directions(R)
+    out = np.zeros((F.shape[0], T), np.float32)       # the values' own layout: no transpose
+
+    constant_lum = None
+    if environment.is_constant:
+        constant_lum = float(_luminance(environment, np.array([[0.0, 0.0, 1.0]]))[0])
+    dark = (constant_lum == 0.0 if constant_lum is not None
+            else not (environment.strength > 0 and environment.image.any()))
+    if T and not dark:
+        size = np.sqrt(omega)
+        cell_target = CELL_PER_LOBE_WIDTH * lobe.width
+        K = np.clip(np.ceil(size / cell_target), MIN_CELLS_PER_SIDE,
+                    MAX_CELLS_PER_SIDE).astype(np.int64)
+        spacing = _sample_spacing(environment, tris, omega, max_lookups)
+        # one triangle's supersamples must fit in a chunk
+        S_cap = np.minimum(MAX_SUPERSAMPLES_PER_SIDE, int(np.sqrt(_SAMPLES_PER_CHUNK)) // K)
+        S = np.clip(np.rint(size / K / spacing), 2, np.maximum(2, S_cap)).astype(np.int64)
+        group_id = K * (MAX_SUPERSAMPLES_PER_SIDE + 1) + S
+        for gid in np.unique(group_id):
+            members = np.nonzero(group_id == gid)[0]
+            k, s = int(K[members[0]]), int(S[members[0]])
+            _accumulate_group(out, members, tris, omega, k, s, lobe, F, environment,
+                              constant_lum)
+
+    np.minimum(out, _FLOAT32_MAX, out=out)      # sums of huge radiance stay finite
+    return ConvolutionMap(lobe, R, out[:2 * R * R].reshape(R, 2 * R, T), out[2 * R * R:])
+
+
+def _accumulate_group(out, members, tris, omega, K, S, lobe, F, environment, constant_lum):
+    """out[members] = C_t at every free direction, for triangles sharing grid K x K, S x S."""
+    nodes_per_tri = K * K
+    tris_per_chunk = max(1, _SAMPLES_PER_CHUNK // (K * K * S * S))
+    # texels per block so that a single triangle's (nodes x texels) block fits the budget
+    f_chunk = int(min(F.shape[0], max(1, _BLOCK_ENTRIES // nodes_per_tri)))
+    F32 = F.astype(np.float32)
+    forms = _quadratic_forms(F).astype(np.float32)
+    for start in range(0, members.size, tris_per_chunk):
+        idx = members[start:start + tris_per_chunk]
+        mean, cov, energy = _cell_moments(tris[idx], omega[idx], K, S, environment,
+                                          constant_lum)
+        mean = mean.reshape(-1, 3).astype(np.float32)
+        cov = cov.reshape(-1, 6).astype(np.float32)
+        energy = energy.reshape(-1)
+        tri_block = max(1, _BLOCK_ENTRIES // (nodes_per_tri * f_chunk))
+        for t0 in range(0, idx.size, tri_block):
+            t1 = min(idx.size, t0 + tri_block)
+            sl = slice(t0 * nodes_per_tri, t1 * nodes_per_tri)
+            for f0 in range(0, F.shape[0], f_chunk):
+                f1 = min(F.shape[0], f0 + f_chunk)
+                x = mean[sl] @ F32[f0:f1].T                               # (nodes, texels)
+                spread = cov[sl] @ forms[f0:f1].T                         # variance of f.w
+                np.maximum(spread, 0, out=spread)
+                spread *= 3                                   # uniform: half-range^2 = 3 var
+                np.sqrt(spread, out=spread)
+                block, scale = lobe._cell_mean(x, spread)
+                del spread
+                block *= (energy[sl] * scale).astype(np.float32)[:, None]
+                sums = block.reshape(t1 - t0, nodes_per_tri, f1 - f0).sum(axis=1)
+                out[f0:f1, idx[t0:t1]] = sums.T

@@ -1,0 +1,250 @@
+"""Region sampling (claims 6-16, 20): a piecewise-constant product importance over spherical triangles.
+
+Per shading point, every triangle t of the tessellation gets a weight from the
+convolution maps: the diffuse map read at the shading normal and the glossy maps read at
+the mirror direction (interpolated in log alpha between the roughness levels built),
+mixed by the BSDF's own lobe-selection shares (claim 16). Triangles below the horizon
+drop out; those the horizon cuts are clipped to the part above it (claim 12): the
+diffuse maps already integrate the clamped cosine, the glossy parts are scaled by the
+fraction of the triangle left. A small floor proportional to solid angle keeps every
+visible region reachable. Sampling (claims 7-9): u0 picks the triangle from the
+cumulative weights and is renormalised inside its sub-interval; (u0', u1) then map
+through Arvo's area-preserving map onto the (clipped) triangle. The density is constant
+on each region: P_t / (solid angle of its visible part), which `pdf` returns for any
+direction (claim 20).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from . import spherical_triangle as sph
+from .convolution_maps import ConvolutionMap
+from .frames import dot, reflect
+from .shading import DirectionSamples, ShadingPoints
+from .tessellation import Tessellation
+
+# share of every point's weight spread by solid angle over its visible triangles, so that
+# no visible region has zero density whatever the maps say
+WEIGHT_FLOOR = 1e-3
+
+
+@dataclasses.dataclass
+class RegionPlan:
+    """What region sampling needs for a scene: built once before rendering (and cached)."""
+    tessellation: Tessellation
+    diffuse: ConvolutionMap | None
+    glossy: list[ConvolutionMap]            # sorted by alpha
+    alpha_min: float                        # narrowest lobe the maps resolve
+
+    @property
+    def glossy_alphas(self) -> np.ndarray:
+        return np.array([m.lobe.alpha for m in self.glossy], np.float64)
+
+    @property
+    def nbytes(self) -> int:
+        maps = ([self.diffuse] if self.diffuse is not None else []) + list(self.glossy)
+        t = self.tessellation
+        return int(sum(m.values.nbytes for m in maps) + t.triangles.nbytes + t.solid_angles.nbytes)
+
+
+def _level_weights(alphas: np.ndarray, alpha: np.ndarray):
+    """Per point: the two bracketing glossy levels and the weight of the upper one
+    (linear in log alpha; clamped at both ends)."""
+    if alphas.size == 1:
+        z = np.zeros(alpha.shape, np.int64)
+        return z, z, np.zeros(alpha.shape)
+    la = np.log(alphas)
+    x = np.log(np.clip(alpha, alphas[0], alphas[-1]))
+    hi = np.clip(np.searchsorted(la, x, side="right"), 1, alphas.size - 1)
+    lo = hi - 1
+    t = np.clip((x - la[lo]) / (la[hi] - la[lo]), 0.0, 1.0)
+    return lo, hi, t
+
+
+class RegionTechnique:
+    """Samples directions from the per-point region weights; exact pdf for any direction."""
+    name = "regions"
+
+    def __init__(self, plan: RegionPlan, horizon_split: bool = True):
+        self.plan = plan
+        self.horizon_split = bool(horizon_split)
+        tess = plan.tessellation
+        self.tess = tess
+        # a bounding cap per triangle (centre, sine of its radius): one matrix product then
+        # tells, per point, which triangles lie wholly above or below the horizon
+        centre = tess.triangles.sum(axis=1)
+        centre /= np.linalg.norm(centre, axis=1, keepdims=True)
+        cos_radius = np.einsum("tvc,tc->tv", tess.triangles, centre).min(axis=1)
+        sin_radius = np.sqrt(np.clip(1.0 - cos_radius ** 2, 0.0, 1.0)) * (1 + 1e-9) + 1e-12
+        self._cap_centres = centre.T.astype(np.float32).copy()            # (3, T)
+        self._cap_scale = (0.5 / sin_radius).astype(np.float32)           # (T,)
+        # M < 8 groups octahedron faces: weights are shared per region (claim 6)
+        self._grouped = tess.regions < tess.triangles.shape[0]
+        if self._grouped:
+            self._group = np.zeros((tess.triangles.shape[0], tess.regions))
+            self._group[np.arange(tess.triangles.shape[0]), tess.region] = 1.0
+
+    # -- per point ----------------------------------------------------------------------
+
+    def lobe_weights(self, points: ShadingPoints) -> tuple:
+        """Unnormalised triangle weights from the maps: (n, T) diffuse and (n, T) glossy
+        float32, each None when no point of the batch has that lobe."""
+        lo = points.bsdf
+        n = len(points)
+        T = self.tess.triangles.shape[0]
+        p_diffuse = lo.p_diffuse.reshape(n)
+        # a mirror lobe is evaluated exactly elsewhere: no region weight. A lobe sharper
+        # than alpha_min keeps the blurred weight of the narrowest map: the regions still
+        # find a sun in its tail, and MIS leaves its core to BSDF sampling
+        p_spec = np.where(lo.singular, 0.0, lo.p_spec).reshape(n)
+        w_diffuse = w_glossy = None
+        if self.plan.diffuse is not None and np.any(p_diffuse > 0):
+            w_diffuse = self.plan.diffuse.lookup(points.ns)
+            w_diffuse *= p_diffuse[:, None].astype(np.float32)
+        if self.plan.glossy and np.any(p_spec > 0):
+            w_glossy = np.zeros((n, T), np.float32)
+            idx = np.nonzero(p_spec > 0)[0]
+            mirror = reflect(lo.v.reshape(n, 3)[idx], lo.n.reshape(n, 3)[idx])
+            alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n)[idx])
+            a_lo, a_hi, t = _level_weights(self.plan.glossy_alphas, alpha)
+            share = p_spec[idx]
+            for level, cmap in enumerate(self.plan.glossy):
+                f = np.where(a_lo == level, 1.0 - t, 0.0) + np.where(a_hi == level, t, 0.0)
+                use = np.nonzero(f > 0)[0]
+                if use.size:
+                    w_glossy[idx[use]] += (cmap.lookup(mirror[use])
+                                           * (share[use] * f[use])[:, None].astype(np.float32))
+        return w_diffuse, w_glossy
+
+    def _visible_fraction(self, normals: np.ndarray) -> np.ndarray:
+        """(n, T) float32 rough share of each triangle above each point's horizon: 1 or 0
+        where the triangle's bounding cap is wholly above or below (one matrix product),
+        and from the vertex heights for the few the cap test leaves open. It is > 0
+        exactly when some vertex is above, i.e. when the triangle has a visible part (the
+        lower hemisphere is convex). It only shapes weights; densities use exact areas."""
+        h = normals.astype(np.float32) @ self._cap_centres              # (n, T)
+        h *= self._cap_scale
+        h += np.float32(0.5)
+        open_ = np.nonzero((h > 0) & (h < 1))
+        np.clip(h, 0.0, 1.0, out=h)
+        if open_[0].size:
+            tess = self.tess
+            hv = np.einsum("pvc,pc->pv", tess.vertices[tess.tri_vertices[open_[1]]],
+                           normals[open_[0]])
+            size = np.abs(hv).sum(axis=1)
+            h[open_] = np.where(size > 0, np.maximum(hv, 0.0).sum(axis=1)
+                                / np.where(size > 0, size, 1.0), 0.0)
+        return h
+
+    def visible_area(self, tri: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Exact solid angle of triangles `tri` (...) above the horizons `normals` (..., 3)."""
+        tess = self.tess
+        area = tess.solid_angles[tri]
+        h = np.einsum("...vc,...c->...v", tess.vertices[tess.tri_vertices[tri]], normals)
+        cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
+        area = np.where((h >= 0).all(axis=-1), area, 0.0)
+        if cut[0].size:
+            v = tess.triangles[tri[cut]]
+            area[cut] = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normals[cut])[2]
+        return area
+
+    def prepare(self, points: ShadingPoints) -> None:
+        omega = self.tess.solid_angles.astype(np.float32)
+        fraction = self._visible_fraction(points.ns)
+        w_diffuse, w_glossy = self.lobe_weights(points)
+        # the visible solid angle (roughly) that each triangle's density spreads over
+        if self.horizon_split:
+            region_area = fraction * omega
+        else:
+            region_area = np.where(fraction > 0, omega, np.float32(0.0))
+        # the diffuse map integrates max(0, cos), so it already knows the horizon; the
+        # glossy maps don't: a cut triangle keeps (roughly) the share of it left visible
+        w = np.zeros_like(fraction) if w_diffuse is None else w_diffuse
+        if w_glossy is not None:
+            w += w_glossy * (fraction if self.horizon_split else (fraction > 0))
+        if w_diffuse is not None:
+            w *= fraction > 0
+        if self._grouped:
+            # a constant weight per region: its total spread over its triangles by area
+            w_region = w @ self._group
+            a_region = region_area @ self._group
+            share = np.where(a_region > 0, w_region / np.where(a_region > 0, a_region, 1.0), 0.0)
+            w = (share[:, self.tess.region] * region_area).astype(np.float32)
+        total = w.sum(axis=1, dtype=np.float64)[:, None]
+        area_total = region_area.sum(axis=1, dtype=np.float64)[:, None]
+        # floor: a fixed share of the mean density everywhere visible; all-zero weights
+        # (black world, black material) fall back to uniform over the visible part
+        floor = np.where(total > 0, WEIGHT_FLOOR * total, 1.0) / np.where(area_total > 0, area_total, 1.0)
+        w += region_area * floor.astype(np.float32)
+        cdf = np.cumsum(w, axis=1, dtype=np.float64)
+        cdf /= cdf[:, -1:]
+        cdf[:, -1] = 1.0
+        rows = np.arange(len(points), dtype=np.float64)[:, None]
+        # one sorted array for all points: row r's cumulative weights shifted by 2r
+        search = cdf + 2.0 * rows
+        points.scratch[self] = {"cdf": cdf, "search": search.reshape(-1)}
+
+    def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
+        """(n, T) probability of each triangle for the prepared points."""
+        return np.diff(points.scratch[self]["cdf"], axis=1, prepend=0.0)
+
+    @staticmethod
+    def probability(cdf: np.ndarray, rows: np.ndarray, tri: np.ndarray) -> np.ndarray:
+        """P_t of triangles `tri` from the cumulative table (exactly what the search uses)."""
+        upper = cdf[rows, tri]
+        lower = np.where(tri > 0, cdf[rows, np.maximum(tri - 1, 0)], 0.0)
+        return upper - lower
+
+    @staticmethod
+    def _density(prob: np.ndarray, area: np.ndarray) -> np.ndarray:
+        return np.where(area > 0, prob / np.where(area > 0, area, 1.0), 0.0)
+
+    # -- sampling -----------------------------------------------------------------------
+
+    def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        table = points.scratch[self]
+        tess = self.tess
+        n, k = u.shape[0], u.shape[1]
+        T = tess.triangles.shape[0]
+        rows = np.arange(n)[:, None]
+        # claim 8: u0 finds the sub-interval; rows are offset by 2 so one search serves all
+        pos = np.searchsorted(table["search"], u[..., 0] + 2.0 * rows, side="right")
+        tri = np.clip(pos - rows * T, 0, T - 1)
+        prob = self.probability(table["cdf"], rows, tri)
+        start = table["cdf"][rows, tri] - prob
+        # claim 9: renormalise u0 within its sub-interval and reuse it
+        u0 = np.clip((u[..., 0] - start) / np.where(prob > 0, prob, 1.0), 0.0, np.nextafter(1.0, 0.0))
+        verts = tess.triangles[tri]                          # (n, k, 3, 3)
+        a, b, c = verts[..., 0, :], verts[..., 1, :], verts[..., 2, :]
+        area = tess.solid_angles[tri]
+        if self.horizon_split:
+            normal = np.broadcast_to(points.ns[:, None, :], (n, k, 3))
+            pieces, areas, total = sph.clip_to_hemisphere(a, b, c, normal)
+            area = total
+            first = areas[..., 0] / np.where(total > 0, total, 1.0)
+            second = u0 >= first
+            u0 = np.where(second, (u0 - first) / np.where(second, 1.0 - first, 1.0),
+                          u0 / np.where(first > 0, first, 1.0))
+            u0 = np.clip(u0, 0.0, np.nextafter(1.0, 0.0))
+            piece = np.where(second[..., None, None], pieces[..., 1, :, :], pieces[..., 0, :, :])
+            a, b, c = piece[..., 0, :], piece[..., 1, :], piece[..., 2, :]
+        wi = sph.sample_uniform(a, b, c, np.stack([u0, u[..., 1]], axis=-1))
+        pdf = self._density(prob, area)
+        ok = (pdf > 0) & np.isfinite(wi).all(axis=-1)
+        return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
+
+    def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        table = points.scratch[self]
+        n = wi.shape[0]
+        rows = np.arange(n).reshape((-1,) + (1,) * (wi.ndim - 2))
+        tri = self.tess.locate(wi)
+        prob = self.probability(table["cdf"], rows, tri)
+        if self.horizon_split:
+            ns = np.broadcast_to(points.ns.reshape((n,) + (1,) * (wi.ndim - 2) + (3,)), wi.shape)
+            p = self._density(prob, self.visible_area(tri, ns))
+            p = np.where(dot(wi, ns) >= 0.0, p, 0.0)
+        else:
+            p = self._density(prob, self.tess.solid_angles[tri])
+        return np.where(np.isfinite(wi).all(axis=-1) & (np.abs(wi).sum(axis=-1) > 0), p, 0.0)

@@ -1,0 +1,244 @@
+"""The region sampler (claims 6-16, 20): sample() against pdf(), weights, horizon, extremes."""
+import functools
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from support.chi2 import chi2_test
+from support.scenes import sun_sky_image
+from tessera.core import brdf
+from tessera.core.environment import Environment
+from tessera.core.precompute_cache import PrecomputeCache
+from tessera.core.region_plan import build_region_plan, lobes_in_use
+from tessera.core.region_sampler import RegionTechnique
+from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, Materials, World
+from tessera.core.shading import ShadingPoints
+from tessera.core import spherical_triangle as sph
+
+SUN = np.array([0.2, 0.5, 0.8]) / np.linalg.norm([0.2, 0.5, 0.8])
+
+
+@functools.lru_cache(maxsize=None)
+def environment(name: str) -> Environment:
+    if name == "sun":
+        return Environment(World(image=sun_sky_image(128, 64, sun_dir=tuple(SUN), sun_ratio=1e4)))
+    if name == "soft-sun":   # a sun the lat-long chi-square bins can still integrate
+        return Environment(World(image=sun_sky_image(128, 64, sun_dir=tuple(SUN), sun_ratio=30)))
+    if name == "sky":
+        img = (0.3 + np.random.default_rng(5).random((32, 64, 3)) * 2).astype(np.float32)
+        return Environment(World(image=img))
+    if name == "tiny":       # fewer pixels than triangles
+        img = (0.5 + np.random.default_rng(6).random((4, 8, 3))).astype(np.float32)
+        return Environment(World(image=img))
+    if name == "black":
+        return Environment(World(image=np.zeros((16, 32, 3), np.float32)))
+    if name == "one-pixel":
+        img = np.zeros((32, 64, 3), np.float32)
+        img[9, 40] = 1e5
+        return Environment(World(image=img))
+    raise KeyError(name)
+
+
+@functools.lru_cache(maxsize=None)
+def plan_for(env_name: str, regions: int, kind: int, rough: float, map_res: int = 16):
+    mats = Materials.from_list([dict(kind=kind, roughness=rough, base_color=(0.8, 0.6, 0.4))])
+    plan, _ = build_region_plan(environment(env_name), mats, np.zeros(1, np.int64), regions,
+                                map_res, PrecomputeCache(enabled=False))
+    return plan
+
+
+def one_point(kind, rough, n, wo, count=1):
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    wo = np.asarray(wo, float) / np.linalg.norm(wo)
+    p = brdf.SurfaceParams(kind=np.full((count, 1), kind),
+                           base_color=np.full((count, 1, 3), [0.8, 0.6, 0.4]),
+                           roughness=np.full((count, 1), rough), metallic=np.zeros((count, 1)),
+                           ior=np.full((count, 1), 1.5))
+    nn, ww = np.tile(n, (count, 1)), np.tile(wo, (count, 1))
+    return ShadingPoints(np.zeros((count, 3)), nn, nn, ww, p, np.arange(count))
+
+
+def as_sampler(technique, points):
+    technique.prepare(points)
+
+    def sample(u):
+        s = technique.sample(points, u[None, :, :2])
+        return np.where(s.pdf[0, :, None] > 0, s.wi[0], np.nan)
+
+    def pdf(d):
+        return technique.pdf(points, d[None])[0]
+    return sample, pdf
+
+
+LOBES = [("diffuse", DIFFUSE, 1.0, (0.3, 0.2, 0.93)), ("glossy-0.3", GLOSSY, 0.3, (-0.5, 0.2, 0.84))]
+NORMAL = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
+
+
+@pytest.mark.parametrize("regions", [1, 8, 64, 1024])
+@pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
+@pytest.mark.parametrize("lobe", LOBES, ids=[c[0] for c in LOBES])
+def test_region_sampler_chi2(regions, split, lobe):
+    _, kind, rough, wo = lobe
+    # bins of a lat-long grid about the normal: checks the density inside triangles too
+    # (a 10^4 sun's pixel-sized triangles are too small for these bins' integration: the
+    # exact per-triangle test below covers that case)
+    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough), horizon_split=split)
+    points = one_point(kind, rough, NORMAL, wo)
+    sample, pdf = as_sampler(tech, points)
+    res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
+    assert res.p_value > 1e-3, str(res)
+    assert abs(res.pdf_integral - 1.0) < 2e-3, str(res)
+
+
+def triangle_chi2(tech, points, n_samples=300_000, seed=7):
+    """p-value of the triangle counts of sample() against the triangle probabilities:
+    the bins are the tessellation's own triangles, so expectations are exact."""
+    tech.prepare(points)
+    u = np.random.default_rng(seed).random((1, n_samples, 2))
+    s = tech.sample(points, u)
+    assert np.all(s.pdf > 0)
+    np.testing.assert_allclose(s.pdf, tech.pdf(points, s.wi), rtol=1e-9)
+    tri = tech.tess.locate(s.wi[0])
+    prob = tech.triangle_probabilities(points)[0]
+    observed = np.bincount(tri, minlength=prob.size)
+    expected = prob * n_samples
+    assert observed[expected == 0].sum() == 0, "samples in a triangle of probability 0"
+    big = expected >= 20
+    obs = np.append(observed[big], observed[~big].sum())
+    exp = np.append(expected[big], expected[~big].sum())
+    keep = exp > 0
+    chi = ((obs[keep] - exp[keep]) ** 2 / exp[keep]).sum()
+    return stats.chi2.sf(chi, max(1, keep.sum() - 1))
+
+
+@pytest.mark.parametrize("regions", [1, 8, 64, 1024])
+@pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
+@pytest.mark.parametrize("lobe", LOBES, ids=[c[0] for c in LOBES])
+def test_triangle_frequencies_match_their_probabilities(regions, split, lobe):
+    # under a 10^4 sun: checks the choice of triangle, the clipping and point location
+    _, kind, rough, wo = lobe
+    tech = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split)
+    assert triangle_chi2(tech, one_point(kind, rough, NORMAL, wo)) > 1e-3
+
+
+@pytest.mark.parametrize("regions", [1, 8, 256])
+@pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
+def test_pdf_integrates_to_one(regions, split):
+    tech = RegionTechnique(plan_for("sky", regions, GLOSSY, 0.5), horizon_split=split)
+    points = one_point(GLOSSY, 0.5, NORMAL, (-0.5, 0.2, 0.84))
+    tech.prepare(points)
+    prob = tech.triangle_probabilities(points)[0]
+    assert abs(prob.sum() - 1.0) < 1e-12
+    # exact: the density is constant on each triangle's visible part, and pdf() at a
+    # point inside that part times its exact area gives back the triangle's probability
+    t = tech.tess.triangles
+    if split:
+        pieces, areas, upper = sph.clip_to_hemisphere(t[:, 0], t[:, 1], t[:, 2], NORMAL)
+        inside = sph.sample_uniform(*(pieces[:, 0, i] for i in range(3)), np.array([0.4, 0.5]))
+        area = upper
+    else:
+        inside = sph.sample_uniform(t[:, 0], t[:, 1], t[:, 2], np.array([0.4, 0.5]))
+        area = tech.tess.solid_angles
+    mass = tech.pdf(points, inside[None])[0] * area
+    np.testing.assert_allclose(mass[prob > 0], prob[prob > 0], rtol=1e-9)
+    assert abs(mass.sum() - 1.0) < 1e-9
+    # and as an integral over the sphere of pdf() at uniform random directions
+    d = np.random.default_rng(3).normal(size=(400_000, 3))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    values = tech.pdf(points, d[None])[0] * 4 * np.pi
+    assert abs(values.mean() - 1.0) < 5 * values.std() / np.sqrt(d.shape[0])
+
+
+def test_horizon_split_keeps_every_sample_above_and_whole_triangles_do_not():
+    tilted = np.array([0.9, 0.0, 0.44]) / np.linalg.norm([0.9, 0.0, 0.44])
+    u = np.random.default_rng(2).random((1, 50_000, 2))
+    below = {}
+    for split in (True, False):
+        tech = RegionTechnique(plan_for("sky", 64, DIFFUSE, 1.0), horizon_split=split)
+        points = one_point(DIFFUSE, 1.0, tilted, (0.2, 0.1, 0.97))
+        tech.prepare(points)
+        s = tech.sample(points, u)
+        below[split] = np.mean(s.wi[0] @ tilted < 0)
+        # the pdf that sample() reports is the pdf() of the same direction
+        np.testing.assert_allclose(s.pdf, tech.pdf(points, s.wi), rtol=1e-9)
+    assert below[True] == 0.0
+    assert below[False] > 0.01
+
+
+def test_regions_send_samples_toward_the_sun_product():
+    # a diffuse lobe under a sun: far more samples go toward the sun than with the cosine
+    env = environment("sun")
+    tech = RegionTechnique(plan_for("sun", 256, DIFFUSE, 1.0))
+    points = one_point(DIFFUSE, 1.0, (0, 0, 1), (0.3, 0.1, 0.95))
+    tech.prepare(points)
+    u = np.random.default_rng(0).random((1, 20_000, 2))
+    near_regions = np.mean(tech.sample(points, u).wi[0] @ SUN > 0.99)
+    bsdf = brdf.sample_prepared(points.bsdf, np.random.default_rng(0).random((1, 20_000, 3)))
+    near_bsdf = np.mean(bsdf.wi[0] @ SUN > 0.99)
+    # the sun holds most of the diffuse product's energy here
+    assert near_regions > 0.3 and near_regions > 10 * near_bsdf, (near_regions, near_bsdf)
+    assert env is environment("sun")
+
+
+def test_lobes_sharper_than_the_maps_use_the_narrowest_map():
+    plan = plan_for("sky", 64, GLOSSY, 0.02)
+    assert len(plan.glossy) == 1
+    assert plan.glossy[0].lobe.alpha == pytest.approx(plan.alpha_min)
+    # and the strategy keeps BSDF and environment sampling next to the regions for them
+    from tessera.core.strategies import make_strategy
+    from tessera.core.integrator import RenderSettings
+    env = environment("sky")
+    s = make_strategy("regions", env, env.sampler, RenderSettings(), region_plan=plan)
+    assert [t.name for t in s.techniques] == ["regions", "brdf", "env"]
+
+
+def test_only_the_lobes_in_use_are_built():
+    mats = Materials.from_list([
+        dict(kind=GLOSSY, roughness=0.5), dict(kind=GLOSSY, roughness=0.51),  # merged
+        dict(kind=GLOSSY, roughness=0.0),                                       # mirror
+        dict(kind=PRINCIPLED, roughness=0.3, metallic=1.0),                     # no diffuse
+        dict(kind=DIFFUSE)])                                                    # unused
+    diffuse, levels = lobes_in_use(mats, np.array([0, 1, 2, 3]), alpha_min=0.01)
+    assert not diffuse
+    np.testing.assert_allclose(levels, [0.09, 0.25], rtol=1e-6)
+    diffuse, levels = lobes_in_use(mats, np.array([4]), alpha_min=0.01)
+    assert diffuse and levels.size == 0
+
+
+@pytest.mark.parametrize("env_name", ["black", "one-pixel", "tiny"])
+@pytest.mark.parametrize("regions", [1, 512])
+def test_extreme_environments_give_valid_densities(env_name, regions):
+    tech = RegionTechnique(plan_for(env_name, regions, DIFFUSE, 1.0))
+    points = one_point(DIFFUSE, 1.0, NORMAL, (0.3, 0.2, 0.93))
+    sample, pdf = as_sampler(tech, points)
+    u = np.random.default_rng(1).random((20_000, 2))
+    wi = sample(u)
+    assert np.isfinite(wi).all()
+    assert np.all(wi @ NORMAL >= -1e-12)
+    assert triangle_chi2(tech, points, n_samples=100_000) > 1e-3
+
+
+def test_plan_maps_are_finite_and_nonnegative():
+    plan = plan_for("one-pixel", 512, GLOSSY, 0.3)
+    for m in [plan.diffuse] + plan.glossy:
+        if m is not None:
+            assert np.isfinite(m.values).all() and (m.values >= 0).all()
+    assert abs(plan.tessellation.solid_angles.sum() - 4 * np.pi) < 1e-9
+
+
+def test_sub_triangles_of_a_clipped_region_share_its_density():
+    # the density is P_t / (visible solid angle of t), the same on both clipped pieces
+    tech = RegionTechnique(plan_for("sky", 8, DIFFUSE, 1.0))
+    n = np.array([0.3, -0.2, 0.93]) / np.linalg.norm([0.3, -0.2, 0.93])
+    points = one_point(DIFFUSE, 1.0, n, (0.0, 0.0, 1.0))
+    tech.prepare(points)
+    t = tech.tess.triangles
+    pieces, areas, upper = sph.clip_to_hemisphere(t[:, 0], t[:, 1], t[:, 2], n)
+    cut = (areas[:, 1] > 0)
+    assert cut.any()
+    i = np.nonzero(cut)[0][0]
+    centres = [sph.sample_uniform(*pieces[i, k], np.array([0.3, 0.4])) for k in range(2)]
+    p = tech.pdf(points, np.array(centres)[None])[0]
+    assert p[0] == pytest.approx(p[1], rel=1e-12)
+    assert p[0] == pytest.approx(tech.triangle_probabilities(points)[0, i] / upper[i], rel=1e-12)
