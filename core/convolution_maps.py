@@ -39,6 +39,8 @@ from .color import luminance
 # >= 2/3 of the peak; at 1 / R it is ~30 % off with the peak down to ~1/4 (measured in
 # test_minimum_alpha_resolves_the_lobe).
 ALPHA_TEXELS = 2.0
+# bumped whenever the method or the arrays of to_arrays() change (part of cache keys)
+FORMAT_VERSION = 1
 
 # Quadrature cells: at most this fraction of the lobe's width in w, K clamped to the range.
 CELL_PER_LOBE_WIDTH = 0.35

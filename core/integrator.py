@@ -35,8 +35,8 @@ from .tracing import Tracer
 
 MIN_MAP_RES, MAX_MAP_RES = 2, 256
 # points shaded together are capped so that per-point region tables (points x triangles)
-# stay near this many entries
-_REGION_TABLE_ENTRIES = 1 << 21
+# stay near this many entries: bounded memory, and arrays that stay in cache
+_REGION_TABLE_ENTRIES = 1 << 20
 
 
 @dataclasses.dataclass
@@ -150,7 +150,7 @@ class Renderer:
                                       region_plan=plan)
         self._stage("strategy", t, f"strategy {self.strategy.name}: "
                     + ", ".join(getattr(x, "name", type(x).__name__) for x in self.strategy.techniques))
-        self._chunk = (max(256, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
+        self._chunk = (max(1024, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
                        if plan is not None else None)
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))

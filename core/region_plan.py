@@ -10,12 +10,15 @@ roughness in the scene builds one map and reuses the rest.
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 
 from . import brdf
+from . import convolution_maps, tessellation
 from .convolution_maps import ConvolutionMap, LobeSpec, build_convolution_map, minimum_alpha
-from .precompute_cache import PrecomputeCache, content_key, environment_fingerprint
+from .precompute_cache import (PrecomputeCache, PrecomputeCacheWarning, content_key,
+                               environment_fingerprint)
 from .region_sampler import RegionPlan
 from .scene import GLOSSY, Materials
 from .tessellation import MAX_REGIONS, Tessellation, build_tessellation
@@ -60,31 +63,42 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
     report = {"timings": {}, "built": [], "cache": []}
     env_key = environment_fingerprint(environment)
 
-    def cached(stage: str, kind: str, key: str, build):
+    def cached(stage: str, kind: str, key: str, build, parse):
         t0 = time.perf_counter()
         before = len(cache.stats["calls"])
         arrays = cache.get_or_build(kind, key, build)
+        try:
+            value = parse(arrays)
+        except (ValueError, KeyError, TypeError) as e:
+            # readable but not what this version expects: rebuild, replace the entry
+            warnings.warn(f"precompute cache: {kind} entry {key[:12]} unusable ({e}); "
+                          "rebuilding it", PrecomputeCacheWarning, stacklevel=3)
+            arrays = build()
+            cache.store(kind, key, arrays)
+            value = parse(arrays)
         report["timings"][stage] = report["timings"].get(stage, 0.0) + time.perf_counter() - t0
         for entry in cache.stats["calls"][before:]:
             report["cache"].append({"stage": stage, "hit": bool(entry["hit"]),
                                     "seconds": float(entry["seconds"]),
                                     "rebuilt": entry.get("rebuilt")})
-        return arrays
+        return value
 
-    tess_key = content_key("tessellation", environment=env_key, regions=int(regions))
-    tess = Tessellation.from_arrays(cached(
-        "tessellation", "tessellation", tess_key,
-        lambda: build_tessellation(environment, int(regions)).to_arrays()))
+    tess_key = content_key("tessellation", environment=env_key, regions=int(regions),
+                           format=tessellation.FORMAT_VERSION)
+    tess = cached("tessellation", "tessellation", tess_key,
+                  lambda: build_tessellation(environment, int(regions)).to_arrays(),
+                  Tessellation.from_arrays)
     report["built"].append(f"tessellation: {tess.regions} regions ({tess.triangles.shape[0]} "
                            f"spherical triangles, depth {tess.depth})")
 
     def conv_map(lobe: LobeSpec) -> ConvolutionMap:
         key = content_key("convolution_map", environment=env_key, tessellation=tess_key,
-                          lobe=lobe.key(), map_res=int(map_res))
-        return ConvolutionMap.from_arrays(cached(
-            "convolution_maps", "convolution_map", key,
-            lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
-                                          environment, int(map_res)).to_arrays()))
+                          lobe=lobe.key(), map_res=int(map_res),
+                          format=convolution_maps.FORMAT_VERSION)
+        return cached("convolution_maps", "convolution_map", key,
+                      lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
+                                                    environment, int(map_res)).to_arrays(),
+                      ConvolutionMap.from_arrays)
 
     diffuse = conv_map(LobeSpec("diffuse")) if need_diffuse else None
     glossy = [conv_map(LobeSpec("glossy", float(a))) for a in levels]

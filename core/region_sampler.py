@@ -72,14 +72,9 @@ class RegionTechnique:
         self.horizon_split = bool(horizon_split)
         tess = plan.tessellation
         self.tess = tess
-        # a bounding cap per triangle (centre, sine of its radius): one matrix product then
-        # tells, per point, which triangles lie wholly above or below the horizon
-        centre = tess.triangles.sum(axis=1)
-        centre /= np.linalg.norm(centre, axis=1, keepdims=True)
-        cos_radius = np.einsum("tvc,tc->tv", tess.triangles, centre).min(axis=1)
-        sin_radius = np.sqrt(np.clip(1.0 - cos_radius ** 2, 0.0, 1.0)) * (1 + 1e-9) + 1e-12
-        self._cap_centres = centre.T.astype(np.float32).copy()            # (3, T)
-        self._cap_scale = (0.5 / sin_radius).astype(np.float32)           # (T,)
+        # vertex heights come from one matrix product over the unique vertices
+        self._vertices_t = tess.vertices.T.astype(np.float32).copy()       # (3, V)
+        self._corner = [np.ascontiguousarray(tess.tri_vertices[:, i]) for i in range(3)]
         # M < 8 groups octahedron faces: weights are shared per region (claim 6)
         self._grouped = tess.regions < tess.triangles.shape[0]
         if self._grouped:
@@ -101,42 +96,47 @@ class RegionTechnique:
         p_spec = np.where(lo.singular, 0.0, lo.p_spec).reshape(n)
         w_diffuse = w_glossy = None
         if self.plan.diffuse is not None and np.any(p_diffuse > 0):
-            w_diffuse = self.plan.diffuse.lookup(points.ns)
-            w_diffuse *= p_diffuse[:, None].astype(np.float32)
+            w_diffuse = self._lookup(self.plan.diffuse, points.ns, p_diffuse, T)
         if self.plan.glossy and np.any(p_spec > 0):
-            w_glossy = np.zeros((n, T), np.float32)
-            idx = np.nonzero(p_spec > 0)[0]
-            mirror = reflect(lo.v.reshape(n, 3)[idx], lo.n.reshape(n, 3)[idx])
-            alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n)[idx])
+            mirror = reflect(lo.v.reshape(n, 3), lo.n.reshape(n, 3))
+            alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n))
             a_lo, a_hi, t = _level_weights(self.plan.glossy_alphas, alpha)
-            share = p_spec[idx]
             for level, cmap in enumerate(self.plan.glossy):
                 f = np.where(a_lo == level, 1.0 - t, 0.0) + np.where(a_hi == level, t, 0.0)
-                use = np.nonzero(f > 0)[0]
-                if use.size:
-                    w_glossy[idx[use]] += (cmap.lookup(mirror[use])
-                                           * (share[use] * f[use])[:, None].astype(np.float32))
+                part = self._lookup(cmap, mirror, p_spec * f, T)
+                if part is not None:
+                    w_glossy = part if w_glossy is None else w_glossy + part
         return w_diffuse, w_glossy
 
+    @staticmethod
+    def _lookup(cmap: ConvolutionMap, free: np.ndarray, scale: np.ndarray, T: int):
+        """(n, T) float32 scale * map(free), looking up only the points with scale > 0;
+        None if there are none."""
+        use = np.nonzero(scale > 0)[0]
+        if use.size == 0:
+            return None
+        if use.size == scale.size:
+            out = cmap.lookup(free)
+            out *= scale[:, None].astype(np.float32)
+            return out
+        out = np.zeros((scale.size, T), np.float32)
+        out[use] = cmap.lookup(free[use]) * scale[use, None].astype(np.float32)
+        return out
+
     def _visible_fraction(self, normals: np.ndarray) -> np.ndarray:
-        """(n, T) float32 rough share of each triangle above each point's horizon: 1 or 0
-        where the triangle's bounding cap is wholly above or below (one matrix product),
-        and from the vertex heights for the few the cap test leaves open. It is > 0
-        exactly when some vertex is above, i.e. when the triangle has a visible part (the
-        lower hemisphere is convex). It only shapes weights; densities use exact areas."""
-        h = normals.astype(np.float32) @ self._cap_centres              # (n, T)
-        h *= self._cap_scale
-        h += np.float32(0.5)
-        open_ = np.nonzero((h > 0) & (h < 1))
-        np.clip(h, 0.0, 1.0, out=h)
-        if open_[0].size:
-            tess = self.tess
-            hv = np.einsum("pvc,pc->pv", tess.vertices[tess.tri_vertices[open_[1]]],
-                           normals[open_[0]])
-            size = np.abs(hv).sum(axis=1)
-            h[open_] = np.where(size > 0, np.maximum(hv, 0.0).sum(axis=1)
-                                / np.where(size > 0, size, 1.0), 0.0)
-        return h
+        """(n, T) float32 rough share of each triangle above each point's horizon, from
+        its vertex heights: sum of the positive heights over the sum of their magnitudes.
+        It is 1 wholly above, 0 wholly below, and > 0 exactly when a vertex is above, i.e.
+        when the triangle has a visible part (the lower hemisphere is convex). It only
+        shapes weights; densities use exact clipped areas."""
+        heights = normals.astype(np.float32) @ self._vertices_t            # (n, V)
+        h = [heights.take(self._corner[i], axis=1) for i in range(3)]      # 3 x (n, T)
+        above = np.maximum(h[0], 0.0)
+        size = np.abs(h[0])
+        for x in h[1:]:
+            above += np.maximum(x, 0.0)
+            size += np.abs(x)
+        return np.divide(above, size, out=np.ones_like(above), where=size > 0)
 
     def visible_area(self, tri: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Exact solid angle of triangles `tri` (...) above the horizons `normals` (..., 3)."""
@@ -172,28 +172,29 @@ class RegionTechnique:
             a_region = region_area @ self._group
             share = np.where(a_region > 0, w_region / np.where(a_region > 0, a_region, 1.0), 0.0)
             w = (share[:, self.tess.region] * region_area).astype(np.float32)
-        total = w.sum(axis=1, dtype=np.float64)[:, None]
-        area_total = region_area.sum(axis=1, dtype=np.float64)[:, None]
+        # sums as matrix-vector products: much faster than float64 reductions
+        total = (w @ np.ones(w.shape[1], np.float32)).astype(np.float64)[:, None]
+        area_total = (fraction @ omega if self.horizon_split else
+                      (fraction > 0) @ omega).astype(np.float64)[:, None]
         # floor: a fixed share of the mean density everywhere visible; all-zero weights
         # (black world, black material) fall back to uniform over the visible part
         floor = np.where(total > 0, WEIGHT_FLOOR * total, 1.0) / np.where(area_total > 0, area_total, 1.0)
         w += region_area * floor.astype(np.float32)
-        cdf = np.cumsum(w, axis=1, dtype=np.float64)
+        # float32 is enough: a triangle's probability is defined as the difference of
+        # these cumulative values, so sampling and pdf agree exactly
+        cdf = np.cumsum(w, axis=1, out=w)
         cdf /= cdf[:, -1:]
         cdf[:, -1] = 1.0
-        rows = np.arange(len(points), dtype=np.float64)[:, None]
-        # one sorted array for all points: row r's cumulative weights shifted by 2r
-        search = cdf + 2.0 * rows
-        points.scratch[self] = {"cdf": cdf, "search": search.reshape(-1)}
+        points.scratch[self] = {"cdf": cdf}
 
     def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
         """(n, T) probability of each triangle for the prepared points."""
-        return np.diff(points.scratch[self]["cdf"], axis=1, prepend=0.0)
+        return np.diff(points.scratch[self]["cdf"].astype(np.float64), axis=1, prepend=0.0)
 
     @staticmethod
     def probability(cdf: np.ndarray, rows: np.ndarray, tri: np.ndarray) -> np.ndarray:
-        """P_t of triangles `tri` from the cumulative table (exactly what the search uses)."""
-        upper = cdf[rows, tri]
+        """P_t of triangles `tri` from the cumulative table (exactly what the choice in sample() uses)."""
+        upper = cdf[rows, tri].astype(np.float64)
         lower = np.where(tri > 0, cdf[rows, np.maximum(tri - 1, 0)], 0.0)
         return upper - lower
 
@@ -209,27 +210,35 @@ class RegionTechnique:
         n, k = u.shape[0], u.shape[1]
         T = tess.triangles.shape[0]
         rows = np.arange(n)[:, None]
-        # claim 8: u0 finds the sub-interval; rows are offset by 2 so one search serves all
-        pos = np.searchsorted(table["search"], u[..., 0] + 2.0 * rows, side="right")
-        tri = np.clip(pos - rows * T, 0, T - 1)
-        prob = self.probability(table["cdf"], rows, tri)
-        start = table["cdf"][rows, tri] - prob
+        # claim 8: u0 falls in the sub-interval of one triangle: count the cumulative
+        # values at or below it, per point (exact, and independent of the batch)
+        cdf = table["cdf"]
+        tri = np.minimum((cdf[:, None, :] <= u[..., :1]).sum(axis=-1), T - 1)
+        prob = self.probability(cdf, rows, tri)
+        start = cdf[rows, tri].astype(np.float64) - prob
         # claim 9: renormalise u0 within its sub-interval and reuse it
         u0 = np.clip((u[..., 0] - start) / np.where(prob > 0, prob, 1.0), 0.0, np.nextafter(1.0, 0.0))
-        verts = tess.triangles[tri]                          # (n, k, 3, 3)
-        a, b, c = verts[..., 0, :], verts[..., 1, :], verts[..., 2, :]
+        verts = tess.triangles[tri]                          # (n, k, 3, 3), a copy
         area = tess.solid_angles[tri]
         if self.horizon_split:
+            # only triangles the horizon cuts need clipping: pick one of the (up to) two
+            # pieces by area, and reuse u0 once more, renormalised inside its choice
             normal = np.broadcast_to(points.ns[:, None, :], (n, k, 3))
-            pieces, areas, total = sph.clip_to_hemisphere(a, b, c, normal)
-            area = total
-            first = areas[..., 0] / np.where(total > 0, total, 1.0)
-            second = u0 >= first
-            u0 = np.where(second, (u0 - first) / np.where(second, 1.0 - first, 1.0),
-                          u0 / np.where(first > 0, first, 1.0))
-            u0 = np.clip(u0, 0.0, np.nextafter(1.0, 0.0))
-            piece = np.where(second[..., None, None], pieces[..., 1, :, :], pieces[..., 0, :, :])
-            a, b, c = piece[..., 0, :], piece[..., 1, :], piece[..., 2, :]
+            h = np.einsum("...vc,...c->...v", verts, normal)
+            area = np.where(h.max(axis=-1) > 0, area, 0.0)     # (never chosen: guard)
+            cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
+            if cut[0].size:
+                v = verts[cut]
+                pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal[cut])
+                first = areas[:, 0] / np.where(total > 0, total, 1.0)
+                x = u0[cut]
+                second = x >= first
+                x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
+                             x / np.where(first > 0, first, 1.0))
+                u0[cut] = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
+                verts[cut] = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
+                area[cut] = total
+        a, b, c = verts[..., 0, :], verts[..., 1, :], verts[..., 2, :]
         wi = sph.sample_uniform(a, b, c, np.stack([u0, u[..., 1]], axis=-1))
         pdf = self._density(prob, area)
         ok = (pdf > 0) & np.isfinite(wi).all(axis=-1)

@@ -242,3 +242,41 @@ def test_sub_triangles_of_a_clipped_region_share_its_density():
     p = tech.pdf(points, np.array(centres)[None])[0]
     assert p[0] == pytest.approx(p[1], rel=1e-12)
     assert p[0] == pytest.approx(tech.triangle_probabilities(points)[0, i] / upper[i], rel=1e-12)
+
+
+def test_plan_cache_hits_and_rebuilds_bad_entries(tmp_path):
+    from tessera.core.precompute_cache import PrecomputeCacheWarning
+    env = environment("sun")
+    mats = Materials.from_list([dict(kind=GLOSSY, roughness=0.4), dict(kind=DIFFUSE)])
+    ids = np.array([0, 1])
+
+    def build():
+        cache = PrecomputeCache(tmp_path)
+        plan, report = build_region_plan(env, mats, ids, 100, 8, cache)
+        return plan, report
+
+    first, r1 = build()
+    assert [c["hit"] for c in r1["cache"]] == [False, False, False]   # tessellation, 2 maps
+    second, r2 = build()
+    assert all(c["hit"] for c in r2["cache"])
+    np.testing.assert_array_equal(first.glossy[0].values, second.glossy[0].values)
+    entries = sorted(tmp_path.glob("tessellation-*.npz"))
+    assert len(entries) == 1
+    # garbage bytes: the cache itself refuses the file
+    entries[0].write_bytes(b"not an npz at all")
+    with pytest.warns(PrecomputeCacheWarning):
+        third, r3 = build()
+    assert not r3["cache"][0]["hit"]
+    np.testing.assert_array_equal(third.tessellation.triangles, first.tessellation.triangles)
+    # a valid file under the right key whose layout is from another version: rebuilt too
+    from tessera.core import tessellation
+    from tessera.core.precompute_cache import content_key, environment_fingerprint
+    arrays = first.tessellation.to_arrays()
+    arrays["format_version"] = np.array(999, np.int64)
+    cache = PrecomputeCache(tmp_path)
+    tkey = content_key("tessellation", environment=environment_fingerprint(env), regions=100,
+                       format=tessellation.FORMAT_VERSION)
+    cache.store("tessellation", tkey, arrays)
+    with pytest.warns(PrecomputeCacheWarning, match="unusable"):
+        fourth, _ = build()
+    np.testing.assert_array_equal(fourth.tessellation.triangles, first.tessellation.triangles)

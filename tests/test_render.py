@@ -152,6 +152,18 @@ def test_mirror_reflects_the_world_exactly():
                                    rtol=1e-5, err_msg=strategy)
 
 
+def test_mirror_under_an_image_world_with_the_region_sampler():
+    # regions give a mirror no weight; the delta lobe is exact: no noise at all
+    mirror = dict(name="m", kind=GLOSSY, base_color=(0.5, 0.7, 0.9), roughness=0.0)
+    img = np.ones((16, 32, 3), np.float32) * np.array([1.0, 2.0, 3.0], np.float32)
+    scene = make_scene([(*plane(size=100), 0)], [mirror], World(image=img), eye=(0, 0, 3),
+                       target=(0, 0.001, 0), res=(8, 8))
+    r = Renderer(scene, RenderSettings(samples=2, regions=16))
+    assert r.strategy.name == "regions"
+    np.testing.assert_allclose(r.render().rgba[..., :3],
+                               np.broadcast_to([0.5, 1.4, 2.7], (8, 8, 3)), rtol=1e-5)
+
+
 def test_occluder_casts_a_shadow_and_the_ground_does_not_shadow_itself():
     # a diffuse ground under a constant sky: unoccluded points receive exactly albedo x sky
     # (no self-intersection darkening); points under a sphere receive less
