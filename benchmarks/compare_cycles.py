@@ -1,7 +1,7 @@
 """Speed and accuracy against Cycles on the sample scenes; prints a table.
 
     .venv/bin/python benchmarks/compare_cycles.py [--samples 16] [--resolution 160x120]
-        [--reference-samples 4096] [--scenes diffuse glossy ...] [--strategies env mis ...]
+        [--reference-samples 4096] [--scenes diffuse glossy ...] [--strategies regions mis ...]
 
 For every sample scene: a high-sample Cycles render is the reference (cached under
 benchmarks/out/); then Cycles and each Tessera strategy render at equal samples, and each
@@ -30,7 +30,7 @@ def parse_args():
     p.add_argument("--resolution", default="160x120")
     p.add_argument("--reference-samples", type=int, default=4096)
     p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
-    p.add_argument("--strategies", nargs="+", default=["env", "brdf", "mis", "pixel"])
+    p.add_argument("--strategies", nargs="+", default=["regions", "env", "brdf", "mis", "pixel"])
     p.add_argument("--no-equal-time", action="store_true")
     return p.parse_args()
 

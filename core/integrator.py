@@ -25,10 +25,10 @@ from . import brdf, rng
 from .camera import generate_rays
 from .color import luminance
 from .environment import Environment
-from .scene import Scene
-from .shading import ShadingPoints
 from .precompute_cache import PrecomputeCache
 from .region_plan import build_region_plan
+from .scene import Scene
+from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, estimate, make_strategy
 from .tessellation import MAX_REGIONS
 from .tracing import Tracer
