@@ -53,6 +53,17 @@ def cycles_reference(name: str, blend: str, samples: int, resolution):
     return read_image(path)
 
 
+def sample_scene(name: str, resolution, reference_samples: int):
+    """A sample scene exported at `resolution`, and its cached Cycles reference."""
+    from tessera.addon import export
+    blend = os.path.join(ROOT, "sample_blends", name + ".blend")
+    ref = cycles_reference(name, blend, reference_samples, resolution)
+    scene = export.export_file(blend)
+    scene.camera = dataclasses.replace(scene.camera, resolution_x=resolution[0],
+                                       resolution_y=resolution[1], resolution_percentage=100)
+    return scene, ref
+
+
 def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):
     from tessera.core.integrator import Renderer, RenderSettings
     settings = RenderSettings(samples=samples, time_limit=time_limit, strategy=strategy, seed=1)

@@ -1,7 +1,7 @@
 """How far converged Tessera renders are from Cycles' on every sample scene; prints a table.
 
     .venv/bin/python benchmarks/converged_difference.py [--samples 256] [--resolution 160x120]
-        [--reference-samples 2048]
+        [--reference-samples 2048] [--strategy regions]
 
 Uses (and makes, if missing) the Cycles references of compare_cycles.py. The mean relative
 difference of 8x8-pixel block means is what the tests bound at 2 % for Diffuse and Glossy;
@@ -10,13 +10,11 @@ for Principled it measures the approximation (see README, Matching Cycles).
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import os
 import sys
 
 import numpy as np
 
-from compare_cycles import ROOT, cycles_reference
+from compare_cycles import sample_scene
 
 
 def main() -> int:
@@ -25,23 +23,20 @@ def main() -> int:
     p.add_argument("--resolution", default="160x120")
     p.add_argument("--reference-samples", type=int, default=2048)
     p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p.add_argument("--strategy", default="regions")
     args = p.parse_args()
-    from tessera.addon import export
     from tessera.core.integrator import Renderer, RenderSettings
     from tessera.core.metrics import block_means, block_relative_difference
     w, h = (int(x) for x in args.resolution.split("x"))
     rows = []
     for name in args.scenes:
-        blend = os.path.join(ROOT, "sample_blends", name + ".blend")
-        ref = cycles_reference(name, blend, args.reference_samples, (w, h))
-        scene = export.export_file(blend)
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=w, resolution_y=h,
-                                           resolution_percentage=100)
-        img = Renderer(scene, RenderSettings(samples=args.samples, strategy="mis", seed=7)).render().rgba
+        scene, ref = sample_scene(name, (w, h), args.reference_samples)
+        img = Renderer(scene, RenderSettings(samples=args.samples, strategy=args.strategy,
+                                             seed=7)).render().rgba
         a, b = block_means(img), block_means(ref)
         signed = float(np.mean(a - b) / np.mean(b))
         rows.append((name, block_relative_difference(img, ref), signed))
-    print(f"\nTessera mis {args.samples} spp vs Cycles {args.reference_samples} spp, {w}x{h}\n")
+    print(f"\nTessera {args.strategy} {args.samples} spp vs Cycles {args.reference_samples} spp, {w}x{h}\n")
     print("| scene | mean relative difference of 8x8 block means | mean signed difference |")
     print("|---|---|---|")
     for name, d, s in rows:

@@ -12,17 +12,15 @@ memory the plan holds while rendering.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import statistics
 import sys
 import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-ROOT = os.path.dirname(HERE)
 sys.path.insert(0, HERE)
 
-from compare_cycles import cycles_reference  # noqa: E402
+from compare_cycles import sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -61,15 +59,10 @@ def run(scene, ref, seeds: int, **settings):
 
 def main() -> int:
     args = parse_args()
-    from tessera.addon import export
     w, h = (int(x) for x in args.resolution.split("x"))
     rows = []
     for name in args.scenes:
-        blend = os.path.join(ROOT, "sample_blends", name + ".blend")
-        ref = cycles_reference(name, blend, args.reference_samples, (w, h))
-        scene = export.export_file(blend)
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=w, resolution_y=h,
-                                           resolution_percentage=100)
+        scene, ref = sample_scene(name, (w, h), args.reference_samples)
         common = dict(samples=args.samples, light_samples=args.light_samples)
         base, t_mis, _ = run(scene, ref, args.seeds, strategy="mis", **common)
         rows.append((name, "mis", "", base, 1.0, t_mis, 0.0, 0.0))
