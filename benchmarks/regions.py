@@ -1,7 +1,7 @@
 """The region sampler against `mis` and `pixel` at equal samples, across M; prints a table.
 
     .venv/bin/python benchmarks/regions.py [--samples 16] [--resolution 160x120]
-        [--regions 16 64 256 1024 4096] [--map-res 32] [--seeds 3] [--scenes ...]
+        [--regions 16 64 256 1024 4096] [--map-res 64] [--seeds 3] [--scenes ...]
 
 For every sample scene the reference is the cached high-sample Cycles render of
 compare_cycles.py. Each configuration renders with several seeds; the table gives the
@@ -30,7 +30,7 @@ def parse_args():
     p.add_argument("--reference-samples", type=int, default=2048)
     p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
     p.add_argument("--regions", nargs="+", type=int, default=[16, 64, 256, 1024, 4096])
-    p.add_argument("--map-res", type=int, default=32)
+    p.add_argument("--map-res", type=int, default=64)
     p.add_argument("--light-samples", type=int, default=1)
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--no-pixel", action="store_true", help="skip the (slow) pixel strategy")

@@ -53,7 +53,7 @@ class RenderSettings:
     max_pass_samples: int = 8      # samples per pixel added by one pass at most
     light_samples: int = 1         # directions drawn per camera sample (shares its setup)
     regions: int = 256             # M spherical triangles of the region sampler
-    map_res: int = 32              # convolution map rows (columns are twice that)
+    map_res: int = 64              # convolution map rows (columns are twice that)
     horizon_split: bool = True     # clip triangles cut by the horizon (claim 12)
     precompute_cache: bool = True  # read/write tessellations and maps on disk
     cache_dir: Optional[str] = None  # None: $TESSERA_CACHE_DIR or the user cache folder
@@ -150,7 +150,7 @@ class Renderer:
                                       region_plan=plan)
         self._stage("strategy", t, f"strategy {self.strategy.name}: "
                     + ", ".join(getattr(x, "name", type(x).__name__) for x in self.strategy.techniques))
-        self._chunk = (max(1024, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
+        self._chunk = (max(64, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
                        if plan is not None else None)
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))
@@ -214,7 +214,9 @@ class Renderer:
             ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
             ng /= np.linalg.norm(ng, axis=1, keepdims=True)
             ns = (bary * sc.normals[tri].astype(np.float64)).sum(axis=1)
-            ns /= np.maximum(np.linalg.norm(ns, axis=1, keepdims=True), 1e-20)
+            length = np.linalg.norm(ns, axis=1, keepdims=True)
+            # corner normals that cancel leave no shading normal: use the geometric one
+            ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300), ng)
             wo = -dirs[h]
             # a back face is shaded as its front: Cycles flips both normals toward the ray
             flip = np.where((ng * wo).sum(axis=1) < 0, -1.0, 1.0)[:, None]

@@ -1,8 +1,8 @@
 """What region sampling needs for one scene, built once (or read from the on-disk cache).
 
 Only what the scene's materials use is built: a diffuse map if any material has a
-diffuse lobe, one glossy map per roughness level in use (alpha clamped to the narrowest
-lobe the map resolution represents, nearby levels merged, at most MAX_GLOSSY_LEVELS).
+diffuse lobe, one glossy map per roughness level in use (nearby levels merged, at most
+MAX_GLOSSY_LEVELS); lobes narrower than the map resolution represents get no map.
 The tessellation depends on the environment and M only, each map on the environment,
 the tessellation, its lobe and its resolution: each is a separate cache entry, so a new
 roughness in the scene builds one map and reuses the rest.
@@ -37,11 +37,13 @@ def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: floa
     kind = np.asarray(p.kind)
     metallic = np.nan_to_num(np.asarray(p.metallic, np.float64))
     diffuse = bool(np.any((kind != GLOSSY) & (metallic < 1.0 - brdf.WEIGHT_CUTOFF)))
-    glossy = np.asarray(p.has_specular) & ~np.asarray(p.is_delta)
+    # lobes sharper than the maps resolve are left to BSDF sampling (region_sampler)
+    glossy = (np.asarray(p.has_specular) & ~np.asarray(p.is_delta)
+              & (np.sqrt(p.alpha2) >= alpha_min))
     alphas = np.sqrt(p.alpha2[glossy])
     if alphas.size == 0:
         return diffuse, np.zeros(0)
-    alphas = np.unique(np.maximum(alphas, alpha_min))
+    alphas = np.unique(alphas)
     # merge levels within LEVEL_MERGE_RATIO of the previous kept one
     kept = [alphas[0]]
     for a in alphas[1:]:
@@ -76,6 +78,11 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
             arrays = build()
             cache.store(kind, key, arrays)
             value = parse(arrays)
+            calls = cache.stats["calls"]
+            if len(calls) > before and calls[-1]["hit"]:
+                calls[-1].update(hit=False, rebuilt=f"unusable: {e}")
+                cache.stats["hits"] -= 1
+                cache.stats["misses"] += 1
         report["timings"][stage] = report["timings"].get(stage, 0.0) + time.perf_counter() - t0
         for entry in cache.stats["calls"][before:]:
             report["cache"].append({"stage": stage, "hit": bool(entry["hit"]),
@@ -85,20 +92,41 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
 
     tess_key = content_key("tessellation", environment=env_key, regions=int(regions),
                            format=tessellation.FORMAT_VERSION)
+    def parse_tessellation(arrays) -> Tessellation:
+        t = Tessellation.from_arrays(arrays)
+        V = t.vertices.shape[0]
+        if (t.regions != int(regions) or t.tri_vertices.min() < 0 or t.tri_vertices.max() >= V
+                or not np.all(np.isfinite(t.triangles))
+                or abs(t.solid_angles.sum() - 4 * np.pi) > 1e-6):
+            raise ValueError("tessellation does not match its key")
+        return t
+
     tess = cached("tessellation", "tessellation", tess_key,
                   lambda: build_tessellation(environment, int(regions)).to_arrays(),
-                  Tessellation.from_arrays)
+                  parse_tessellation)
     report["built"].append(f"tessellation: {tess.regions} regions ({tess.triangles.shape[0]} "
                            f"spherical triangles, depth {tess.depth})")
 
+    def parse_map(lobe: LobeSpec):
+        def parse(arrays) -> ConvolutionMap:
+            m = ConvolutionMap.from_arrays(arrays)
+            # an entry must be the map that was asked for, and usable as weights
+            if (m.lobe != lobe or m.map_res != int(map_res)
+                    or m.values.shape != (int(map_res), 2 * int(map_res), tess.triangles.shape[0])
+                    or not np.all(np.isfinite(m.values)) or np.any(m.values < 0)):
+                raise ValueError("map does not match its key")
+            return m
+        return parse
+
     def conv_map(lobe: LobeSpec) -> ConvolutionMap:
-        key = content_key("convolution_map", environment=env_key, tessellation=tess_key,
+        # keyed by the triangles themselves: maps never pair with another tessellation
+        key = content_key("convolution_map", environment=env_key, triangles=tess.triangles,
                           lobe=lobe.key(), map_res=int(map_res),
                           format=convolution_maps.FORMAT_VERSION)
         return cached("convolution_maps", "convolution_map", key,
                       lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
                                                     environment, int(map_res)).to_arrays(),
-                      ConvolutionMap.from_arrays)
+                      parse_map(lobe))
 
     diffuse = conv_map(LobeSpec("diffuse")) if need_diffuse else None
     glossy = [conv_map(LobeSpec("glossy", float(a))) for a in levels]

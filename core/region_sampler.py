@@ -10,8 +10,9 @@ fraction of the triangle left. A small floor proportional to solid angle keeps e
 visible region reachable. Sampling (claims 7-9): u0 picks the triangle from the
 cumulative weights and is renormalised inside its sub-interval; (u0', u1) then map
 through Arvo's area-preserving map onto the (clipped) triangle. The density is constant
-on each region: P_t / (solid angle of its visible part), which `pdf` returns for any
-direction (claim 20).
+on each triangle: P_t / (solid angle of its visible part), which `pdf` returns for any
+direction (claim 20). (For M < 8 a region is a group of octahedron faces whose weight is
+shared out by visible area, so the density is, roughly, constant per region too.)
 """
 from __future__ import annotations
 
@@ -45,8 +46,16 @@ class RegionPlan:
     @property
     def nbytes(self) -> int:
         maps = ([self.diffuse] if self.diffuse is not None else []) + list(self.glossy)
-        t = self.tessellation
-        return int(sum(m.values.nbytes for m in maps) + t.triangles.nbytes + t.solid_angles.nbytes)
+        tess_bytes = sum(a.nbytes for a in self.tessellation.to_arrays().values())
+        return int(sum(m.values.nbytes for m in maps) + tess_bytes)
+
+
+def _heights(normals: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """n . v for broadcast normals and vertices, elementwise in float64 with one fixed order
+    of operations, so every caller (weights, sampling, pdf) agrees on every sign, whatever
+    the batch (a BLAS product's rounding can depend on the batch's shape)."""
+    return (normals[..., 0] * vertices[..., 0] + normals[..., 1] * vertices[..., 1]
+            + normals[..., 2] * vertices[..., 2])
 
 
 def _level_weights(alphas: np.ndarray, alpha: np.ndarray):
@@ -72,14 +81,12 @@ class RegionTechnique:
         self.horizon_split = bool(horizon_split)
         tess = plan.tessellation
         self.tess = tess
-        # vertex heights come from one matrix product over the unique vertices
-        self._vertices_t = tess.vertices.T.astype(np.float32).copy()       # (3, V)
+        # vertex heights are computed once per unique vertex, then gathered per corner
         self._corner = [np.ascontiguousarray(tess.tri_vertices[:, i]) for i in range(3)]
         # M < 8 groups octahedron faces: weights are shared per region (claim 6)
         self._grouped = tess.regions < tess.triangles.shape[0]
         if self._grouped:
-            self._group = np.zeros((tess.triangles.shape[0], tess.regions))
-            self._group[np.arange(tess.triangles.shape[0]), tess.region] = 1.0
+            self._group = [tess.region == r for r in range(tess.regions)]   # masks over T
 
     # -- per point ----------------------------------------------------------------------
 
@@ -90,13 +97,10 @@ class RegionTechnique:
         n = len(points)
         T = self.tess.triangles.shape[0]
         p_diffuse = lo.p_diffuse.reshape(n)
-        # a mirror lobe is evaluated exactly elsewhere: no region weight. A lobe sharper
-        # than alpha_min keeps the blurred weight of the narrowest map: the regions still
-        # find a sun in its tail, and MIS leaves its core to BSDF sampling
-        p_spec = np.where(lo.singular, 0.0, lo.p_spec).reshape(n)
+        p_spec = self.glossy_share(lo).reshape(n)
         w_diffuse = w_glossy = None
         if self.plan.diffuse is not None and np.any(p_diffuse > 0):
-            w_diffuse = self._lookup(self.plan.diffuse, points.ns, p_diffuse, T)
+            w_diffuse = self._lookup(self.plan.diffuse, lo.n.reshape(n, 3), p_diffuse, T)
         if self.plan.glossy and np.any(p_spec > 0):
             mirror = reflect(lo.v.reshape(n, 3), lo.n.reshape(n, 3))
             alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n))
@@ -107,6 +111,28 @@ class RegionTechnique:
                 if part is not None:
                     w_glossy = part if w_glossy is None else w_glossy + part
         return w_diffuse, w_glossy
+
+    def glossy_share(self, lo) -> np.ndarray:
+        """The GGX lobe's share of the region weights: none for a mirror (evaluated
+        exactly) or for a lobe sharper than the narrowest map (alpha_min). Such lobes are
+        left to BSDF and environment sampling: a region density blurred to alpha_min
+        would take their tails from BSDF sampling in MIS and add variance."""
+        sharp = lo.singular | (np.sqrt(lo.alpha2) < self.plan.alpha_min)
+        return np.where(sharp, 0.0, lo.p_spec)
+
+    def active(self, points: ShadingPoints) -> np.ndarray:
+        """(n,) points that the regions sample: those with a diffuse lobe or a GGX lobe the
+        maps represent. The others get density 0 from this technique."""
+        lo = points.bsdf
+        n = len(points)
+        return ((lo.p_diffuse.reshape(n) > 0) & (self.plan.diffuse is not None)) | (
+            (self.glossy_share(lo).reshape(n) > 0) & bool(self.plan.glossy))
+
+    @staticmethod
+    def normals(points: ShadingPoints) -> np.ndarray:
+        """(n, 3) the unit normal the BSDF itself uses (a degenerate shading normal has
+        been replaced there), so the horizon here is the BSDF's horizon."""
+        return points.bsdf.n.reshape(len(points), 3)
 
     @staticmethod
     def _lookup(cmap: ConvolutionMap, free: np.ndarray, scale: np.ndarray, T: int):
@@ -126,25 +152,29 @@ class RegionTechnique:
     def _visible_fraction(self, normals: np.ndarray) -> np.ndarray:
         """(n, T) float32 rough share of each triangle above each point's horizon, from
         its vertex heights: sum of the positive heights over the sum of their magnitudes.
-        It is 1 wholly above, 0 wholly below, and > 0 exactly when a vertex is above, i.e.
-        when the triangle has a visible part (the lower hemisphere is convex). It only
-        shapes weights; densities use exact clipped areas."""
-        heights = normals.astype(np.float32) @ self._vertices_t            # (n, V)
-        h = [heights.take(self._corner[i], axis=1) for i in range(3)]      # 3 x (n, T)
+        It is 1 wholly above, 0 wholly below, and > 0 exactly when a vertex is above (by
+        the same float64 heights that sample() and pdf() use), i.e. when the triangle has
+        a visible part (the lower hemisphere is convex). It only shapes weights;
+        densities use exact clipped areas."""
+        heights = _heights(normals[:, None, :], self.tess.vertices[None, :, :])   # (n, V)
+        h = [heights.take(self._corner[i], axis=1) for i in range(3)]             # 3 x (n, T)
         above = np.maximum(h[0], 0.0)
         size = np.abs(h[0])
         for x in h[1:]:
             above += np.maximum(x, 0.0)
             size += np.abs(x)
-        return np.divide(above, size, out=np.ones_like(above), where=size > 0)
+        visible = above > 0
+        out = np.divide(above, size, out=np.zeros_like(above), where=visible).astype(np.float32)
+        # a float32 rounding to 0 must not hide a visible triangle
+        return np.where(visible & (out <= 0), np.float32(1e-30), out)
 
     def visible_area(self, tri: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Exact solid angle of triangles `tri` (...) above the horizons `normals` (..., 3)."""
         tess = self.tess
         area = tess.solid_angles[tri]
-        h = np.einsum("...vc,...c->...v", tess.vertices[tess.tri_vertices[tri]], normals)
+        h = _heights(normals[..., None, :], tess.vertices[tess.tri_vertices[tri]])
         cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
-        area = np.where((h >= 0).all(axis=-1), area, 0.0)
+        area = np.where((h > 0).any(axis=-1), area, 0.0)
         if cut[0].size:
             v = tess.triangles[tri[cut]]
             area[cut] = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normals[cut])[2]
@@ -152,7 +182,7 @@ class RegionTechnique:
 
     def prepare(self, points: ShadingPoints) -> None:
         omega = self.tess.solid_angles.astype(np.float32)
-        fraction = self._visible_fraction(points.ns)
+        fraction = self._visible_fraction(self.normals(points))
         w_diffuse, w_glossy = self.lobe_weights(points)
         # the visible solid angle (roughly) that each triangle's density spreads over
         if self.horizon_split:
@@ -166,35 +196,40 @@ class RegionTechnique:
             w += w_glossy * (fraction if self.horizon_split else (fraction > 0))
         if w_diffuse is not None:
             w *= fraction > 0
+        # absurd HDRI values must not overflow a row's sum
+        np.minimum(w, np.float32(1e30), out=w)
         if self._grouped:
             # a constant weight per region: its total spread over its triangles by area
-            w_region = w @ self._group
-            a_region = region_area @ self._group
+            w_region = np.stack([w[:, m].sum(axis=1, dtype=np.float64) for m in self._group], 1)
+            a_region = np.stack([region_area[:, m].sum(axis=1, dtype=np.float64)
+                                 for m in self._group], 1)
             share = np.where(a_region > 0, w_region / np.where(a_region > 0, a_region, 1.0), 0.0)
             w = (share[:, self.tess.region] * region_area).astype(np.float32)
-        # sums as matrix-vector products: much faster than float64 reductions
-        total = (w @ np.ones(w.shape[1], np.float32)).astype(np.float64)[:, None]
-        area_total = (fraction @ omega if self.horizon_split else
-                      (fraction > 0) @ omega).astype(np.float64)[:, None]
+        # per-row sums (not BLAS products, whose rounding may depend on the batch)
+        total = w.sum(axis=1, dtype=np.float64)[:, None]
+        area_total = region_area.sum(axis=1, dtype=np.float64)[:, None]
         # floor: a fixed share of the mean density everywhere visible; all-zero weights
         # (black world, black material) fall back to uniform over the visible part
         floor = np.where(total > 0, WEIGHT_FLOOR * total, 1.0) / np.where(area_total > 0, area_total, 1.0)
+        floor = np.where(np.isfinite(floor), floor, 0.0)
+        # float64 cumulative weights: the floor of a 1e-10 sr triangle stays resolvable;
+        # a triangle's probability is the difference of two of these values, the same
+        # ones the choice in sample() compares against
         w += region_area * floor.astype(np.float32)
-        # float32 is enough: a triangle's probability is defined as the difference of
-        # these cumulative values, so sampling and pdf agree exactly
-        cdf = np.cumsum(w, axis=1, out=w)
-        cdf /= cdf[:, -1:]
+        cdf = np.cumsum(w, axis=1, dtype=np.float64)
+        last = cdf[:, -1:]
+        cdf /= np.where((last > 0) & np.isfinite(last), last, 1.0)
         cdf[:, -1] = 1.0
-        points.scratch[self] = {"cdf": cdf}
+        points.scratch[self] = {"cdf": cdf, "active": self.active(points)}
 
     def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
         """(n, T) probability of each triangle for the prepared points."""
-        return np.diff(points.scratch[self]["cdf"].astype(np.float64), axis=1, prepend=0.0)
+        return np.diff(points.scratch[self]["cdf"], axis=1, prepend=0.0)
 
     @staticmethod
     def probability(cdf: np.ndarray, rows: np.ndarray, tri: np.ndarray) -> np.ndarray:
         """P_t of triangles `tri` from the cumulative table (exactly what the choice in sample() uses)."""
-        upper = cdf[rows, tri].astype(np.float64)
+        upper = cdf[rows, tri]
         lower = np.where(tri > 0, cdf[rows, np.maximum(tri - 1, 0)], 0.0)
         return upper - lower
 
@@ -215,7 +250,7 @@ class RegionTechnique:
         cdf = table["cdf"]
         tri = np.minimum((cdf[:, None, :] <= u[..., :1]).sum(axis=-1), T - 1)
         prob = self.probability(cdf, rows, tri)
-        start = cdf[rows, tri].astype(np.float64) - prob
+        start = cdf[rows, tri] - prob
         # claim 9: renormalise u0 within its sub-interval and reuse it
         u0 = np.clip((u[..., 0] - start) / np.where(prob > 0, prob, 1.0), 0.0, np.nextafter(1.0, 0.0))
         verts = tess.triangles[tri]                          # (n, k, 3, 3), a copy
@@ -223,8 +258,8 @@ class RegionTechnique:
         if self.horizon_split:
             # only triangles the horizon cuts need clipping: pick one of the (up to) two
             # pieces by area, and reuse u0 once more, renormalised inside its choice
-            normal = np.broadcast_to(points.ns[:, None, :], (n, k, 3))
-            h = np.einsum("...vc,...c->...v", verts, normal)
+            normal = np.broadcast_to(self.normals(points)[:, None, :], (n, k, 3))
+            h = _heights(normal[..., None, :], tess.vertices[tess.tri_vertices[tri]])
             area = np.where(h.max(axis=-1) > 0, area, 0.0)     # (never chosen: guard)
             cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
             if cut[0].size:
@@ -240,7 +275,7 @@ class RegionTechnique:
                 area[cut] = total
         a, b, c = verts[..., 0, :], verts[..., 1, :], verts[..., 2, :]
         wi = sph.sample_uniform(a, b, c, np.stack([u0, u[..., 1]], axis=-1))
-        pdf = self._density(prob, area)
+        pdf = self._density(prob, area) * table["active"][:, None]
         ok = (pdf > 0) & np.isfinite(wi).all(axis=-1)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
 
@@ -251,9 +286,11 @@ class RegionTechnique:
         tri = self.tess.locate(wi)
         prob = self.probability(table["cdf"], rows, tri)
         if self.horizon_split:
-            ns = np.broadcast_to(points.ns.reshape((n,) + (1,) * (wi.ndim - 2) + (3,)), wi.shape)
+            ns = np.broadcast_to(self.normals(points).reshape((n,) + (1,) * (wi.ndim - 2) + (3,)),
+                                 wi.shape)
             p = self._density(prob, self.visible_area(tri, ns))
             p = np.where(dot(wi, ns) >= 0.0, p, 0.0)
         else:
             p = self._density(prob, self.tess.solid_angles[tri])
-        return np.where(np.isfinite(wi).all(axis=-1) & (np.abs(wi).sum(axis=-1) > 0), p, 0.0)
+        active = table["active"].reshape((n,) + (1,) * (wi.ndim - 2))
+        return np.where(active & np.isfinite(wi).all(axis=-1) & (np.abs(wi).sum(axis=-1) > 0), p, 0.0)

@@ -1,8 +1,8 @@
 """Sampling strategies: how a shading point picks the directions it sends shadow rays along.
 
 A *technique* draws directions with a known density (`sample`, `pdf`). A *strategy* is
-a list of techniques, one sample each per camera sample, combined with multiple
-importance sampling (claim 15's estimator with MIS weights):
+a list of techniques, each drawing the same number of directions per camera sample (the
+light samples), combined with multiple importance sampling (claim 15's estimator with MIS weights):
 
     contribution_i = f(wi) * L(wi) * w_i(wi) / p_i(wi),   w_i = heuristic over all p_j
 
@@ -131,7 +131,7 @@ def make_strategy(name: str, environment, env_sampler, settings, region_plan=Non
             raise ValueError("the regions strategy needs a region plan")
         # the product sampler, with BSDF sampling (lobes sharper than its triangles or
         # maps) and environment sampling (bright details smaller than its triangles),
-        # one sample each, weighted by the power heuristic
+        # combined by the settings' MIS heuristic (power by default)
         regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)))
         return Strategy("regions", [regions, BsdfTechnique(), EnvironmentTechnique(env_sampler)],
                         heuristic)

@@ -36,7 +36,7 @@ def quadrature(params, n, wo, env, axis, k=1500, m=1500):
     return total
 
 
-def region_plan(env, params, regions=256, map_res=32):
+def region_plan(env, params, regions=256, map_res=64):
     mats = Materials.from_list([dict(kind=int(params.kind), roughness=float(params.roughness),
                                      metallic=float(params.metallic))])
     plan, _ = build_region_plan(env, mats, np.zeros(1, np.int64), regions, map_res,
@@ -115,3 +115,18 @@ def test_estimator_mean_matches_quadrature(strategy, case):
     # within 4.5 standard errors (plus the quadrature's own 0.3 %)
     tol = 4.5 * se + 3e-3 * np.abs(ref)
     assert np.all(np.abs(mean - ref) <= tol), (strategy, name, mean, ref, se)
+
+
+@pytest.mark.parametrize("make_world", [world_sky, world_sun], ids=["sky", "sun"])
+def test_sharp_lobes_are_as_good_as_mis(make_world):
+    # roughness 0.02 is far narrower than any triangle: the regions must not take its
+    # tails away from BSDF sampling (variance per camera sample within 25 % of mis's)
+    env = Environment(make_world())
+    n = np.array([0.0, 0.0, 1.0])
+    wo = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
+    params = brdf.SurfaceParams(kind=np.array(GLOSSY), base_color=np.array([0.8, 0.6, 0.4]),
+                                roughness=np.array(0.02), metallic=np.array(0.0),
+                                ior=np.array(1.5))
+    _, se_mis = mean_estimate("mis", params, n, wo, env, count=50_000)
+    _, se_regions = mean_estimate("regions", params, n, wo, env, count=50_000)
+    assert np.all(se_regions <= 1.25 * se_mis + 1e-12), (se_regions, se_mis)

@@ -41,7 +41,7 @@ def environment(name: str) -> Environment:
 
 
 @functools.lru_cache(maxsize=None)
-def plan_for(env_name: str, regions: int, kind: int, rough: float, map_res: int = 16):
+def plan_for(env_name: str, regions: int, kind: int, rough: float, map_res: int = 32):
     mats = Materials.from_list([dict(kind=kind, roughness=rough, base_color=(0.8, 0.6, 0.4))])
     plan, _ = build_region_plan(environment(env_name), mats, np.zeros(1, np.int64), regions,
                                 map_res, PrecomputeCache(enabled=False))
@@ -72,6 +72,7 @@ def as_sampler(technique, points):
 
 
 LOBES = [("diffuse", DIFFUSE, 1.0, (0.3, 0.2, 0.93)), ("glossy-0.3", GLOSSY, 0.3, (-0.5, 0.2, 0.84))]
+MORE_LOBES = [("glossy-0.2", GLOSSY, 0.2, (-0.5, 0.2, 0.84)), ("glossy-0.8", GLOSSY, 0.8, (0.9, 0.1, 0.3))]
 NORMAL = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
 
 
@@ -89,6 +90,100 @@ def test_region_sampler_chi2(regions, split, lobe):
     res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
     assert res.p_value > 1e-3, str(res)
     assert abs(res.pdf_integral - 1.0) < 2e-3, str(res)
+
+
+@pytest.mark.parametrize("regions", [64, 1024])
+@pytest.mark.parametrize("lobe", MORE_LOBES, ids=[c[0] for c in MORE_LOBES])
+def test_region_sampler_chi2_sharp_and_rough_lobes(regions, lobe):
+    _, kind, rough, wo = lobe
+    # map resolution 64 resolves alpha down to 2/64 (roughness 0.18)
+    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough, map_res=64))
+    assert tech.plan.glossy
+    sample, pdf = as_sampler(tech, one_point(kind, rough, NORMAL, wo))
+    res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
+    assert res.p_value > 1e-3, str(res)
+
+
+def mixed_points(count=40, seed=4):
+    """Different points in one batch: diffuse, glossy at several roughnesses (between the
+    plan's levels too), Principled; random normals and views."""
+    rng_ = np.random.default_rng(seed)
+    n = rng_.normal(size=(count, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    wo = n + 0.8 * rng_.normal(size=(count, 3))
+    wo /= np.linalg.norm(wo, axis=1, keepdims=True)
+    kind = rng_.choice([DIFFUSE, GLOSSY, PRINCIPLED], size=count)
+    rough = rng_.choice([0.1, 0.3, 0.45, 0.7], size=count)
+    p = brdf.SurfaceParams(kind=kind[:, None], base_color=np.full((count, 1, 3), 0.7),
+                           roughness=rough[:, None], metallic=np.zeros((count, 1)),
+                           ior=np.full((count, 1), 1.5))
+    return ShadingPoints(np.zeros((count, 3)), n, n, wo, p, np.arange(count))
+
+
+@functools.lru_cache(maxsize=None)
+def mixed_plan():
+    mats = Materials.from_list([dict(kind=DIFFUSE), dict(kind=GLOSSY, roughness=0.1),
+                                dict(kind=GLOSSY, roughness=0.7), dict(kind=PRINCIPLED, roughness=0.3)])
+    plan, _ = build_region_plan(environment("sun"), mats, np.arange(4), 200, 32,
+                                PrecomputeCache(enabled=False))
+    return plan
+
+
+def test_every_point_of_a_batch_gets_what_it_would_get_alone():
+    plan = mixed_plan()
+    # roughness 0.1 is sharper than 32-row maps resolve: no map, those points go to MIS
+    assert plan.diffuse is not None and len(plan.glossy) == 2
+    tech = RegionTechnique(plan)
+    batch = mixed_points()
+    tech.prepare(batch)
+    u = np.random.default_rng(9).random((len(batch), 5, 2))
+    together = tech.sample(batch, u)
+    p_together = tech.pdf(batch, together.wi)
+    for i in (0, 7, 13, 21, 39):
+        alone = ShadingPoints(batch.position[i:i + 1], batch.ng[i:i + 1], batch.ns[i:i + 1],
+                              batch.wo[i:i + 1], batch.params.take(slice(i, i + 1)),
+                              np.zeros(1, int))
+        tech.prepare(alone)
+        np.testing.assert_array_equal(points_cdf(tech, alone)[0], points_cdf(tech, batch)[i])
+        s = tech.sample(alone, u[i:i + 1])
+        np.testing.assert_array_equal(s.wi[0], together.wi[i])
+        np.testing.assert_array_equal(s.pdf[0], together.pdf[i])
+    np.testing.assert_allclose(together.pdf, p_together, rtol=1e-9)
+
+
+def points_cdf(tech, points):
+    return points.scratch[tech]["cdf"]
+
+
+def test_mixed_batch_chi2_per_point():
+    tech = RegionTechnique(mixed_plan())
+    batch = mixed_points(count=8, seed=11)
+    checked = 0
+    for i in range(len(batch)):
+        point = ShadingPoints(batch.position[i:i + 1], batch.ng[i:i + 1], batch.ns[i:i + 1],
+                              batch.wo[i:i + 1], batch.params.take(slice(i, i + 1)),
+                              np.zeros(1, int))
+        tech.prepare(point)
+        if tech.active(point)[0]:
+            assert triangle_chi2(tech, point, n_samples=100_000) > 1e-3, i
+            checked += 1
+        else:
+            assert np.all(tech.sample(point, np.full((1, 4, 2), 0.5)).pdf == 0)
+    assert checked >= 4
+
+
+def test_a_zero_shading_normal_uses_the_bsdf_normal():
+    # the BSDF falls back to +Z for a zero normal; the regions' horizon must be the same
+    tech = RegionTechnique(plan_for("sky", 64, DIFFUSE, 1.0))
+    zero = one_point(DIFFUSE, 1.0, (0, 0, 1), (0.3, 0.2, 0.93))
+    zero.ns = np.zeros((1, 3))
+    up = one_point(DIFFUSE, 1.0, (0, 0, 1), (0.3, 0.2, 0.93))
+    for points in (zero, up):
+        tech.prepare(points)
+    np.testing.assert_array_equal(points_cdf(tech, zero), points_cdf(tech, up))
+    d = np.random.default_rng(2).normal(size=(1, 1000, 3))
+    d /= np.linalg.norm(d, axis=-1, keepdims=True)
+    np.testing.assert_array_equal(tech.pdf(zero, d), tech.pdf(up, d))
 
 
 def triangle_chi2(tech, points, n_samples=300_000, seed=7):
@@ -181,11 +276,17 @@ def test_regions_send_samples_toward_the_sun_product():
     assert env is environment("sun")
 
 
-def test_lobes_sharper_than_the_maps_use_the_narrowest_map():
+def test_lobes_sharper_than_the_maps_are_left_to_bsdf_and_environment_sampling():
     plan = plan_for("sky", 64, GLOSSY, 0.02)
-    assert len(plan.glossy) == 1
-    assert plan.glossy[0].lobe.alpha == pytest.approx(plan.alpha_min)
-    # and the strategy keeps BSDF and environment sampling next to the regions for them
+    assert plan.glossy == [] and plan.diffuse is None       # nothing to build for it
+    tech = RegionTechnique(plan)
+    points = one_point(GLOSSY, 0.02, (0, 0, 1), (0.3, 0, 0.95))
+    tech.prepare(points)
+    assert not tech.active(points)[0]
+    s = tech.sample(points, np.random.default_rng(0).random((1, 100, 2)))
+    assert np.all(s.pdf == 0)
+    assert np.all(tech.pdf(points, np.array([[[0.0, 0.0, 1.0]]])) == 0)
+    # and the strategy keeps BSDF and environment sampling next to the regions
     from tessera.core.strategies import make_strategy
     from tessera.core.integrator import RenderSettings
     env = environment("sky")
@@ -252,7 +353,7 @@ def test_plan_cache_hits_and_rebuilds_bad_entries(tmp_path):
 
     def build():
         cache = PrecomputeCache(tmp_path)
-        plan, report = build_region_plan(env, mats, ids, 100, 8, cache)
+        plan, report = build_region_plan(env, mats, ids, 100, 16, cache)
         return plan, report
 
     first, r1 = build()
@@ -278,5 +379,6 @@ def test_plan_cache_hits_and_rebuilds_bad_entries(tmp_path):
                        format=tessellation.FORMAT_VERSION)
     cache.store("tessellation", tkey, arrays)
     with pytest.warns(PrecomputeCacheWarning, match="unusable"):
-        fourth, _ = build()
+        fourth, r4 = build()
     np.testing.assert_array_equal(fourth.tessellation.triangles, first.tessellation.triangles)
+    assert not r4["cache"][0]["hit"] and "unusable" in r4["cache"][0]["rebuilt"]
