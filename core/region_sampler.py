@@ -26,6 +26,12 @@ from .frames import dot, reflect
 from .shading import DirectionSamples, ShadingPoints
 from .tessellation import Tessellation
 
+# a GGX lobe narrower than this share of the triangle its mirror direction falls in is
+# left to BSDF and environment sampling. Measured (city HDRI, M = 256): at roughness 0.2
+# under a flat sky the regions tripled mis's variance per point without the rule and
+# match it with it, while a sun in the lobe keeps its 8x gain; 0.5 cost the glossy scene
+# 10 % of its image-wide gain, 0.25 costs 2 %.
+LOBE_TO_TRIANGLE = 0.25
 # share of every point's weight spread by solid angle over its visible triangles, so that
 # no visible region has zero density whatever the maps say
 WEIGHT_FLOOR = 1e-3
@@ -117,7 +123,13 @@ class RegionTechnique:
         exactly) or for a lobe sharper than the narrowest map (alpha_min). Such lobes are
         left to BSDF and environment sampling: a region density blurred to alpha_min
         would take their tails from BSDF sampling in MIS and add variance."""
-        sharp = lo.singular | (np.sqrt(lo.alpha2) < self.plan.alpha_min)
+        alpha = np.sqrt(lo.alpha2)
+        sharp = lo.singular | (alpha < self.plan.alpha_min)
+        if self.plan.glossy and LOBE_TO_TRIANGLE > 0:
+            # or narrower than the triangle around its mirror direction (a flat sky's
+            # triangles are large; a sun's are small, and there the regions help most)
+            size = np.sqrt(self.tess.solid_angles[self.tess.locate(reflect(lo.v, lo.n))])
+            sharp = sharp | (2.0 * alpha < LOBE_TO_TRIANGLE * size)
         return np.where(sharp, 0.0, lo.p_spec)
 
     def active(self, points: ShadingPoints) -> np.ndarray:
