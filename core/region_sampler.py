@@ -82,8 +82,10 @@ class RegionTechnique:
     """Samples directions from the per-point region weights; exact pdf for any direction."""
     name = "regions"
 
-    def __init__(self, plan: RegionPlan, horizon_split: bool = True):
+    def __init__(self, plan: RegionPlan, horizon_split: bool = True,
+                 narrow_lobe_ratio: float = LOBE_TO_TRIANGLE):
         self.plan = plan
+        self.narrow_lobe_ratio = float(narrow_lobe_ratio)
         self.horizon_split = bool(horizon_split)
         tess = plan.tessellation
         self.tess = tess
@@ -125,11 +127,11 @@ class RegionTechnique:
         would take their tails from BSDF sampling in MIS and add variance."""
         alpha = np.sqrt(lo.alpha2)
         sharp = lo.singular | (alpha < self.plan.alpha_min)
-        if self.plan.glossy and LOBE_TO_TRIANGLE > 0:
+        if self.plan.glossy and self.narrow_lobe_ratio > 0:
             # or narrower than the triangle around its mirror direction (a flat sky's
             # triangles are large; a sun's are small, and there the regions help most)
             size = np.sqrt(self.tess.solid_angles[self.tess.locate(reflect(lo.v, lo.n))])
-            sharp = sharp | (2.0 * alpha < LOBE_TO_TRIANGLE * size)
+            sharp = sharp | (2.0 * alpha < self.narrow_lobe_ratio * size)
         return np.where(sharp, 0.0, lo.p_spec)
 
     def active(self, points: ShadingPoints) -> np.ndarray:

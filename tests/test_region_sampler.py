@@ -84,7 +84,10 @@ def test_region_sampler_chi2(regions, split, lobe):
     # bins of a lat-long grid about the normal: checks the density inside triangles too
     # (a 10^4 sun's pixel-sized triangles are too small for these bins' integration: the
     # exact per-triangle test below covers that case)
-    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough), horizon_split=split)
+    # narrow_lobe_ratio 0: the glossy weights are sampled even where the default would
+    # leave a lobe this much narrower than an octant to BSDF sampling (M = 1, 8)
+    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough), horizon_split=split,
+                           narrow_lobe_ratio=0.0)
     points = one_point(kind, rough, NORMAL, wo)
     sample, pdf = as_sampler(tech, points)
     res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
@@ -213,8 +216,13 @@ def triangle_chi2(tech, points, n_samples=300_000, seed=7):
 def test_triangle_frequencies_match_their_probabilities(regions, split, lobe):
     # under a 10^4 sun: checks the choice of triangle, the clipping and point location
     _, kind, rough, wo = lobe
-    tech = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split)
+    tech = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split,
+                           narrow_lobe_ratio=0.0)
     assert triangle_chi2(tech, one_point(kind, rough, NORMAL, wo)) > 1e-3
+    if kind == GLOSSY and regions <= 8:
+        # by default a lobe far narrower than an octant is left to BSDF sampling
+        default = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split)
+        assert not default.active(one_point(kind, rough, NORMAL, wo))[0]
 
 
 @pytest.mark.parametrize("regions", [1, 8, 256])
