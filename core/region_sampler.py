@@ -98,19 +98,42 @@ class RegionTechnique:
 
     # -- per point ----------------------------------------------------------------------
 
-    def lobe_weights(self, points: ShadingPoints) -> tuple:
+    def lobe_shares(self, points: ShadingPoints):
+        """Per point: the diffuse and GGX lobes' shares of the region weights (n,) and the
+        mirror direction (n, 3). A GGX lobe gets none when it is a mirror (evaluated
+        exactly), sharper than the narrowest map (alpha_min), or much narrower than the
+        triangle around its mirror direction (a flat sky's triangles are large; a sun's
+        are small, and there the regions help most). Such lobes are left to BSDF and
+        environment sampling: a region density coarser than the lobe would take its tails
+        from BSDF sampling in MIS and add variance."""
+        lo = points.bsdf
+        n = len(points)
+        mirror = reflect(lo.v.reshape(n, 3), lo.n.reshape(n, 3))
+        alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n))
+        sharp = lo.singular.reshape(n) | (alpha < self.plan.alpha_min)
+        if self.plan.glossy and self.narrow_lobe_ratio > 0:
+            size = np.sqrt(self.tess.solid_angles[self.tess.locate(mirror)])
+            sharp = sharp | (2.0 * alpha < self.narrow_lobe_ratio * size)
+        p_diffuse = lo.p_diffuse.reshape(n) * (self.plan.diffuse is not None)
+        p_spec = np.where(sharp, 0.0, lo.p_spec.reshape(n)) * bool(self.plan.glossy)
+        return p_diffuse, p_spec, mirror
+
+    def active(self, points: ShadingPoints) -> np.ndarray:
+        """(n,) points that the regions sample: those with a diffuse lobe or a GGX lobe the
+        maps represent. The others get density 0 from this technique."""
+        p_diffuse, p_spec, _ = self.lobe_shares(points)
+        return (p_diffuse > 0) | (p_spec > 0)
+
+    def lobe_weights(self, points: ShadingPoints, p_diffuse, p_spec, mirror) -> tuple:
         """Unnormalised triangle weights from the maps: (n, T) diffuse and (n, T) glossy
         float32, each None when no point of the batch has that lobe."""
         lo = points.bsdf
         n = len(points)
         T = self.tess.triangles.shape[0]
-        p_diffuse = lo.p_diffuse.reshape(n)
-        p_spec = self.glossy_share(lo).reshape(n)
         w_diffuse = w_glossy = None
-        if self.plan.diffuse is not None and np.any(p_diffuse > 0):
+        if np.any(p_diffuse > 0):
             w_diffuse = self._lookup(self.plan.diffuse, lo.n.reshape(n, 3), p_diffuse, T)
-        if self.plan.glossy and np.any(p_spec > 0):
-            mirror = reflect(lo.v.reshape(n, 3), lo.n.reshape(n, 3))
+        if np.any(p_spec > 0):
             alpha = np.sqrt(np.broadcast_to(lo.alpha2, (n, 1)).reshape(n))
             a_lo, a_hi, t = _level_weights(self.plan.glossy_alphas, alpha)
             for level, cmap in enumerate(self.plan.glossy):
@@ -119,28 +142,6 @@ class RegionTechnique:
                 if part is not None:
                     w_glossy = part if w_glossy is None else w_glossy + part
         return w_diffuse, w_glossy
-
-    def glossy_share(self, lo) -> np.ndarray:
-        """The GGX lobe's share of the region weights: none for a mirror (evaluated
-        exactly) or for a lobe sharper than the narrowest map (alpha_min). Such lobes are
-        left to BSDF and environment sampling: a region density blurred to alpha_min
-        would take their tails from BSDF sampling in MIS and add variance."""
-        alpha = np.sqrt(lo.alpha2)
-        sharp = lo.singular | (alpha < self.plan.alpha_min)
-        if self.plan.glossy and self.narrow_lobe_ratio > 0:
-            # or narrower than the triangle around its mirror direction (a flat sky's
-            # triangles are large; a sun's are small, and there the regions help most)
-            size = np.sqrt(self.tess.solid_angles[self.tess.locate(reflect(lo.v, lo.n))])
-            sharp = sharp | (2.0 * alpha < self.narrow_lobe_ratio * size)
-        return np.where(sharp, 0.0, lo.p_spec)
-
-    def active(self, points: ShadingPoints) -> np.ndarray:
-        """(n,) points that the regions sample: those with a diffuse lobe or a GGX lobe the
-        maps represent. The others get density 0 from this technique."""
-        lo = points.bsdf
-        n = len(points)
-        return ((lo.p_diffuse.reshape(n) > 0) & (self.plan.diffuse is not None)) | (
-            (self.glossy_share(lo).reshape(n) > 0) & bool(self.plan.glossy))
 
     @staticmethod
     def normals(points: ShadingPoints) -> np.ndarray:
@@ -197,7 +198,8 @@ class RegionTechnique:
     def prepare(self, points: ShadingPoints) -> None:
         omega = self.tess.solid_angles.astype(np.float32)
         fraction = self._visible_fraction(self.normals(points))
-        w_diffuse, w_glossy = self.lobe_weights(points)
+        p_diffuse, p_spec, mirror = self.lobe_shares(points)
+        w_diffuse, w_glossy = self.lobe_weights(points, p_diffuse, p_spec, mirror)
         # the visible solid angle (roughly) that each triangle's density spreads over
         if self.horizon_split:
             region_area = fraction * omega
@@ -234,7 +236,7 @@ class RegionTechnique:
         last = cdf[:, -1:]
         cdf /= np.where((last > 0) & np.isfinite(last), last, 1.0)
         cdf[:, -1] = 1.0
-        points.scratch[self] = {"cdf": cdf, "active": self.active(points)}
+        points.scratch[self] = {"cdf": cdf, "active": (p_diffuse > 0) | (p_spec > 0)}
 
     def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
         """(n, T) probability of each triangle for the prepared points."""
