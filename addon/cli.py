@@ -14,6 +14,7 @@ import warnings
 from ..core.integrator import RenderSettings
 from ..core.strategies import STRATEGIES
 from ..core.tessellation import MAX_REGIONS
+from ..core.visibility_cache import MAX_RES
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -61,6 +62,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="directions per camera sample (default 1)")
     r.add_argument("--no-horizon-split", action="store_true",
                    help="sample whole triangles cut by the horizon (for comparisons)")
+    r.add_argument("--no-visibility-cache", action="store_true",
+                   help="leave shadows out of the region weights (no visibility pre-pass)")
+    r.add_argument("--cache-res", type=int, default=d.cache_res, metavar="R",
+                   help=f"visibility images of R x R texels (1..{MAX_RES}, default {d.cache_res})")
+    r.add_argument("--cache-rays", type=int, default=d.cache_rays, metavar="K",
+                   help=f"rays per visibility cache point (default {d.cache_rays})")
+    r.add_argument("--cache-spacing", type=int, default=d.cache_spacing, metavar="PX",
+                   help="pixels between visibility cache points, halved where visibility "
+                   f"changes (default {d.cache_spacing})")
     r.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="precompute cache folder (default $TESSERA_CACHE_DIR or the user cache)")
     r.add_argument("--no-cache", action="store_true",
@@ -87,7 +97,10 @@ def settings_from_args(args) -> RenderSettings:
                           light_samples=args.light_samples,
                           horizon_split=not args.no_horizon_split,
                           precompute_cache=not args.no_cache,
-                          cache_dir=args.cache_dir).validate()
+                          cache_dir=args.cache_dir,
+                          visibility_cache=not args.no_visibility_cache,
+                          cache_res=args.cache_res, cache_rays=args.cache_rays,
+                          cache_spacing=args.cache_spacing).validate()
 
 
 class _Progress:

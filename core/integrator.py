@@ -32,6 +32,8 @@ from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, estimate, make_strategy
 from .tessellation import MAX_REGIONS
 from .tracing import Tracer
+from .visibility_cache import TriangleVisibility
+from .visibility_prepass import CacheSettings, build_visibility_cache
 
 MIN_MAP_RES, MAX_MAP_RES = 2, 256
 # points shaded together are capped so that per-point region tables (points x triangles)
@@ -57,6 +59,10 @@ class RenderSettings:
     horizon_split: bool = True     # clip triangles cut by the horizon (claim 12)
     precompute_cache: bool = True  # read/write tessellations and maps on disk
     cache_dir: Optional[str] = None  # None: $TESSERA_CACHE_DIR or the user cache folder
+    visibility_cache: bool = True  # shadows in the region weights (claims 17-19)
+    cache_res: int = 16            # texels per side of each visibility image
+    cache_rays: int = 1024         # rays cast from each visibility cache point
+    cache_spacing: int = 8         # pixels between visibility cache points (coarse grid)
 
     def validate(self) -> "RenderSettings":
         if self.strategy not in STRATEGIES:
@@ -77,7 +83,11 @@ class RenderSettings:
             raise ValueError(f"regions must be in [1, {MAX_REGIONS}]")
         if not MIN_MAP_RES <= self.map_res <= MAX_MAP_RES:
             raise ValueError(f"map resolution must be in [{MIN_MAP_RES}, {MAX_MAP_RES}]")
+        self.visibility_settings().validate()
         return self
+
+    def visibility_settings(self) -> CacheSettings:
+        return CacheSettings(int(self.cache_res), int(self.cache_rays), int(self.cache_spacing))
 
 
 @dataclasses.dataclass
@@ -145,9 +155,10 @@ class Renderer:
                     "constant world: uniform sphere sampling" if scene.world.is_constant else None)
         strategy_name = self._choose_strategy()
         plan = self._region_plan() if strategy_name == "regions" else None
+        visibility = self._visibility(plan) if plan is not None else None
         t = time.perf_counter()
         self.strategy = make_strategy(strategy_name, self.environment, self.env_sampler, settings,
-                                      region_plan=plan)
+                                      region_plan=plan, visibility=visibility)
         self._stage("strategy", t, f"strategy {self.strategy.name}: "
                     + ", ".join(getattr(x, "name", type(x).__name__) for x in self.strategy.techniques))
         self._chunk = (max(64, _REGION_TABLE_ENTRIES // plan.tessellation.triangles.shape[0])
@@ -179,6 +190,31 @@ class Renderer:
         self.precompute = {"cache": report["cache"], "bytes": plan.nbytes,
                            "cache_dir": str(cache.directory) if st.precompute_cache else None}
         return plan
+
+    def _visibility(self, plan) -> Optional[TriangleVisibility]:
+        """The visibility cache's per-triangle factors, or None (off, or not worth it)."""
+        st = self.settings
+        if not st.visibility_cache:
+            self.skipped.append("visibility cache: turned off")
+            return None
+        if not any(m is not None for m in [plan.diffuse] + list(plan.glossy)):
+            self.skipped.append("visibility cache: no lobe uses the region weights")
+            return None
+        disk = PrecomputeCache(st.cache_dir, enabled=st.precompute_cache)
+        cache, report = build_visibility_cache(self.tracer, self.scene, self.environment,
+                                               st.visibility_settings(), disk,
+                                               threads=st.threads or os.cpu_count() or 1)
+        self.timings["visibility_cache"] = report["seconds"]
+        self.precompute["visibility"] = report
+        if cache is None:
+            self.skipped.append(f"visibility cache: dropped, {report['dropped']}")
+            return None
+        self.built.append(
+            f"visibility cache: {report['points']} points ({report['refined_cells']} cells refined), "
+            f"{report['rays_per_point']} rays each, {st.cache_res}x{st.cache_res} images, "
+            f"{100 * report['occluded_share']:.0f} % of the light blocked"
+            + (" (read from the precompute cache)" if report["cache_hit"] else ""))
+        return TriangleVisibility(cache, plan.tessellation.triangles)
 
     def _stage(self, name: str, t0: float, built: Optional[str], skipped: Optional[str] = None):
         self.timings[name] = time.perf_counter() - t0

@@ -83,8 +83,11 @@ class RegionTechnique:
     name = "regions"
 
     def __init__(self, plan: RegionPlan, horizon_split: bool = True,
-                 narrow_lobe_ratio: float = LOBE_TO_TRIANGLE):
+                 narrow_lobe_ratio: float = LOBE_TO_TRIANGLE, visibility=None):
+        """visibility: a core.visibility_cache.TriangleVisibility for this plan's
+        triangles (claim 17), or None to weight by BRDF x environment only."""
         self.plan = plan
+        self.visibility = visibility
         self.narrow_lobe_ratio = float(narrow_lobe_ratio)
         self.horizon_split = bool(horizon_split)
         tess = plan.tessellation
@@ -212,6 +215,9 @@ class RegionTechnique:
             w += w_glossy * (fraction if self.horizon_split else (fraction > 0))
         if w_diffuse is not None:
             w *= fraction > 0
+        if self.visibility is not None:
+            # claim 17: each triangle's weight scaled by its (floored) cached visibility
+            w *= self.visibility.factors(points.position, points.ng)
         # absurd HDRI values must not overflow a row's sum
         np.minimum(w, np.float32(1e30), out=w)
         if self._grouped:

@@ -122,9 +122,11 @@ class Strategy:
         return np.where(den > 0, own * own / np.where(den > 0, den, 1.0), 0.0)
 
 
-def make_strategy(name: str, environment, env_sampler, settings, region_plan=None) -> Strategy:
+def make_strategy(name: str, environment, env_sampler, settings, region_plan=None,
+                  visibility=None) -> Strategy:
     """Build the named strategy for a scene. `settings` supplies heuristic and map sizes;
-    `regions` needs the scene's RegionPlan (core.region_plan.build_region_plan)."""
+    `regions` needs the scene's RegionPlan (core.region_plan.build_region_plan) and takes
+    an optional TriangleVisibility (core.visibility_cache) for its weights."""
     heuristic = getattr(settings, "mis_heuristic", "power")
     if name == "regions":
         if region_plan is None:
@@ -132,7 +134,8 @@ def make_strategy(name: str, environment, env_sampler, settings, region_plan=Non
         # the product sampler, with BSDF sampling (lobes sharper than its triangles or
         # maps) and environment sampling (bright details smaller than its triangles),
         # combined by the settings' MIS heuristic (power by default)
-        regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)))
+        regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)),
+                                  visibility=visibility)
         return Strategy("regions", [regions, BsdfTechnique(), EnvironmentTechnique(env_sampler)],
                         heuristic)
     if name == "env":

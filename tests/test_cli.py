@@ -11,6 +11,7 @@ from tessera.core.image_io import read_image
 
 ROOT = os.path.dirname(os.path.dirname(__file__))
 GLOSSY = os.path.join(ROOT, "sample_blends", "glossy.blend")
+OCCLUSION = os.path.join(ROOT, "sample_blends", "occlusion.blend")
 
 
 def tessera(*args):
@@ -64,7 +65,28 @@ def test_region_settings_reach_the_renderer_and_the_cache(tmp_path):
     assert all(c["hit"] for c in json.loads(stats.read_text())["precompute"]["cache"])
 
 
+def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
+    out, stats = tmp_path / "r.exr", tmp_path / "s.json"
+    base = ["render", OCCLUSION, "-o", str(out), "--samples", "1", "--resolution", "32x24",
+            "--regions", "16", "--map-res", "8", "--no-cache", "--stats-json", str(stats), "--quiet"]
+    r = tessera(*base, "--cache-res", "4", "--cache-rays", "64", "--cache-spacing", "4")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(stats.read_text())
+    v = s["precompute"]["visibility"]
+    assert (v["resolution"], v["rays_per_point"], v["spacing_px"]) == (4, 64, 4)
+    assert v["rays"] == 64 * v["points"] and v["points"] >= v["coarse_points"] > 0
+    assert v["dropped"] is None and any("visibility cache:" in b for b in s["built"])
+    r = tessera(*base, "--no-visibility-cache")
+    assert r.returncode == 0, r.stderr
+    s = json.loads(stats.read_text())
+    assert "visibility" not in s["precompute"]
+    assert any("visibility cache: turned off" in x for x in s["skipped"])
+
+
 @pytest.mark.parametrize("args, words", [
+    (["render", GLOSSY, "-o", "x.exr", "--cache-res", "0"], "cache resolution"),
+    (["render", GLOSSY, "-o", "x.exr", "--cache-rays", "0"], "rays per cache point"),
+    (["render", GLOSSY, "-o", "x.exr", "--cache-spacing", "0"], "cache spacing"),
     (["render", GLOSSY, "-o", "x.exr", "--regions", "0"], "regions must be in [1, 16384]"),
     (["render", GLOSSY, "-o", "x.exr", "--map-res", "1"], "map resolution"),
     (["render", "missing.blend", "-o", "x.exr"], "does not exist"),
