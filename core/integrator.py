@@ -31,7 +31,7 @@ from .scene import Scene
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, STRATEGIES, estimate, make_strategy
 from .tessellation import MAX_REGIONS
-from .tracing import Tracer
+from .tracing import Tracer, surface_at
 from .visibility_cache import TriangleVisibility
 from .visibility_prepass import CacheSettings, build_visibility_cache
 
@@ -60,9 +60,9 @@ class RenderSettings:
     precompute_cache: bool = True  # read/write tessellations and maps on disk
     cache_dir: Optional[str] = None  # None: $TESSERA_CACHE_DIR or the user cache folder
     visibility_cache: bool = True  # shadows in the region weights (claims 17-19)
-    cache_res: int = 16            # texels per side of each visibility image
-    cache_rays: int = 1024         # rays cast from each visibility cache point
-    cache_spacing: int = 8         # pixels between visibility cache points (coarse grid)
+    cache_res: int = CacheSettings.resolution    # texels per side of each visibility image
+    cache_rays: int = CacheSettings.rays         # rays cast from each visibility cache point
+    cache_spacing: int = CacheSettings.spacing   # pixels between cache points (coarse grid)
 
     def validate(self) -> "RenderSettings":
         if self.strategy not in STRATEGIES:
@@ -200,21 +200,26 @@ class Renderer:
         if not any(m is not None for m in [plan.diffuse] + list(plan.glossy)):
             self.skipped.append("visibility cache: no lobe uses the region weights")
             return None
+        t0 = time.perf_counter()
         disk = PrecomputeCache(st.cache_dir, enabled=st.precompute_cache)
         cache, report = build_visibility_cache(self.tracer, self.scene, self.environment,
                                                st.visibility_settings(), disk,
                                                threads=st.threads or os.cpu_count() or 1)
-        self.timings["visibility_cache"] = report["seconds"]
         self.precompute["visibility"] = report
         if cache is None:
+            self.timings["visibility_cache"] = time.perf_counter() - t0
             self.skipped.append(f"visibility cache: dropped, {report['dropped']}")
             return None
+        factors = TriangleVisibility(cache, plan.tessellation.triangles)
+        # what the queries hold: images, their float32 copy or per-triangle table, overlap
+        report["bytes"] = factors.nbytes
+        self.timings["visibility_cache"] = report["seconds"] = time.perf_counter() - t0
         self.built.append(
             f"visibility cache: {report['points']} points ({report['refined_cells']} cells refined), "
             f"{report['rays_per_point']} rays each, {st.cache_res}x{st.cache_res} images, "
             f"{100 * report['occluded_share']:.0f} % of the light blocked"
             + (" (read from the precompute cache)" if report["cache_hit"] else ""))
-        return TriangleVisibility(cache, plan.tessellation.triangles)
+        return factors
 
     def _stage(self, name: str, t0: float, built: Optional[str], skipped: Optional[str] = None):
         self.timings[name] = time.perf_counter() - t0
@@ -243,20 +248,14 @@ class Renderer:
         h = np.nonzero(hits.hit)[0]
         if h.size:
             tri = hits.prim[h]
-            u, v = hits.u[h].astype(np.float64), hits.v[h].astype(np.float64)
-            bary = np.stack([1.0 - u - v, u, v], axis=1)[:, :, None]
-            corners = sc.positions[tri].astype(np.float64)
-            position = (bary * corners).sum(axis=1)
-            ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-            ng /= np.linalg.norm(ng, axis=1, keepdims=True)
-            ns = (bary * sc.normals[tri].astype(np.float64)).sum(axis=1)
+            surface = surface_at(sc.positions, hits, h, dirs[h])
+            position, ng = surface.position, surface.ng
+            ns = (surface.bary[:, :, None] * sc.normals[tri].astype(np.float64)).sum(axis=1)
             length = np.linalg.norm(ns, axis=1, keepdims=True)
-            # corner normals that cancel leave no shading normal: use the geometric one
-            ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300), ng)
+            # corner normals that cancel leave no shading normal: use the geometric one;
+            # a back face is shaded as its front, both normals turned toward the ray
+            ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
             wo = -dirs[h]
-            # a back face is shaded as its front: Cycles flips both normals toward the ray
-            flip = np.where((ng * wo).sum(axis=1) < 0, -1.0, 1.0)[:, None]
-            ng, ns = ng * flip, ns * flip
             params = self.params_table.take(sc.material_ids[tri]).expand()
             total = np.zeros((h.size, 3))
             k = self.settings.light_samples
@@ -293,8 +292,7 @@ class Renderer:
         if active.size == 0:
             return np.zeros_like(contrib)
         side = np.where((ng[active] * wi[active]).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
-        offset = self.tracer.offset_at(position[active])
-        origin = position[active] + ng[active] * side * offset[:, None]
+        origin = self.tracer.spawn_origins(position[active], ng[active] * side)
         blocked = self.tracer.occluded(origin, wi[active])
         out = np.zeros_like(contrib)
         out[active] = np.where(blocked[:, None], 0.0, contrib[active])

@@ -12,6 +12,7 @@ written to warns once and carries on without storing.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import pathlib
@@ -146,6 +147,15 @@ def environment_fingerprint(environment) -> str:
         scale=np.asarray(environment.scale, np.float64).reshape(3),
         location=np.asarray(environment.location, np.float64).reshape(3),
     )
+
+
+def camera_key(camera) -> list:
+    """What of a core.scene.Camera determines its rays: every field but the far clip (rays
+    are not cut there), with the resolution as the pixel size actually rendered."""
+    skip = {"clip_end", "resolution_x", "resolution_y", "resolution_percentage"}
+    fields = [[f.name, getattr(camera, f.name)] for f in dataclasses.fields(camera)
+              if f.name not in skip]
+    return fields + [["width", camera.width], ["height", camera.height]]
 
 
 # -- the cache --------------------------------------------------------------------------

@@ -7,9 +7,11 @@ mixed by the BSDF's own lobe-selection shares (claim 16). Triangles below the ho
 drop out; those the horizon cuts are clipped to the part above it (claim 12): the
 diffuse maps already integrate the clamped cosine, the glossy parts are scaled by the
 fraction of the triangle left. A small floor proportional to solid angle keeps every
-visible region reachable. Sampling (claims 7-9): u0 picks the triangle from the
-cumulative weights and is renormalised inside its sub-interval; (u0', u1) then map
-through Arvo's area-preserving map onto the (clipped) triangle. The density is constant
+visible region reachable. With a visibility cache (claims 17-18), each triangle's weight
+is first scaled by its cached, floored visibility (core/visibility_cache.py). Sampling
+(claims 7-9): u0 picks the triangle from the cumulative weights and is renormalised
+inside its sub-interval; (u0', u1) then map through Arvo's area-preserving map onto the
+(clipped) triangle. The density is constant
 on each triangle: P_t / (solid angle of its visible part), which `pdf` returns for any
 direction (claim 20). (For M < 8 a region is a group of octahedron faces whose weight is
 shared out by visible area, so the density is, roughly, constant per region too.)

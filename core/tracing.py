@@ -46,6 +46,10 @@ class Tracer:
         """(n,) distance to move a spawned ray's origin off the surface at points (n, 3)."""
         return np.maximum(np.abs(points).max(axis=1) * 2e-5, self.min_offset)
 
+    def spawn_origins(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """Origins of rays leaving points (n, 3) on the side of normals (n, 3)."""
+        return points + normals * self.offset_at(points)[:, None]
+
     def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
         n = origins.shape[0]
         if self._scene is None or n == 0:
@@ -75,3 +79,26 @@ class Tracer:
             r = self._scene.run(o, d, dists=dist, query="OCCLUDED")
             out[i:i + CHUNK] = r != -1
         return out
+
+
+@dataclasses.dataclass
+class SurfaceHits:
+    """Where rays hit: arrays over the hits taken."""
+    position: np.ndarray   # (n, 3) float64
+    ng: np.ndarray         # (n, 3) unit geometric normal, turned toward the ray's origin
+    flip: np.ndarray       # (n, 1) -1 where the triangle's winding faces away from the ray
+    bary: np.ndarray       # (n, 3) barycentric weights of the triangle's corners
+
+
+def surface_at(triangles: np.ndarray, hits: Hits, idx: np.ndarray, dirs: np.ndarray) -> SurfaceHits:
+    """Hit points `idx` of `hits` on `triangles` (T, 3, 3), for rays along `dirs` (n, 3).
+    A back face is seen as its front (Cycles turns both normals toward the ray)."""
+    tri = hits.prim[idx]
+    u, v = hits.u[idx].astype(np.float64), hits.v[idx].astype(np.float64)
+    bary = np.stack([1.0 - u - v, u, v], axis=1)
+    corners = triangles[tri].astype(np.float64)
+    position = (bary[:, :, None] * corners).sum(axis=1)
+    ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
+    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    flip = np.where((ng * dirs).sum(axis=1) > 0, -1.0, 1.0)[:, None]
+    return SurfaceHits(position, ng * flip, flip, bary)

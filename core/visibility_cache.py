@@ -5,13 +5,15 @@ A cache point holds an R x R image over the whole sphere of directions, in equal
 texels (rows uniform in z, columns uniform in azimuth), each texel the share of the rays
 cast into it that escaped to the world. Texels no ray went into (below the point's
 horizon, or missed by chance) are "unknown". Images are stored as uint8 codes (0..254 for
-visibility 0..1, 255 for unknown), so a million points at 16 x 16 texels fit in 256 MB.
+visibility 0..1, 255 for unknown): 256 bytes per point at 16 x 16 texels. Queries blend a
+float32 copy (or, with few triangles, a float32 table per point and triangle).
 
 A shading point blends the images of the cache points near it whose normals agree
 (claim 18); weights fall to zero at each cache point's radius, at a normal difference of
 NORMAL_COS, and at a radius of distance off its tangent plane (so a table top and the
-floor under it never mix). Unknown texels carry no weight; where nothing is known the
-estimate is 1, i.e. the regions without the cache. Each triangle's estimate is the
+floor under it never mix), and are normalised per point. Unknown texels count as visible
+(they lie below a neighbour's horizon, near the point's own); a point with no neighbour
+gets 1 everywhere, i.e. the regions without the cache. Each triangle's estimate is the
 blend's mean over the triangle (a fixed sparse overlap of triangles with texels), and
 the region weights are scaled by floor + (1 - floor) * estimate (claim 17): a floored
 weight never hides a visible direction, and the sampler's pdf is the one its weights
@@ -20,6 +22,7 @@ make, so a wrong cache costs variance, never the mean.
 from __future__ import annotations
 
 import dataclasses
+import threading
 
 import numpy as np
 import scipy.sparse
@@ -30,7 +33,7 @@ from . import spherical_triangle as sph
 MIN_RES, MAX_RES = 1, 64          # texels per side of a cache image
 UNKNOWN = 255                      # code of a texel that no ray went into
 _CODE_SCALE = 254.0
-NEIGHBOURS = 8                     # cache points a query blends at most
+NEIGHBOURS = 4                     # cache points a query blends at most (8 measured no better, 2x the query time)
 NORMAL_COS = 0.8                   # normals further apart than ~37 degrees do not blend
 TABLE_BYTES = 256 << 20            # per-triangle tables of the cache points, at most
 VISIBILITY_FLOOR = 0.01            # a triangle keeps this share of its weight if "occluded"
@@ -91,9 +94,22 @@ class VisibilityCache:
         self.radius = np.asarray(self.radius, np.float64).reshape(-1)
         self.images = np.ascontiguousarray(self.images, np.uint8).reshape(
             self.position.shape[0], self.resolution ** 2)
-        self._tree = cKDTree(self.position) if len(self) else None
-        self._max_radius = float(self.radius.max()) if len(self) else 0.0
+        n = self.position.shape[0]
+        if self.normal.shape[0] != n or self.radius.shape[0] != n:
+            raise ValueError("cache point arrays differ in length")
+        if n and (not np.all(self.radius > 0) or not np.all(np.isfinite(self.position))
+                  or np.abs(np.linalg.norm(self.normal, axis=1) - 1.0).max() > 1e-3):
+            raise ValueError("cache points need finite positions, unit normals and radii > 0")
+        self._max_radius = float(self.radius.max()) if n else 0.0
+        self._tree = None
         self._decoded = None
+        self._lock = threading.Lock()
+
+    def _kd_tree(self) -> cKDTree:
+        with self._lock:      # built once, on first query, whichever tile thread asks
+            if self._tree is None:
+                self._tree = cKDTree(self.position)
+            return self._tree
 
     def __len__(self) -> int:
         return self.position.shape[0]
@@ -114,9 +130,6 @@ class VisibilityCache:
         n = np.asarray(arrays["position"]).shape[0]
         if not MIN_RES <= res <= MAX_RES or images.dtype != np.uint8 or images.shape != (n, res * res):
             raise ValueError("visibility cache arrays do not fit together")
-        for name in ("position", "normal", "radius"):
-            if not np.all(np.isfinite(arrays[name])):
-                raise ValueError(f"visibility cache {name} is not finite")
         return cls(res, arrays["position"], arrays["normal"], arrays["radius"], images,
                    dict(stats or {}))
 
@@ -126,7 +139,7 @@ class VisibilityCache:
         k = min(NEIGHBOURS, len(self))
         if k == 0 or n == 0:
             return np.zeros((n, 0), np.int64), np.zeros((n, 0))
-        dist, idx = self._tree.query(positions, k=k, distance_upper_bound=self._max_radius)
+        dist, idx = self._kd_tree().query(positions, k=k, distance_upper_bound=self._max_radius)
         dist, idx = dist.reshape(n, k), idx.reshape(n, k)
         found = idx < len(self)
         idx = np.where(found, idx, 0)
@@ -143,9 +156,10 @@ class VisibilityCache:
 
     def decoded(self) -> np.ndarray:
         """(C, R*R) float32 visibility images, unknown texels counted as visible."""
-        if self._decoded is None:
-            self._decoded = decode(self.images)[0]
-        return self._decoded
+        with self._lock:
+            if self._decoded is None:
+                self._decoded = decode(self.images)[0]
+            return self._decoded
 
     def blend_matrix(self, positions: np.ndarray, normals: np.ndarray):
         """Sparse (n, C) rows of normalised blend weights, and (n,) whether a point has any
@@ -158,6 +172,8 @@ class VisibilityCache:
         covered = total > 0
         w = np.where(covered[:, None], w / np.where(covered, total, 1.0)[:, None], 0.0)
         k = idx.shape[1]
+        if k == 0:
+            return scipy.sparse.csr_matrix((n, len(self)), dtype=np.float32), covered
         m = scipy.sparse.csr_matrix((w.reshape(-1).astype(np.float32), idx.reshape(-1),
                                      np.arange(0, n * k + 1, k)), shape=(n, len(self)))
         return m, covered
@@ -175,6 +191,8 @@ class TriangleVisibility:
     """Per-triangle visibility factors for one tessellation (claim 17)."""
 
     def __init__(self, cache: VisibilityCache, triangles: np.ndarray, floor: float = VISIBILITY_FLOOR):
+        if not 0.0 < floor <= 1.0:
+            raise ValueError("the visibility floor must be in (0, 1]")
         self.cache = cache
         self.floor = float(floor)
         self.overlap = triangle_overlap(triangles, cache.resolution)   # (T, X), rows sum to 1
@@ -182,11 +200,25 @@ class TriangleVisibility:
         # blending is linear, so the cache points' own per-triangle visibilities can be
         # blended instead of their images: k*T work per query instead of k*X + the
         # overlap's nonzeros, worth it (and memory permitting) when triangles are few
-        table_bytes = 4 * len(cache) * T
         use_table = (NEIGHBOURS * T <= NEIGHBOURS * X + self.overlap.nnz
-                     and table_bytes <= TABLE_BYTES and len(cache) > 0)
-        self._table = (np.asarray((self.overlap @ cache.decoded().T).T, np.float32)
-                       if use_table else None)
+                     and 4 * len(cache) * T <= TABLE_BYTES and len(cache) > 0)
+        self._table = None
+        if use_table:
+            # C order: a sparse-times-dense product would copy an F-ordered table per call
+            table = np.empty((len(cache), T), np.float32)
+            step = max(1, (1 << 22) // max(X, T))
+            for a in range(0, len(cache), step):
+                codes = cache.images[a:a + step]
+                table[a:a + step] = (self.overlap @ decode(codes)[0].T).T
+            self._table = table
+        else:
+            cache.decoded()       # now, not in the tile threads that query it
+
+    @property
+    def nbytes(self) -> int:
+        """Memory the queries hold: the images (and their float32 copy, or the table)."""
+        held = self._table.nbytes if self._table is not None else 4 * self.cache.images.size
+        return int(self.cache.nbytes + held + self.overlap.data.nbytes + self.overlap.indices.nbytes)
 
     def factors(self, positions: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """(n, T) float32 multipliers floor + (1 - floor) * V_t for the region weights."""
@@ -197,7 +229,7 @@ class TriangleVisibility:
             v = np.asarray(m @ self._table, np.float32)
         else:
             blend = np.asarray(m @ self.cache.decoded(), np.float32)
-            v = np.asarray((self.overlap @ blend.T).T, np.float32)
+            v = np.ascontiguousarray((self.overlap @ blend.T).T, np.float32)
         v = np.float32(self.floor) + np.float32(1.0 - self.floor) * np.clip(v, 0.0, 1.0)
         v[~covered] = 1.0
         return v

@@ -1,16 +1,18 @@
 """The visibility pre-pass (claim 19): where the cache points go and the rays cast from them.
 
-Cache points are the surfaces the camera sees: the hit points of rays through pixel
-centres on a grid every `spacing` pixels. The grid is then refined once: every cell whose
+Cache points are the surfaces the camera sees: the hit points of camera rays through the
+centres of the spacing x spacing blocks of pixels. The grid is then refined once: every cell whose
 point differs from a grid neighbour (one hits and the other doesn't, the normals disagree,
 or their visibility images differ by more than REFINE_DIFFERENCE on average) gets four
 more points at half the spacing, so density follows the scene (edges, contact shadows).
 
 From each cache point, `rays` rays stratified over its hemisphere (uniform in solid angle;
 a rank-1 lattice rotated per point) are traced with Embree; their escaped/blocked counts per
-texel form the point's low-resolution image. The pre-pass also measures how much of the
-direct light its rays saw blocked (cosine- and radiance-weighted): below DROP_SHARE the
-cache can barely change a weight, and it is dropped.
+texel form the point's low-resolution image. First, though, a probe measures how much of
+the direct light is blocked at the coarse points (PROBE_RAYS rays each, drawn by the
+environment's importance sampling, weighted by radiance x cosine / pdf): below DROP_SHARE
+the cache changes too few weights to pay for its queries (measured: benchmarks/README.md),
+so it is dropped before any image is cast.
 
 The result depends on the geometry, the camera, the world (through that share only) and
 the settings, and on nothing else (no render seed), so it is keyed by all of them in the
@@ -31,27 +33,31 @@ from . import rng
 from .camera import generate_rays
 from .color import luminance
 from .frames import frame_from_normal
-from .precompute_cache import (PrecomputeCache, PrecomputeCacheWarning, content_key,
-                               environment_fingerprint)
+from .tracing import surface_at
+from .precompute_cache import PrecomputeCache, PrecomputeCacheWarning, camera_key, content_key
 from .visibility_cache import MAX_RES, MIN_RES, VisibilityCache, decode, encode, texel_index
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 MIN_RAYS, MAX_RAYS = 1, 16384
 MIN_SPACING, MAX_SPACING = 1, 256
 DROP_SHARE = 0.25            # occluded share of the direct light below which the cache goes
 REFINE_DIFFERENCE = 0.1      # mean |visibility difference| of grid neighbours that refines
 REFINE_RES = 4               # ... compared on images averaged down to this resolution
 REFINE_NORMAL_COS = 0.9
+PROBE_RAYS = 64              # rays per point that measure the blocked share of the light
+PROBE_POINTS = 4096          # coarse points probed at most
 RADIUS_SPACINGS = 1.5        # a cache point's image reaches this many grid spacings
 MAX_IMAGE_BYTES = 1 << 30    # images beyond this coarsen the grid instead
+_BYTES_PER_TEXEL = 10        # uint8 codes, the float32 copy queries blend, decoding's temporaries
 _RAYS_PER_CHUNK = 1 << 20
+_TEXELS_PER_CHUNK = 1 << 20
 _GOLDEN = 0.6180339887498949
 
 
 @dataclasses.dataclass(frozen=True)
 class CacheSettings:
     resolution: int = 16    # texels per side of each cache image (R x R over the sphere)
-    rays: int = 1024        # rays per cache point
+    rays: int = 512         # rays per cache point
     spacing: int = 8        # pixels between cache points of the coarse grid
 
     def validate(self) -> "CacheSettings":
@@ -78,14 +84,14 @@ def _camera_points(tracer, scene, px: np.ndarray, py: np.ndarray, spacing: float
     origin, d = generate_rays(cam, px, py, zero)
     hits = tracer.intersect(origin, d)
     h = np.nonzero(hits.hit)[0]
-    tri = hits.prim[h]
-    corners = scene.positions[tri].astype(np.float64)
-    u, v = hits.u[h].astype(np.float64), hits.v[h].astype(np.float64)
-    p = corners[:, 0] * (1 - u - v)[:, None] + corners[:, 1] * u[:, None] + corners[:, 2] * v[:, None]
-    ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
+    surface = surface_at(scene.positions, hits, h, d[h])
+    # a zero-area triangle has no normal to blend by: no cache point there
+    ok = np.linalg.norm(surface.ng, axis=1) > 0.5
+    hit = hits.hit.copy()
+    hit[h[~ok]] = False
+    h = h[ok]
+    p, ng = surface.position[ok], surface.ng[ok]
     cos = (ng * d[h]).sum(axis=1)
-    ng = np.where(cos[:, None] > 0, -ng, ng)
     # one pixel's footprint at the hit, from the neighbouring pixel's ray, stretched by
     # the slant of the surface (a grazing floor's points are far apart along it)
     o1, d1 = generate_rays(cam, px[h] + 1.0, py[h], zero[h])
@@ -93,7 +99,7 @@ def _camera_points(tracer, scene, px: np.ndarray, py: np.ndarray, spacing: float
     footprint = np.linalg.norm(o1 - origin[h], axis=1) + dist * np.linalg.norm(d1 - d[h], axis=1)
     radius = RADIUS_SPACINGS * spacing * footprint / np.maximum(np.abs(cos), 0.2)
     radius = np.maximum(radius, tracer.min_offset * 10)
-    return hits.hit, _Points(p, ng, radius)
+    return hit, _Points(p, ng, radius)
 
 
 def _directions(normal: np.ndarray, first_id: int, rays: int) -> np.ndarray:
@@ -112,53 +118,74 @@ def _directions(normal: np.ndarray, first_id: int, rays: int) -> np.ndarray:
         + z[..., None] * normal[:, None]
 
 
-def _cast(tracer, environment, pts: _Points, first_id: int, res: int, rays: int):
-    """Images (n, R*R) uint8 of the points, and the light sums (blocked, total)."""
+def _cast(tracer, pts: _Points, first_id: int, res: int, rays: int) -> np.ndarray:
+    """Images (n, R*R) uint8 of the points."""
     n = pts.position.shape[0]
     X = res * res
     d = _directions(pts.normal, first_id, rays)                     # (n, K, 3)
-    offset = tracer.offset_at(pts.position)
-    origin = pts.position + pts.normal * offset[:, None]
+    origin = tracer.spawn_origins(pts.position, pts.normal)
     blocked = tracer.occluded(np.repeat(origin, rays, axis=0), d.reshape(-1, 3)).reshape(n, rays)
-    cell = np.arange(n)[:, None] * X + texel_index(d, res)
-    total = np.bincount(cell.reshape(-1), minlength=n * X).reshape(n, X)
-    free = np.bincount(cell.reshape(-1), weights=(~blocked).reshape(-1).astype(np.float64),
+    cell = (np.arange(n)[:, None] * X + texel_index(d, res)).reshape(-1)
+    total = np.bincount(cell, minlength=n * X).reshape(n, X)
+    free = np.bincount(cell, weights=(~blocked).reshape(-1).astype(np.float64),
                        minlength=n * X).reshape(n, X)
-    # how much of the light (radiance x cosine) the rays found blocked
-    light = luminance(environment.radiance(d)).astype(np.float64) * (d * pts.normal[:, None]).sum(-1)
-    light = np.maximum(light, 0.0)
-    return encode(free, total), float((light * blocked).sum()), float(light.sum())
+    return encode(free, total)
 
 
-def _cast_all(tracer, environment, pts: _Points, first_id: int, st: CacheSettings, threads: int):
+def _cast_all(tracer, pts: _Points, first_id: int, st: CacheSettings, threads: int) -> np.ndarray:
     n = pts.position.shape[0]
-    step = max(1, _RAYS_PER_CHUNK // st.rays)
+    # chunks bounded in rays and in texels (binning holds ~40 bytes per texel)
+    step = max(1, min(_RAYS_PER_CHUNK // st.rays, _TEXELS_PER_CHUNK // st.resolution ** 2))
     parts = [slice(a, min(n, a + step)) for a in range(0, n, step)]
 
     def job(s):
         sub = _Points(pts.position[s], pts.normal[s], pts.radius[s])
-        return _cast(tracer, environment, sub, first_id + s.start, st.resolution, st.rays)
+        return _cast(tracer, sub, first_id + s.start, st.resolution, st.rays)
 
     with concurrent.futures.ThreadPoolExecutor(max(1, threads)) as pool:
         out = list(pool.map(job, parts))
-    images = (np.concatenate([o[0] for o in out]) if out
-              else np.zeros((0, st.resolution ** 2), np.uint8))
-    return images, sum(o[1] for o in out), sum(o[2] for o in out)
+    return np.concatenate(out) if out else np.zeros((0, st.resolution ** 2), np.uint8)
+
+
+def _blocked_share(tracer, environment, pts: _Points) -> tuple[float, int]:
+    """Share of the direct light (radiance x cosine) that PROBE_RAYS rays per point find
+    blocked, and the rays cast: the cache is only worth its cost where this is large.
+    The rays follow the environment's importance sampling, so a sun is found at once."""
+    n = pts.position.shape[0]
+    if n == 0:
+        return 0.0, 0
+    # a fixed-size sample of the points keeps the probe cheap at any resolution
+    pick = np.linspace(0, n - 1, min(n, PROBE_POINTS)).astype(np.int64)
+    position, normal = pts.position[pick], pts.normal[pick]
+    keys = rng.stream_keys(0x9B0BE, pick, 0)
+    d, pdf = environment.sampler.sample(rng.uniforms(keys, 0, 2 * PROBE_RAYS).reshape(-1, PROBE_RAYS, 2))
+    cos = np.maximum((d * normal[:, None]).sum(-1), 0.0)
+    # luminance capped as the region weights are: an overflowing sky must not make NaNs
+    lum = np.minimum(luminance(environment.radiance(d)).astype(np.float64), 1e30)
+    light = np.where((pdf > 0) & (cos > 0), lum * cos / np.where(pdf > 0, pdf, 1.0), 0.0)
+    up = np.nonzero(light.reshape(-1) > 0)[0]
+    origin = np.repeat(tracer.spawn_origins(position, normal), PROBE_RAYS, axis=0)
+    blocked = tracer.occluded(origin[up], d.reshape(-1, 3)[up])
+    total = light.sum()
+    share = float(light.reshape(-1)[up][blocked].sum() / total) if total > 0 else 0.0
+    return share, int(up.size)
 
 
 def _coarse_images(images: np.ndarray, res: int):
     """(n, r*r) visibility and known mask of images averaged into r x r blocks
-    (r = min(res, REFINE_RES)): single texels hold a few rays each, too noisy to compare.
-    When r does not divide res, the blocks cover the first rows and columns only."""
+    (r = min(res, REFINE_RES), block edges at floor(i * res / r)): single texels hold a
+    few rays each, too noisy to compare."""
     r = min(res, REFINE_RES)
-    f = res // r
+    edges = (np.arange(r) * res) // r
     n = images.shape[0]
     vis, known = decode(images)
-    known = known.astype(np.float32).reshape(n, res, res)[:, :r * f, :r * f]
-    vis = vis.reshape(n, res, res)[:, :r * f, :r * f] * known
-    k = known.reshape(n, r, f, r, f).sum(axis=(2, 4)).reshape(n, -1)
-    v = vis.reshape(n, r, f, r, f).sum(axis=(2, 4)).reshape(n, -1)
-    return v / np.maximum(k, 1), k > 0
+    known = known.astype(np.float32).reshape(n, res, res)
+    vis = vis.reshape(n, res, res) * known
+
+    def blocks(a):
+        return np.add.reduceat(np.add.reduceat(a, edges, axis=1), edges, axis=2).reshape(n, -1)
+    k = blocks(known)
+    return blocks(vis) / np.maximum(k, 1), k > 0
 
 
 def _cells_to_refine(hit: np.ndarray, index: np.ndarray, normal: np.ndarray, images: np.ndarray,
@@ -187,118 +214,155 @@ def _cells_to_refine(hit: np.ndarray, index: np.ndarray, normal: np.ndarray, ima
     return change
 
 
+def _image_bytes(points: int, texels: int) -> int:
+    return points * texels * _BYTES_PER_TEXEL
+
+
 def _fit_spacing(width: int, height: int, spacing: int, texels: int) -> int:
     """The spacing, coarsened until the coarse grid's images fit half the image budget."""
     s = spacing
-    while s < MAX_SPACING * 4 and math.ceil(width / s) * math.ceil(height / s) * texels > MAX_IMAGE_BYTES // 2:
+    while (s < MAX_SPACING * 4
+           and _image_bytes(math.ceil(width / s) * math.ceil(height / s), texels) > MAX_IMAGE_BYTES // 2):
         s *= 2
     return s
 
 
-def camera_key(camera) -> list:
-    return [[f.name, getattr(camera, f.name)] for f in dataclasses.fields(camera)]
-
-
-def run_prepass(tracer, scene, environment, st: CacheSettings, threads: int = 1):
-    """The cache (or None if it is not worth it) and a report of what was done."""
-    t0 = time.perf_counter()
+def _coarse_grid(tracer, scene, st: CacheSettings):
+    """(spacing, grid shape, hit mask, _Points) of the coarse grid: the camera's rays through
+    the centre of every spacing x spacing block of pixels (clamped into the frame)."""
     cam = scene.camera
     W, H = cam.width, cam.height
-    X = st.resolution ** 2
-    s = _fit_spacing(W, H, st.spacing, X)
+    s = _fit_spacing(W, H, st.spacing, st.resolution ** 2)
     gw, gh = math.ceil(W / s), math.ceil(H / s)
     gx, gy = np.meshgrid((np.arange(gw) + 0.5) * s, (np.arange(gh) + 0.5) * s)
     gx, gy = np.minimum(gx, W - 0.5).reshape(-1), np.minimum(gy, H - 0.5).reshape(-1)
     hit, coarse = _camera_points(tracer, scene, gx, gy, s)
-    images, blocked, light = _cast_all(tracer, environment, coarse, 0, st, threads)
+    return s, (gh, gw), hit, coarse
+
+
+def probe(tracer, scene, environment, st: CacheSettings) -> dict:
+    """How much of the light the coarse grid's points see blocked (cheap; decides whether
+    the cache is worth casting images for)."""
+    s, _, hit, coarse = _coarse_grid(tracer, scene, st)
+    share, rays = _blocked_share(tracer, environment, coarse)
+    return {"coarse_points": int(hit.sum()), "spacing": s, "occluded_share": share,
+            "probe_rays": rays}
+
+
+def cast_images(tracer, scene, st: CacheSettings, threads: int = 1) -> VisibilityCache:
+    """Cache points on the coarse grid, refined once where neighbours differ, and their
+    images. Depends on geometry, camera and settings only (not on the world)."""
+    t0 = time.perf_counter()
+    W, H = scene.camera.width, scene.camera.height
+    X = st.resolution ** 2
+    s, (gh, gw), hit, coarse = _coarse_grid(tracer, scene, st)
+    images = _cast_all(tracer, coarse, 0, st, threads)
     index = np.full(hit.size, -1, np.int64)
     index[hit] = np.arange(int(hit.sum()))
     refined = 0
     parts, image_parts = [coarse], [images]
-    if s >= 2 and coarse.position.shape[0] and 5 * coarse.position.shape[0] * X <= MAX_IMAGE_BYTES:
+    if s >= 2 and coarse.position.shape[0]:
         cells = _cells_to_refine(hit.reshape(gh, gw), index.reshape(gh, gw), coarse.normal,
                                  images, st.resolution)
+        # each refined cell adds (up to) four points: refine only within the image budget
+        if _image_bytes(coarse.position.shape[0] + 4 * int(cells.sum()), X) > MAX_IMAGE_BYTES:
+            cells[:] = False
         refined = int(cells.sum())
         if refined:
             cy, cx = np.nonzero(cells)
             q = np.array([0.25, 0.75]) * s
             fx = (cx[:, None, None] * s + q[None, None, :]) + np.zeros((1, 2, 1))
             fy = (cy[:, None, None] * s + q[None, :, None]) + np.zeros((1, 1, 2))
-            fx = np.minimum(fx.reshape(-1), W - 0.5)
-            fy = np.minimum(fy.reshape(-1), H - 0.5)
-            _, fine = _camera_points(tracer, scene, fx, fy, s / 2)
-            # (the blocked share stays the coarse grid's: an even sample of the image)
-            fine_images, _, _ = _cast_all(tracer, environment, fine,
-                                          coarse.position.shape[0], st, threads)
+            # sub-cells past the frame's edge clamp onto each other: keep one of each
+            xy = np.unique(np.stack([np.minimum(fx.reshape(-1), W - 0.5),
+                                     np.minimum(fy.reshape(-1), H - 0.5)], axis=1), axis=0)
+            _, fine = _camera_points(tracer, scene, xy[:, 0], xy[:, 1], s / 2)
             parts.append(fine)
-            image_parts.append(fine_images)
+            image_parts.append(_cast_all(tracer, fine, coarse.position.shape[0], st, threads))
     pts = _Points(*(np.concatenate([getattr(p, f) for p in parts])
                     for f in ("position", "normal", "radius")))
     count = pts.position.shape[0]
-    share = blocked / light if light > 0 else 0.0
     stats = {"points": count, "coarse_points": int(hit.sum()), "refined_cells": refined,
-             "spacing": s, "rays": count * st.rays, "occluded_share": share,
-             "seconds": time.perf_counter() - t0}
-    cache = VisibilityCache(st.resolution, pts.position, pts.normal, pts.radius,
-                            np.concatenate(image_parts), stats)
-    return cache
+             "spacing": s, "rays": count * st.rays, "seconds": time.perf_counter() - t0}
+    return VisibilityCache(st.resolution, pts.position, pts.normal, pts.radius,
+                           np.concatenate(image_parts), stats)
 
 
-def drop_reason(cache: VisibilityCache) -> Optional[str]:
-    """Why the cache would not be worth using, or None."""
-    if len(cache) == 0:
+def drop_reason(found: dict) -> Optional[str]:
+    """Why the cache would not be worth its cost, from the probe's findings, or None."""
+    if found["coarse_points"] == 0:
         return "the camera sees no surface"
-    share = cache.stats.get("occluded_share", 0.0)
+    share = found["occluded_share"]
     if share < DROP_SHARE:
         return (f"only {100 * share:.1f} % of the direct light at the cache points is "
                 f"blocked (< {100 * DROP_SHARE:.0f} %)")
     return None
 
 
+def run_prepass(tracer, scene, environment, st: CacheSettings, threads: int = 1) -> VisibilityCache:
+    """The probe, then the images unless the probe says they are not worth it (then a
+    cache without points). The stats hold both."""
+    t0 = time.perf_counter()
+    found = probe(tracer, scene, environment, st)
+    if drop_reason(found):
+        cache = VisibilityCache(st.resolution, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                                np.zeros((0, st.resolution ** 2), np.uint8),
+                                {"points": 0, "refined_cells": 0, "rays": 0})
+    else:
+        cache = cast_images(tracer, scene, st, threads)
+    cache.stats.update(found, seconds=time.perf_counter() - t0)
+    return cache
+
+
 def _to_arrays(cache: VisibilityCache) -> dict:
     arrays = cache.to_arrays()
-    arrays["stats"] = np.array([cache.stats[k] for k in _STAT_KEYS], np.float64)
+    arrays["stats"] = np.array([cache.stats[k] for k in _STAT_KEYS], np.int64)
     return arrays
 
 
 def _from_arrays(arrays) -> VisibilityCache:
-    stats = np.asarray(arrays["stats"], np.float64).reshape(-1)
-    if stats.size != len(_STAT_KEYS) or not np.all(np.isfinite(stats)):
+    stats = np.asarray(arrays["stats"]).reshape(-1)
+    if stats.size != len(_STAT_KEYS) or stats.dtype.kind != "i":
         raise ValueError("visibility cache stats do not fit")
-    cache = VisibilityCache.from_arrays(arrays, dict(zip(_STAT_KEYS, stats.tolist())))
-    for k in _STAT_KEYS[:-1]:
-        cache.stats[k] = int(cache.stats[k])
-    return cache
+    return VisibilityCache.from_arrays(arrays, dict(zip(_STAT_KEYS, (int(x) for x in stats))))
 
 
 def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                            disk: PrecomputeCache, threads: int = 1):
-    """(VisibilityCache or None, report). The pre-pass runs, or is read from `disk`."""
+    """(VisibilityCache or None, report). The probe always runs (it is cheap, and the only
+    part that depends on the world); the images are read from `disk` or cast and stored."""
     st = st.validate()
     t0 = time.perf_counter()
-    key = content_key("visibility", geometry=np.ascontiguousarray(scene.positions, np.float32),
-                      camera=camera_key(scene.camera), environment=environment_fingerprint(environment),
-                      resolution=st.resolution, rays=st.rays, spacing=st.spacing,
-                      format=FORMAT_VERSION)
-    before = len(disk.stats["calls"])
-    arrays = disk.get_or_build(
-        "visibility", key, lambda: _to_arrays(run_prepass(tracer, scene, environment, st, threads)))
-    hit = bool(disk.stats["calls"][before]["hit"])
-    try:
-        cache = _from_arrays(arrays)
-    except (ValueError, KeyError, TypeError) as e:
-        warnings.warn(f"precompute cache: visibility entry {key[:12]} unusable ({e}); "
-                      "rebuilding it", PrecomputeCacheWarning, stacklevel=2)
-        cache, hit = run_prepass(tracer, scene, environment, st, threads), False
-        disk.store("visibility", key, _to_arrays(cache))
-    reason = drop_reason(cache)
-    report = {"points": len(cache), "coarse_points": cache.stats["coarse_points"],
-              "refined_cells": cache.stats["refined_cells"], "spacing_px": cache.stats["spacing"],
-              "rays": cache.stats["rays"], "resolution": st.resolution,
-              "rays_per_point": st.rays, "occluded_share": float(cache.stats["occluded_share"]),
-              "bytes": cache.nbytes, "cache_hit": hit,
-              "seconds": time.perf_counter() - t0, "dropped": reason}
-    return (None if reason else cache), report
+    found = probe(tracer, scene, environment, st)
+    reason = drop_reason(found)
+    report = {"points": 0, "coarse_points": found["coarse_points"], "refined_cells": 0,
+              "spacing_px": found["spacing"], "rays": found["probe_rays"],
+              "probe_rays": found["probe_rays"], "resolution": st.resolution,
+              "rays_per_point": st.rays, "occluded_share": float(found["occluded_share"]),
+              "bytes": 0, "cache_hit": False, "dropped": reason}
+    cache = None
+    if reason is None:
+        key = content_key("visibility", geometry=np.ascontiguousarray(scene.positions, np.float32),
+                          camera=camera_key(scene.camera), resolution=st.resolution,
+                          rays=st.rays, spacing=st.spacing, format=FORMAT_VERSION)
+        before = len(disk.stats["calls"])
+        arrays = disk.get_or_build("visibility", key,
+                                   lambda: _to_arrays(cast_images(tracer, scene, st, threads)))
+        hit = bool(disk.stats["calls"][before]["hit"])
+        try:
+            cache = _from_arrays(arrays)
+        except (ValueError, KeyError, TypeError) as e:
+            warnings.warn(f"precompute cache: visibility entry {key[:12]} unusable ({e}); "
+                          "rebuilding it", PrecomputeCacheWarning, stacklevel=2)
+            arrays, hit = _to_arrays(cast_images(tracer, scene, st, threads)), False
+            disk.store("visibility", key, arrays)
+            cache = _from_arrays(arrays)    # as stored: a later read renders the same image
+        report.update(points=len(cache), refined_cells=cache.stats["refined_cells"],
+                      rays=found["probe_rays"] + cache.stats["rays"], bytes=cache.nbytes,
+                      cache_hit=hit)
+        cache.stats.update(found)
+    report["seconds"] = time.perf_counter() - t0
+    return cache, report
 
 
-_STAT_KEYS = ("points", "coarse_points", "refined_cells", "spacing", "rays", "occluded_share")
+_STAT_KEYS = ("points", "coarse_points", "refined_cells", "spacing", "rays")

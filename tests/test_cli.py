@@ -74,7 +74,7 @@ def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
     s = json.loads(stats.read_text())
     v = s["precompute"]["visibility"]
     assert (v["resolution"], v["rays_per_point"], v["spacing_px"]) == (4, 64, 4)
-    assert v["rays"] == 64 * v["points"] and v["points"] >= v["coarse_points"] > 0
+    assert v["rays"] == 64 * v["points"] + v["probe_rays"] and v["points"] >= v["coarse_points"] > 0
     assert v["dropped"] is None and any("visibility cache:" in b for b in s["built"])
     r = tessera(*base, "--no-visibility-cache")
     assert r.returncode == 0, r.stderr

@@ -88,3 +88,18 @@ def test_converged_sample_scene_agrees_with_cycles(name, strategy):
     assert np.isfinite(ours).all()
     diff = block_relative_difference(ours, cycles)
     assert diff < 0.02, diff
+
+
+def test_occlusion_scene_with_the_visibility_cache_agrees_with_cycles():
+    # the room lit through its opening: the cache is built (most of the light is blocked)
+    # and scales the region weights; the converged image must still be Cycles'
+    scene = export.export_file(os.path.join(SAMPLES_DIR, "occlusion.blend"))
+    result = render_scene(scene, RenderSettings(samples=128, seed=2),
+                          camera_overrides=dict(resolution_x=160, resolution_y=120,
+                                                resolution_percentage=100))
+    v = result.stats["precompute"]["visibility"]
+    assert v["dropped"] is None and v["points"] > 0, v
+    ours = result.rgba
+    assert np.isfinite(ours).all()
+    diff = block_relative_difference(ours, cycles_reference("occlusion.blend", 256, (160, 120)))
+    assert diff < 0.02, diff

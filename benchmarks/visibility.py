@@ -1,0 +1,110 @@
+"""The visibility cache against `regions` without it, at equal samples and equal time.
+
+    .venv/bin/python benchmarks/visibility.py [--samples 16] [--resolution 160x120]
+        [--configs 8x256 16x512 16x1024 32x2048] [--spacings 8] [--seeds 3] [--scenes ...]
+        [--force]
+
+For every sample scene and cache configuration (RxK: R x R texels per image, K rays per
+cache point; and the grid spacing in pixels) the table gives the median relMSE over seeds
+at equal samples and at equal time, each as a ratio to `regions` without the cache, with
+the pre-pass's time, points, rays and memory and the share of the direct light it found
+blocked. Equal time is given two ways: from the efficiencies (relMSE x seconds, pre-pass
+included, which an unbiased estimator's relMSE ~ 1/time makes the equal-time ratio, free
+of the pass granularity), and measured: the cache's render gets the no-cache render's time
+minus its own pre-pass as its time limit. The reference is the
+cached high-sample Cycles render of compare_cycles.py. Scenes whose pre-pass finds little
+of the light blocked drop the cache (the row says so); --force keeps it anyway, to measure
+what the drop rule saves.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+from compare_cycles import sample_scene  # noqa: E402
+
+
+def parse_args():
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=16)
+    p.add_argument("--resolution", default="160x120")
+    p.add_argument("--reference-samples", type=int, default=2048)
+    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p.add_argument("--configs", nargs="+", default=["8x256", "16x512", "16x1024", "32x2048"])
+    p.add_argument("--spacings", nargs="+", type=int, default=[8])
+    p.add_argument("--regions", type=int, default=256)
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--force", action="store_true", help="never drop the cache")
+    return p.parse_args()
+
+
+def render(scene, ref, seed: int, **settings):
+    """(relMSE, render seconds, spp reached, renderer) of one render; the pre-pass and
+    the other precomputation happen before the clock starts."""
+    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.metrics import relmse
+    r = Renderer(scene, RenderSettings(seed=seed, precompute_cache=False, **settings))
+    t = time.perf_counter()
+    result = r.render()
+    seconds = time.perf_counter() - t
+    return relmse(result.rgba, ref), seconds, result.stats["samples_per_pixel"]["mean"], r
+
+
+def main() -> int:
+    args = parse_args()
+    if args.force:
+        from tessera.core import visibility_prepass
+        visibility_prepass.DROP_SHARE = 0.0
+    w, h = (int(x) for x in args.resolution.split("x"))
+    seeds = range(1, args.seeds + 1)
+    rows = []
+    for name in args.scenes:
+        scene, ref = sample_scene(name, (w, h), args.reference_samples)
+        common = dict(regions=args.regions)
+        base = [render(scene, ref, s, samples=args.samples, visibility_cache=False, **common)
+                for s in seeds]
+        base_err = statistics.median(b[0] for b in base)
+        base_time = statistics.median(b[1] for b in base)
+        rows.append([name, "off", "", f"{base_err:.3e}", "1.00", f"{base_time:.2f}", "", "1.00",
+                     f"{base_err:.3e}", "1.00", f"{args.samples}", "", "", "", "", ""])
+        for spacing in args.spacings:
+            for cfg in args.configs:
+                res, rays = (int(x) for x in cfg.split("x"))
+                vis = dict(cache_res=res, cache_rays=rays, cache_spacing=spacing, **common)
+                eq = [render(scene, ref, s, samples=args.samples, **vis) for s in seeds]
+                report = eq[0][3].precompute.get("visibility", {})
+                prepass = report.get("seconds", 0.0)
+                budget = max(base_time - prepass, 0.05)
+                et = [render(scene, ref, s, samples=0, time_limit=budget, **vis)
+                      for s in seeds]
+                e_eq = statistics.median(x[0] for x in eq)
+                t_eq = statistics.median(x[1] for x in eq)
+                e_et = statistics.median(x[0] for x in et)
+                efficiency = e_eq * (t_eq + prepass) / (base_err * base_time)
+                rows.append([
+                    name, f"{res}x{rays}", str(spacing), f"{e_eq:.3e}", f"{e_eq / base_err:.2f}",
+                    f"{t_eq:.2f}", f"{prepass:.2f}", f"{efficiency:.2f}", f"{e_et:.3e}",
+                    f"{e_et / base_err:.2f}", f"{statistics.median(x[2] for x in et):.1f}",
+                    str(report.get("points", "")), str(report.get("rays", "")),
+                    f"{report.get('bytes', 0) / 2 ** 20:.2f}",
+                    f"{100 * report.get('occluded_share', 0.0):.0f} %",
+                    "dropped" if report.get("dropped") else ""])
+                print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
+    header = ["scene", "cache RxK", "spacing px", "relMSE eq. spp", "/ off", "render s",
+              "pre-pass s", "eq. time / off (efficiency)", "relMSE eq. time (measured)", "/ off",
+              "spp in time", "points", "rays", "MiB", "light blocked", ""]
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for row in rows:
+        print("| " + " | ".join(row) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
