@@ -86,7 +86,7 @@ class SurfaceHits:
     """Where rays hit: arrays over the hits taken."""
     position: np.ndarray   # (n, 3) float64
     ng: np.ndarray         # (n, 3) unit geometric normal, turned toward the ray's origin
-    flip: np.ndarray       # (n, 1) -1 where the triangle's winding faces away from the ray
+    flip: np.ndarray       # (n, 1) -1 where the ray meets the back of the triangle (its winding)
     bary: np.ndarray       # (n, 3) barycentric weights of the triangle's corners
 
 
