@@ -177,14 +177,20 @@ class RegionTechnique:
         a visible part (the lower hemisphere is convex). It only shapes weights;
         densities use exact clipped areas."""
         heights = _heights(normals[:, None, :], self.tess.vertices[None, :, :])   # (n, V)
-        h = [heights.take(self._corner[i], axis=1) for i in range(3)]             # 3 x (n, T)
-        above = np.maximum(h[0], 0.0)
-        size = np.abs(h[0])
-        for x in h[1:]:
-            above += np.maximum(x, 0.0)
-            size += np.abs(x)
-        visible = above > 0
-        out = np.divide(above, size, out=np.zeros_like(above), where=visible).astype(np.float32)
+        # per vertex, before the gather to corners (V < T): the sign in float64, the
+        # magnitudes in float32 (they only shape the share)
+        up = heights > 0
+        pos = np.maximum(heights, 0.0).astype(np.float32)
+        mag = np.abs(heights).astype(np.float32)
+        c0, c1, c2 = self._corner
+        visible = up.take(c0, axis=1) | up.take(c1, axis=1) | up.take(c2, axis=1)
+        above = pos.take(c0, axis=1)
+        above += pos.take(c1, axis=1)
+        above += pos.take(c2, axis=1)
+        size = mag.take(c0, axis=1)
+        size += mag.take(c1, axis=1)
+        size += mag.take(c2, axis=1)
+        out = np.divide(above, size, out=np.zeros_like(above), where=visible & (size > 0))
         # a float32 rounding to 0 must not hide a visible triangle
         return np.where(visible & (out <= 0), np.float32(1e-30), out)
 
