@@ -24,12 +24,23 @@ ROOT = os.path.dirname(HERE)
 OUT = os.path.join(HERE, "out")
 
 
-def parse_args():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--samples", type=int, default=16)
-    p.add_argument("--resolution", default="160x120")
-    p.add_argument("--reference-samples", type=int, default=4096)
+def _resolution(text: str) -> tuple[int, int]:
+    w, h = (int(x) for x in text.lower().split("x"))
+    return w, h
+
+
+def benchmark_parser(doc: str, samples: int = 16, reference_samples: int = 2048):
+    """The options every benchmark here shares (`--resolution WxH` parses to (w, h))."""
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--samples", type=int, default=samples)
+    p.add_argument("--resolution", type=_resolution, default=(160, 120), metavar="WxH")
+    p.add_argument("--reference-samples", type=int, default=reference_samples)
     p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    return p
+
+
+def parse_args():
+    p = benchmark_parser(__doc__, reference_samples=4096)
     p.add_argument("--strategies", nargs="+", default=["regions", "env", "brdf", "mis", "pixel"])
     p.add_argument("--no-equal-time", action="store_true")
     return p.parse_args()
@@ -76,8 +87,7 @@ def main() -> int:
     args = parse_args()
     from tessera.addon import export
     from tessera.core.metrics import relmse
-    w, h = (int(x) for x in args.resolution.split("x"))
-    res = (w, h)
+    res = args.resolution
     rows = []
     for name in args.scenes:
         blend = os.path.join(ROOT, "sample_blends", name + ".blend")

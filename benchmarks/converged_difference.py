@@ -9,25 +9,20 @@ for Principled it measures the approximation (see README, Matching Cycles).
 """
 from __future__ import annotations
 
-import argparse
 import sys
 
 import numpy as np
 
-from compare_cycles import sample_scene
+from compare_cycles import benchmark_parser, sample_scene
 
 
 def main() -> int:
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--samples", type=int, default=256)
-    p.add_argument("--resolution", default="160x120")
-    p.add_argument("--reference-samples", type=int, default=2048)
-    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p = benchmark_parser(__doc__, samples=256)
     p.add_argument("--strategy", default="regions")
     args = p.parse_args()
     from tessera.core.integrator import Renderer, RenderSettings
     from tessera.core.metrics import block_means, block_relative_difference
-    w, h = (int(x) for x in args.resolution.split("x"))
+    w, h = args.resolution
     rows = []
     for name in args.scenes:
         scene, ref = sample_scene(name, (w, h), args.reference_samples)

@@ -11,7 +11,6 @@ memory the plan holds while rendering.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
@@ -20,15 +19,11 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, sample_scene  # noqa: E402
 
 
 def parse_args():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--samples", type=int, default=16)
-    p.add_argument("--resolution", default="160x120")
-    p.add_argument("--reference-samples", type=int, default=2048)
-    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p = benchmark_parser(__doc__)
     p.add_argument("--regions", nargs="+", type=int, default=[16, 64, 256, 1024, 4096])
     p.add_argument("--map-res", type=int, default=64)
     p.add_argument("--light-samples", type=int, default=1)
@@ -59,7 +54,7 @@ def run(scene, ref, seeds: int, **settings):
 
 def main() -> int:
     args = parse_args()
-    w, h = (int(x) for x in args.resolution.split("x"))
+    w, h = args.resolution
     rows = []
     for name in args.scenes:
         scene, ref = sample_scene(name, (w, h), args.reference_samples)

@@ -20,7 +20,6 @@ what the drop rule saves.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import statistics
 import sys
@@ -29,15 +28,11 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, sample_scene  # noqa: E402
 
 
 def parse_args():
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--samples", type=int, default=16)
-    p.add_argument("--resolution", default="160x120")
-    p.add_argument("--reference-samples", type=int, default=2048)
-    p.add_argument("--scenes", nargs="+", default=["diffuse", "glossy", "occlusion", "principled"])
+    p = benchmark_parser(__doc__)
     p.add_argument("--configs", nargs="+", default=["8x256", "16x512", "16x1024", "32x2048"])
     p.add_argument("--spacings", nargs="+", type=int, default=[8])
     p.add_argument("--extra", nargs="*", default=[], metavar="RxK@S",
@@ -65,7 +60,7 @@ def main() -> int:
     if args.force:
         from tessera.core import visibility_prepass
         visibility_prepass.DROP_SHARE = 0.0
-    w, h = (int(x) for x in args.resolution.split("x"))
+    w, h = args.resolution
     seeds = range(1, args.seeds + 1)
     rows = []
     for name in args.scenes:

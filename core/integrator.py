@@ -86,6 +86,9 @@ class RenderSettings:
         self.visibility_settings().validate()
         return self
 
+    def worker_threads(self) -> int:
+        return self.threads or os.cpu_count() or 1
+
     def visibility_settings(self) -> CacheSettings:
         return CacheSettings(int(self.cache_res), int(self.cache_rays), int(self.cache_spacing))
 
@@ -197,14 +200,14 @@ class Renderer:
         if not st.visibility_cache:
             self.skipped.append("visibility cache: turned off")
             return None
-        if not any(m is not None for m in [plan.diffuse] + list(plan.glossy)):
+        if plan.diffuse is None and not plan.glossy:
             self.skipped.append("visibility cache: no lobe uses the region weights")
             return None
         t0 = time.perf_counter()
         disk = PrecomputeCache(st.cache_dir, enabled=st.precompute_cache)
         cache, report = build_visibility_cache(self.tracer, self.scene, self.environment,
                                                st.visibility_settings(), disk,
-                                               threads=st.threads or os.cpu_count() or 1)
+                                               threads=st.worker_threads())
         self.precompute["visibility"] = report
         if cache is None:
             self.timings["visibility_cache"] = time.perf_counter() - t0
@@ -310,7 +313,7 @@ class Renderer:
         self.acc = acc
         ts = st.tile_size
         tiles = [(x, y, min(x + ts, W), min(y + ts, H)) for y in range(0, H, ts) for x in range(0, W, ts)]
-        threads = st.threads or os.cpu_count() or 1
+        threads = st.worker_threads()
         t_start = time.perf_counter()
         deadline = t_start + st.time_limit if st.time_limit > 0 else None
         target = st.samples if st.samples > 0 else None

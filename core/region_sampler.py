@@ -11,10 +11,10 @@ visible region reachable. With a visibility cache (claims 17-18), each triangle'
 is first scaled by its cached, floored visibility (core/visibility_cache.py). Sampling
 (claims 7-9): u0 picks the triangle from the cumulative weights and is renormalised
 inside its sub-interval; (u0', u1) then map through Arvo's area-preserving map onto the
-(clipped) triangle. The density is constant
-on each triangle: P_t / (solid angle of its visible part), which `pdf` returns for any
-direction (claim 20). (For M < 8 a region is a group of octahedron faces whose weight is
-shared out by visible area, so the density is, roughly, constant per region too.)
+(clipped) triangle. The density is constant on each triangle: P_t / (solid angle of its
+visible part), which `pdf` returns for any direction (claim 20). (For M < 8 a region is
+a group of octahedron faces whose weight is shared out by visible area, so the density
+is, roughly, constant per region too.)
 """
 from __future__ import annotations
 

@@ -240,22 +240,22 @@ def _coarse_grid(tracer, scene, st: CacheSettings):
     return s, (gh, gw), hit, coarse
 
 
-def probe(tracer, scene, environment, st: CacheSettings) -> dict:
+def probe(tracer, scene, environment, st: CacheSettings, grid=None) -> dict:
     """How much of the light the coarse grid's points see blocked (cheap; decides whether
-    the cache is worth casting images for)."""
-    s, _, hit, coarse = _coarse_grid(tracer, scene, st)
+    the cache is worth casting images for). `grid`: _coarse_grid's result, if at hand."""
+    s, _, hit, coarse = grid or _coarse_grid(tracer, scene, st)
     share, rays = _blocked_share(tracer, environment, coarse)
     return {"coarse_points": int(hit.sum()), "spacing": s, "occluded_share": share,
             "probe_rays": rays}
 
 
-def cast_images(tracer, scene, st: CacheSettings, threads: int = 1) -> VisibilityCache:
+def cast_images(tracer, scene, st: CacheSettings, threads: int = 1, grid=None) -> VisibilityCache:
     """Cache points on the coarse grid, refined once where neighbours differ, and their
     images. Depends on geometry, camera and settings only (not on the world)."""
     t0 = time.perf_counter()
     W, H = scene.camera.width, scene.camera.height
     X = st.resolution ** 2
-    s, (gh, gw), hit, coarse = _coarse_grid(tracer, scene, st)
+    s, (gh, gw), hit, coarse = grid or _coarse_grid(tracer, scene, st)
     images = _cast_all(tracer, coarse, 0, st, threads)
     index = np.full(hit.size, -1, np.int64)
     index[hit] = np.arange(int(hit.sum()))
@@ -299,21 +299,6 @@ def drop_reason(found: dict) -> Optional[str]:
     return None
 
 
-def run_prepass(tracer, scene, environment, st: CacheSettings, threads: int = 1) -> VisibilityCache:
-    """The probe, then the images unless the probe says they are not worth it (then a
-    cache without points). The stats hold both."""
-    t0 = time.perf_counter()
-    found = probe(tracer, scene, environment, st)
-    if drop_reason(found):
-        cache = VisibilityCache(st.resolution, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
-                                np.zeros((0, st.resolution ** 2), np.uint8),
-                                {"points": 0, "refined_cells": 0, "rays": 0})
-    else:
-        cache = cast_images(tracer, scene, st, threads)
-    cache.stats.update(found, seconds=time.perf_counter() - t0)
-    return cache
-
-
 def _to_arrays(cache: VisibilityCache) -> dict:
     arrays = cache.to_arrays()
     arrays["stats"] = np.array([cache.stats[k] for k in _STAT_KEYS], np.int64)
@@ -333,7 +318,8 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
     part that depends on the world); the images are read from `disk` or cast and stored."""
     st = st.validate()
     t0 = time.perf_counter()
-    found = probe(tracer, scene, environment, st)
+    grid = _coarse_grid(tracer, scene, st)        # traced once, for the probe and the images
+    found = probe(tracer, scene, environment, st, grid)
     reason = drop_reason(found)
     report = {"points": 0, "coarse_points": found["coarse_points"], "refined_cells": 0,
               "spacing_px": found["spacing"], "rays": found["probe_rays"],
@@ -347,14 +333,14 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                           rays=st.rays, spacing=st.spacing, format=FORMAT_VERSION)
         before = len(disk.stats["calls"])
         arrays = disk.get_or_build("visibility", key,
-                                   lambda: _to_arrays(cast_images(tracer, scene, st, threads)))
+                                   lambda: _to_arrays(cast_images(tracer, scene, st, threads, grid)))
         hit = bool(disk.stats["calls"][before]["hit"])
         try:
             cache = _from_arrays(arrays)
         except (ValueError, KeyError, TypeError) as e:
             warnings.warn(f"precompute cache: visibility entry {key[:12]} unusable ({e}); "
                           "rebuilding it", PrecomputeCacheWarning, stacklevel=2)
-            arrays, hit = _to_arrays(cast_images(tracer, scene, st, threads)), False
+            arrays, hit = _to_arrays(cast_images(tracer, scene, st, threads, grid)), False
             disk.store("visibility", key, arrays)
             cache = _from_arrays(arrays)    # as stored: a later read renders the same image
         report.update(points=len(cache), refined_cells=cache.stats["refined_cells"],
@@ -363,6 +349,18 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
         cache.stats.update(found)
     report["seconds"] = time.perf_counter() - t0
     return cache, report
+
+
+def run_prepass(tracer, scene, environment, st: CacheSettings, threads: int = 1) -> VisibilityCache:
+    """The pre-pass without the disk cache: its cache, or one without points when the
+    probe drops it."""
+    cache, _ = build_visibility_cache(tracer, scene, environment, st,
+                                      PrecomputeCache(enabled=False), threads)
+    if cache is None:
+        X = st.resolution ** 2
+        cache = VisibilityCache(st.resolution, np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0),
+                                np.zeros((0, X), np.uint8))
+    return cache
 
 
 _STAT_KEYS = ("points", "coarse_points", "refined_cells", "spacing", "rays")
