@@ -6,6 +6,7 @@ one-line reason and exit status 2, never a traceback.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -36,7 +37,9 @@ def _non_negative_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="tessera", description=(
-        "Tessera: direct lighting from the World HDRI, by product importance sampling."))
+        "Tessera: direct lighting from the World HDRI, by product importance sampling."),
+        epilog="Every setting defaults to what the .blend's Tessera render settings say; "
+        "an option given here overrides it.")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a .blend file to an image",
                        description="Render the active scene of a .blend. OUT.exr is linear "
@@ -45,62 +48,70 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("blend", help="the .blend file")
     r.add_argument("-o", "--output", required=True, help="OUT.exr or OUT.png")
     r.add_argument("--samples", type=_non_negative_int, default=None,
-                   help="samples per pixel (default 16; 0 = until --time-limit)")
-    r.add_argument("--time-limit", type=float, default=0.0, metavar="S",
+                   help="samples per pixel (0 = until --time-limit; with --time-limit alone, "
+                   "0)")
+    r.add_argument("--time-limit", type=float, default=None, metavar="S",
                    help="stop after S seconds of rendering")
-    d = RenderSettings()
-    r.add_argument("--strategy", choices=STRATEGIES, default=d.strategy,
+    r.add_argument("--strategy", choices=STRATEGIES, default=None,
                    help="direction sampling: regions (BRDF x environment product over "
-                   "spherical triangles, the default), env, brdf, mis (env+brdf, "
-                   "Cycles-like), pixel (per-pixel product, slow)")
-    r.add_argument("--regions", type=int, default=d.regions, metavar="M",
-                   help=f"spherical triangles of the regions strategy (1..{MAX_REGIONS}, "
-                   f"default {d.regions})")
-    r.add_argument("--map-res", type=int, default=d.map_res, metavar="R",
-                   help=f"convolution map resolution, 2R x R texels (default {d.map_res})")
-    r.add_argument("--light-samples", type=int, default=d.light_samples, metavar="K",
-                   help="directions per camera sample (default 1)")
+                   "spherical triangles), env, brdf, mis (env+brdf, Cycles-like), "
+                   "pixel (per-pixel product, slow)")
+    r.add_argument("--regions", type=int, default=None, metavar="M",
+                   help=f"spherical triangles of the regions strategy (1..{MAX_REGIONS})")
+    r.add_argument("--map-res", type=int, default=None, metavar="R",
+                   help="convolution map resolution, 2R x R texels")
+    r.add_argument("--light-samples", type=int, default=None, metavar="K",
+                   help="directions per camera sample")
     r.add_argument("--no-horizon-split", action="store_true",
                    help="sample whole triangles cut by the horizon (for comparisons)")
     r.add_argument("--no-visibility-cache", action="store_true",
                    help="leave shadows out of the region weights (no visibility pre-pass)")
-    r.add_argument("--cache-res", type=int, default=d.cache_res, metavar="R",
-                   help=f"visibility images of R x R texels (1..{MAX_RES}, default {d.cache_res})")
-    r.add_argument("--cache-rays", type=int, default=d.cache_rays, metavar="K",
-                   help=f"rays per visibility cache point (default {d.cache_rays})")
-    r.add_argument("--cache-spacing", type=int, default=d.cache_spacing, metavar="PX",
+    r.add_argument("--cache-res", type=int, default=None, metavar="R",
+                   help=f"visibility images of R x R texels (1..{MAX_RES})")
+    r.add_argument("--cache-rays", type=int, default=None, metavar="K",
+                   help="rays per visibility cache point")
+    r.add_argument("--cache-spacing", type=int, default=None, metavar="PX",
                    help="pixels between visibility cache points, halved where visibility "
-                   f"changes (default {d.cache_spacing})")
+                   "changes")
     r.add_argument("--cache-dir", default=None, metavar="DIR",
-                   help="precompute cache folder (default $TESSERA_CACHE_DIR or the user cache)")
+                   help="precompute cache folder (default: the .blend's setting, else "
+                   "$TESSERA_CACHE_DIR or the user cache)")
     r.add_argument("--no-cache", action="store_true",
                    help="neither read nor write the precompute cache")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--seed", type=int, default=None)
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
                    help="override the scene's resolution (at 100%%)")
     g.add_argument("--percentage", type=int, metavar="P", help="resolution percentage")
-    r.add_argument("--threads", type=int, default=0, help="worker threads (0 = one per core)")
-    r.add_argument("--tile-size", type=int, default=64)
+    r.add_argument("--threads", type=int, default=None, help="worker threads (0 = one per core)")
+    r.add_argument("--tile-size", type=int, default=None)
     r.add_argument("--stats-json", metavar="PATH", help="write render statistics as JSON")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
 
-def settings_from_args(args) -> RenderSettings:
-    samples = args.samples
-    if samples is None:
-        samples = 0 if args.time_limit > 0 else 16
-    return RenderSettings(samples=samples, time_limit=args.time_limit, strategy=args.strategy,
-                          seed=args.seed, tile_size=args.tile_size, threads=args.threads,
-                          regions=args.regions, map_res=args.map_res,
-                          light_samples=args.light_samples,
-                          horizon_split=not args.no_horizon_split,
-                          precompute_cache=not args.no_cache,
-                          cache_dir=args.cache_dir,
-                          visibility_cache=not args.no_visibility_cache,
-                          cache_res=args.cache_res, cache_rays=args.cache_rays,
-                          cache_spacing=args.cache_spacing).validate()
+# option -> RenderSettings field, for the options that take a value
+_VALUE_OPTIONS = {"samples": "samples", "time_limit": "time_limit", "strategy": "strategy",
+                  "seed": "seed", "tile_size": "tile_size", "threads": "threads",
+                  "regions": "regions", "map_res": "map_res", "light_samples": "light_samples",
+                  "cache_dir": "cache_dir", "cache_res": "cache_res",
+                  "cache_rays": "cache_rays", "cache_spacing": "cache_spacing"}
+
+
+def settings_from_args(args, base: RenderSettings | None = None) -> RenderSettings:
+    """`base` (the .blend's settings; the defaults without one) with the options given."""
+    base = base if base is not None else RenderSettings()
+    changes = {field: getattr(args, opt) for opt, field in _VALUE_OPTIONS.items()
+               if getattr(args, opt) is not None}
+    if args.time_limit is not None and args.samples is None:
+        changes["samples"] = 0              # a time limit alone renders until it is up
+    if args.no_horizon_split:
+        changes["horizon_split"] = False
+    if args.no_visibility_cache:
+        changes["visibility_cache"] = False
+    if args.no_cache:
+        changes["precompute_cache"] = False
+    return dataclasses.replace(base, **changes).validate()
 
 
 class _Progress:
@@ -126,10 +137,9 @@ class _Progress:
 
 
 def run_render(args) -> int:
-    from ..core.image_io import write_image
+    import time
     from ..core.scene import SceneError
-    from . import pipeline
-    settings = settings_from_args(args)
+    from . import export, pipeline, properties
     if not os.path.isfile(args.blend):
         raise SceneError(f"{args.blend!r} does not exist")
     if os.path.splitext(args.output)[1].lower() not in (".exr", ".png"):
@@ -142,11 +152,18 @@ def run_render(args) -> int:
         if not 1 <= args.percentage <= 1000:
             raise SceneError("percentage must be between 1 and 1000")
         overrides["resolution_percentage"] = args.percentage
+    t = time.perf_counter()
+    blend_scene = export.open_file(args.blend)
+    settings = settings_from_args(args, properties.blend_render_settings(blend_scene))
+    scene = export.export_open_file()
+    export_seconds = time.perf_counter() - t
     bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended (time limit)
     try:
-        result = pipeline.render_file(args.blend, settings, camera_overrides=overrides, progress=bar)
+        result = pipeline.render_scene(scene, settings, camera_overrides=overrides,
+                                       export_seconds=export_seconds, progress=bar)
     finally:
         bar.close()
+    from ..core.image_io import write_image
     out_dir = os.path.dirname(os.path.abspath(args.output))
     os.makedirs(out_dir, exist_ok=True)
     write_image(args.output, result.rgba)

@@ -20,7 +20,7 @@ import numpy as np
 from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
                           World, default_material)
 
-__all__ = ["export_scene", "export_file", "ExportWarning"]
+__all__ = ["export_scene", "export_file", "open_file", "export_open_file", "ExportWarning"]
 
 # Object types Blender can turn into a mesh with to_mesh().
 MESHABLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
@@ -70,7 +70,18 @@ def export_scene(depsgraph) -> Scene:
 
 
 def export_file(path: str, for_render: bool = True) -> Scene:
-    """Open a .blend (replacing the current file) and export its active scene.
+    """Open a .blend (replacing the current file) and export its active scene."""
+    open_file(path, for_render)
+    return export_open_file()
+
+
+def export_open_file() -> Scene:
+    """Export the active scene of the file open now (after `open_file`)."""
+    return export_scene(bpy.context.evaluated_depsgraph_get())
+
+
+def open_file(path: str, for_render: bool = True):
+    """Open a .blend (replacing the current file); returns its active bpy Scene.
 
     Outside a render only a viewport depsgraph is available, so with `for_render` the
     freshly loaded data is switched to its render settings first (visibility, modifier
@@ -87,7 +98,7 @@ def export_file(path: str, for_render: bool = True) -> Scene:
         raise SceneError(f"cannot open {path}: {reason}") from None
     if for_render:
         _use_render_settings(bpy.context.scene, bpy.context.view_layer)
-    return export_scene(bpy.context.evaluated_depsgraph_get())
+    return bpy.context.scene
 
 
 @contextlib.contextmanager
@@ -507,6 +518,15 @@ def _export_camera(depsgraph, scene_eval, log) -> Camera:
 
 
 # --------------------------------------------------------------------------- world
+
+def export_world(scene) -> World:
+    """The scene's World as export_scene exports it, cleaned as Scene.validate cleans it
+    (camera and geometry not needed). Approximations are reported through
+    `warnings.warn` (ExportWarning); raises SceneError on a world that cannot be rendered."""
+    from ..core.scene import clean_world
+    log = _Log()
+    return clean_world(_export_world(scene, log), log)
+
 
 def _export_world(scene_eval, log) -> World:
     world = scene_eval.world

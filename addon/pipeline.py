@@ -1,4 +1,5 @@
-"""From a Blender scene to a Tessera result: the one code path the CLI and the engine share."""
+"""From a Blender scene to a Tessera result: the one code path the render engine, the
+operators and the `tessera` command line share."""
 from __future__ import annotations
 
 import dataclasses
@@ -7,13 +8,20 @@ import time
 from ..core.integrator import Renderer, RenderResult, RenderSettings
 
 
-def render_scene(scene, settings: RenderSettings, camera_overrides: dict | None = None,
-                 export_seconds: float = 0.0, **callbacks) -> RenderResult:
-    """Render a core.Scene; camera_overrides replace Camera fields (resolution etc.)."""
+def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = None,
+            should_stop=None) -> Renderer:
+    """The Renderer of a core.Scene; camera_overrides replace Camera fields (resolution etc.).
+
+    Raises core.integrator.RenderCancelled when `should_stop` says so during the build."""
     if camera_overrides:
         scene.camera = dataclasses.replace(scene.camera, **camera_overrides)
         scene.validate()
-    renderer = Renderer(scene, settings)
+    return Renderer(scene, settings, should_stop)
+
+
+def render_scene(scene, settings: RenderSettings, camera_overrides: dict | None = None,
+                 export_seconds: float = 0.0, **callbacks) -> RenderResult:
+    renderer = prepare(scene, settings, camera_overrides, callbacks.get("should_stop"))
     result = renderer.render(**callbacks)
     result.stats["time"]["export"] = export_seconds
     return result

@@ -39,6 +39,8 @@ MIN_MAP_RES, MAX_MAP_RES = 2, 256
 # points shaded together are capped so that per-point region tables (points x triangles)
 # stay near this many entries: bounded memory, and arrays that stay in cache
 _REGION_TABLE_ENTRIES = 1 << 20
+# how often a render checks its caller's stop request (a cancel is seen this fast)
+POLL_SECONDS = 0.05
 
 
 @dataclasses.dataclass
@@ -137,11 +139,19 @@ def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
     return float(np.mean(variance_of_mean / (mean ** 2 + 1e-2)))
 
 
-class Renderer:
-    """Everything built once for a scene: BVH, environment, strategy. Render many times."""
+class RenderCancelled(Exception):
+    """The caller's stop request came while the scene's precomputation was being built."""
 
-    def __init__(self, scene: Scene, settings: RenderSettings):
+
+class Renderer:
+    """Everything built once for a scene: BVH, environment, strategy. Render many times.
+
+    `should_stop` is asked between the build stages; a yes raises RenderCancelled."""
+
+    def __init__(self, scene: Scene, settings: RenderSettings,
+                 should_stop: Optional[Callable[[], bool]] = None):
         self.scene, self.settings = scene, settings.validate()
+        self._should_stop = should_stop
         self.timings: dict[str, float] = {}
         self.precompute: dict = {}
         self.built: list[str] = []
@@ -158,7 +168,9 @@ class Renderer:
                     "constant world: uniform sphere sampling" if scene.world.is_constant else None)
         strategy_name = self._choose_strategy()
         plan = self._region_plan() if strategy_name == "regions" else None
+        self._check_cancel()
         visibility = self._visibility(plan) if plan is not None else None
+        self._check_cancel()
         t = time.perf_counter()
         self.strategy = make_strategy(strategy_name, self.environment, self.env_sampler, settings,
                                       region_plan=plan, visibility=visibility)
@@ -230,6 +242,11 @@ class Renderer:
             self.built.append(built)
         if skipped:
             self.skipped.append(skipped)
+        self._check_cancel()
+
+    def _check_cancel(self) -> None:
+        if self._should_stop is not None and self._should_stop():
+            raise RenderCancelled("render cancelled while preparing the scene")
 
     # -- shading ---------------------------------------------------------------------
 
@@ -305,8 +322,12 @@ class Renderer:
 
     def render(self, progress: Optional[Callable[[float, dict], None]] = None,
                should_stop: Optional[Callable[[], bool]] = None,
-               tile_done: Optional[Callable[[int, int, int, int, "Renderer"], None]] = None
+               tile_done: Optional[Callable[[int, int, int, int], None]] = None
                ) -> RenderResult:
+        """Render until the sample count, the time limit or `should_stop`.
+
+        progress(fraction, info) follows each pass; tile_done(x0, y0, x1, y1) each tile
+        (the current image is in `self.acc`). Both run on the calling thread."""
         st, cam = self.settings, self.scene.camera
         W, H = cam.width, cam.height
         acc = _Accumulator(H, W)
@@ -323,14 +344,11 @@ class Renderer:
         done_samples = 0
         passes = 0
 
-        def must_stop(s0: int) -> bool:
-            # the first pass always completes (a time limit never yields a black frame);
-            # a user's cancel stops at once
-            late = deadline is not None and s0 > 0 and time.perf_counter() >= deadline
-            return late or (should_stop is not None and should_stop())
-
         def run_tile(tile, s0: int, count: int):
-            if stop.is_set() or must_stop(s0):
+            # the first pass always completes (a time limit never yields a black frame);
+            # a user's cancel (`stop`, set by the calling thread) stops at once
+            late = deadline is not None and s0 > 0 and time.perf_counter() >= deadline
+            if stop.is_set() or late:
                 stop.set()
                 return False
             x0, y0, x1, y1 = tile
@@ -345,8 +363,6 @@ class Renderer:
             with lock:
                 counters["camera_rays"] += cams
                 counters["shadow_rays"] += shadows
-            if tile_done is not None:
-                tile_done(x0, y0, x1, y1, self)
             return True
 
         pool = concurrent.futures.ThreadPoolExecutor(max_workers=threads) if threads > 1 else None
@@ -357,10 +373,8 @@ class Renderer:
                     break
                 # short first passes give a quick full-frame preview; later ones amortise overhead
                 count = int(min(remaining, st.max_pass_samples, max(1, 2 ** max(passes - 1, 0))))
-                if pool is None:
-                    finished = [run_tile(t, done_samples, count) for t in tiles]
-                else:
-                    finished = list(pool.map(lambda t: run_tile(t, done_samples, count), tiles))
+                finished = self._run_pass(pool, tiles, lambda t: run_tile(t, done_samples, count),
+                                          tile_done, should_stop, stop)
                 if any(finished):
                     passes += 1
                 if not all(finished):
@@ -380,6 +394,40 @@ class Renderer:
                 pool.shutdown(wait=True, cancel_futures=True)
         elapsed = time.perf_counter() - t_start
         return self._result(acc, elapsed, counters, passes, stop.is_set())
+
+    @staticmethod
+    def _run_pass(pool, tiles, run_tile, tile_done, should_stop, stop) -> list[bool]:
+        """Shade every tile once; True for each tile that finished.
+
+        Callbacks run on the calling thread (Blender allows its render-result calls only
+        there): `tile_done` as each tile finishes, `should_stop` at least every
+        POLL_SECONDS, which then stops the tiles not yet started."""
+        def cancelled() -> bool:
+            if should_stop is not None and not stop.is_set() and should_stop():
+                stop.set()
+            return stop.is_set()
+
+        if pool is None:
+            finished = []
+            for tile in tiles:
+                ok = not cancelled() and run_tile(tile)
+                finished.append(ok)
+                if ok and tile_done is not None:
+                    tile_done(*tile)
+            return finished
+        futures = {pool.submit(run_tile, tile): i for i, tile in enumerate(tiles)}
+        finished = [False] * len(tiles)
+        pending = set(futures)
+        while pending:
+            done, pending = concurrent.futures.wait(pending, timeout=POLL_SECONDS,
+                                                    return_when=concurrent.futures.FIRST_COMPLETED)
+            for f in done:
+                i = futures[f]
+                finished[i] = f.result()       # re-raises a tile's error here
+                if finished[i] and tile_done is not None:
+                    tile_done(*tiles[i])
+            cancelled()
+        return finished
 
     def _result(self, acc: _Accumulator, elapsed: float, counters: dict, passes: int, stopped: bool):
         H, W = acc.count.shape
@@ -414,4 +462,4 @@ class Renderer:
 
 
 def render(scene: Scene, settings: RenderSettings, **callbacks) -> RenderResult:
-    return Renderer(scene, settings).render(**callbacks)
+    return Renderer(scene, settings, callbacks.get("should_stop")).render(**callbacks)

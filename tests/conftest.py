@@ -31,3 +31,14 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.skip(reason="slow: run with --runslow"))
         if "benchmark" in item.keywords and not config.getoption("--benchmark"):
             item.add_marker(pytest.mark.skip(reason="benchmark: run with --benchmark"))
+
+
+@pytest.fixture(scope="session")
+def tessera_registered():
+    """The extension's classes registered in this process's bpy, as Blender would on
+    enabling it; unregistered at the end of the session."""
+    import bpy  # noqa: F401  (bpy before the extension's Blender modules)
+    import tessera
+    tessera.register()
+    yield tessera
+    tessera.unregister()

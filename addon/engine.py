@@ -1,0 +1,189 @@
+"""The TESSERA render engine: F12 and `blender -b scene.blend -E TESSERA -f 1`.
+
+A render exports the render depsgraph (addon/export.py), builds the Renderer through
+addon/pipeline.py (the path the `tessera` command line takes too) and shows the image
+as it refines: Blender's render-result calls are made only on the thread that runs
+`render()` (the Renderer's callbacks run there), at most every UPDATE_SECONDS while
+tiles finish and after every pass. Esc is polled as the tiles run and stops within a
+tile's time, keeping what was rendered.
+"""
+from __future__ import annotations
+
+import contextlib
+import time
+import traceback
+import warnings
+
+import bpy
+import numpy as np
+
+from ..core.integrator import RenderCancelled
+from ..core.scene import SceneError
+from . import pipeline
+from .export import export_scene
+from .properties import render_settings
+
+UPDATE_SECONDS = 0.5   # how often a refining image is shown while tiles finish
+
+
+def output_passes(scene, view_layer):
+    """(name, channel ids, type) of every pass Tessera writes for this view layer."""
+    yield "Combined", "RGBA", "COLOR"
+    if view_layer.use_pass_normal:
+        yield "Normal", "XYZ", "VECTOR"
+    if scene.tessera.use_denoising_passes:
+        yield "Denoising Normal", "XYZ", "VECTOR"
+        yield "Denoising Albedo", "RGB", "COLOR"
+
+
+class TesseraRenderEngine(bpy.types.RenderEngine):
+    bl_idname = "TESSERA"
+    bl_label = "Tessera"
+    bl_use_preview = False              # material previews stay with EEVEE
+    bl_use_eevee_viewport = True        # so do Material Preview and Rendered viewports
+    bl_use_postprocess = True           # the compositor and sequencer run after a render
+    bl_use_shading_nodes_custom = False  # materials are Blender's shader node trees
+
+    def __init__(self, *args, **kwargs):     # Blender 4.4+: pass everything on
+        super().__init__(*args, **kwargs)
+
+    def render(self, depsgraph):
+        _FrameRender(self, depsgraph).run()
+
+    def update_render_passes(self, scene=None, renderlayer=None):
+        for name, channels, kind in output_passes(scene, renderlayer):
+            self.register_pass(scene, renderlayer, name, len(channels), channels, kind)
+
+
+class _FrameRender:
+    """One frame of one view layer: export, build, render, write the passes."""
+
+    def __init__(self, engine: TesseraRenderEngine, depsgraph):
+        self.engine, self.depsgraph = engine, depsgraph
+        self.scene = depsgraph.scene
+        self.view_layer = depsgraph.view_layer
+        self.result = None          # Blender's RenderResult, open between begin and end
+        self.renderer = None
+        self.last_update = 0.0
+
+    # -- the stages ----------------------------------------------------------------
+
+    def run(self) -> None:
+        engine = self.engine
+        try:
+            settings = render_settings(self.scene).validate()
+            self.status("Exporting scene")
+            with self.warnings_reported():
+                scene = export_scene(self.depsgraph)
+                self.status("Preparing (BVH, regions, visibility cache)")
+                self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break)
+            for note in self.renderer.skipped:
+                print(f"Tessera: {note}")
+            self.open_result(scene.camera.width, scene.camera.height)
+            final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
+                                         tile_done=self.on_tile)
+            self.write(final.rgba, final.normal, final.albedo)
+            self.report_done(final.stats)
+        except RenderCancelled:
+            pass                    # Esc while preparing: nothing to show
+        except (SceneError, ValueError) as e:
+            self.fail(str(e))
+        except Exception as e:      # a bug must not take Blender down or end silently
+            traceback.print_exc()
+            self.fail(f"internal error ({type(e).__name__}: {e}); see the console")
+        finally:
+            if self.result is not None:
+                engine.end_result(self.result)   # keeps a partial image after Esc
+
+    @contextlib.contextmanager
+    def warnings_reported(self):
+        """What the export and the build warn of (approximated materials, cleaned HDRI
+        pixels, an unwritable cache) reaches the user as a report."""
+        caught = []
+        try:
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always", RuntimeWarning)   # ExportWarning is one
+                yield
+        finally:
+            for w in caught:     # outside the catch: a warning passed on isn't caught again
+                if issubclass(w.category, RuntimeWarning):
+                    self.engine.report({"WARNING"}, f"Tessera: {w.message}")
+                else:
+                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+
+    def open_result(self, width: int, height: int) -> None:
+        engine = self.engine
+        if (engine.resolution_x, engine.resolution_y) != (width, height):
+            engine.report({"WARNING"}, "Tessera: border rendering is not supported; "
+                          "the whole frame was rendered")
+        layer = self.view_layer.name
+        for name, channels, _ in output_passes(self.scene, self.view_layer):
+            if name != "Combined":
+                engine.add_pass(name, len(channels), channels, layer=layer)
+        self.result = engine.begin_result(0, 0, engine.resolution_x, engine.resolution_y,
+                                          layer=layer)
+
+    # -- callbacks from Renderer.render (on this thread) -----------------------------
+
+    def on_tile(self, x0, y0, x1, y1) -> None:
+        if time.perf_counter() - self.last_update >= UPDATE_SECONDS:
+            self.show_current()
+
+    def on_pass(self, fraction: float, info: dict) -> None:
+        self.show_current()
+        self.engine.update_progress(min(1.0, fraction))
+        target = self.renderer.settings.samples
+        samples = f"{info['samples']}/{target}" if target else f"{info['samples']}"
+        self.status(f"Pass {info['passes']} | {samples} samples | "
+                    f"{_clock(info['elapsed'])} | est. relMSE {info['est_relmse']:.2e}")
+
+    def show_current(self) -> None:
+        acc = self.renderer.acc
+        rgba = np.ones(acc.mean.shape[:2] + (4,), np.float32)
+        rgba[..., :3] = acc.mean
+        self.write(rgba, acc.normal, acc.albedo)
+        self.last_update = time.perf_counter()
+
+    # -- output --------------------------------------------------------------------
+
+    def write(self, rgba, normal, albedo) -> None:
+        """The passes into Blender's result (its rows run bottom to top)."""
+        if self.result is None:
+            return
+        h, w = self.engine.resolution_y, self.engine.resolution_x
+        data = {"Combined": rgba, "Normal": normal, "Denoising Normal": normal,
+                "Denoising Albedo": albedo}
+        layer = self.result.layers[0]
+        for rp in layer.passes:
+            values = data.get(rp.name)
+            if values is None:
+                continue
+            crop = np.ascontiguousarray(values[:h, :w][::-1], dtype=np.float32)
+            rp.rect.foreach_set(crop.reshape(-1))
+        self.engine.update_result(self.result)
+
+    def status(self, info: str) -> None:
+        self.engine.update_stats("Tessera", info)
+
+    def report_done(self, stats: dict) -> None:
+        spp = stats["samples_per_pixel"]["mean"]
+        stopped = " (stopped early)" if stats["stopped_early"] else ""
+        self.status(f"Done{stopped} | {spp:.1f} samples | {_clock(stats['time']['render'])} | "
+                    f"est. relMSE {stats['est_relmse']:.2e}")
+
+    def fail(self, message: str) -> None:
+        self.engine.report({"ERROR"}, f"Tessera: {message}")
+        self.engine.error_set(f"Tessera: {message}")
+
+
+def _clock(seconds: float) -> str:
+    m, s = divmod(seconds, 60.0)
+    return f"{int(m):02d}:{s:05.2f}"
+
+
+def register():
+    bpy.utils.register_class(TesseraRenderEngine)
+
+
+def unregister():
+    bpy.utils.unregister_class(TesseraRenderEngine)

@@ -1,0 +1,300 @@
+"""The TESSERA render engine inside Blender (the bpy module): F12's path, its passes,
+settings in the .blend, errors, cancelling, and a clean unregister."""
+import dataclasses
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from tessera.addon import engine as engine_module, pipeline  # noqa: E402
+from tessera.addon.properties import render_settings  # noqa: E402
+from tessera.core.image_io import read_image  # noqa: E402
+
+ROOT = os.path.dirname(os.path.dirname(__file__))
+SAMPLES = os.path.join(ROOT, "sample_blends")
+
+
+def _open(name, width=40, height=30, samples=2):
+    bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, name))
+    scene = bpy.context.scene
+    scene.render.engine = "TESSERA"
+    scene.render.resolution_x, scene.render.resolution_y = width, height
+    scene.render.resolution_percentage = 100
+    scene.tessera.samples = samples
+    return scene
+
+
+def _render_exr(scene, path, multilayer=False):
+    s = scene.render.image_settings
+    if hasattr(s, "media_type"):        # Blender 5.0+: multilayer is a media type
+        s.media_type = "MULTI_LAYER_IMAGE" if multilayer else "IMAGE"
+        s.file_format = "OPEN_EXR_MULTILAYER" if multilayer else "OPEN_EXR"
+    else:
+        s.file_format = "OPEN_EXR_MULTILAYER" if multilayer else "OPEN_EXR"
+    s.color_depth = "32"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+
+
+def _compositor_output(scene, wire):
+    """A compositor tree whose output is wire(tree, render_layers_node) -> socket."""
+    tree = bpy.data.node_groups.new("tessera-test", "CompositorNodeTree")
+    scene.compositing_node_group = tree
+    tree.interface.new_socket("Image", in_out="OUTPUT", socket_type="NodeSocketColor")
+    layers = tree.nodes.new("CompositorNodeRLayers")
+    layers.scene = scene
+    out = tree.nodes.new("NodeGroupOutput")
+    tree.links.new(wire(tree, layers), out.inputs[0])
+    return layers
+
+
+def test_f12_render_equals_the_cli_with_the_same_seed(tessera_registered, tmp_path):
+    scene = _open("glossy.blend", samples=3)
+    scene.tessera.seed = 7
+    scene.tessera.regions = 64
+    _render_exr(scene, tmp_path / "engine.exr")
+    blend = tmp_path / "scene.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+    out = tmp_path / "cli.exr"
+    r = subprocess.run([sys.executable, "-m", "tessera.addon.cli", "render", str(blend),
+                        "-o", str(out), "--quiet"], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    engine_img, cli_img = read_image(str(tmp_path / "engine.exr")), read_image(str(out))
+    assert engine_img.shape == (30, 40, 4)
+    assert engine_img[..., :3].mean() > 0.05
+    np.testing.assert_array_equal(engine_img, cli_img)
+
+
+@pytest.mark.parametrize("pass_name", ["Denoising Albedo", "Denoising Normal", "Normal"])
+def test_passes_reach_the_compositor(tessera_registered, tmp_path, pass_name):
+    scene = _open("diffuse.blend")
+    bpy.context.view_layer.use_pass_normal = True
+    _compositor_output(scene, lambda tree, layers: layers.outputs[pass_name])
+    _render_exr(scene, tmp_path / "pass.exr")
+    got = read_image(str(tmp_path / "pass.exr"))[..., :3]
+    ref = pipeline.render_depsgraph(bpy.context.evaluated_depsgraph_get(), render_settings(scene))
+    want = ref.albedo if pass_name == "Denoising Albedo" else ref.normal
+    np.testing.assert_allclose(got, want, rtol=1e-6, atol=1e-6)
+    assert np.abs(want).max() > 0.1
+
+
+def test_compositor_denoise_node_uses_the_passes(tessera_registered, tmp_path):
+    scene = _open("diffuse.blend", width=64, height=48, samples=1)
+
+    def denoise(tree, layers):
+        node = tree.nodes.new("CompositorNodeDenoise")
+        for name, socket in (("Image", "Image"), ("Denoising Normal", "Normal"),
+                             ("Denoising Albedo", "Albedo")):
+            tree.links.new(layers.outputs[name], node.inputs[socket])
+        return node.outputs[0]
+    _compositor_output(scene, denoise)
+    _render_exr(scene, tmp_path / "denoised.exr")
+    denoised = read_image(str(tmp_path / "denoised.exr"))[..., :3]
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    noisy = pipeline.render_depsgraph(depsgraph, render_settings(scene)).rgba[..., :3]
+    scene.tessera.samples = 64
+    clean = pipeline.render_depsgraph(depsgraph, render_settings(scene)).rgba[..., :3]
+    assert np.isfinite(denoised).all()
+    # the denoiser ran on Tessera's image: closer to the converged one than the 1 spp input
+    assert np.mean((denoised - clean) ** 2) < 0.5 * np.mean((noisy - clean) ** 2)
+
+
+def test_denoising_passes_can_be_left_out(tessera_registered):
+    scene = _open("diffuse.blend", samples=1)
+    scene.tessera.use_denoising_passes = False
+    bpy.context.view_layer.use_pass_normal = False
+    layers = _compositor_output(scene, lambda tree, layers: layers.outputs["Image"])
+    enabled = {o.name for o in layers.outputs if o.enabled}
+    assert "Image" in enabled and not enabled & {"Denoising Albedo", "Denoising Normal", "Normal"}
+    scene.tessera.use_denoising_passes = True
+    layers = _compositor_output(scene, lambda tree, layers: layers.outputs["Image"])
+    assert {"Denoising Albedo", "Denoising Normal"} <= {o.name for o in layers.outputs if o.enabled}
+
+
+def test_settings_survive_save_and_reload_and_reach_the_cli(tessera_registered, tmp_path):
+    scene = _open("diffuse.blend")
+    p = scene.tessera
+    p.samples, p.time_limit, p.seed, p.strategy = 5, 12.5, 3, "mis"
+    p.regions, p.map_res, p.light_samples, p.horizon_split = 99, 16, 2, False
+    p.use_visibility_cache, p.cache_res, p.cache_rays, p.cache_spacing = False, 8, 128, 4
+    p.tile_size, p.use_precompute_cache, p.cache_directory = 32, False, "//tessera_cache"
+    expected = dataclasses.replace(render_settings(scene), cache_dir=None)
+    path = tmp_path / "saved.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, "glossy.blend"))
+    assert bpy.context.scene.tessera.samples != 5
+    bpy.ops.wm.open_mainfile(filepath=str(path))
+    got = render_settings(bpy.context.scene)
+    assert dataclasses.replace(got, cache_dir=None) == expected
+    # a relative cache folder is relative to the .blend, wherever it now is
+    assert got.cache_dir == os.path.join(str(tmp_path), "tessera_cache")
+    # the command line reads the same settings from the file, options override them
+    from tessera.addon import cli
+    args = cli.build_parser().parse_args(["render", str(path), "-o", "x.exr", "--seed", "9"])
+    from_cli = cli.settings_from_args(args, got)
+    assert from_cli.seed == 9 and from_cli.regions == 99 and from_cli.strategy == "mis"
+    assert from_cli.samples == 5 and from_cli.time_limit == 12.5
+
+
+class _FakeEngine:
+    """Stands in for Blender's RenderEngine (Esc can't be pressed in the bpy module):
+    records what the frame render asks of it; test_break turns true when told."""
+
+    class _Pass:
+        def __init__(self, name, n, channels):
+            self.name, self.values = name, np.zeros(n * channels, np.float32)
+            self.rect = self
+
+        def foreach_set(self, values):
+            self.values[:] = values
+
+    def __init__(self, width, height, break_after=None):
+        self.resolution_x, self.resolution_y = width, height
+        self.break_after = break_after
+        self.started = None
+        self.broke_at = None
+        self.updates = 0
+        self.ended = False
+        self.reports = []
+        self.errors = []
+        self.passes = {}
+
+    def test_break(self):
+        # "Esc" comes break_after seconds after the image was opened
+        if (self.break_after is not None and self.started is not None
+                and time.perf_counter() - self.started > self.break_after):
+            self.broke_at = self.broke_at or time.perf_counter()
+            return True
+        return False
+
+    def add_pass(self, name, channels, chan_id, layer=""):
+        self.passes[name] = channels
+
+    def begin_result(self, x, y, w, h, layer=""):
+        self.started = time.perf_counter()
+        n = w * h
+        passes = [self._Pass("Combined", n, 4)] + [self._Pass(k, n, c) for k, c in self.passes.items()]
+        layer_obj = type("Layer", (), {"passes": passes})()
+        return type("Result", (), {"layers": [layer_obj]})()
+
+    def update_result(self, result):
+        self.updates += 1
+
+    def end_result(self, result):
+        self.ended = True
+        self.final = result
+
+    def update_stats(self, *a):
+        pass
+
+    def update_progress(self, f):
+        pass
+
+    def report(self, kind, message):
+        self.reports.append((set(kind), message))
+
+    def error_set(self, message):
+        self.errors.append(message)
+
+
+def _frame(fake):
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    engine_module._FrameRender(fake, depsgraph).run()
+    return fake
+
+
+def test_cancel_returns_promptly_with_a_partial_image(tessera_registered):
+    scene = _open("glossy.blend", width=320, height=240, samples=4096)
+    scene.tessera.tile_size = 32
+    fake = _FakeEngine(320, 240, break_after=1.0)
+    t0 = time.perf_counter()
+    _frame(fake)
+    returned = time.perf_counter()
+    assert fake.broke_at is not None, "the render never asked test_break"
+    assert returned - fake.broke_at < 1.0, "Esc took more than a second to stop the render"
+    assert returned - t0 < 60
+    assert fake.ended and not fake.errors
+    combined = fake.final.layers[0].passes[0].values.reshape(240, 320, 4)
+    assert combined[..., :3].max() > 0.05     # what was rendered is kept
+    assert fake.updates >= 1
+
+
+def test_progress_updates_the_image_more_than_once(tessera_registered):
+    _open("diffuse.blend", samples=8)
+    fake = _frame(_FakeEngine(40, 30))
+    assert fake.ended and not fake.errors
+    assert fake.updates >= 3     # passes of 1, 1, 2, 4 samples, then the final image
+
+
+def test_unsupported_material_is_a_warning_naming_it(tessera_registered):
+    scene = _open("diffuse.blend", samples=1)
+    mat = bpy.data.materials.new("ToonPaint")
+    tree = mat.node_tree if mat.node_tree else None
+    if tree is None:
+        mat.use_nodes = True
+        tree = mat.node_tree
+    out = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    toon = tree.nodes.new("ShaderNodeBsdfToon")
+    tree.links.new(toon.outputs[0], out.inputs["Surface"])
+    mesh_obj = next(o for o in scene.objects if o.type == "MESH")
+    mesh_obj.data.materials.clear()
+    mesh_obj.data.materials.append(mat)
+    fake = _frame(_FakeEngine(40, 30))
+    assert not fake.errors and fake.ended
+    assert any("WARNING" in k and "ToonPaint" in m for k, m in fake.reports)
+
+
+def test_missing_hdri_is_an_error_not_a_crash(tessera_registered, tmp_path):
+    scene = _open("diffuse.blend", samples=1)
+    env = next(n for n in scene.world.node_tree.nodes if n.type == "TEX_ENVIRONMENT")
+    image = bpy.data.images.new("moved", 8, 4, float_buffer=True)
+    image.source = "FILE"
+    image.filepath = str(tmp_path / "gone.exr")      # a file that isn't there
+    env.image = image
+    fake = _frame(_FakeEngine(40, 30))
+    assert len(fake.errors) == 1 and "gone.exr" in fake.errors[0]
+    assert any("ERROR" in k and "gone.exr" in m for k, m in fake.reports)
+    assert not fake.ended          # no black image passed off as a render
+    # through Blender's own operator: the error reaches the caller, Blender lives on
+    with pytest.raises(RuntimeError, match="gone.exr"):
+        bpy.ops.render.render()
+    assert bpy.context.scene.render.engine == "TESSERA"
+
+
+def test_bad_settings_are_reported(tessera_registered):
+    scene = _open("diffuse.blend")
+    scene.tessera.samples = 0
+    scene.tessera.time_limit = 0.0
+    fake = _frame(_FakeEngine(40, 30))
+    assert fake.errors and "sample count" in fake.errors[0]
+
+
+def _engine_registered() -> bool:
+    try:
+        bpy.context.scene.render.engine = "TESSERA"
+        return True
+    except TypeError:       # not among the registered engines
+        return False
+
+
+def test_unregister_leaves_nothing_behind(tessera_registered):
+    from tessera.addon import ui
+    tessera_registered.unregister()
+    try:
+        assert not hasattr(bpy.types.Scene, "tessera")
+        assert not _engine_registered()
+        for cls in ui.PANELS:
+            assert getattr(bpy.types, cls.__name__, None) is None
+        for name in dir(bpy.types):
+            engines = getattr(getattr(bpy.types, name), "COMPAT_ENGINES", None)
+            assert not (isinstance(engines, set) and "TESSERA" in engines), name
+        assert not [n for n in dir(bpy.ops.tessera) if not n.startswith("_")]
+    finally:
+        tessera_registered.register()
+    assert _engine_registered()
+    assert getattr(bpy.types, "RENDER_PT_format").COMPAT_ENGINES >= {"TESSERA"}
