@@ -65,6 +65,7 @@ class _FrameRender:
         self.result = None          # Blender's RenderResult, open between begin and end
         self.renderer = None
         self.last_update = 0.0
+        self.window = (0, 0, 0, 0)   # the pixels written (the render border, or all)
 
     # -- the stages ----------------------------------------------------------------
 
@@ -81,7 +82,7 @@ class _FrameRender:
                 print(f"Tessera: {note}")
             self.open_result(scene.camera.width, scene.camera.height)
             final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
-                                         tile_done=self.on_tile)
+                                         tile_done=self.on_tile, region=self.window)
             self.write(final.rgba, final.normal, final.albedo)
             self.report_done(final.stats)
         except RenderCancelled:
@@ -114,14 +115,19 @@ class _FrameRender:
     def open_result(self, width: int, height: int) -> None:
         engine = self.engine
         if (engine.resolution_x, engine.resolution_y) != (width, height):
-            engine.report({"WARNING"}, "Tessera: border rendering is not supported; "
-                          "the whole frame was rendered")
+            raise SceneError(f"the camera's {width}x{height} pixels differ from Blender's "
+                             f"{engine.resolution_x}x{engine.resolution_y}")
+        self.window = border_window(self.scene.render, width, height)
         layer = self.view_layer.name
         for name, channels, _ in output_passes(self.scene, self.view_layer):
             if name != "Combined":
                 engine.add_pass(name, len(channels), channels, layer=layer)
-        self.result = engine.begin_result(0, 0, engine.resolution_x, engine.resolution_y,
-                                          layer=layer)
+        # full-frame coordinates: Blender clips the result to the border itself
+        self.result = engine.begin_result(0, 0, width, height, layer=layer)
+        x0, y0, x1, y1 = self.window
+        if len(self.result.layers[0].passes[0].rect) != (x1 - x0) * (y1 - y0):
+            raise SceneError("the render border could not be matched to Blender's; "
+                             "turn Render Region off")
 
     # -- callbacks from Renderer.render (on this thread) -----------------------------
 
@@ -139,9 +145,7 @@ class _FrameRender:
 
     def show_current(self) -> None:
         acc = self.renderer.acc
-        rgba = np.ones(acc.mean.shape[:2] + (4,), np.float32)
-        rgba[..., :3] = acc.mean
-        self.write(rgba, acc.normal, acc.albedo)
+        self.write(self.renderer.current_rgba(), acc.normal, acc.albedo)
         self.last_update = time.perf_counter()
 
     # -- output --------------------------------------------------------------------
@@ -150,7 +154,7 @@ class _FrameRender:
         """The passes into Blender's result (its rows run bottom to top)."""
         if self.result is None:
             return
-        h, w = self.engine.resolution_y, self.engine.resolution_x
+        x0, y0, x1, y1 = self.window
         data = {"Combined": rgba, "Normal": normal, "Denoising Normal": normal,
                 "Denoising Albedo": albedo}
         layer = self.result.layers[0]
@@ -158,7 +162,7 @@ class _FrameRender:
             values = data.get(rp.name)
             if values is None:
                 continue
-            crop = np.ascontiguousarray(values[:h, :w][::-1], dtype=np.float32)
+            crop = np.ascontiguousarray(values[y0:y1, x0:x1][::-1], dtype=np.float32)
             rp.rect.foreach_set(crop.reshape(-1))
         self.engine.update_result(self.result)
 
@@ -174,6 +178,17 @@ class _FrameRender:
     def fail(self, message: str) -> None:
         self.engine.report({"ERROR"}, f"Tessera: {message}")
         self.engine.error_set(f"Tessera: {message}")
+
+
+def border_window(render, width: int, height: int) -> tuple[int, int, int, int]:
+    """The pixels (x0, y0, x1, y1; row 0 at the top) that Blender's Render Region keeps,
+    the whole frame without one. Blender's border is in fractions from the bottom left."""
+    if not render.use_border:
+        return 0, 0, width, height
+    x0, x1 = int(render.border_min_x * width), int(render.border_max_x * width)
+    b0, b1 = int(render.border_min_y * height), int(render.border_max_y * height)
+    x1, b1 = max(x1, x0 + 1), max(b1, b0 + 1)
+    return x0, height - b1, x1, height - b0
 
 
 def _clock(seconds: float) -> str:

@@ -98,7 +98,8 @@ def cache_directory(props) -> str | None:
 
 
 def render_settings(scene) -> RenderSettings:
-    """The core's settings from `scene.tessera` and the scene's thread count."""
+    """The core's settings from `scene.tessera` and Blender's own thread count and
+    Film > Transparent."""
     p = scene.tessera
     r = scene.render
     return RenderSettings(
@@ -107,7 +108,8 @@ def render_settings(scene) -> RenderSettings:
         light_samples=p.light_samples, regions=p.regions, map_res=p.map_res,
         horizon_split=p.horizon_split, precompute_cache=p.use_precompute_cache,
         cache_dir=cache_directory(p), visibility_cache=p.use_visibility_cache,
-        cache_res=p.cache_res, cache_rays=p.cache_rays, cache_spacing=p.cache_spacing)
+        cache_res=p.cache_res, cache_rays=p.cache_rays, cache_spacing=p.cache_spacing,
+        transparent_background=r.film_transparent)
 
 
 def blend_render_settings(scene) -> RenderSettings:

@@ -93,6 +93,15 @@ class TESSERA_PT_visibility_cache(_TesseraPanel, bpy.types.Panel):
         col.prop(p, "cache_spacing")
 
 
+class TESSERA_PT_film(_TesseraPanel, bpy.types.Panel):
+    bl_label = "Film"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        layout, _ = self.prepare(context)
+        layout.prop(context.scene.render, "film_transparent")
+
+
 class TESSERA_PT_performance(_TesseraPanel, bpy.types.Panel):
     bl_label = "Performance"
     bl_options = {"DEFAULT_CLOSED"}
@@ -127,7 +136,7 @@ class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
 
 
 PANELS = (TESSERA_PT_sampling, TESSERA_PT_regions, TESSERA_PT_visibility_cache,
-          TESSERA_PT_performance, TESSERA_PT_passes)
+          TESSERA_PT_film, TESSERA_PT_performance, TESSERA_PT_passes)
 
 
 def _compatible_blender_panels():

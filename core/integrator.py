@@ -65,6 +65,9 @@ class RenderSettings:
     cache_res: int = CacheSettings.resolution    # texels per side of each visibility image
     cache_rays: int = CacheSettings.rays         # rays cast from each visibility cache point
     cache_spacing: int = CacheSettings.spacing   # pixels between cache points (coarse grid)
+    # Blender's Film > Transparent: camera rays that see the world give alpha 0 and no
+    # colour (premultiplied, as Cycles), so the frame composites over a background
+    transparent_background: bool = False
 
     def validate(self) -> "RenderSettings":
         if self.strategy not in STRATEGIES:
@@ -114,9 +117,11 @@ class _Accumulator:
         self.m2 = np.zeros((h, w, 3))
         self.albedo = np.zeros((h, w, 3))
         self.normal = np.zeros((h, w, 3))
+        self.coverage = np.zeros((h, w))     # share of camera samples that hit a surface
 
-    def add(self, ys: slice, xs: slice, values: np.ndarray, albedo: np.ndarray, normal: np.ndarray):
-        """values: (th, tw, m, 3) new samples of this tile."""
+    def add(self, ys: slice, xs: slice, values: np.ndarray, albedo: np.ndarray,
+            normal: np.ndarray, coverage: np.ndarray):
+        """values, albedo, normal: (th, tw, m, 3) new samples of this tile; coverage (th, tw, m)."""
         m = values.shape[2]
         b_mean = values.mean(axis=2)
         b_m2 = ((values - b_mean[:, :, None, :]) ** 2).sum(axis=2)
@@ -127,6 +132,7 @@ class _Accumulator:
         self.m2[ys, xs] += b_m2 + delta ** 2 * (n_a * m / n)
         self.albedo[ys, xs] += (albedo.sum(axis=2) - m * self.albedo[ys, xs]) / n
         self.normal[ys, xs] += (normal.sum(axis=2) - m * self.normal[ys, xs]) / n
+        self.coverage[ys, xs] += (coverage.sum(axis=2) - m * self.coverage[ys, xs]) / n[..., 0]
         self.count[ys, xs] += m
 
     def variance_of_mean(self) -> np.ndarray:
@@ -251,7 +257,8 @@ class Renderer:
     # -- shading ---------------------------------------------------------------------
 
     def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray):
-        """Radiance, albedo and normal of one camera sample per entry. Returns arrays and ray counts."""
+        """Radiance, albedo, normal and coverage (1 = hit a surface) of one camera sample
+        per entry, and the camera and shadow ray counts."""
         sc, cam = self.scene, self.scene.camera
         m = pixel_ids.shape[0]
         keys = rng.stream_keys(self.settings.seed, pixel_ids, sample_idx)
@@ -263,7 +270,8 @@ class Renderer:
         albedo = np.zeros((m, 3))
         normal = np.zeros((m, 3))
         miss = ~hits.hit
-        value[miss] = self.environment.radiance(dirs[miss])
+        if not self.settings.transparent_background:
+            value[miss] = self.environment.radiance(dirs[miss])
         shadow_rays = 0
         h = np.nonzero(hits.hit)[0]
         if h.size:
@@ -304,7 +312,7 @@ class Renderer:
             normal[h] = ns
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
-        return value, albedo, normal, m, shadow_rays
+        return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
 
     def _visible(self, position, ng, wi, contrib):
         """contrib where the shadow ray along wi escapes to the world, else 0."""
@@ -322,9 +330,12 @@ class Renderer:
 
     def render(self, progress: Optional[Callable[[float, dict], None]] = None,
                should_stop: Optional[Callable[[], bool]] = None,
-               tile_done: Optional[Callable[[int, int, int, int], None]] = None
-               ) -> RenderResult:
+               tile_done: Optional[Callable[[int, int, int, int], None]] = None,
+               region: Optional[tuple[int, int, int, int]] = None) -> RenderResult:
         """Render until the sample count, the time limit or `should_stop`.
+
+        region (x0, y0, x1, y1; row 0 at the top) renders only that window of the frame
+        (Blender's border render): the image keeps its size, with 0 samples outside it.
 
         progress(fraction, info) follows each pass; tile_done(x0, y0, x1, y1) each tile
         (the current image is in `self.acc`). Both run on the calling thread."""
@@ -333,7 +344,12 @@ class Renderer:
         acc = _Accumulator(H, W)
         self.acc = acc
         ts = st.tile_size
-        tiles = [(x, y, min(x + ts, W), min(y + ts, H)) for y in range(0, H, ts) for x in range(0, W, ts)]
+        rx0, ry0, rx1, ry1 = region if region is not None else (0, 0, W, H)
+        if not (0 <= rx0 < rx1 <= W and 0 <= ry0 < ry1 <= H):
+            raise ValueError(f"render region {region} is not inside the {W}x{H} frame")
+        self._window = (slice(ry0, ry1), slice(rx0, rx1))
+        tiles = [(x, y, min(x + ts, rx1), min(y + ts, ry1))
+                 for y in range(ry0, ry1, ts) for x in range(rx0, rx1, ts)]
         threads = st.worker_threads()
         t_start = time.perf_counter()
         deadline = t_start + st.time_limit if st.time_limit > 0 else None
@@ -356,10 +372,10 @@ class Renderer:
             pid = (ys[:, None] * W + xs[None, :]).reshape(-1)
             pids = np.repeat(pid, count)
             sidx = np.tile(np.arange(s0, s0 + count), pid.size)
-            value, albedo, normal, cams, shadows = self.shade(pids, sidx)
+            value, albedo, normal, coverage, cams, shadows = self.shade(pids, sidx)
             shape = (y1 - y0, x1 - x0, count, 3)
             acc.add(slice(y0, y1), slice(x0, x1), value.reshape(shape),
-                    albedo.reshape(shape), normal.reshape(shape))
+                    albedo.reshape(shape), normal.reshape(shape), coverage.reshape(shape[:3]))
             with lock:
                 counters["camera_rays"] += cams
                 counters["shadow_rays"] += shadows
@@ -385,7 +401,7 @@ class Renderer:
                         min(1.0, (time.perf_counter() - t_start) / max(st.time_limit, 1e-9))
                     progress(frac, {"samples": done_samples, "passes": passes,
                                     "elapsed": time.perf_counter() - t_start,
-                                    "est_relmse": relmse_estimate(acc.mean, acc.variance_of_mean())})
+                                    "est_relmse": self._relmse()})
         except BaseException:
             stop.set()          # queued tiles return at once (Ctrl-C, an error in a tile)
             raise
@@ -394,6 +410,14 @@ class Renderer:
                 pool.shutdown(wait=True, cancel_futures=True)
         elapsed = time.perf_counter() - t_start
         return self._result(acc, elapsed, counters, passes, stop.is_set())
+
+    def current_rgba(self) -> np.ndarray:
+        """The image so far, (H, W, 4) float32 (alpha 1 unless the background is transparent)."""
+        acc = self.acc
+        rgba = np.empty(acc.mean.shape[:2] + (4,), np.float32)
+        rgba[..., :3] = acc.mean
+        rgba[..., 3] = acc.coverage if self.settings.transparent_background else 1.0
+        return rgba
 
     @staticmethod
     def _run_pass(pool, tiles, run_tile, tile_done, should_stop, stop) -> list[bool]:
@@ -429,19 +453,24 @@ class Renderer:
             cancelled()
         return finished
 
+    def _relmse(self) -> float:
+        """The estimated relMSE of the rendered window."""
+        acc, window = self.acc, self._window
+        return relmse_estimate(acc.mean[window], acc.variance_of_mean()[window])
+
     def _result(self, acc: _Accumulator, elapsed: float, counters: dict, passes: int, stopped: bool):
         H, W = acc.count.shape
         var = acc.variance_of_mean()
-        rgba = np.ones((H, W, 4), np.float32)
-        rgba[..., :3] = acc.mean
-        total_samples = int(acc.count.sum())
+        rgba = self.current_rgba()
+        count = acc.count[self._window]
+        total_samples = int(count.sum())
         timings = dict(self.timings)
         timings["render"] = elapsed
         stats = {
             "strategy": self.strategy.name,
             "resolution": [W, H],
-            "samples_per_pixel": {"min": int(acc.count.min()), "max": int(acc.count.max()),
-                                  "mean": float(acc.count.mean())},
+            "samples_per_pixel": {"min": int(count.min()), "max": int(count.max()),
+                                  "mean": float(count.mean())},
             "passes": passes,
             "stopped_early": bool(stopped),
             "time": timings,
@@ -449,8 +478,8 @@ class Renderer:
             "samples_per_second": total_samples / elapsed if elapsed > 0 else 0.0,
             "rays_per_second": (counters["camera_rays"] + counters["shadow_rays"]) / elapsed
             if elapsed > 0 else 0.0,
-            "est_relmse": relmse_estimate(acc.mean, var),
-            "mean_luminance": float(luminance(acc.mean).mean()),
+            "est_relmse": self._relmse(),
+            "mean_luminance": float(luminance(acc.mean[self._window]).mean()),
             "precompute": dict(self.precompute),
             "light_samples": self.settings.light_samples,
             "built": list(self.built),

@@ -148,7 +148,10 @@ class _FakeEngine:
     class _Pass:
         def __init__(self, name, n, channels):
             self.name, self.values = name, np.zeros(n * channels, np.float32)
-            self.rect = self
+            self.rect, self.pixels = self, n
+
+        def __len__(self):
+            return self.pixels
 
         def foreach_set(self, values):
             self.values[:] = values
@@ -298,3 +301,81 @@ def test_unregister_leaves_nothing_behind(tessera_registered):
         tessera_registered.register()
     assert _engine_registered()
     assert getattr(bpy.types, "RENDER_PT_format").COMPAT_ENGINES >= {"TESSERA"}
+
+
+class _Layout:
+    """Records a panel's draw calls; fails on a property or operator that doesn't exist
+    (what Blender would draw as an empty or red row)."""
+
+    def __init__(self, drawn):
+        self.drawn = drawn
+        self.use_property_split = self.use_property_decorate = False
+        self.active = self.enabled = True
+
+    def prop(self, data, name, **kw):
+        assert name in data.bl_rna.properties, f"{type(data).__name__} has no {name!r}"
+        self.drawn.append(name)
+
+    def operator(self, idname, **kw):
+        group, name = idname.split(".")
+        assert name in dir(getattr(bpy.ops, group)), f"no operator {idname}"
+        self.drawn.append(idname)
+
+    def column(self, **kw):
+        return self
+
+    def label(self, **kw):
+        pass
+
+    def separator(self, **kw):
+        pass
+
+
+def test_panels_show_for_tessera_only_and_draw_real_properties(tessera_registered):
+    from tessera.addon import ui
+    scene = _open("diffuse.blend")
+    for strategy in ("regions", "mis"):
+        scene.tessera.strategy = strategy
+        for engine in ("TESSERA", "CYCLES"):
+            context = type("Context", (), {"engine": engine, "scene": scene,
+                                           "view_layer": bpy.context.view_layer})()
+            for cls in ui.PANELS:
+                shown = cls.poll(context)
+                region_only = cls in (ui.TESSERA_PT_regions, ui.TESSERA_PT_visibility_cache)
+                assert shown == (engine == "TESSERA" and (strategy == "regions" or not region_only))
+                if shown:
+                    drawn = []
+                    panel = ui._TesseraPanel()      # a stand-in self: bpy panels can't be made
+                    panel.layout = _Layout(drawn)
+                    if hasattr(cls, "draw_header"):
+                        cls.draw_header(panel, context)
+                    cls.draw(panel, context)
+                    assert drawn
+    # Blender's own panels for output, format, dimensions and colour management
+    for name in ("RENDER_PT_format", "RENDER_PT_frame_range", "RENDER_PT_output",
+                 "RENDER_PT_color_management", "EEVEE_MATERIAL_PT_surface",
+                 "EEVEE_WORLD_PT_surface", "DATA_PT_lens"):
+        assert "TESSERA" in getattr(bpy.types, name).COMPAT_ENGINES, name
+    assert "TESSERA" not in bpy.types.RENDER_PT_eevee_sampling.COMPAT_ENGINES
+
+
+@pytest.mark.parametrize("crop", [False, True])
+def test_render_region_renders_its_pixels_where_they_belong(tessera_registered, tmp_path, crop):
+    scene = _open("glossy.blend", width=48, height=36, samples=2)
+    _render_exr(scene, tmp_path / "full.exr")
+    full = read_image(str(tmp_path / "full.exr"))
+    r = scene.render
+    r.use_border, r.use_crop_to_border = True, crop
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.25, 0.75, 0.5, 1.0
+    _render_exr(scene, tmp_path / "region.exr")
+    region = read_image(str(tmp_path / "region.exr"))
+    x0, y0, x1, y1 = engine_module.border_window(r, 48, 36)
+    assert (x0, y0, x1, y1) == (12, 0, 36, 18)         # the top half's middle
+    if crop:
+        np.testing.assert_array_equal(region, full[y0:y1, x0:x1])
+    else:
+        assert region.shape == full.shape
+        np.testing.assert_array_equal(region[y0:y1, x0:x1], full[y0:y1, x0:x1])
+        outside = np.ones(full.shape[:2], bool)
+        outside[y0:y1, x0:x1] = False
+        assert np.all(region[outside, :3] == 0)

@@ -190,3 +190,23 @@ def test_cleaning_warnings_name_the_objects():
     with pytest.warns(RuntimeWarning, match=r"1 zero-area triangles were dropped \(in 'Broken'\)"):
         s.validate()
     assert s.triangle_count == 3 and list(s.object_ids) == [0, 0, 1]
+
+
+def test_transparent_background_keeps_surfaces_and_clears_the_world():
+    # Film > Transparent: the world's pixels become alpha 0 and black (premultiplied);
+    # the surfaces' shading is the same sample for sample, and the silhouette's pixels
+    # carry the share of their camera samples that hit
+    world = World(image=sun_sky_image(64, 32, sun_ratio=1e2))
+    scene = make_scene([(*uv_sphere(rings=12, segments=24), 0)], [WHITE], world, res=(40, 30))
+    opaque = render(scene, RenderSettings(samples=8, strategy="mis"))
+    clear = render(scene, RenderSettings(samples=8, strategy="mis", transparent_background=True))
+    assert (opaque.rgba[..., 3] == 1).all()
+    alpha = clear.rgba[..., 3]
+    inside, outside = alpha == 1, alpha == 0
+    edge = ~inside & ~outside
+    assert inside.sum() > 50 and outside.sum() > 300 and edge.sum() > 4
+    assert (alpha >= 0).all() and (alpha <= 1).all()
+    assert (clear.rgba[outside, :3] == 0).all() and opaque.rgba[outside, :3].min() > 0
+    np.testing.assert_allclose(clear.rgba[inside, :3], opaque.rgba[inside, :3], rtol=1e-6)
+    # a silhouette pixel's colour is its surface samples only: never more than the opaque one
+    assert (clear.rgba[edge, :3] <= opaque.rgba[edge, :3] + 1e-6).all()
