@@ -9,10 +9,8 @@ tile's time, keeping what was rendered.
 """
 from __future__ import annotations
 
-import contextlib
 import time
 import traceback
-import warnings
 
 import bpy
 import numpy as np
@@ -22,6 +20,7 @@ from ..core.scene import SceneError
 from . import pipeline
 from .export import export_scene
 from .properties import render_settings
+from .reporting import warnings_reported
 
 UPDATE_SECONDS = 0.5   # how often a refining image is shown while tiles finish
 
@@ -74,8 +73,10 @@ class _FrameRender:
         try:
             settings = render_settings(self.scene).validate()
             self.status("Exporting scene")
-            with self.warnings_reported():
+            # approximated materials, cleaned HDRI pixels, an unwritable cache: reported
+            with warnings_reported(engine) as notes:
                 scene = export_scene(self.depsgraph)
+                notes.extend(scene.warnings)
                 self.status("Preparing (BVH, regions, visibility cache)")
                 self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break)
             for note in self.renderer.skipped:
@@ -95,22 +96,6 @@ class _FrameRender:
         finally:
             if self.result is not None:
                 engine.end_result(self.result)   # keeps a partial image after Esc
-
-    @contextlib.contextmanager
-    def warnings_reported(self):
-        """What the export and the build warn of (approximated materials, cleaned HDRI
-        pixels, an unwritable cache) reaches the user as a report."""
-        caught = []
-        try:
-            with warnings.catch_warnings(record=True) as caught:
-                warnings.simplefilter("always", RuntimeWarning)   # ExportWarning is one
-                yield
-        finally:
-            for w in caught:     # outside the catch: a warning passed on isn't caught again
-                if issubclass(w.category, RuntimeWarning):
-                    self.engine.report({"WARNING"}, f"Tessera: {w.message}")
-                else:
-                    warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
     def open_result(self, width: int, height: int) -> None:
         engine = self.engine

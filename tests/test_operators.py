@@ -1,0 +1,200 @@
+"""The extension's operators, run through this process's bpy: Render to Image, Clear
+Precompute Cache and Show Tessellation, and the functions behind them."""
+import os
+import warnings
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from tessera.addon.export import ExportWarning  # noqa: E402
+from tessera.addon.pipeline import render_file  # noqa: E402
+from tessera.addon.properties import render_settings  # noqa: E402
+from tessera.core.environment import Environment  # noqa: E402
+from tessera.core.integrator import RenderSettings  # noqa: E402
+from tessera.core.scene import World  # noqa: E402
+from tessera.core.tessellation import build_tessellation  # noqa: E402
+from tessera.operators.clear_precompute_cache import clear_cache  # noqa: E402
+from tessera.operators.region_weights import diffuse_plan, up_facing_probabilities  # noqa: E402
+from tessera.addon.reporting import warnings_reported  # noqa: E402
+from tessera.operators.show_tessellation import tessellation_view  # noqa: E402
+from tessera.operators.tessellation_picture import (pixel_directions,  # noqa: E402
+                                                    tessellation_picture)
+from support.scenes import sun_sky_image  # noqa: E402
+
+SAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                       "sample_blends")
+RES = (32, 24)
+
+
+def open_sample(name: str = "occlusion", res=RES):
+    """A sample scene set up for a quick render: tiny, 2 samples, a coarse plan."""
+    path = os.path.join(SAMPLES, name + ".blend")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    scene = bpy.context.scene
+    r = scene.render
+    r.resolution_x, r.resolution_y = res
+    r.resolution_percentage = 100
+    p = scene.tessera
+    p.samples, p.regions, p.map_res = 2, 32, 16
+    return scene, path
+
+
+def image_pixels(image) -> np.ndarray:
+    """(H, W, C) float32, row 0 at the top."""
+    buf = np.empty(len(image.pixels), np.float32)
+    image.pixels.foreach_get(buf)
+    w, h = image.size
+    return buf.reshape(h, w, -1)[::-1]
+
+
+def run(op, **kwargs):
+    """An operator's result; an ERROR report (which bpy.ops raises) comes back as CANCELLED
+    with its message."""
+    try:
+        return op(**kwargs), ""
+    except RuntimeError as e:
+        return {"CANCELLED"}, str(e)
+
+
+# -- Render to Image ---------------------------------------------------------------
+
+def test_render_to_image_matches_the_pipeline_and_reuses_its_image(tessera_registered):
+    scene, path = open_sample()
+    settings = render_settings(scene)
+    assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
+    image = bpy.data.images["Tessera Render"]
+    assert image.is_float and tuple(image.size) == RES
+    assert image.colorspace_settings.name in ("Linear Rec.709", "scene_linear")
+    got = image_pixels(image)
+
+    # a smaller frame into the same image: reused and resized, not a second image
+    scene.render.resolution_percentage = 50
+    assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
+    assert tuple(bpy.data.images["Tessera Render"].size) == (RES[0] // 2, RES[1] // 2)
+    assert [i.name for i in bpy.data.images if i.name.startswith("Tessera Render")] \
+        == ["Tessera Render"]
+
+    # the seeded sampler makes the same image through the command line's path
+    expected = render_file(path, settings, camera_overrides=dict(
+        resolution_x=RES[0], resolution_y=RES[1], resolution_percentage=100)).rgba
+    assert got.shape == expected.shape
+    np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-7)
+    assert expected[..., :3].max() > 0
+
+
+def test_render_to_image_reports_errors_instead_of_raising(tessera_registered):
+    scene, _ = open_sample()
+    scene.camera = None
+    result, message = run(bpy.ops.tessera.render_to_image)
+    assert result == {"CANCELLED"}
+    assert "no camera" in message or not message
+    assert "Tessera Render" not in bpy.data.images
+
+    scene, _ = open_sample()
+    scene.tessera.samples, scene.tessera.time_limit = 0, 0.0   # nothing would end it
+    result, message = run(bpy.ops.tessera.render_to_image)
+    assert result == {"CANCELLED"}
+
+
+def test_user_warnings_become_reports_and_others_pass_through():
+    class Operator:
+        def __init__(self):
+            self.reports = []
+
+        def report(self, kind, message):
+            self.reports.append((kind, message))
+
+    op = Operator()
+    with pytest.warns(UserWarning, match="not for the artist"):
+        with warnings_reported(op) as notes:
+            warnings.warn("world 'w': texture ignored", ExportWarning)
+            warnings.warn("not for the artist", UserWarning)
+            notes.append("world 'w': texture ignored")        # reported once
+            notes.append("4 NaN pixels set to 0")
+    assert op.reports == [({"WARNING"}, "Tessera: world 'w': texture ignored"),
+                          ({"WARNING"}, "Tessera: 4 NaN pixels set to 0")]
+
+
+# -- Clear Precompute Cache -----------------------------------------------------------
+
+def test_clear_precompute_cache_removes_the_entries_of_the_scene_folder(
+        tessera_registered, tmp_path):
+    scene, _ = open_sample()
+    scene.tessera.cache_directory = str(tmp_path)
+    assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
+    entries = list(tmp_path.glob("*.npz"))
+    assert entries                     # tessellation, convolution map, visibility cache
+    (tmp_path / "notes.txt").write_text("not the cache's")
+    assert bpy.ops.tessera.clear_precompute_cache() == {"FINISHED"}
+    assert not list(tmp_path.glob("*.npz"))
+    assert (tmp_path / "notes.txt").exists()
+    assert clear_cache(scene) == (0, tmp_path)
+
+
+# -- Show Tessellation ------------------------------------------------------------------
+
+def test_show_tessellation_draws_the_scene_regions(tessera_registered):
+    scene, _ = open_sample()
+    assert bpy.ops.tessera.show_tessellation(width=128) == {"FINISHED"}
+    image = bpy.data.images["Tessera Tessellation"]
+    assert image.is_float and tuple(image.size) == (128, 64)
+    view = tessellation_view(bpy.context, width=128)
+    np.testing.assert_allclose(image_pixels(image), view.picture.rgba, atol=1e-6)
+    assert view.regions == 32 and view.probabilities.shape == (32,)
+    assert view.picture.edges.any() and not view.picture.edges.all()
+
+    counts = {}
+    for m in (8, 64):
+        scene.tessera.regions = m
+        counts[m] = np.unique(tessellation_view(bpy.context, width=256).picture.triangle).size
+    assert counts[8] == 8 and counts[64] > counts[8]
+
+
+@pytest.mark.parametrize("regions", [4, 8, 64])
+def test_up_facing_weights_are_the_region_samplers_probabilities(regions):
+    env = Environment(World(color=np.zeros(3, np.float32), image=sun_sky_image(128, 64)))
+    settings = RenderSettings(regions=regions, map_res=16, precompute_cache=False)
+    plan, _ = diffuse_plan(env, settings)
+    p = up_facing_probabilities(plan)
+    tess = plan.tessellation
+    assert p.shape == (tess.triangles.shape[0],) and np.all(p >= 0)
+    assert abs(p.sum() - 1.0) < 1e-9
+    z = tess.triangles[..., 2]
+    if regions >= 8:
+        assert np.all(p[np.all(z <= 0, axis=1)] == 0)       # never below the horizon
+        assert np.all(p[np.any(z > 1e-9, axis=1)] > 0)      # everything above reachable
+    picture = tessellation_picture(env, tess, p, width=128)
+    # M < 8 groups triangles: the picture outlines regions, not triangles (and a sun's
+    # smallest triangles may fall between pixel centres)
+    shown = np.unique(picture.region).size
+    assert shown == regions if regions <= 8 else 8 < shown <= regions
+
+
+def test_constant_world_gets_a_trivial_tessellation(tessera_registered):
+    scene, _ = open_sample()
+    scene.world = None
+    assert bpy.ops.tessera.show_tessellation(width=64) == {"FINISHED"}
+    view = tessellation_view(bpy.context, width=64)
+    assert view.constant_world
+    assert abs(view.probabilities.sum() - 1.0) < 1e-9
+
+
+def test_picture_uses_the_environment_equirect_convention():
+    d = pixel_directions(8, 4)
+    np.testing.assert_allclose(d[:, 3:5].mean(axis=(0, 1)) / np.linalg.norm(
+        d[:, 3:5].mean(axis=(0, 1))), [1, 0, 0], atol=1e-12)      # +X at the centre
+    assert d[0, :, 2].min() > 0.9 and d[-1, :, 2].max() < -0.9   # +Z on top
+    assert d[1, 2, 1] > 0.9 * np.hypot(*d[1, 2, :2])             # +Y at u = 0.25
+
+    sun = np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85])
+    env = Environment(World(color=np.zeros(3, np.float32),
+                            image=sun_sky_image(256, 128, sun_dir=sun)))
+    tess = build_tessellation(env, 8)
+    picture = tessellation_picture(env, tess, np.full(8, 1 / 8), width=256)
+    lum = picture.rgba[..., :3].sum(axis=2)
+    lum[picture.edges] = 0
+    row, col = np.unravel_index(np.argmax(lum), lum.shape)
+    assert np.degrees(np.arccos(pixel_directions(256, 128)[row, col] @ sun)) < 2.0
+    np.testing.assert_array_equal(picture.triangle, tess.locate(pixel_directions(256, 128)))
