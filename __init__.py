@@ -28,5 +28,11 @@ def register():
 
 
 def unregister():
+    failure = None
     for module in reversed(_modules()):
-        module.unregister()
+        try:
+            module.unregister()
+        except Exception as e:  # the other modules still let go of what they hold
+            failure = failure or e
+    if failure is not None:
+        raise failure

@@ -48,10 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("blend", help="the .blend file")
     r.add_argument("-o", "--output", required=True, help="OUT.exr or OUT.png")
     r.add_argument("--samples", type=_non_negative_int, default=None,
-                   help="samples per pixel (0 = until --time-limit; with --time-limit alone, "
-                   "0)")
+                   help="samples per pixel (0 = until the time limit)")
     r.add_argument("--time-limit", type=float, default=None, metavar="S",
-                   help="stop after S seconds of rendering")
+                   help="stop after S seconds of rendering, or at the sample count if that "
+                   "comes first (0 = no limit)")
     r.add_argument("--strategy", choices=STRATEGIES, default=None,
                    help="direction sampling: regions (BRDF x environment product over "
                    "spherical triangles), env, brdf, mis (env+brdf, Cycles-like), "
@@ -62,10 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="convolution map resolution, 2R x R texels")
     r.add_argument("--light-samples", type=int, default=None, metavar="K",
                    help="directions per camera sample")
-    r.add_argument("--no-horizon-split", action="store_true",
-                   help="sample whole triangles cut by the horizon (for comparisons)")
-    r.add_argument("--no-visibility-cache", action="store_true",
-                   help="leave shadows out of the region weights (no visibility pre-pass)")
+    r.add_argument("--horizon-split", action=argparse.BooleanOptionalAction, default=None,
+                   help="sample only the visible part of triangles cut by the horizon "
+                   "(--no-horizon-split: whole triangles, for comparisons)")
+    r.add_argument("--visibility-cache", action=argparse.BooleanOptionalAction, default=None,
+                   help="shadows in the region weights, from a visibility pre-pass")
     r.add_argument("--cache-res", type=int, default=None, metavar="R",
                    help=f"visibility images of R x R texels (1..{MAX_RES})")
     r.add_argument("--cache-rays", type=int, default=None, metavar="K",
@@ -76,8 +77,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cache-dir", default=None, metavar="DIR",
                    help="precompute cache folder (default: the .blend's setting, else "
                    "$TESSERA_CACHE_DIR or the user cache)")
-    r.add_argument("--no-cache", action="store_true",
-                   help="neither read nor write the precompute cache")
+    r.add_argument("--cache", action=argparse.BooleanOptionalAction, default=None,
+                   help="read and write the precompute cache (--no-cache: neither)")
     r.add_argument("--seed", type=int, default=None)
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
@@ -90,12 +91,14 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-# option -> RenderSettings field, for the options that take a value
+# option -> RenderSettings field (None: not given, the .blend's setting stands)
 _VALUE_OPTIONS = {"samples": "samples", "time_limit": "time_limit", "strategy": "strategy",
                   "seed": "seed", "tile_size": "tile_size", "threads": "threads",
                   "regions": "regions", "map_res": "map_res", "light_samples": "light_samples",
                   "cache_dir": "cache_dir", "cache_res": "cache_res",
-                  "cache_rays": "cache_rays", "cache_spacing": "cache_spacing"}
+                  "cache_rays": "cache_rays", "cache_spacing": "cache_spacing",
+                  "horizon_split": "horizon_split", "visibility_cache": "visibility_cache",
+                  "cache": "precompute_cache"}
 
 
 def settings_from_args(args, base: RenderSettings | None = None) -> RenderSettings:
@@ -103,14 +106,6 @@ def settings_from_args(args, base: RenderSettings | None = None) -> RenderSettin
     base = base if base is not None else RenderSettings()
     changes = {field: getattr(args, opt) for opt, field in _VALUE_OPTIONS.items()
                if getattr(args, opt) is not None}
-    if args.time_limit is not None and args.samples is None:
-        changes["samples"] = 0              # a time limit alone renders until it is up
-    if args.no_horizon_split:
-        changes["horizon_split"] = False
-    if args.no_visibility_cache:
-        changes["visibility_cache"] = False
-    if args.no_cache:
-        changes["precompute_cache"] = False
     return dataclasses.replace(base, **changes).validate()
 
 

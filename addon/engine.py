@@ -9,8 +9,8 @@ tile's time, keeping what was rendered.
 """
 from __future__ import annotations
 
+import contextlib
 import time
-import traceback
 
 import bpy
 import numpy as np
@@ -20,9 +20,22 @@ from ..core.scene import SceneError
 from . import pipeline
 from .export import export_scene
 from .properties import render_settings
-from .reporting import warnings_reported
+from .reporting import failure_message, warnings_reported
 
 UPDATE_SECONDS = 0.5   # how often a refining image is shown while tiles finish
+_result_sinks: list[list] = []    # see captured_results
+
+
+@contextlib.contextmanager
+def captured_results():
+    """The core RenderResults (view layer name, result) of the renders Blender runs with
+    this engine inside the block: Render to Image takes the engine's own image this way."""
+    sink: list = []
+    _result_sinks.append(sink)
+    try:
+        yield sink
+    finally:
+        _result_sinks.remove(sink)
 
 
 def output_passes(scene, view_layer):
@@ -42,9 +55,6 @@ class TesseraRenderEngine(bpy.types.RenderEngine):
     bl_use_eevee_viewport = True        # so do Material Preview and Rendered viewports
     bl_use_postprocess = True           # the compositor and sequencer run after a render
     bl_use_shading_nodes_custom = False  # materials are Blender's shader node trees
-
-    def __init__(self, *args, **kwargs):     # Blender 4.4+: pass everything on
-        super().__init__(*args, **kwargs)
 
     def render(self, depsgraph):
         _FrameRender(self, depsgraph).run()
@@ -85,14 +95,14 @@ class _FrameRender:
             final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
                                          tile_done=self.on_tile, region=self.window)
             self.write(final.rgba, final.normal, final.albedo)
+            engine.update_progress(1.0)
             self.report_done(final.stats)
+            for sink in _result_sinks:
+                sink.append((self.view_layer.name, final))
         except RenderCancelled:
             pass                    # Esc while preparing: nothing to show
-        except (SceneError, ValueError) as e:
-            self.fail(str(e))
-        except Exception as e:      # a bug must not take Blender down or end silently
-            traceback.print_exc()
-            self.fail(f"internal error ({type(e).__name__}: {e}); see the console")
+        except Exception as e:      # a bug too must not take Blender down or end silently
+            self.fail(failure_message(e))
         finally:
             if self.result is not None:
                 engine.end_result(self.result)   # keeps a partial image after Esc
@@ -156,7 +166,8 @@ class _FrameRender:
 
     def report_done(self, stats: dict) -> None:
         spp = stats["samples_per_pixel"]["mean"]
-        stopped = " (stopped early)" if stats["stopped_early"] else ""
+        stopped = (" (stopped)" if stats["stopped_early"]
+                   else " (time limit)" if stats["time_limit_reached"] else "")
         self.status(f"Done{stopped} | {spp:.1f} samples | {_clock(stats['time']['render'])} | "
                     f"est. relMSE {stats['est_relmse']:.2e}")
 
@@ -170,9 +181,11 @@ def border_window(render, width: int, height: int) -> tuple[int, int, int, int]:
     the whole frame without one. Blender's border is in fractions from the bottom left."""
     if not render.use_border:
         return 0, 0, width, height
-    x0, x1 = int(render.border_min_x * width), int(render.border_max_x * width)
-    b0, b1 = int(render.border_min_y * height), int(render.border_max_y * height)
-    x1, b1 = max(x1, x0 + 1), max(b1, b0 + 1)
+
+    def edge(fraction, size):      # as Blender: a float32 product, truncated
+        return int(np.float32(fraction) * np.float32(size))
+    x0, x1 = edge(render.border_min_x, width), edge(render.border_max_x, width)
+    b0, b1 = edge(render.border_min_y, height), edge(render.border_max_y, height)
     return x0, height - b1, x1, height - b0
 
 

@@ -512,8 +512,6 @@ def _export_camera(depsgraph, scene_eval, log) -> Camera:
         log(f"camera {cam_obj.name!r}: depth of field is ignored (pinhole camera)")
     if r.use_motion_blur:
         log("motion blur is ignored")
-    if r.use_border:
-        log("the render region (border) is ignored: the full frame is rendered")
     return cam
 
 

@@ -104,7 +104,8 @@ def render_settings(scene) -> RenderSettings:
     r = scene.render
     return RenderSettings(
         samples=p.samples, time_limit=p.time_limit, strategy=p.strategy, seed=p.seed,
-        tile_size=p.tile_size, threads=r.threads if r.threads_mode == "FIXED" else 0,
+        # Blender's effective count: `blender -t N`, else Fixed, else the system's
+        tile_size=p.tile_size, threads=r.threads,
         light_samples=p.light_samples, regions=p.regions, map_res=p.map_res,
         horizon_split=p.horizon_split, precompute_cache=p.use_precompute_cache,
         cache_dir=cache_directory(p), visibility_cache=p.use_visibility_cache,

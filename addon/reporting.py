@@ -8,8 +8,10 @@ back to Python's own machinery, as if it had not been caught.
 from __future__ import annotations
 
 import contextlib
+import traceback
 import warnings
 
+from ..core.scene import SceneError
 from .export import ExportWarning
 from ..core.precompute_cache import PrecomputeCacheWarning
 
@@ -48,3 +50,13 @@ def report_warnings(operator, caught, notes=()) -> None:
         operator.report({'WARNING'}, f"Tessera: {text}")
     if len(messages) > MAX_REPORTS:
         operator.report({'WARNING'}, f"Tessera: {len(messages) - MAX_REPORTS} more warnings")
+
+
+def failure_message(error: Exception, *expected: type) -> str:
+    """What to tell the user of an exception: the message of a scene or settings problem
+    (SceneError, ValueError, or the `expected` types); for anything else, a bug, an
+    'internal error' line, with the traceback printed to the console."""
+    if isinstance(error, (SceneError, ValueError, *expected)):
+        return str(error)
+    traceback.print_exception(error)
+    return f"internal error ({type(error).__name__}: {error}); see the console"

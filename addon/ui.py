@@ -21,6 +21,9 @@ BLENDER_PANELS = (
     "EEVEE_MATERIAL_PT_context_material", "EEVEE_MATERIAL_PT_surface",
     "EEVEE_MATERIAL_PT_viewport_settings", "MATERIAL_PT_custom_props", "EEVEE_WORLD_PT_surface",
 )
+# lamps and light probes: Tessera lights by the World alone
+_LIGHTING_DATA = ("DATA_PT_light", "DATA_PT_context_light", "DATA_PT_custom_props_light",
+                  "DATA_PT_spot", "DATA_PT_cone", "DATA_PT_area", "DATA_PT_preview")
 _added_to: list = []     # the panels given ENGINE, to take it back exactly
 
 
@@ -147,22 +150,28 @@ def _compatible_blender_panels():
         engines = getattr(panel, "COMPAT_ENGINES", None)
         if not isinstance(engines, set):
             continue
-        if name.startswith("DATA_PT_") and "BLENDER_RENDER" not in engines:
-            continue       # engine-specific data panels (EEVEE's lights, probes)
+        if name.startswith("DATA_PT_") and ("BLENDER_RENDER" not in engines
+                                            or name.startswith(_LIGHTING_DATA)):
+            continue       # engine-specific data panels, and lights Tessera doesn't render
         yield panel
 
 
 def register():
-    for cls in PANELS:
-        bpy.utils.register_class(cls)
-    for panel in _compatible_blender_panels():
-        if ENGINE not in panel.COMPAT_ENGINES:
-            panel.COMPAT_ENGINES.add(ENGINE)
-            _added_to.append(panel)
+    try:
+        for cls in PANELS:
+            bpy.utils.register_class(cls)
+        for panel in _compatible_blender_panels():
+            if ENGINE not in panel.COMPAT_ENGINES:
+                panel.COMPAT_ENGINES.add(ENGINE)
+                _added_to.append(panel)
+    except Exception:
+        unregister()            # half a UI would outlive the extension
+        raise
 
 
 def unregister():
     while _added_to:
         _added_to.pop().COMPAT_ENGINES.discard(ENGINE)
     for cls in reversed(PANELS):
-        bpy.utils.unregister_class(cls)
+        if cls.is_registered:
+            bpy.utils.unregister_class(cls)

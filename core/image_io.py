@@ -11,14 +11,17 @@ FORMATS = (".exr", ".png")
 
 
 def write_image(path: str, rgba: np.ndarray) -> None:
-    """rgba: (H, W, 4) float32 linear, row 0 at the top. The format follows the extension."""
+    """rgba: (H, W, 4) float32 linear, premultiplied, row 0 at the top. The format follows
+    the extension (EXR keeps it premultiplied, as Blender's EXRs are)."""
     import OpenImageIO as oiio
     ext = os.path.splitext(path)[1].lower()
     if ext not in FORMATS:
         raise ValueError(f"output {path!r}: use a .exr or .png file name")
     if ext == ".png":
-        rgb = linear_to_srgb(rgba[..., :3])
-        data = np.concatenate([rgb, np.clip(rgba[..., 3:4], 0, 1)], axis=2)
+        # PNG alpha is straight: un-premultiply before the transfer curve, as Blender does
+        alpha = np.clip(rgba[..., 3:4], 0, 1)
+        straight = np.where(alpha > 0, rgba[..., :3] / np.maximum(alpha, 1e-12), 0.0)
+        data = np.concatenate([linear_to_srgb(straight), alpha], axis=2)
         data = np.round(data * 255.0).astype(np.uint8)
         fmt = oiio.UINT8
     else:
@@ -29,6 +32,8 @@ def write_image(path: str, rgba: np.ndarray) -> None:
     spec.channelnames = ("R", "G", "B", "A")
     if ext == ".exr":
         spec.attribute("compression", "zip")
+    else:       # the values are straight already: OpenImageIO must not divide them again
+        spec.attribute("oiio:UnassociatedAlpha", 1)
     tmp = path + ".tmp" + ext
     out = oiio.ImageOutput.create(tmp)
     if out is None or not out.open(tmp, spec):

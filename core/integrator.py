@@ -356,7 +356,13 @@ class Renderer:
         target = st.samples if st.samples > 0 else None
         counters = {"camera_rays": 0, "shadow_rays": 0}
         lock = threading.Lock()
-        stop = threading.Event()
+        stop = threading.Event()          # no more tiles: cancelled, time up or an error
+        cancelled = threading.Event()     # the caller's should_stop said so
+
+        def asked_to_stop() -> bool:
+            if should_stop is not None and should_stop():
+                cancelled.set()
+            return cancelled.is_set()
         done_samples = 0
         passes = 0
 
@@ -390,7 +396,7 @@ class Renderer:
                 # short first passes give a quick full-frame preview; later ones amortise overhead
                 count = int(min(remaining, st.max_pass_samples, max(1, 2 ** max(passes - 1, 0))))
                 finished = self._run_pass(pool, tiles, lambda t: run_tile(t, done_samples, count),
-                                          tile_done, should_stop, stop)
+                                          tile_done, asked_to_stop, stop)
                 if any(finished):
                     passes += 1
                 if not all(finished):
@@ -409,7 +415,8 @@ class Renderer:
             if pool is not None:
                 pool.shutdown(wait=True, cancel_futures=True)
         elapsed = time.perf_counter() - t_start
-        return self._result(acc, elapsed, counters, passes, stop.is_set())
+        return self._result(acc, elapsed, counters, passes, cancelled.is_set(),
+                            time_up=stop.is_set() and not cancelled.is_set())
 
     def current_rgba(self) -> np.ndarray:
         """The image so far, (H, W, 4) float32 (alpha 1 unless the background is transparent)."""
@@ -458,7 +465,8 @@ class Renderer:
         acc, window = self.acc, self._window
         return relmse_estimate(acc.mean[window], acc.variance_of_mean()[window])
 
-    def _result(self, acc: _Accumulator, elapsed: float, counters: dict, passes: int, stopped: bool):
+    def _result(self, acc: _Accumulator, elapsed: float, counters: dict, passes: int,
+                stopped: bool, time_up: bool):
         H, W = acc.count.shape
         var = acc.variance_of_mean()
         rgba = self.current_rgba()
@@ -472,7 +480,8 @@ class Renderer:
             "samples_per_pixel": {"min": int(count.min()), "max": int(count.max()),
                                   "mean": float(count.mean())},
             "passes": passes,
-            "stopped_early": bool(stopped),
+            "stopped_early": bool(stopped),      # by the caller (Esc)
+            "time_limit_reached": bool(time_up),
             "time": timings,
             "rays": dict(counters, total=counters["camera_rays"] + counters["shadow_rays"]),
             "samples_per_second": total_samples / elapsed if elapsed > 0 else 0.0,

@@ -1,31 +1,43 @@
-"""Render to Image: a Tessera render of the active scene into a float image, without the
-render window (the engine's path: same export, same settings, same image)."""
+"""Render to Image: a Tessera render of the active scene into a float image in
+bpy.data.images. It is a real render by the TESSERA engine (Blender's render depsgraph:
+render visibility, render modifier levels, the Render Region), taken from the engine
+instead of the Render Result, whose pixels Python cannot read."""
 from __future__ import annotations
 
 import time
-import traceback
 
 import bpy
 from bpy.props import StringProperty
 
-from ..addon.pipeline import render_depsgraph
-from ..addon.properties import render_settings
-from ..core.scene import SceneError
+from ..addon.engine import captured_results
+from ..addon.reporting import failure_message
 from .images import show_image, write_float_image
-from .progress import Progress
-from ..addon.reporting import warnings_reported
 
 DEFAULT_IMAGE = "Tessera Render"
 
 
+class RenderFailed(Exception):
+    """Blender's render ended with an error (the engine has reported it)."""
+
+
 def render_into_image(context, image_name: str):
-    """Render the context's scene with its Tessera settings into image `image_name`.
-    Returns (image, RenderResult, wall seconds). Raises SceneError / ValueError."""
-    settings = render_settings(context.scene).validate()
+    """Render the context's scene and view layer with Tessera into image `image_name`.
+    Returns (image, RenderResult, wall seconds). Raises RenderFailed."""
+    scene = context.scene
     t0 = time.perf_counter()
-    with Progress(context.window_manager) as progress:
-        result = render_depsgraph(context.evaluated_depsgraph_get(), settings,
-                                  progress=progress)
+    engine_before = scene.render.engine
+    scene.render.engine = "TESSERA"            # for this render only
+    try:
+        with captured_results() as results:
+            try:
+                bpy.ops.render.render(layer=context.view_layer.name)
+            except RuntimeError as e:          # the engine's error_set, or Blender's own
+                raise RenderFailed(str(e).strip().removeprefix("Error: ")) from None
+    finally:
+        scene.render.engine = engine_before
+    if not results:
+        raise RenderFailed("the render was cancelled")
+    result = results[-1][1]
     image = write_float_image(image_name, result.rgba)
     return image, result, time.perf_counter() - t0
 
@@ -43,8 +55,9 @@ def summary(image, result, seconds: float) -> str:
 class TESSERA_OT_render_to_image(bpy.types.Operator):
     bl_idname = "tessera.render_to_image"
     bl_label = "Render to Image"
-    bl_description = ("Render the active scene with Tessera and its settings into a float "
-                      "image (see it in an Image Editor), without opening the render window")
+    bl_description = ("Render the active scene and view layer with Tessera and its settings "
+                      "into a float image (see it in an Image Editor), without opening the "
+                      "render window")
     bl_options = {'REGISTER'}
 
     image_name: StringProperty(
@@ -57,16 +70,9 @@ class TESSERA_OT_render_to_image(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            with warnings_reported(self) as notes:
-                image, result, seconds = render_into_image(context, self.image_name)
-                notes.extend(result.stats["warnings"])
-        except (SceneError, ValueError) as e:          # the scene or the settings: say why
-            self.report({'ERROR'}, f"Tessera: {e}")
-            return {'CANCELLED'}
-        except Exception as e:      # a bug must end in a message, never in a dead Blender
-            traceback.print_exc()
-            self.report({'ERROR'}, f"Tessera: internal error ({type(e).__name__}: {e}); "
-                        "see the console")
+            image, result, seconds = render_into_image(context, self.image_name)
+        except Exception as e:
+            self.report({'ERROR'}, f"Tessera: {failure_message(e, RenderFailed)}")
             return {'CANCELLED'}
         show_image(context, image)
         self.report({'INFO'}, summary(image, result, seconds))

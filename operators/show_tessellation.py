@@ -4,7 +4,6 @@ up-facing diffuse surface. What to look at when choosing M."""
 from __future__ import annotations
 
 import dataclasses
-import traceback
 
 import bpy
 import numpy as np
@@ -12,12 +11,11 @@ from bpy.props import IntProperty, StringProperty
 
 from ..addon.export import export_world
 from ..addon.properties import render_settings
+from ..addon.reporting import failure_message, warnings_reported
 from ..core.environment import Environment
-from ..core.scene import SceneError
 from .images import show_image, write_float_image
 from .progress import Progress
 from .region_weights import diffuse_plan, up_facing_probabilities
-from ..addon.reporting import warnings_reported
 from .tessellation_picture import TessellationPicture, tessellation_picture
 
 DEFAULT_IMAGE = "Tessera Tessellation"
@@ -81,13 +79,8 @@ class TESSERA_OT_show_tessellation(bpy.types.Operator):
             with warnings_reported(self):
                 view = tessellation_view(context, self.width)
                 image = write_float_image(self.image_name, view.picture.rgba)
-        except (SceneError, ValueError) as e:
-            self.report({'ERROR'}, f"Tessera: {e}")
-            return {'CANCELLED'}
-        except Exception as e:      # a bug must end in a message, never in a dead Blender
-            traceback.print_exc()
-            self.report({'ERROR'}, f"Tessera: internal error ({type(e).__name__}: {e}); "
-                        "see the console")
+        except Exception as e:      # a bug too must end in a message, never a dead Blender
+            self.report({'ERROR'}, f"Tessera: {failure_message(e)}")
             return {'CANCELLED'}
         if view.constant_world:
             self.report({'WARNING'}, "Tessera: the world is a constant colour, so renders "

@@ -118,3 +118,54 @@ def test_scene_without_camera_is_a_clear_error(tmp_path):
     r = tessera("render", path, "-o", str(tmp_path / "x.exr"))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert "no camera" in r.stderr
+
+
+def test_the_blends_settings_are_the_defaults_and_options_override_them(tessera_registered, tmp_path):
+    import bpy
+    bpy.ops.wm.open_mainfile(filepath=GLOSSY)
+    scene = bpy.context.scene
+    scene.render.resolution_x, scene.render.resolution_y = 24, 18
+    scene.render.resolution_percentage = 100
+    p = scene.tessera
+    p.samples, p.strategy, p.use_visibility_cache, p.use_precompute_cache = 3, "mis", False, False
+    blend = tmp_path / "artist.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(blend), copy=True)
+
+    def stats(*options):
+        out, js = tmp_path / "o.exr", tmp_path / "s.json"
+        r = tessera("render", str(blend), "-o", str(out), "--stats-json", str(js), "--quiet", *options)
+        assert r.returncode == 0, r.stderr
+        return json.loads(js.read_text())
+    s = stats()
+    assert s["strategy"] == "mis" and s["samples_per_pixel"]["min"] == 3
+    assert s["resolution"] == [24, 18] and s["precompute"] == {}
+    # --time-limit keeps the .blend's sample count (0 = no limit); --samples overrides it
+    s = stats("--time-limit", "0")
+    assert s["samples_per_pixel"]["min"] == 3 and not s["time_limit_reached"]
+    s = stats("--samples", "2", "--strategy", "regions", "--regions", "16", "--map-res", "8",
+              "--visibility-cache", "--cache")
+    assert s["strategy"] == "regions" and s["samples_per_pixel"]["min"] == 2
+    assert "visibility" in s["precompute"] and s["precompute"]["cache_dir"]
+    s = stats("--strategy", "regions", "--regions", "16", "--map-res", "8", "--no-cache")
+    assert "visibility" not in s["precompute"] and s["precompute"]["cache_dir"] is None
+    assert any("visibility cache: turned off" in x for x in s["skipped"])
+
+
+def test_png_alpha_is_straight_and_exr_premultiplied(tmp_path):
+    from tessera.core.image_io import write_image
+    rgba = np.zeros((1, 3, 4), np.float32)
+    rgba[0, 0] = (0.25, 0.25, 0.25, 0.5)     # half-covered silhouette pixel, premultiplied
+    rgba[0, 1] = (0.0, 0.0, 0.0, 0.0)        # the transparent world
+    rgba[0, 2] = (0.5, 0.5, 0.5, 1.0)
+    write_image(str(tmp_path / "a.png"), rgba)
+    write_image(str(tmp_path / "a.exr"), rgba)
+    import OpenImageIO as oiio
+    config = oiio.ImageSpec()
+    config.attribute("oiio:UnassociatedAlpha", 1)       # the file's own values
+    png_file = oiio.ImageInput.open(str(tmp_path / "a.png"), config)
+    png = png_file.read_image(oiio.FLOAT)
+    png_file.close()
+    np.testing.assert_allclose(png[0, 0], [188 / 255] * 3 + [128 / 255], atol=0.5 / 255)
+    np.testing.assert_allclose(png[0, 1], 0.0)
+    np.testing.assert_allclose(png[0, 2, :3], 188 / 255, atol=0.5 / 255)
+    np.testing.assert_array_equal(read_image(str(tmp_path / "a.exr")), rgba)

@@ -359,23 +359,36 @@ def test_panels_show_for_tessera_only_and_draw_real_properties(tessera_registere
     assert "TESSERA" not in bpy.types.RENDER_PT_eevee_sampling.COMPAT_ENGINES
 
 
-@pytest.mark.parametrize("crop", [False, True])
-def test_render_region_renders_its_pixels_where_they_belong(tessera_registered, tmp_path, crop):
-    scene = _open("glossy.blend", width=48, height=36, samples=2)
+# fractions that double and float32 products truncate differently (0.7 * 10) included
+@pytest.mark.parametrize("size, border, crop", [
+    ((48, 36), (0.25, 0.75, 0.5, 1.0), False),
+    ((48, 36), (0.25, 0.75, 0.5, 1.0), True),
+    ((10, 10), (0.7, 0.9, 0.7, 0.9), False),
+    ((50, 40), (0.1, 0.7, 0.07, 0.29), False),
+    ((50, 40), (0.13, 0.71, 0.3, 0.9), True),
+])
+def test_render_region_renders_its_pixels_where_they_belong(tessera_registered, tmp_path,
+                                                           size, border, crop):
+    width, height = size
+    scene = _open("glossy.blend", width=width, height=height, samples=2)
+    scene.tessera.tile_size = 8
     _render_exr(scene, tmp_path / "full.exr")
     full = read_image(str(tmp_path / "full.exr"))
     r = scene.render
     r.use_border, r.use_crop_to_border = True, crop
-    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = 0.25, 0.75, 0.5, 1.0
+    r.border_min_x, r.border_max_x, r.border_min_y, r.border_max_y = border
     _render_exr(scene, tmp_path / "region.exr")
     region = read_image(str(tmp_path / "region.exr"))
-    x0, y0, x1, y1 = engine_module.border_window(r, 48, 36)
-    assert (x0, y0, x1, y1) == (12, 0, 36, 18)         # the top half's middle
+    x0, y0, x1, y1 = engine_module.border_window(r, width, height)
+    if border == (0.25, 0.75, 0.5, 1.0):
+        assert (x0, y0, x1, y1) == (12, 0, 36, 18)         # the top half's middle
     if crop:
         np.testing.assert_array_equal(region, full[y0:y1, x0:x1])
     else:
+        # Blender put the pixels where Tessera rendered them (a shift would show here)
         assert region.shape == full.shape
         np.testing.assert_array_equal(region[y0:y1, x0:x1], full[y0:y1, x0:x1])
         outside = np.ones(full.shape[:2], bool)
         outside[y0:y1, x0:x1] = False
         assert np.all(region[outside, :3] == 0)
+    assert region[..., :3].max() > 0.05

@@ -9,7 +9,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from tessera.addon.export import ExportWarning  # noqa: E402
-from tessera.addon.pipeline import render_file  # noqa: E402
+from tessera.addon.pipeline import render_depsgraph, render_file  # noqa: E402
 from tessera.addon.properties import render_settings  # noqa: E402
 from tessera.core.environment import Environment  # noqa: E402
 from tessera.core.integrator import RenderSettings  # noqa: E402
@@ -82,6 +82,22 @@ def test_render_to_image_matches_the_pipeline_and_reuses_its_image(tessera_regis
     assert got.shape == expected.shape
     np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-7)
     assert expected[..., :3].max() > 0
+
+
+def test_render_to_image_is_the_engines_render_not_the_viewports(tessera_registered):
+    # hidden in the viewport, shown in renders: the image is F12's, with the object in it
+    scene, _ = open_sample()
+    scene.render.engine = "CYCLES"
+    hidden = next(o for o in scene.objects if o.type == "MESH")
+    hidden.hide_viewport = True
+    viewport = render_depsgraph(bpy.context.evaluated_depsgraph_get(), render_settings(scene))
+    assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
+    assert scene.render.engine == "CYCLES"                   # the user's engine is back
+    got = image_pixels(bpy.data.images["Tessera Render"])
+    hidden.hide_viewport = False
+    shown = render_depsgraph(bpy.context.evaluated_depsgraph_get(), render_settings(scene))
+    np.testing.assert_allclose(got, shown.rgba, rtol=1e-6, atol=1e-7)
+    assert np.abs(got - viewport.rgba).max() > 0.01
 
 
 def test_render_to_image_reports_errors_instead_of_raising(tessera_registered):
