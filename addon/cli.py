@@ -12,7 +12,7 @@ import os
 import sys
 import warnings
 
-from ..core.integrator import RenderSettings
+from ..core.integrator import SAMPLE_PATTERNS, RenderSettings
 from ..core.strategies import STRATEGIES
 from ..core.tessellation import MAX_REGIONS
 from ..core.visibility_cache import MAX_RES
@@ -80,6 +80,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--cache", action=argparse.BooleanOptionalAction, default=None,
                    help="read and write the precompute cache (--no-cache: neither)")
     r.add_argument("--seed", type=int, default=None)
+    r.add_argument("--pattern", choices=SAMPLE_PATTERNS, default=None,
+                   help="camera sample pattern: sobol (Owen-scrambled, stratified; the "
+                   "default) or random (independent numbers, for comparisons)")
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
                    help="override the scene's resolution (at 100%%)")
@@ -93,7 +96,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 # option -> RenderSettings field (None: not given, the .blend's setting stands)
 _VALUE_OPTIONS = {"samples": "samples", "time_limit": "time_limit", "strategy": "strategy",
-                  "seed": "seed", "tile_size": "tile_size", "threads": "threads",
+                  "seed": "seed", "pattern": "sample_pattern",
+                  "tile_size": "tile_size", "threads": "threads",
                   "regions": "regions", "map_res": "map_res", "light_samples": "light_samples",
                   "cache_dir": "cache_dir", "cache_res": "cache_res",
                   "cache_rays": "cache_rays", "cache_spacing": "cache_spacing",

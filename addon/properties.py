@@ -42,6 +42,12 @@ class TesseraSceneSettings(bpy.types.PropertyGroup):
     seed: IntProperty(
         name="Seed", default=_DEFAULTS.seed, min=0,
         description="Seed of the sample pattern: the same seed gives the same image")
+    sample_pattern: EnumProperty(
+        name="Pattern", default=_DEFAULTS.sample_pattern,
+        items=[("sobol", "Sobol", "Owen-scrambled Sobol' points: a pixel's samples are "
+                "stratified, so noise falls faster with samples"),
+               ("random", "Random", "Independent random numbers (for comparisons)")],
+        description="How a pixel's samples are spread over their random dimensions")
     strategy: EnumProperty(
         name="Strategy", items=STRATEGY_ITEMS, default=_DEFAULTS.strategy,
         description="How each shading point chooses its light directions")
@@ -104,6 +110,7 @@ def render_settings(scene) -> RenderSettings:
     r = scene.render
     return RenderSettings(
         samples=p.samples, time_limit=p.time_limit, strategy=p.strategy, seed=p.seed,
+        sample_pattern=p.sample_pattern,
         # Blender's effective count: `blender -t N`, else Fixed, else the system's
         tile_size=p.tile_size, threads=r.threads,
         light_samples=p.light_samples, regions=p.regions, map_res=p.map_res,

@@ -53,6 +53,7 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
         col.prop(p, "samples")
         col.prop(p, "time_limit")
         col.prop(p, "seed")
+        col.prop(p, "sample_pattern")
         col.separator()
         col.prop(p, "strategy")
         col.prop(p, "light_samples")

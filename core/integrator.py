@@ -21,7 +21,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import brdf, rng
+from . import brdf, rng, sobol
 from .camera import generate_rays
 from .color import luminance
 from .environment import Environment
@@ -36,6 +36,7 @@ from .visibility_cache import TriangleVisibility
 from .visibility_prepass import CacheSettings, build_visibility_cache
 
 MIN_MAP_RES, MAX_MAP_RES = 2, 256
+SAMPLE_PATTERNS = ("sobol", "random")
 # points shaded together are capped so that per-point region tables (points x triangles)
 # stay near this many entries: bounded memory, and arrays that stay in cache
 _REGION_TABLE_ENTRIES = 1 << 20
@@ -49,6 +50,7 @@ class RenderSettings:
     time_limit: float = 0.0        # seconds of rendering (build excluded); 0 = none
     strategy: str = "regions"
     seed: int = 0
+    sample_pattern: str = "sobol"  # camera samples: "sobol" (stratified) or "random"
     tile_size: int = 64
     threads: int = 0               # 0 = one per core
     mis_heuristic: str = "power"
@@ -70,6 +72,9 @@ class RenderSettings:
     transparent_background: bool = False
 
     def validate(self) -> "RenderSettings":
+        if self.sample_pattern not in SAMPLE_PATTERNS:
+            raise ValueError(f"unknown sample pattern {self.sample_pattern!r}; choose one of "
+                             f"{', '.join(SAMPLE_PATTERNS)}")
         if self.strategy not in STRATEGIES:
             raise ValueError(f"unknown strategy {self.strategy!r}; choose one of {', '.join(STRATEGIES)}")
         if self.samples < 0 or self.time_limit < 0:
@@ -261,8 +266,8 @@ class Renderer:
         per entry, and the camera and shadow ray counts."""
         sc, cam = self.scene, self.scene.camera
         m = pixel_ids.shape[0]
-        keys = rng.stream_keys(self.settings.seed, pixel_ids, sample_idx)
-        jitter = rng.uniforms(keys, rng.Dimensions.PIXEL, 2)
+        draw = self._sampler(pixel_ids, sample_idx)
+        jitter = draw(None, rng.Dimensions.PIXEL, 2)
         origins, dirs = generate_rays(cam, (pixel_ids % cam.width).astype(np.float64),
                                       (pixel_ids // cam.width).astype(np.float64), jitter)
         hits = self.tracer.intersect(origins, dirs)
@@ -293,7 +298,7 @@ class Renderer:
                 part = slice(a, min(h.size, a + chunk))
                 points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
                                        params.take(part), h[part])
-                u_dir = rng.uniforms(keys[h[part]], rng.Dimensions.STRATEGY, dims * k)
+                u_dir = draw(h[part], rng.Dimensions.STRATEGY, dims * k)
                 u_dir = u_dir.reshape(-1, k, dims)
                 origin = np.repeat(position[part], k, axis=0)
                 normal_g = np.repeat(ng[part], k, axis=0)
@@ -313,6 +318,21 @@ class Renderer:
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
         return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
+
+    def _sampler(self, pixel_ids: np.ndarray, sample_idx: np.ndarray):
+        """draw(entries or None, first_dim, count): the samples' numbers in those dimensions."""
+        seed = self.settings.seed
+        if self.settings.sample_pattern == "sobol":
+            def draw(entries, first_dim, count):
+                p, s = (pixel_ids, sample_idx) if entries is None else \
+                    (pixel_ids[entries], sample_idx[entries])
+                return sobol.sample_pattern(seed, p, s, first_dim, count)
+        else:
+            keys = rng.stream_keys(seed, pixel_ids, sample_idx)
+
+            def draw(entries, first_dim, count):
+                return rng.uniforms(keys if entries is None else keys[entries], first_dim, count)
+        return draw
 
     def _visible(self, position, ng, wi, contrib):
         """contrib where the shadow ray along wi escapes to the world, else 0."""

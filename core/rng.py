@@ -42,4 +42,6 @@ def uniforms(keys: np.ndarray, first_dim: int, count: int) -> np.ndarray:
 class Dimensions:
     """Named ranges of random dimensions, so strategies never draw the same numbers twice."""
     PIXEL = 0          # 2: jitter inside the pixel
-    STRATEGY = 2       # strategies draw from here on (each knows its own width)
+    # strategies draw from here on (each knows its own width); a multiple of 4, so that
+    # each technique's four dimensions are one set of core/sobol.py's pattern
+    STRATEGY = 4

@@ -1,0 +1,124 @@
+"""The camera samples' pattern: Owen-scrambled Sobol' points, as Cycles stratifies its own.
+
+A pixel's samples are one sequence: sample i of pixel p in dimension d is a pure function
+of (seed, p, i, d), like core/rng.py's numbers, so images do not depend on tiles, threads
+or pass sizes. Dimensions go in sets of four (the first four Sobol' dimensions); every set
+has its own seeds, which shuffle the sequence's order (a scramble of the index) and
+Owen-scramble its values (Burley 2020, "Practical Hash-based Owen Scrambling", with the
+Laine-Karras style hash). Within a set the first 2^k samples of any pixel are a
+(0, k, 2)-net in dimensions (0, 1): every 2^-a x 2^-(k-a) cell holds one point, so a
+pixel's direction samples cover the square evenly instead of clumping; across sets and
+pixels the values are decorrelated by the seeds.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .rng import mix64, stream_keys
+
+SET_SIZE = 4
+_TO_UNIT = 1.0 / float(1 << 32)
+_U32 = np.uint32
+
+
+def _direction_numbers(s: int, a: int, m: tuple) -> list[int]:
+    """Sobol' direction numbers v_k (32-bit) from a primitive polynomial (degree s,
+    coefficients a) and initial m_k (Joe and Kuo's table)."""
+    v = []
+    for k in range(32):
+        if k < s:
+            v.append(m[k] << (31 - k))
+            continue
+        x = v[k - s] ^ (v[k - s] >> s)
+        for j in range(1, s):
+            if (a >> (s - 1 - j)) & 1:
+                x ^= v[k - j]
+        v.append(x)
+    return v
+
+
+_DIRECTIONS = [
+    [1 << (31 - k) for k in range(32)],           # van der Corput
+    _direction_numbers(1, 0, (1,)),
+    _direction_numbers(2, 1, (1, 3)),
+    _direction_numbers(3, 1, (1, 3, 1)),
+]
+
+
+def _byte_tables(directions: list[int]) -> np.ndarray:
+    """(4, 256) uint32: the XOR of the direction numbers each byte of an index selects."""
+    tables = np.zeros((4, 256), np.uint32)
+    for byte in range(4):
+        for value in range(256):
+            x = 0
+            for bit in range(8):
+                if (value >> bit) & 1:
+                    x ^= directions[8 * byte + bit]
+            tables[byte, value] = x
+    return tables
+
+
+_SOBOL_TABLES = np.stack([_byte_tables(d) for d in _DIRECTIONS])          # (4, 4, 256)
+_REVERSED_BYTES = np.array([int(f"{b:08b}"[::-1], 2) for b in range(256)], np.uint32)
+
+
+def _bytes(x: np.ndarray):
+    return [(x >> _U32(8 * i)) & _U32(0xFF) for i in range(4)]
+
+
+def reverse_bits(x: np.ndarray) -> np.ndarray:
+    b = _bytes(x)
+    r = _REVERSED_BYTES
+    return (r[b[0]] << _U32(24)) | (r[b[1]] << _U32(16)) | (r[b[2]] << _U32(8)) | r[b[3]]
+
+
+def sobol(index: np.ndarray, dim: int) -> np.ndarray:
+    """The unscrambled Sobol' point `index` (uint32) in dimension dim (0..3), as uint32."""
+    t = _SOBOL_TABLES[dim]
+    b = _bytes(index)
+    return t[0, b[0]] ^ t[1, b[1]] ^ t[2, b[2]] ^ t[3, b[3]]
+
+
+def _lk_permutation(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    # each output bit depends on the same and lower input bits only: after a bit
+    # reversal, a random nested (Owen) permutation of the binary digits
+    x = x + seed
+    x ^= x * _U32(0x6C50B47C)
+    x ^= x * _U32(0xB82F1E52)
+    x ^= x * _U32(0xC7AFE638)
+    x ^= x * _U32(0x8D22F6E6)
+    return x
+
+
+def owen_scramble(x: np.ndarray, seed: np.ndarray) -> np.ndarray:
+    return reverse_bits(_lk_permutation(reverse_bits(x), seed))
+
+
+def _seeds(keys: np.ndarray, set_index: int, count: int) -> list[np.ndarray]:
+    """`count` 32-bit seeds per pixel key for one dimension set."""
+    out = []
+    with np.errstate(over="ignore"):
+        k = mix64(keys ^ np.uint64(0xA0761D6478BD642F * (set_index + 1) & 0xFFFFFFFFFFFFFFFF))
+        for i in range(count):
+            k = mix64(k + np.uint64(0x9E3779B97F4A7C15))
+            out.append((k >> np.uint64(32)).astype(np.uint32))
+    return out
+
+
+def sample_pattern(seed: int, pixel_ids: np.ndarray, sample_idx: np.ndarray,
+                   first_dim: int, count: int) -> np.ndarray:
+    """(n, count) float64 in [0, 1): dimensions first_dim.. of sample sample_idx[i] of pixel
+    pixel_ids[i]. Sample indices must be below 2^32."""
+    pixel_ids = np.asarray(pixel_ids)
+    index = np.asarray(sample_idx, np.uint64).astype(np.uint32)
+    keys = stream_keys(seed, pixel_ids, 0)
+    out = np.empty((pixel_ids.shape[0], count))
+    with np.errstate(over="ignore"):
+        for d in range(first_dim, first_dim + count):
+            set_index, component = divmod(d, SET_SIZE)
+            if d == first_dim or component == 0:     # a new set: its shuffled index
+                shuffle, *value_seeds = _seeds(keys, set_index, 1 + SET_SIZE)
+                shuffled = owen_scramble(index, shuffle)
+            x = owen_scramble(sobol(shuffled, component), value_seeds[component])
+            out[:, d - first_dim] = x.astype(np.float64) * _TO_UNIT
+    return out

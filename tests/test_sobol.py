@@ -1,0 +1,94 @@
+"""The Owen-scrambled Sobol' sample pattern: stratified within a pixel, uniform and
+decorrelated across pixels and dimension sets, a pure function of its counters."""
+import numpy as np
+from scipy import stats
+
+from tessera.core import sobol
+
+
+def _pixel_samples(seed, pixel, n, first_dim, count):
+    return sobol.sample_pattern(seed, np.full(n, pixel), np.arange(n), first_dim, count)
+
+
+def test_unscrambled_points_are_sobols():
+    # the first points of the first two dimensions, as every Sobol' table lists them
+    idx = np.arange(8, dtype=np.uint32)
+    x = sobol.sobol(idx, 0) / 2.0 ** 32
+    y = sobol.sobol(idx, 1) / 2.0 ** 32
+    np.testing.assert_array_equal(x, [0, 0.5, 0.25, 0.75, 0.125, 0.625, 0.375, 0.875])
+    np.testing.assert_array_equal(y, [0, 0.5, 0.75, 0.25, 0.625, 0.125, 0.375, 0.875])
+
+
+def test_owen_scramble_is_a_nested_permutation():
+    # a bijection of 2^k aligned blocks: points sharing their top k bits still do after it
+    rng = np.random.default_rng(1)
+    x = rng.integers(0, 2 ** 32, 4096, dtype=np.uint64).astype(np.uint32)
+    seed = np.uint32(0x1234567)
+    y = sobol.owen_scramble(x, seed)
+    for k in (1, 3, 8):
+        top_x, top_y = x >> np.uint32(32 - k), y >> np.uint32(32 - k)
+        for v in np.unique(top_x)[:20]:
+            assert np.unique(top_y[top_x == v]).size == 1
+    assert np.unique(sobol.owen_scramble(np.arange(1 << 12, dtype=np.uint32), seed)).size == 1 << 12
+
+
+def test_every_pixels_first_samples_are_a_net_in_each_set():
+    # 16 samples: one point in each of the 16 cells of every 2^a x 2^(4-a) grid, for the
+    # pixel jitter's set and for each technique's set (dimensions 4.., 8..)
+    for pixel in (0, 17, 123456):
+        for first in (0, 4, 8, 12):
+            u = _pixel_samples(9, pixel, 16, first, 2)
+            for a in range(5):
+                cells = (np.floor(u[:, 0] * 2 ** a) * 2 ** (4 - a) + np.floor(u[:, 1] * 2 ** (4 - a)))
+                assert np.unique(cells).size == 16, (pixel, first, a)
+    # and in one dimension any power-of-two prefix is stratified (light sample choices)
+    u = _pixel_samples(2, 5, 64, 6, 1)[:, 0]
+    for n in (2, 4, 8, 16, 32, 64):
+        assert np.unique(np.floor(u[:n] * n)).size == n
+
+
+def test_values_are_uniform_and_sets_and_pixels_decorrelated():
+    n = 40_000
+    pix = np.arange(n)
+    first = sobol.sample_pattern(3, pix, np.zeros(n, np.int64), 0, 12)
+    assert first.min() >= 0.0 and first.max() < 1.0
+    for d in (0, 1, 5, 11):
+        assert stats.kstest(first[:, d], "uniform").pvalue > 0.001
+    h, _, _ = np.histogram2d(first[:, 4], first[:, 5], bins=16, range=[[0, 1], [0, 1]])
+    assert stats.chisquare(h.ravel()).pvalue > 0.001
+    c = np.corrcoef(first.T)
+    assert np.abs(c - np.eye(12)).max() < 0.05
+    # a pixel's own sequence: its sets don't move together either
+    u = _pixel_samples(3, 77, 4096, 0, 12)
+    c = np.corrcoef(u.T)
+    assert np.abs(c - np.eye(12)).max() < 0.08
+
+
+def test_same_counters_same_numbers_whatever_the_batch():
+    pix = np.repeat(np.arange(50), 8)
+    idx = np.tile(np.arange(8), 50)
+    a = sobol.sample_pattern(4, pix, idx, 2, 9)
+    order = np.random.default_rng(0).permutation(pix.size)
+    b = sobol.sample_pattern(4, pix[order], idx[order], 2, 9)
+    np.testing.assert_array_equal(a[order], b)
+    # a range of dimensions is the same numbers as drawing them one by one
+    c = np.concatenate([sobol.sample_pattern(4, pix, idx, d, 1) for d in range(2, 11)], axis=1)
+    np.testing.assert_array_equal(a, c)
+    assert not np.array_equal(a, sobol.sample_pattern(5, pix, idx, 2, 9))
+
+
+def test_stratified_estimates_beat_independent_ones():
+    # the point of the pattern: a smooth 2D integral over 64 samples per pixel has far
+    # less error than with independent numbers (expected ~n^-1.5 vs n^-0.5)
+    def f(u):
+        return np.exp(-((u[:, 0] - 0.3) ** 2 + (u[:, 1] - 0.6) ** 2) * 8) + u[:, 0] * u[:, 1]
+    truth_grid = (np.arange(2000) + 0.5) / 2000
+    gx, gy = np.meshgrid(truth_grid, truth_grid)
+    truth = f(np.stack([gx.ravel(), gy.ravel()], axis=1)).mean()
+    pixels, n = 200, 64
+    pix, idx = np.repeat(np.arange(pixels), n), np.tile(np.arange(n), pixels)
+    u = sobol.sample_pattern(1, pix, idx, 4, 2)
+    strat = f(u).reshape(pixels, n).mean(axis=1)
+    rand = f(np.random.default_rng(2).random((pixels * n, 2))).reshape(pixels, n).mean(axis=1)
+    assert abs(strat.mean() - truth) < 3 * strat.std() / np.sqrt(pixels) + 1e-6   # unbiased
+    assert np.mean((strat - truth) ** 2) < 0.1 * np.mean((rand - truth) ** 2)
