@@ -3,20 +3,43 @@ operators and the `tessera` command line share."""
 from __future__ import annotations
 
 import dataclasses
+import threading
 import time
 
-from ..core.integrator import Renderer, RenderResult, RenderSettings
+from ..core.integrator import POLL_SECONDS, RenderCancelled, Renderer, RenderResult, RenderSettings
 
 
 def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = None,
             should_stop=None) -> Renderer:
     """The Renderer of a core.Scene; camera_overrides replace Camera fields (resolution etc.).
 
-    Raises core.integrator.RenderCancelled when `should_stop` says so during the build."""
+    With `should_stop`, the build (seconds, the first time a world is seen) runs in a
+    thread while this one asks should_stop every POLL_SECONDS, and a yes raises
+    RenderCancelled at once; the build then ends at its next stage (what it finished is
+    in the precompute cache for the next render)."""
     if camera_overrides:
         scene.camera = dataclasses.replace(scene.camera, **camera_overrides)
         scene.validate()
-    return Renderer(scene, settings, should_stop)
+    if should_stop is None:
+        return Renderer(scene, settings)
+    stopped = threading.Event()
+    outcome: dict = {}
+
+    def build():
+        try:
+            outcome["renderer"] = Renderer(scene, settings, stopped.is_set)
+        except BaseException as e:      # handed to the caller's thread
+            outcome["error"] = e
+    worker = threading.Thread(target=build, name="tessera-prepare", daemon=True)
+    worker.start()
+    while worker.is_alive():
+        worker.join(POLL_SECONDS)
+        if worker.is_alive() and should_stop():
+            stopped.set()
+            raise RenderCancelled("render cancelled while preparing the scene")
+    if "error" in outcome:
+        raise outcome["error"]
+    return outcome["renderer"]
 
 
 def render_scene(scene, settings: RenderSettings, camera_overrides: dict | None = None,

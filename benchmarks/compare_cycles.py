@@ -87,7 +87,7 @@ def main() -> int:
     args = parse_args()
     from tessera.addon import export
     from tessera.core.metrics import relmse
-    res = args.resolution
+    w, h = res = args.resolution
     rows = []
     for name in args.scenes:
         blend = os.path.join(ROOT, "sample_blends", name + ".blend")

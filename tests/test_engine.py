@@ -392,3 +392,22 @@ def test_render_region_renders_its_pixels_where_they_belong(tessera_registered, 
         outside[y0:y1, x0:x1] = False
         assert np.all(region[outside, :3] == 0)
     assert region[..., :3].max() > 0.05
+
+
+def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
+    # an uncached build takes seconds; Esc during it ends the render within a poll
+    scene = _open("principled.blend", width=64, height=48, samples=4)
+    scene.tessera.use_precompute_cache = False
+    scene.tessera.regions, scene.tessera.map_res = 2048, 128
+    fake = _FakeEngine(64, 48)
+    calls = []
+
+    def esc_soon():
+        calls.append(time.perf_counter())
+        return len(calls) > 3           # Esc on the fourth look
+    fake.test_break = esc_soon
+    t0 = time.perf_counter()
+    _frame(fake)
+    assert len(calls) >= 4 and time.perf_counter() - calls[3] < 0.5
+    assert not fake.ended and not fake.errors      # nothing rendered, nothing reported
+    assert time.perf_counter() - t0 < 5
