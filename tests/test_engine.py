@@ -398,7 +398,7 @@ def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
     # an uncached build takes seconds; Esc during it ends the render within a poll
     scene = _open("principled.blend", width=64, height=48, samples=4)
     scene.tessera.use_precompute_cache = False
-    scene.tessera.regions, scene.tessera.map_res = 2048, 128
+    scene.tessera.regions, scene.tessera.map_res = 1024, 64     # a build of ~5 s here
     fake = _FakeEngine(64, 48)
     calls = []
 
@@ -410,4 +410,4 @@ def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
     _frame(fake)
     assert len(calls) >= 4 and time.perf_counter() - calls[3] < 0.5
     assert not fake.ended and not fake.errors      # nothing rendered, nothing reported
-    assert time.perf_counter() - t0 < 5
+    assert time.perf_counter() - t0 < 1.5          # not after the build
