@@ -411,3 +411,13 @@ def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
     assert len(calls) >= 4 and time.perf_counter() - calls[3] < 0.5
     assert not fake.ended and not fake.errors      # nothing rendered, nothing reported
     assert time.perf_counter() - t0 < 1.5          # not after the build
+
+
+def test_no_camera_is_an_error_not_a_crash(tessera_registered):
+    scene = _open("diffuse.blend", samples=1)
+    scene.camera = None
+    with pytest.raises(RuntimeError, match="camera"):
+        bpy.ops.render.render()
+    # our own export says it too, for a depsgraph handed over without one
+    fake = _frame(_FakeEngine(40, 30))
+    assert fake.errors and "no camera" in fake.errors[0] and not fake.ended
