@@ -39,6 +39,14 @@ def benchmark_parser(doc: str, samples: int = 16, reference_samples: int = 2048)
     return p
 
 
+def print_table(header: list, rows: list) -> None:
+    """A markdown table (what benchmarks/README.md collects) on stdout."""
+    print("| " + " | ".join(header) + " |")
+    print("|" + "---|" * len(header))
+    for row in rows:
+        print("| " + " | ".join(str(x) for x in row) + " |")
+
+
 def parse_args():
     p = benchmark_parser(__doc__, reference_samples=4096)
     p.add_argument("--strategies", nargs="+", default=["regions", "env", "brdf", "mis", "pixel"])
@@ -109,10 +117,9 @@ def main() -> int:
                              e / base, "equal time"))
     print(f"\nresolution {w}x{h}, reference Cycles {args.reference_samples} spp, "
           f"{os.cpu_count()} cores\n")
-    print("| scene | renderer | spp | time s | relMSE | relMSE / Cycles | |")
-    print("|---|---|---|---|---|---|---|")
-    for name, who, spp, t, e, ratio, note in rows:
-        print(f"| {name} | {who} | {spp} | {t:.2f} | {e:.3e} | {ratio:.2f} | {note} |")
+    print_table(["scene", "renderer", "spp", "time s", "relMSE", "relMSE / Cycles", ""],
+                [(name, who, spp, f"{t:.2f}", f"{e:.3e}", f"{ratio:.2f}", note)
+                 for name, who, spp, t, e, ratio, note in rows])
     return 0
 
 

@@ -13,7 +13,7 @@ import sys
 
 import numpy as np
 
-from compare_cycles import benchmark_parser, sample_scene
+from compare_cycles import benchmark_parser, print_table, sample_scene
 
 
 def main() -> int:
@@ -32,10 +32,8 @@ def main() -> int:
         signed = float(np.mean(a - b) / np.mean(b))
         rows.append((name, block_relative_difference(img, ref), signed))
     print(f"\nTessera {args.strategy} {args.samples} spp vs Cycles {args.reference_samples} spp, {w}x{h}\n")
-    print("| scene | mean relative difference of 8x8 block means | mean signed difference |")
-    print("|---|---|---|")
-    for name, d, s in rows:
-        print(f"| {name} | {100 * d:.2f} % | {100 * s:+.2f} % |")
+    print_table(["scene", "mean relative difference of 8x8 block means", "mean signed difference"],
+                [(name, f"{100 * d:.2f} %", f"{100 * s:+.2f} %") for name, d, s in rows])
     return 0
 
 

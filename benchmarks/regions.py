@@ -19,7 +19,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -72,11 +72,10 @@ def main() -> int:
     print(f"\nresolution {w}x{h}, {args.samples} spp, light samples {args.light_samples}, "
           f"map {2 * args.map_res}x{args.map_res}, median of {args.seeds} seeds "
           f"(pixel: 1), reference Cycles {args.reference_samples} spp, {os.cpu_count()} cores\n")
-    print("| scene | strategy | M | relMSE | / mis | render s | precompute s | plan MiB |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, strategy, m, e, ratio, t, pre, mb in rows:
-        print(f"| {name} | {strategy} | {m} | {e:.3e} | {ratio:.2f} | {t:.2f} | "
-              f"{pre:.2f} | {mb:.1f} |")
+    print_table(["scene", "strategy", "M", "relMSE", "/ mis", "render s", "precompute s",
+                 "plan MiB"],
+                [(name, strategy, m, f"{e:.3e}", f"{ratio:.2f}", f"{t:.2f}", f"{pre:.2f}",
+                  f"{mb:.1f}") for name, strategy, m, e, ratio, t, pre, mb in rows])
     return 0
 
 

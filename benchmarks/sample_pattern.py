@@ -17,7 +17,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -62,12 +62,10 @@ def main() -> int:
                       file=sys.stderr)
     print(f"\nresolution {w}x{h}, median of {args.seeds} seeds, reference Cycles "
           f"{args.reference_samples} spp, {os.cpu_count()} cores\n")
-    print("| scene | strategy | spp | relMSE random | relMSE sobol | sobol / random | "
-          "render s random | render s sobol |")
-    print("|---|---|---|---|---|---|---|---|")
-    for name, strategy, spp, er, es, ratio, tr, ts in rows:
-        print(f"| {name} | {strategy} | {spp} | {er:.3e} | {es:.3e} | {ratio:.2f} | "
-              f"{tr:.2f} | {ts:.2f} |")
+    print_table(["scene", "strategy", "spp", "relMSE random", "relMSE sobol", "sobol / random",
+                 "render s random", "render s sobol"],
+                [(name, strategy, spp, f"{er:.3e}", f"{es:.3e}", f"{ratio:.2f}", f"{tr:.2f}",
+                  f"{ts:.2f}") for name, strategy, spp, er, es, ratio, tr, ts in rows])
     return 0
 
 

@@ -28,7 +28,7 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -107,10 +107,7 @@ def main() -> int:
     header = ["scene", "cache RxK", "spacing px", "relMSE eq. spp", "/ off", "render s (off)",
               "pre-pass s", "eq. time / off (efficiency)", "relMSE eq. time (measured)", "/ off",
               "spp in time", "points", "rays", "MiB", "light blocked", ""]
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
-    for row in rows:
-        print("| " + " | ".join(row) + " |")
+    print_table(header, rows)
     return 0
 
 
