@@ -52,9 +52,11 @@ class TesseraRenderEngine(bpy.types.RenderEngine):
     bl_idname = "TESSERA"
     bl_label = "Tessera"
     bl_use_preview = False              # material previews stay with EEVEE
-    bl_use_eevee_viewport = True        # so do Material Preview and Rendered viewports
+    bl_use_eevee_viewport = True        # so does the Material Preview viewport
     bl_use_postprocess = True           # the compositor and sequencer run after a render
     bl_use_shading_nodes_custom = False  # materials are Blender's shader node trees
+    # no __init__: Blender 4.4+ constructs engines with arguments, which an override
+    # would have to take as (*args, **kwargs) and pass on
 
     def render(self, depsgraph):
         _FrameRender(self, depsgraph).run()
