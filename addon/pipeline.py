@@ -32,11 +32,14 @@ def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = Non
             outcome["error"] = e
     worker = threading.Thread(target=build, name="tessera-prepare", daemon=True)
     worker.start()
-    while worker.is_alive():
-        worker.join(POLL_SECONDS)
-        if worker.is_alive() and should_stop():
+    try:
+        while worker.is_alive():
+            worker.join(POLL_SECONDS)
+            if worker.is_alive() and should_stop():
+                raise RenderCancelled("render cancelled while preparing the scene")
+    finally:
+        if worker.is_alive():       # cancelled, or should_stop / the wait itself failed
             stopped.set()
-            raise RenderCancelled("render cancelled while preparing the scene")
     if "error" in outcome:
         raise outcome["error"]
     return outcome["renderer"]

@@ -55,7 +55,9 @@ class BsdfTechnique:
         pass
 
     def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
-        s = brdf.sample_prepared(points.bsdf, u[..., :3])
+        # the direction from this technique's first two numbers, the lobe choice from the
+        # third: the first pair is the best stratified one of core/sobol.py's sets
+        s = brdf.sample_prepared(points.bsdf, u[..., (2, 0, 1)])
         keep = s.valid & ~s.delta & (s.pdf > 0)
         pdf = np.where(keep, s.pdf, 0.0)
         value = s.weight * pdf[..., None]

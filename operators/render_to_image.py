@@ -23,21 +23,32 @@ class RenderFailed(Exception):
 def render_into_image(context, image_name: str):
     """Render the context's scene and view layer with Tessera into image `image_name`.
     Returns (image, RenderResult, wall seconds). Raises RenderFailed."""
-    scene = context.scene
+    scene, layer = context.scene, context.view_layer
+    if not layer.use:
+        raise RenderFailed(f"view layer {layer.name!r} is disabled for rendering")
     t0 = time.perf_counter()
     engine_before = scene.render.engine
-    scene.render.engine = "TESSERA"            # for this render only
+    # for this render only: Tessera, and only the active view layer (Blender's `layer`
+    # argument doesn't limit a render to one)
+    others = [v for v in scene.view_layers if v.use and v != layer]
+    scene.render.engine = "TESSERA"
+    for v in others:
+        v.use = False
     try:
         with captured_results() as results:
             try:
-                bpy.ops.render.render(layer=context.view_layer.name)
+                bpy.ops.render.render()
             except RuntimeError as e:          # the engine's error_set, or Blender's own
-                raise RenderFailed(str(e).strip().removeprefix("Error: ")) from None
+                message = str(e).strip().removeprefix("Error: ").removeprefix("Tessera: ")
+                raise RenderFailed(message) from None
     finally:
         scene.render.engine = engine_before
-    if not results:
+        for v in others:
+            v.use = True
+    mine = [result for name, result in results if name == layer.name]
+    if not mine:
         raise RenderFailed("the render was cancelled")
-    result = results[-1][1]
+    result = mine[-1]
     image = write_float_image(image_name, result.rgba)
     return image, result, time.perf_counter() - t0
 

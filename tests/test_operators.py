@@ -9,6 +9,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 from tessera.addon.export import ExportWarning  # noqa: E402
+from tessera.addon.engine import captured_results  # noqa: E402
 from tessera.addon.pipeline import render_depsgraph, render_file  # noqa: E402
 from tessera.addon.properties import render_settings  # noqa: E402
 from tessera.core.environment import Environment  # noqa: E402
@@ -100,12 +101,35 @@ def test_render_to_image_is_the_engines_render_not_the_viewports(tessera_registe
     assert np.abs(got - viewport.rgba).max() > 0.01
 
 
+def test_render_to_image_renders_the_active_view_layer_only(tessera_registered):
+    scene, _ = open_sample("diffuse")
+    first = bpy.context.view_layer
+    second = scene.view_layers.new("Without the sphere")
+    sphere = next(o for o in scene.objects if o.type == "MESH" and "phere" in o.name)
+    hidden = bpy.data.collections.new("hidden")
+    scene.collection.children.link(hidden)
+    for c in list(sphere.users_collection):
+        c.objects.unlink(sphere)
+    hidden.objects.link(sphere)
+    second.layer_collection.children["hidden"].exclude = True
+    scene.render.engine = "TESSERA"
+    with captured_results() as results:       # F12: both layers
+        bpy.ops.render.render()
+    want = {name: result.rgba for name, result in results}
+    assert set(want) == {first.name, second.name}
+    assert np.abs(want[first.name] - want[second.name]).max() > 0.05
+    assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
+    got = image_pixels(bpy.data.images["Tessera Render"])
+    np.testing.assert_allclose(got, want[first.name], rtol=1e-6, atol=1e-7)
+    assert second.use                                   # the other layer is back on
+
+
 def test_render_to_image_reports_errors_instead_of_raising(tessera_registered):
     scene, _ = open_sample()
     scene.camera = None
     result, message = run(bpy.ops.tessera.render_to_image)
     assert result == {"CANCELLED"}
-    assert "no camera" in message or not message
+    assert "camera" in message and message.count("Tessera:") <= 1
     assert "Tessera Render" not in bpy.data.images
 
     scene, _ = open_sample()

@@ -128,6 +128,19 @@ def test_black_world_renders_black_without_nan():
         assert np.array_equal(res.rgba[..., :3], np.zeros((16, 16, 3), np.float32)), strategy
 
 
+def test_time_limit_and_cancel_are_told_apart():
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(color=np.ones(3, np.float32)), res=(24, 18))
+    timed = render(scene, RenderSettings(samples=0, time_limit=0.2, strategy="mis"))
+    assert timed.stats["time_limit_reached"] and not timed.stats["stopped_early"]
+    calls = []
+    renderer = Renderer(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6))
+    stopped = renderer.render(should_stop=lambda: calls.append(1) or len(calls) > 3)
+    assert stopped.stats["stopped_early"] and not stopped.stats["time_limit_reached"]
+    done = render(scene, RenderSettings(samples=2, strategy="mis"))
+    assert not done.stats["stopped_early"] and not done.stats["time_limit_reached"]
+
+
 def test_one_sample_and_the_time_limit():
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(color=np.ones(3, np.float32)), res=(16, 12))

@@ -19,6 +19,15 @@ def test_unscrambled_points_are_sobols():
     np.testing.assert_array_equal(y, [0, 0.5, 0.75, 0.25, 0.625, 0.125, 0.375, 0.875])
 
 
+def test_all_four_dimensions_are_sobols_points():
+    # the same first 2^k points as scipy's table (its order is Gray code, ours natural)
+    from scipy.stats import qmc
+    ref = qmc.Sobol(4, scramble=False).random_base2(6)
+    idx = np.arange(64, dtype=np.uint32)
+    ours = np.stack([sobol.sobol(idx, d) / 2.0 ** 32 for d in range(4)], axis=1)
+    assert sorted(map(tuple, ours)) == sorted(map(tuple, ref))
+
+
 def test_owen_scramble_is_a_nested_permutation():
     # a bijection of 2^k aligned blocks: points sharing their top k bits still do after it
     rng = np.random.default_rng(1)
