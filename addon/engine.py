@@ -15,7 +15,7 @@ import time
 import bpy
 import numpy as np
 
-from ..core.integrator import RenderCancelled
+from ..core.cancel import RenderCancelled
 from ..core.scene import SceneError
 from . import pipeline
 from .export import export_scene

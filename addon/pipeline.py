@@ -6,7 +6,8 @@ import dataclasses
 import threading
 import time
 
-from ..core.integrator import POLL_SECONDS, RenderCancelled, Renderer, RenderResult, RenderSettings
+from ..core.cancel import RenderCancelled
+from ..core.integrator import POLL_SECONDS, Renderer, RenderResult, RenderSettings
 
 
 def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = None,

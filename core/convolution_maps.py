@@ -31,6 +31,7 @@ import dataclasses
 import numpy as np
 
 from . import spherical_triangle as sph
+from .cancel import check as check_cancel
 from .color import luminance
 
 # Narrowest glossy lobe a map of resolution R represents: alpha_min = ALPHA_TEXELS / R.
@@ -368,9 +369,11 @@ def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
 
 def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: np.ndarray,
                           environment, map_res: int,
-                          max_lookups: int = MAX_ENVIRONMENT_LOOKUPS) -> ConvolutionMap:
+                          max_lookups: int = MAX_ENVIRONMENT_LOOKUPS,
+                          should_stop=None) -> ConvolutionMap:
     """The map of `lobe` for triangles (T, 3, 3) (unit, counter-clockwise) with solid
-    angles (T,), lit by `environment` (core.environment.Environment)."""
+    angles (T,), lit by `environment` (core.environment.Environment). `should_stop` is
+    asked before every chunk of triangles (core.cancel.RenderCancelled on a yes)."""
     tris = np.asarray(triangles, np.float64).reshape(-1, 3, 3)
     omega = np.nan_to_num(np.asarray(solid_angles, np.float64).reshape(-1))
     omega = np.maximum(omega, 0.0)
@@ -400,13 +403,14 @@ def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: n
             members = np.nonzero(group_id == gid)[0]
             k, s = int(K[members[0]]), int(S[members[0]])
             _accumulate_group(out, members, tris, omega, k, s, lobe, F, environment,
-                              constant_lum)
+                              constant_lum, should_stop)
 
     np.minimum(out, _FLOAT32_MAX, out=out)      # sums of huge radiance stay finite
     return ConvolutionMap(lobe, R, out[:2 * R * R].reshape(R, 2 * R, T), out[2 * R * R:])
 
 
-def _accumulate_group(out, members, tris, omega, K, S, lobe, F, environment, constant_lum):
+def _accumulate_group(out, members, tris, omega, K, S, lobe, F, environment, constant_lum,
+                      should_stop=None):
     """out[members] = C_t at every free direction, for triangles sharing grid K x K, S x S."""
     nodes_per_tri = K * K
     tris_per_chunk = max(1, _SAMPLES_PER_CHUNK // (K * K * S * S))
@@ -415,6 +419,7 @@ def _accumulate_group(out, members, tris, omega, K, S, lobe, F, environment, con
     F32 = F.astype(np.float32)
     forms = _quadratic_forms(F).astype(np.float32)
     for start in range(0, members.size, tris_per_chunk):
+        check_cancel(should_stop)
         idx = members[start:start + tris_per_chunk]
         mean, cov, energy = _cell_moments(tris[idx], omega[idx], K, S, environment,
                                           constant_lum)

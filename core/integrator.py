@@ -23,6 +23,7 @@ import numpy as np
 
 from . import brdf, rng, sobol
 from .camera import generate_rays
+from .cancel import check as check_cancel
 from .color import luminance
 from .environment import Environment
 from .precompute_cache import PrecomputeCache
@@ -150,14 +151,11 @@ def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
     return float(np.mean(variance_of_mean / (mean ** 2 + 1e-2)))
 
 
-class RenderCancelled(Exception):
-    """The caller's stop request came while the scene's precomputation was being built."""
-
-
 class Renderer:
     """Everything built once for a scene: BVH, environment, strategy. Render many times.
 
-    `should_stop` is asked between the build stages; a yes raises RenderCancelled."""
+    `should_stop` is asked between the build stages and inside the long ones (the
+    convolution maps); a yes raises RenderCancelled."""
 
     def __init__(self, scene: Scene, settings: RenderSettings,
                  should_stop: Optional[Callable[[], bool]] = None):
@@ -209,7 +207,8 @@ class Renderer:
         st = self.settings
         cache = PrecomputeCache(st.cache_dir, enabled=st.precompute_cache)
         plan, report = build_region_plan(self.environment, self.scene.materials,
-                                         self.scene.material_ids, st.regions, st.map_res, cache)
+                                         self.scene.material_ids, st.regions, st.map_res, cache,
+                                         should_stop=self._should_stop)
         self.timings.update(report["timings"])
         self.built.extend(report["built"])
         self.skipped.extend(report.get("skipped", []))
@@ -256,8 +255,7 @@ class Renderer:
         self._check_cancel()
 
     def _check_cancel(self) -> None:
-        if self._should_stop is not None and self._should_stop():
-            raise RenderCancelled("render cancelled while preparing the scene")
+        check_cancel(self._should_stop)
 
     # -- shading ---------------------------------------------------------------------
 

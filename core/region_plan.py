@@ -56,8 +56,11 @@ def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: floa
 
 
 def build_region_plan(environment, materials: Materials, material_ids: np.ndarray,
-                      regions: int, map_res: int, cache: PrecomputeCache) -> tuple[RegionPlan, dict]:
-    """The plan plus a report: {"timings": {stage: s}, "built": [...], "cache": [...]}."""
+                      regions: int, map_res: int, cache: PrecomputeCache,
+                      should_stop=None) -> tuple[RegionPlan, dict]:
+    """The plan plus a report: {"timings": {stage: s}, "built": [...], "cache": [...]}.
+    `should_stop` is asked as the maps are computed (RenderCancelled: nothing is cached
+    of the map being built)."""
     if not 1 <= int(regions) <= MAX_REGIONS:
         raise ValueError(f"regions must be in [1, {MAX_REGIONS}], got {regions}")
     alpha_min = minimum_alpha(map_res)
@@ -125,7 +128,8 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
                           format=convolution_maps.FORMAT_VERSION)
         return cached("convolution_maps", "convolution_map", key,
                       lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
-                                                    environment, int(map_res)).to_arrays(),
+                                                    environment, int(map_res),
+                                                    should_stop=should_stop).to_arrays(),
                       parse_map(lobe))
 
     diffuse = conv_map(LobeSpec("diffuse")) if need_diffuse else None

@@ -372,3 +372,18 @@ def test_to_arrays_round_trip(tmp_path):
     np.testing.assert_array_equal(back.pole_values, cmap.pole_values)
     d = unit(np.random.default_rng(2).normal(size=(100, 3)))
     np.testing.assert_array_equal(back.lookup(d), cmap.lookup(d))
+
+
+def test_a_stop_request_ends_the_build_between_chunks():
+    from tessera.core.cancel import RenderCancelled
+    tris = octahedron(6)                      # 512 triangles: several chunks
+    env = environment("sun")
+    asked = []
+    with pytest.raises(RenderCancelled):
+        cm.build_convolution_map(cm.LobeSpec("diffuse"), tris, solid_angles(tris), env, 16,
+                                 should_stop=lambda: asked.append(1) or len(asked) > 1)
+    assert len(asked) == 2                    # it asked before each chunk, stopped at once
+    # never asked to stop: the same call builds the map
+    cmap = cm.build_convolution_map(cm.LobeSpec("diffuse"), tris, solid_angles(tris), env, 16,
+                                    should_stop=lambda: False)
+    assert np.isfinite(cmap.values).all() and cmap.values.max() > 0

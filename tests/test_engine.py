@@ -411,6 +411,12 @@ def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
     assert len(calls) >= 4 and time.perf_counter() - calls[3] < 0.5
     assert not fake.ended and not fake.errors      # nothing rendered, nothing reported
     assert time.perf_counter() - t0 < 1.5          # not after the build
+    # and the build itself stops inside the maps, instead of finishing them in vain
+    import threading
+    deadline = time.perf_counter() + 2.0
+    while any(t.name == "tessera-prepare" for t in threading.enumerate()):
+        assert time.perf_counter() < deadline, "the cancelled build kept running"
+        time.sleep(0.05)
 
 
 def test_no_camera_is_an_error_not_a_crash(tessera_registered):
