@@ -20,7 +20,8 @@ import numpy as np
 from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
                           World, default_material)
 
-__all__ = ["export_scene", "export_file", "open_file", "export_open_file", "ExportWarning"]
+__all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
+           "ExportWarning"]
 
 # Object types Blender can turn into a mesh with to_mesh().
 MESHABLE = {"MESH", "CURVE", "SURFACE", "FONT", "META"}

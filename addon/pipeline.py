@@ -16,8 +16,8 @@ def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = Non
 
     With `should_stop`, the build (seconds, the first time a world is seen) runs in a
     thread while this one asks should_stop every POLL_SECONDS, and a yes raises
-    RenderCancelled at once; the build then ends at its next stage (what it finished is
-    in the precompute cache for the next render)."""
+    RenderCancelled at once; the build then ends at its next map chunk or stage (what it
+    finished is in the precompute cache for the next render)."""
     if camera_overrides:
         scene.camera = dataclasses.replace(scene.camera, **camera_overrides)
         scene.validate()
@@ -60,9 +60,3 @@ def render_depsgraph(depsgraph, settings: RenderSettings, **kwargs) -> RenderRes
     scene = export_scene(depsgraph)
     return render_scene(scene, settings, export_seconds=time.perf_counter() - t, **kwargs)
 
-
-def render_file(path: str, settings: RenderSettings, **kwargs) -> RenderResult:
-    from .export import export_file
-    t = time.perf_counter()
-    scene = export_file(path)
-    return render_scene(scene, settings, export_seconds=time.perf_counter() - t, **kwargs)

@@ -61,12 +61,16 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
             col.label(text="Set samples, a time limit, or both", icon="ERROR")
 
 
-class TESSERA_PT_regions(_TesseraPanel, bpy.types.Panel):
-    bl_label = "Regions"
+class _RegionsPanel(_TesseraPanel):
+    """Settings that only the regions strategy reads."""
 
     @classmethod
     def poll(cls, context):
         return super().poll(context) and context.scene.tessera.strategy == "regions"
+
+
+class TESSERA_PT_regions(_RegionsPanel, bpy.types.Panel):
+    bl_label = "Regions"
 
     def draw(self, context):
         layout, p = self.prepare(context)
@@ -77,13 +81,9 @@ class TESSERA_PT_regions(_TesseraPanel, bpy.types.Panel):
         layout.operator("tessera.show_tessellation", icon="MESH_ICOSPHERE")
 
 
-class TESSERA_PT_visibility_cache(_TesseraPanel, bpy.types.Panel):
+class TESSERA_PT_visibility_cache(_RegionsPanel, bpy.types.Panel):
     bl_label = "Visibility Cache"
     bl_options = {"DEFAULT_CLOSED"}
-
-    @classmethod
-    def poll(cls, context):
-        return super().poll(context) and context.scene.tessera.strategy == "regions"
 
     def draw_header(self, context):
         self.layout.prop(context.scene.tessera, "use_visibility_cache", text="")

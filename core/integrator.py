@@ -321,10 +321,11 @@ class Renderer:
         """draw(entries or None, first_dim, count): the samples' numbers in those dimensions."""
         seed = self.settings.seed
         if self.settings.sample_pattern == "sobol":
+            keys = sobol.pixel_keys(seed, pixel_ids)
+
             def draw(entries, first_dim, count):
-                p, s = (pixel_ids, sample_idx) if entries is None else \
-                    (pixel_ids[entries], sample_idx[entries])
-                return sobol.sample_pattern(seed, p, s, first_dim, count)
+                k, s = (keys, sample_idx) if entries is None else (keys[entries], sample_idx[entries])
+                return sobol.pattern(k, s, first_dim, count)
         else:
             keys = rng.stream_keys(seed, pixel_ids, sample_idx)
 

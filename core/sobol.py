@@ -105,14 +105,22 @@ def _seeds(keys: np.ndarray, set_index: int, count: int) -> list[np.ndarray]:
     return out
 
 
+def pixel_keys(seed: int, pixel_ids: np.ndarray) -> np.ndarray:
+    """The per-pixel keys the pattern's seeds come from (compute once, draw many times)."""
+    return stream_keys(seed, np.asarray(pixel_ids), 0)
+
+
 def sample_pattern(seed: int, pixel_ids: np.ndarray, sample_idx: np.ndarray,
                    first_dim: int, count: int) -> np.ndarray:
     """(n, count) float64 in [0, 1): dimensions first_dim.. of sample sample_idx[i] of pixel
     pixel_ids[i]. Sample indices must be below 2^32."""
-    pixel_ids = np.asarray(pixel_ids)
+    return pattern(pixel_keys(seed, pixel_ids), sample_idx, first_dim, count)
+
+
+def pattern(keys: np.ndarray, sample_idx: np.ndarray, first_dim: int, count: int) -> np.ndarray:
+    """sample_pattern for pixels given by their pixel_keys."""
     index = np.asarray(sample_idx, np.uint64).astype(np.uint32)
-    keys = stream_keys(seed, pixel_ids, 0)
-    out = np.empty((pixel_ids.shape[0], count))
+    out = np.empty((keys.shape[0], count))
     with np.errstate(over="ignore"):
         for d in range(first_dim, first_dim + count):
             set_index, component = divmod(d, SET_SIZE)

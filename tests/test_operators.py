@@ -10,7 +10,8 @@ bpy = pytest.importorskip("bpy")
 
 from tessera.addon.export import ExportWarning  # noqa: E402
 from tessera.addon.engine import captured_results  # noqa: E402
-from tessera.addon.pipeline import render_depsgraph, render_file  # noqa: E402
+from tessera.addon.export import export_file  # noqa: E402
+from tessera.addon.pipeline import render_depsgraph, render_scene  # noqa: E402
 from tessera.addon.properties import render_settings  # noqa: E402
 from tessera.core.environment import Environment  # noqa: E402
 from tessera.core.integrator import RenderSettings  # noqa: E402
@@ -78,7 +79,7 @@ def test_render_to_image_matches_the_pipeline_and_reuses_its_image(tessera_regis
         == ["Tessera Render"]
 
     # the seeded sampler makes the same image through the command line's path
-    expected = render_file(path, settings, camera_overrides=dict(
+    expected = render_scene(export_file(path), settings, camera_overrides=dict(
         resolution_x=RES[0], resolution_y=RES[1], resolution_percentage=100)).rgba
     assert got.shape == expected.shape
     np.testing.assert_allclose(got, expected, rtol=1e-6, atol=1e-7)
