@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--map-res", type=int, default=None, metavar="R",
                    help="convolution map resolution, 2R x R texels")
     r.add_argument("--light-samples", type=int, default=None, metavar="K",
-                   help="directions per camera sample")
+                   help="directions per technique per camera sample")
     r.add_argument("--horizon-split", action=argparse.BooleanOptionalAction, default=None,
                    help="sample only the visible part of triangles cut by the horizon "
                    "(--no-horizon-split: whole triangles, for comparisons)")

@@ -53,7 +53,7 @@ class TesseraSceneSettings(bpy.types.PropertyGroup):
         description="How each shading point chooses its light directions")
     light_samples: IntProperty(
         name="Light Samples", default=_DEFAULTS.light_samples, min=1, soft_max=16, max=256,
-        description="Light directions per camera sample; they share the point's setup")
+        description="Light directions per technique per camera sample; they share the point's setup")
     regions: IntProperty(
         name="Regions", default=_DEFAULTS.regions, min=1, max=MAX_REGIONS, soft_max=4096,
         description="Spherical triangles the sphere of directions is cut into, finer "

@@ -26,7 +26,8 @@ def parse_args():
     p = benchmark_parser(__doc__)
     p.add_argument("--regions", nargs="+", type=int, default=[16, 64, 256, 1024, 4096])
     p.add_argument("--map-res", type=int, default=64)
-    p.add_argument("--light-samples", type=int, default=1)
+    p.add_argument("--light-samples", type=int, default=1,
+                   help="1 as in the committed table (the renderer's default is now 2)")
     p.add_argument("--seeds", type=int, default=3)
     p.add_argument("--no-pixel", action="store_true", help="skip the (slow) pixel strategy")
     return p.parse_args()

@@ -104,6 +104,11 @@ def main() -> int:
                 f"{100 * report.get('occluded_share', 0.0):.0f} %",
                 "dropped" if report.get("dropped") else ""])
             print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
+    from tessera.core.integrator import RenderSettings
+    defaults = RenderSettings()
+    print(f"\n{w}x{h}, {args.samples} spp x {defaults.light_samples} light samples, "
+          f"{defaults.mis_heuristic} heuristic, M = {args.regions}, median of {args.seeds} seeds, "
+          f"{os.cpu_count()} cores\n")
     header = ["scene", "cache RxK", "spacing px", "relMSE eq. spp", "/ off", "render s (off)",
               "pre-pass s", "eq. time / off (efficiency)", "relMSE eq. time (measured)", "/ off",
               "spp in time", "points", "rays", "MiB", "light blocked", ""]

@@ -2,8 +2,8 @@
 
 Each pass adds a few samples to every pixel; inside a pass, tiles are shaded in parallel
 threads (NumPy and Embree release the GIL in their heavy calls). A camera sample is one
-jittered primary ray; at its hit point the strategy draws one direction per technique,
-shadow rays test visibility, and delta (mirror) lobes add their reflection exactly.
+jittered primary ray; at its hit point the strategy draws K directions per technique
+(the light samples, which share the point's setup), shadow rays test visibility, and delta (mirror) lobes add their reflection exactly.
 Per-pixel means and variances are kept with Chan's parallel update, so the image, its
 noise estimate and the sample counts come out together.
 
@@ -54,11 +54,11 @@ class RenderSettings:
     sample_pattern: str = "sobol"  # camera samples: "sobol" (stratified) or "random"
     tile_size: int = 64
     threads: int = 0               # 0 = one per core
-    mis_heuristic: str = "power"
+    mis_heuristic: str = "balance"  # or "power" (benchmarks/light_samples.py measures both)
     defensive_share: float = 0.1   # BSDF share in product samplers
     pixel_map_width: int = 32      # cells across the `pixel` strategy's grid
     max_pass_samples: int = 8      # samples per pixel added by one pass at most
-    light_samples: int = 1         # directions drawn per camera sample (shares its setup)
+    light_samples: int = 2         # directions per technique per camera sample (share its setup)
     regions: int = 256             # M spherical triangles of the region sampler
     map_res: int = 64              # convolution map rows (columns are twice that)
     horizon_split: bool = True     # clip triangles cut by the horizon (claim 12)
@@ -296,8 +296,7 @@ class Renderer:
                 part = slice(a, min(h.size, a + chunk))
                 points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
                                        params.take(part), h[part])
-                u_dir = draw(h[part], rng.Dimensions.STRATEGY, dims * k)
-                u_dir = u_dir.reshape(-1, k, dims)
+                u_dir = draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
                 origin = np.repeat(position[part], k, axis=0)
                 normal_g = np.repeat(ng[part], k, axis=0)
                 for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
@@ -318,19 +317,29 @@ class Renderer:
         return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
 
     def _sampler(self, pixel_ids: np.ndarray, sample_idx: np.ndarray):
-        """draw(entries or None, first_dim, count): the samples' numbers in those dimensions."""
+        """draw(entries or None, first_dim, count, per_sample=1): the samples' numbers in
+        those dimensions, (n, count), or (n, per_sample, count) for a camera sample's
+        per_sample light samples."""
         seed = self.settings.seed
         if self.settings.sample_pattern == "sobol":
             keys = sobol.pixel_keys(seed, pixel_ids)
 
-            def draw(entries, first_dim, count):
+            def draw(entries, first_dim, count, per_sample=1):
                 k, s = (keys, sample_idx) if entries is None else (keys[entries], sample_idx[entries])
-                return sobol.pattern(k, s, first_dim, count)
+                if per_sample == 1:
+                    return sobol.pattern(k, s, first_dim, count)
+                # light sample j of camera sample s is point s * K + j of the pixel's
+                # sequence: all K x N directions of a pixel are one stratified set
+                s = np.asarray(s, np.uint64) * np.uint64(per_sample)
+                return np.stack([sobol.pattern(k, s + np.uint64(j), first_dim, count)
+                                 for j in range(per_sample)], axis=1)
         else:
             keys = rng.stream_keys(seed, pixel_ids, sample_idx)
 
-            def draw(entries, first_dim, count):
-                return rng.uniforms(keys if entries is None else keys[entries], first_dim, count)
+            def draw(entries, first_dim, count, per_sample=1):
+                u = rng.uniforms(keys if entries is None else keys[entries], first_dim,
+                                 count * per_sample)
+                return u if per_sample == 1 else u.reshape(-1, per_sample, count)
         return draw
 
     def _visible(self, position, ng, wi, contrib):

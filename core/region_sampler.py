@@ -66,6 +66,22 @@ def _heights(normals: np.ndarray, vertices: np.ndarray) -> np.ndarray:
             + normals[..., 2] * vertices[..., 2])
 
 
+def _count_at_or_below(cdf: np.ndarray, u: np.ndarray, block: int = 16) -> np.ndarray:
+    """(n, k) how many of each row's non-decreasing values cdf (n, T) are <= u (n, k):
+    exactly what comparing with every value gives, in O(T / block + block) per sample.
+    The blocks whose last value is <= u lie wholly at or below it; after them only the
+    next `block` values can be <= u (a window moved back to end at the row's end, if it
+    would pass it: the values it then repeats are <= u and counted in place)."""
+    n, T = cdf.shape
+    if T < 2 * block or n == 0:
+        return (cdf[:, None, :] <= u[..., None]).sum(axis=-1)
+    full = (cdf[:, block - 1::block][:, None, :] <= u[..., None]).sum(axis=-1)
+    start = np.minimum(full * block, T - block)
+    windows = np.lib.stride_tricks.sliding_window_view(cdf.reshape(-1), block)
+    inside = windows[start + (np.arange(n) * T)[:, None]] <= u[..., None]
+    return start + inside.sum(axis=-1)
+
+
 def _level_weights(alphas: np.ndarray, alpha: np.ndarray):
     """Per point: the two bracketing glossy levels and the weight of the upper one
     (linear in log alpha; clamped at both ends)."""
@@ -278,7 +294,7 @@ class RegionTechnique:
         # claim 8: u0 falls in the sub-interval of one triangle: count the cumulative
         # values at or below it, per point (exact, and independent of the batch)
         cdf = table["cdf"]
-        tri = np.minimum((cdf[:, None, :] <= u[..., :1]).sum(axis=-1), T - 1)
+        tri = np.minimum(_count_at_or_below(cdf, u[..., 0]), T - 1)
         prob = self.probability(cdf, rows, tri)
         start = cdf[rows, tri] - prob
         # claim 9: renormalise u0 within its sub-interval and reuse it

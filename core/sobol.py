@@ -113,7 +113,7 @@ def pixel_keys(seed: int, pixel_ids: np.ndarray) -> np.ndarray:
 def sample_pattern(seed: int, pixel_ids: np.ndarray, sample_idx: np.ndarray,
                    first_dim: int, count: int) -> np.ndarray:
     """(n, count) float64 in [0, 1): dimensions first_dim.. of sample sample_idx[i] of pixel
-    pixel_ids[i]. Sample indices must be below 2^32."""
+    pixel_ids[i]. Sample indices (with K light samples: sample * K + j) must be below 2^32."""
     return pattern(pixel_keys(seed, pixel_ids), sample_idx, first_dim, count)
 
 

@@ -112,7 +112,7 @@ class Mixture:
 class Strategy:
     name: str
     techniques: list
-    heuristic: str = "power"   # or "balance"
+    heuristic: str = "balance"   # or "power"
 
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
@@ -129,13 +129,13 @@ def make_strategy(name: str, environment, env_sampler, settings, region_plan=Non
     """Build the named strategy for a scene. `settings` supplies heuristic and map sizes;
     `regions` needs the scene's RegionPlan (core.region_plan.build_region_plan) and takes
     an optional TriangleVisibility (core.visibility_cache) for its weights."""
-    heuristic = getattr(settings, "mis_heuristic", "power")
+    heuristic = getattr(settings, "mis_heuristic", "balance")
     if name == "regions":
         if region_plan is None:
             raise ValueError("the regions strategy needs a region plan")
         # the product sampler, with BSDF sampling (lobes sharper than its triangles or
         # maps) and environment sampling (bright details smaller than its triangles),
-        # combined by the settings' MIS heuristic (power by default)
+        # combined by the settings' MIS heuristic (balance by default)
         regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)),
                                   visibility=visibility)
         return Strategy("regions", [regions, BsdfTechnique(), EnvironmentTechnique(env_sampler)],

@@ -210,6 +210,12 @@ class TriangleVisibility:
             for a in range(0, len(cache), step):
                 codes = cache.images[a:a + step]
                 table[a:a + step] = (self.overlap @ decode(codes)[0].T).T
+            # floored here, once: the visibilities are in [0, 1] and a blend's weights sum
+            # to 1, so the blend of floored values is the floored blend and queries need
+            # no pass over their (n, T) result
+            np.clip(table, 0.0, 1.0, out=table)
+            table *= np.float32(1.0 - self.floor)
+            table += np.float32(self.floor)
             self._table = table
         else:
             cache.decoded()       # now, not in the tile threads that query it
@@ -230,7 +236,7 @@ class TriangleVisibility:
         else:
             blend = np.asarray(m @ self.cache.decoded(), np.float32)
             v = np.ascontiguousarray((self.overlap @ blend.T).T, np.float32)
-        v = np.float32(self.floor) + np.float32(1.0 - self.floor) * np.clip(v, 0.0, 1.0)
+            v = np.float32(self.floor) + np.float32(1.0 - self.floor) * np.clip(v, 0.0, 1.0)
         v[~covered] = 1.0
         return v
 

@@ -134,8 +134,10 @@ def _cast(tracer, pts: _Points, first_id: int, res: int, rays: int) -> np.ndarra
 
 def _cast_all(tracer, pts: _Points, first_id: int, st: CacheSettings, threads: int) -> np.ndarray:
     n = pts.position.shape[0]
-    # chunks bounded in rays and in texels (binning holds ~40 bytes per texel)
-    step = max(1, min(_RAYS_PER_CHUNK // st.rays, _TEXELS_PER_CHUNK // st.resolution ** 2))
+    # chunks bounded in rays and in texels (binning holds ~40 bytes per texel), and at
+    # least one per thread, so that every core casts
+    step = max(1, min(_RAYS_PER_CHUNK // st.rays, _TEXELS_PER_CHUNK // st.resolution ** 2,
+                      -(-n // max(1, threads))))
     parts = [slice(a, min(n, a + step)) for a in range(0, n, step)]
 
     def job(s):

@@ -51,12 +51,12 @@ def test_png_percentage_and_same_seed_same_pixels(tmp_path):
 def test_region_settings_reach_the_renderer_and_the_cache(tmp_path):
     out, stats, cache = tmp_path / "r.exr", tmp_path / "s.json", tmp_path / "cache"
     args = ["render", GLOSSY, "-o", str(out), "--samples", "1", "--resolution", "24x18",
-            "--regions", "40", "--map-res", "8", "--light-samples", "2",
+            "--regions", "40", "--map-res", "8", "--light-samples", "3",
             "--cache-dir", str(cache), "--stats-json", str(stats), "--quiet"]
     r = tessera(*args)
     assert r.returncode == 0, r.stderr
     s = json.loads(stats.read_text())
-    assert s["strategy"] == "regions" and s["light_samples"] == 2
+    assert s["strategy"] == "regions" and s["light_samples"] == 3
     assert any("40 regions" in b for b in s["built"]) and any("16x8" in b for b in s["built"])
     assert s["precompute"]["cache"] and not any(c["hit"] for c in s["precompute"]["cache"])
     assert any(cache.iterdir())

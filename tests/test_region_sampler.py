@@ -11,7 +11,7 @@ from tessera.core import brdf
 from tessera.core.environment import Environment
 from tessera.core.precompute_cache import PrecomputeCache
 from tessera.core.region_plan import build_region_plan, lobes_in_use
-from tessera.core.region_sampler import RegionTechnique
+from tessera.core.region_sampler import RegionTechnique, _count_at_or_below
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, Materials, World
 from tessera.core.shading import ShadingPoints
 from tessera.core import spherical_triangle as sph
@@ -390,3 +390,24 @@ def test_plan_cache_hits_and_rebuilds_bad_entries(tmp_path):
         fourth, r4 = build()
     np.testing.assert_array_equal(fourth.tessellation.triangles, first.tessellation.triangles)
     assert not r4["cache"][0]["hit"] and "unusable" in r4["cache"][0]["rebuilt"]
+
+
+@pytest.mark.parametrize("T", [1, 5, 31, 32, 33, 47, 250, 256, 1024])
+def test_triangle_choice_counts_exactly_what_a_full_comparison_counts(T):
+    # the blocked search behind sample()'s choice (claim 8) against comparing u with every
+    # cumulative value: runs of zero-probability triangles (repeated values), u exactly
+    # on a value, u = 0, and rows whose mass sits in the last, partial block
+    rng_ = np.random.default_rng(T)
+    w = rng_.random((300, T)) * (rng_.random((300, T)) < 0.6)
+    w[:, : min(3, T)] = 0.0
+    w[:10, : max(T - 2, 0)] = 0.0
+    cdf = np.cumsum(w, axis=1)
+    cdf /= np.where(cdf[:, -1:] > 0, cdf[:, -1:], 1.0)
+    cdf[:, -1] = 1.0
+    u = rng_.random((300, 9))
+    u[:, 0] = 0.0
+    u[:, 1] = cdf[:, T // 2]
+    u[:, 2] = np.nextafter(1.0, 0.0)
+    u[:, 3] = 1.0                      # at the last value: every value counts
+    full = (cdf[:, None, :] <= u[..., None]).sum(axis=-1)
+    np.testing.assert_array_equal(_count_at_or_below(cdf, u), full)
