@@ -3,7 +3,8 @@
 Each pass adds a few samples to every pixel; inside a pass, tiles are shaded in parallel
 threads (NumPy and Embree release the GIL in their heavy calls). A camera sample is one
 jittered primary ray; at its hit point the strategy draws K directions per technique
-(the light samples, which share the point's setup), shadow rays test visibility, and delta (mirror) lobes add their reflection exactly.
+(the light samples, which share the point's setup), shadow rays test visibility, and
+delta (mirror) lobes add their reflection exactly.
 Per-pixel means and variances are kept with Chan's parallel update, so the image, its
 noise estimate and the sample counts come out together.
 
