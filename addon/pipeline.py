@@ -6,7 +6,7 @@ import dataclasses
 import threading
 import time
 
-from ..core.cancel import RenderCancelled
+from ..core.cancel import check as check_cancel
 from ..core.integrator import POLL_SECONDS, Renderer, RenderResult, RenderSettings
 
 
@@ -36,8 +36,8 @@ def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = Non
     try:
         while worker.is_alive():
             worker.join(POLL_SECONDS)
-            if worker.is_alive() and should_stop():
-                raise RenderCancelled("render cancelled while preparing the scene")
+            if worker.is_alive():
+                check_cancel(should_stop)
     finally:
         if worker.is_alive():       # cancelled, or should_stop / the wait itself failed
             stopped.set()

@@ -14,10 +14,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import statistics
 import sys
 import time
-
-import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
@@ -81,6 +80,36 @@ def sample_scene(name: str, resolution, reference_samples: int):
     scene.camera = dataclasses.replace(scene.camera, resolution_x=resolution[0],
                                        resolution_y=resolution[1], resolution_percentage=100)
     return scene, ref
+
+
+@dataclasses.dataclass
+class Measured:
+    relmse: float
+    seconds: float          # the render call only
+    build_seconds: float    # the Renderer's construction: BVH, tables, plan, pre-pass
+    result: object          # core.integrator.RenderResult
+    renderer: object
+
+
+def measured_render(scene, ref, seed: int, **settings) -> Measured:
+    """One Tessera render of `scene` with these RenderSettings (the on-disk precompute
+    cache off unless given), timed and scored against `ref`."""
+    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.metrics import relmse
+    settings.setdefault("precompute_cache", False)
+    t = time.perf_counter()
+    renderer = Renderer(scene, RenderSettings(seed=seed, **settings))
+    build = time.perf_counter() - t
+    t = time.perf_counter()
+    result = renderer.render()
+    return Measured(relmse(result.rgba, ref), time.perf_counter() - t, build, result, renderer)
+
+
+def median_over_seeds(scene, ref, seeds: int, **settings):
+    """(median relMSE, median render seconds, the Measured renders) over seeds 1..seeds."""
+    runs = [measured_render(scene, ref, seed + 1, **settings) for seed in range(seeds)]
+    return (statistics.median(m.relmse for m in runs),
+            statistics.median(m.seconds for m in runs), runs)
 
 
 def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):

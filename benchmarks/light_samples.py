@@ -19,12 +19,11 @@ from __future__ import annotations
 import os
 import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, measured_render, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -40,12 +39,8 @@ def parse_args():
 
 def render(scene, ref, seed: int, **settings):
     """(relMSE, render seconds) of one render; the precomputation is not timed."""
-    from tessera.core.integrator import Renderer, RenderSettings
-    from tessera.core.metrics import relmse
-    r = Renderer(scene, RenderSettings(seed=seed, precompute_cache=False, **settings))
-    t = time.perf_counter()
-    result = r.render()
-    return relmse(result.rgba, ref), time.perf_counter() - t
+    m = measured_render(scene, ref, seed, **settings)
+    return m.relmse, m.seconds
 
 
 def main() -> int:

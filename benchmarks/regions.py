@@ -12,14 +12,12 @@ memory the plan holds while rendering.
 from __future__ import annotations
 
 import os
-import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, median_over_seeds, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -35,22 +33,12 @@ def parse_args():
 
 def run(scene, ref, seeds: int, **settings):
     """Median relMSE over seeds, median render time, and the first renderer's report."""
-    from tessera.core.integrator import Renderer, RenderSettings
-    from tessera.core.metrics import relmse
-    errors, times, first = [], [], None
-    for seed in range(seeds):
-        t = time.perf_counter()
-        r = Renderer(scene, RenderSettings(seed=seed + 1, precompute_cache=False, **settings))
-        build = time.perf_counter() - t
-        t = time.perf_counter()
-        result = r.render()
-        times.append(time.perf_counter() - t)
-        errors.append(relmse(result.rgba, ref))
-        if first is None:
-            precompute = sum(r.timings.get(k, 0.0) for k in ("tessellation", "convolution_maps"))
-            first = dict(build=build, precompute=precompute,
-                         mbytes=r.precompute.get("bytes", 0) / 2 ** 20)
-    return statistics.median(errors), statistics.median(times), first
+    err, seconds, runs = median_over_seeds(scene, ref, seeds, **settings)
+    r = runs[0].renderer
+    first = dict(build=runs[0].build_seconds,
+                 precompute=sum(r.timings.get(k, 0.0) for k in ("tessellation", "convolution_maps")),
+                 mbytes=r.precompute.get("bytes", 0) / 2 ** 20)
+    return err, seconds, first
 
 
 def main() -> int:

@@ -10,14 +10,12 @@ ratio, and the render times side by side (the pattern's own cost).
 from __future__ import annotations
 
 import os
-import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, median_over_seeds, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -29,20 +27,7 @@ def parse_args():
     return p.parse_args()
 
 
-def measure(renderer_for, ref, seeds: int):
-    from tessera.core.metrics import relmse
-    errors, times = [], []
-    for seed in range(seeds):
-        renderer = renderer_for(seed + 1)
-        t = time.perf_counter()
-        result = renderer.render()
-        times.append(time.perf_counter() - t)
-        errors.append(relmse(result.rgba, ref))
-    return statistics.median(errors), statistics.median(times)
-
-
 def main() -> int:
-    from tessera.core.integrator import Renderer, RenderSettings
     args = parse_args()
     w, h = args.resolution
     rows = []
@@ -52,10 +37,9 @@ def main() -> int:
             for spp in args.counts:
                 out = {}
                 for pattern in ("random", "sobol"):
-                    def renderer_for(seed):
-                        return Renderer(scene, RenderSettings(
-                            samples=spp, strategy=strategy, seed=seed, sample_pattern=pattern))
-                    out[pattern] = measure(renderer_for, ref, args.seeds)
+                    out[pattern] = median_over_seeds(
+                        scene, ref, args.seeds, samples=spp, strategy=strategy,
+                        sample_pattern=pattern, precompute_cache=True)[:2]
                 (er, tr), (es, ts) = out["random"], out["sobol"]
                 rows.append((name, strategy, spp, er, es, es / er, tr, ts))
                 print(f"  {name} {strategy} {spp} spp: sobol/random relMSE {es / er:.2f}",

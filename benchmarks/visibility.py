@@ -23,12 +23,11 @@ from __future__ import annotations
 import os
 import statistics
 import sys
-import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
 
-from compare_cycles import benchmark_parser, print_table, sample_scene  # noqa: E402
+from compare_cycles import benchmark_parser, measured_render, print_table, sample_scene  # noqa: E402
 
 
 def parse_args():
@@ -46,13 +45,8 @@ def parse_args():
 def render(scene, ref, seed: int, **settings):
     """(relMSE, render seconds, spp reached, renderer) of one render; the pre-pass and
     the other precomputation happen before the clock starts."""
-    from tessera.core.integrator import Renderer, RenderSettings
-    from tessera.core.metrics import relmse
-    r = Renderer(scene, RenderSettings(seed=seed, precompute_cache=False, **settings))
-    t = time.perf_counter()
-    result = r.render()
-    seconds = time.perf_counter() - t
-    return relmse(result.rgba, ref), seconds, result.stats["samples_per_pixel"]["mean"], r
+    m = measured_render(scene, ref, seed, **settings)
+    return m.relmse, m.seconds, m.result.stats["samples_per_pixel"]["mean"], m.renderer
 
 
 def main() -> int:

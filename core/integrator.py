@@ -331,9 +331,9 @@ class Renderer:
                     return sobol.pattern(k, s, first_dim, count)
                 # light sample j of camera sample s is point s * K + j of the pixel's
                 # sequence: all K x N directions of a pixel are one stratified set
-                s = np.asarray(s, np.uint64) * np.uint64(per_sample)
-                return np.stack([sobol.pattern(k, s + np.uint64(j), first_dim, count)
-                                 for j in range(per_sample)], axis=1)
+                points = (np.asarray(s, np.uint64)[:, None] * np.uint64(per_sample)
+                          + np.arange(per_sample, dtype=np.uint64))
+                return sobol.pattern(k, points, first_dim, count)
         else:
             keys = rng.stream_keys(seed, pixel_ids, sample_idx)
 

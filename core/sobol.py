@@ -118,15 +118,18 @@ def sample_pattern(seed: int, pixel_ids: np.ndarray, sample_idx: np.ndarray,
 
 
 def pattern(keys: np.ndarray, sample_idx: np.ndarray, first_dim: int, count: int) -> np.ndarray:
-    """sample_pattern for pixels given by their pixel_keys."""
+    """sample_pattern for pixels given by their pixel_keys (n,). sample_idx is (n,), or
+    (n, K) for K points of each pixel's sequence (its light samples): the result is then
+    (n, K, count), each pixel's seeds hashed once for all K."""
     index = np.asarray(sample_idx, np.uint64).astype(np.uint32)
-    out = np.empty((keys.shape[0], count))
+    out = np.empty(index.shape + (count,))
+    per_pixel = (slice(None),) + (None,) * (index.ndim - 1)     # seeds broadcast over K
     with np.errstate(over="ignore"):
         for d in range(first_dim, first_dim + count):
             set_index, component = divmod(d, SET_SIZE)
             if d == first_dim or component == 0:     # a new set: its shuffled index
-                shuffle, *value_seeds = _seeds(keys, set_index, 1 + SET_SIZE)
+                shuffle, *value_seeds = (s[per_pixel] for s in _seeds(keys, set_index, 1 + SET_SIZE))
                 shuffled = owen_scramble(index, shuffle)
             x = owen_scramble(sobol(shuffled, component), value_seeds[component])
-            out[:, d - first_dim] = x.astype(np.float64) * _TO_UNIT
+            out[..., d - first_dim] = x.astype(np.float64) * _TO_UNIT
     return out

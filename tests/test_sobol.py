@@ -101,3 +101,23 @@ def test_stratified_estimates_beat_independent_ones():
     rand = f(np.random.default_rng(2).random((pixels * n, 2))).reshape(pixels, n).mean(axis=1)
     assert abs(strat.mean() - truth) < 3 * strat.std() / np.sqrt(pixels) + 1e-6   # unbiased
     assert np.mean((strat - truth) ** 2) < 0.1 * np.mean((rand - truth) ** 2)
+
+
+def test_a_pixels_light_samples_are_points_of_its_one_sequence():
+    # an (n, K) index draws, column by column, what (n,) indices draw, with the seeds of
+    # each pixel hashed once; the integrator gives light sample j of camera sample s point
+    # s * K + j, so K light samples of N camera samples are one net of K * N points
+    pix = np.arange(30)
+    keys = sobol.pixel_keys(6, pix)
+    idx = np.arange(30)[:, None] * 3 + np.arange(3)
+    both = sobol.pattern(keys, idx, 4, 6)
+    assert both.shape == (30, 3, 6)
+    for j in range(3):
+        np.testing.assert_array_equal(both[:, j], sobol.pattern(keys, idx[:, j], 4, 6))
+    K, N = 4, 4
+    one = np.full(N, 11)
+    points = np.arange(N)[:, None] * K + np.arange(K)
+    u = sobol.pattern(sobol.pixel_keys(2, one), points, 8, 2).reshape(-1, 2)
+    for a in range(5):
+        cells = np.floor(u[:, 0] * 2 ** a) * 2 ** (4 - a) + np.floor(u[:, 1] * 2 ** (4 - a))
+        assert np.unique(cells).size == K * N, a
