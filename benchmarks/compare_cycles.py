@@ -21,6 +21,9 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 OUT = os.path.join(HERE, "out")
+# the Cycles harness is the tests' (tests/support/cycles_reference.py), kept out of the
+# extension: one copy, imported here as the tests import it
+sys.path.insert(0, os.path.join(ROOT, "tests"))
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -55,9 +58,9 @@ def parse_args():
 
 def cycles_render(blend: str, samples: int, resolution, seed: int = 0):
     import bpy
-    from tessera.addon import reference
+    from support.cycles_reference import render_cycles
     bpy.ops.wm.open_mainfile(filepath=blend)
-    return reference.render_cycles(samples=samples, resolution=resolution, seed=seed)
+    return render_cycles(samples=samples, resolution=resolution, seed=seed)
 
 
 def cycles_reference(name: str, blend: str, samples: int, resolution):

@@ -1,6 +1,9 @@
 """Show Tessellation: the World's HDRI cut into the scene's M spherical triangles, as an
 equirectangular image, each triangle tinted by the region sampler's probability for an
-up-facing diffuse surface. What to look at when choosing M."""
+up-facing diffuse surface. What to look at when choosing M.
+
+The weights and the picture are core's (core/region_weights.py,
+core/tessellation_picture.py); this module reads the scene and writes the image."""
 from __future__ import annotations
 
 import dataclasses
@@ -13,10 +16,11 @@ from ..addon.export import export_world
 from ..addon.properties import render_settings
 from ..addon.reporting import failure_message, warnings_reported
 from ..core.environment import Environment
+from ..core.precompute_cache import PrecomputeCache
+from ..core.region_weights import diffuse_plan, up_facing_probabilities
+from ..core.tessellation_picture import TessellationPicture, tessellation_picture
 from .images import show_image, write_float_image
 from .progress import Progress
-from .region_weights import diffuse_plan, up_facing_probabilities
-from .tessellation_picture import TessellationPicture, tessellation_picture
 
 DEFAULT_IMAGE = "Tessera Tessellation"
 MAX_WIDTH = 1024
@@ -36,7 +40,8 @@ def tessellation_view(context, width: int = MAX_WIDTH) -> TessellationView:
     settings = render_settings(context.scene).validate()
     with Progress(context.window_manager) as progress:
         environment = Environment(export_world(context.evaluated_depsgraph_get().scene_eval))
-        plan, _ = diffuse_plan(environment, settings)
+        cache = PrecomputeCache(settings.cache_dir, enabled=settings.precompute_cache)
+        plan = diffuse_plan(environment, settings.regions, settings.map_res, cache)
         progress(0.8)
         probabilities = up_facing_probabilities(plan, settings.horizon_split)
         picture = tessellation_picture(environment, plan.tessellation, probabilities,

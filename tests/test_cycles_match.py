@@ -1,7 +1,8 @@
 """Tessera against Cycles (rendered in the test through bpy): the same integral, the same image.
 
-Cycles runs direct lighting only (addon/reference.py). Block means of 8x8 pixels remove
-most sampling noise, so what is left is a difference of conventions or of the estimate.
+Cycles runs direct lighting only (support/cycles_reference.py). Block means of 8x8 pixels
+remove most sampling noise, so what is left is a difference of conventions or of the
+estimate.
 """
 import functools
 import math
@@ -12,10 +13,11 @@ import pytest
 
 bpy = pytest.importorskip("bpy")
 
-from tessera.addon import export, reference
+from tessera.addon import export
 from tessera.addon.pipeline import render_scene
 from tessera.core.integrator import RenderSettings
 from tessera.core.metrics import block_means, block_relative_difference
+from support.cycles_reference import render_cycles
 
 SAMPLES_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "sample_blends")
 
@@ -59,7 +61,7 @@ def test_directly_visible_background_equals_cycles(tmp_path, rotation):
     scene = export.export_file(path)
     ours = render_scene(scene, RenderSettings(samples=256, seed=1)).rgba
     bpy.ops.wm.open_mainfile(filepath=path)
-    cycles, _ = reference.render_cycles(samples=256)
+    cycles, _ = render_cycles(samples=256)
     a, b = block_means(ours), block_means(cycles)
     rel = np.abs(a - b) / np.maximum(b, 1e-3)
     assert rel.mean() < 0.005, rel.mean()
@@ -69,7 +71,7 @@ def test_directly_visible_background_equals_cycles(tmp_path, rotation):
 @functools.lru_cache(maxsize=None)
 def cycles_reference(name, samples, resolution):
     bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES_DIR, name))
-    return reference.render_cycles(samples=samples, resolution=resolution)[0]
+    return render_cycles(samples=samples, resolution=resolution)[0]
 
 
 def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), strategy="regions"):

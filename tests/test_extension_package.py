@@ -19,6 +19,9 @@ REPO = Path(__file__).resolve().parent.parent
 BUILD_SCRIPT = REPO / "tools" / "build_extension.py"
 MODULE = "bl_ext.user_default.tessera"   # the module Blender gives the installed extension
 MARK = "TESSERA_PROBE_JSON:"             # the stdout line of a probe's results
+# what the zip holds besides the wheels: these files and every module of these packages
+SHIPPED_FILES = ("__init__.py", "blender_manifest.toml", "README.md")
+SHIPPED_PACKAGES = ("addon", "core", "operators")
 
 
 def _load(name, path):
@@ -270,15 +273,17 @@ def test_zip_passes_blender_validate(built_zip, build_tool):
     assert result.returncode == 0, result.stdout + result.stderr
 
 
-def test_zip_holds_the_package_and_the_listed_wheels(built_zip, manifest):
+def test_zip_holds_exactly_the_extension_modules_and_the_listed_wheels(built_zip, manifest):
     with zipfile.ZipFile(built_zip) as zf:
-        names = set(zf.namelist())
-    for required in ("__init__.py", "blender_manifest.toml", "core/__init__.py", "core/tracing.py",
-                     "core/visibility_cache.py", "addon/properties.py", "addon/engine.py",
-                     "addon/ui.py", "operators/__init__.py"):
-        assert required in names, required
+        names = {n for n in zf.namelist() if not n.endswith("/")}
+    modules = {p.relative_to(REPO).as_posix() for folder in SHIPPED_PACKAGES
+               for p in (REPO / folder).glob("*.py")}
+    for required in ("core/__init__.py", "core/tracing.py", "addon/engine.py",
+                     "operators/__init__.py", "operators/show_tessellation.py"):
+        assert required in modules, required       # the globs above found the package
     wheels = _wheel_members(manifest)
     assert {n for n in names if n.startswith("wheels/")} == set(wheels)
+    assert names == set(SHIPPED_FILES) | modules | set(wheels)
     with zipfile.ZipFile(built_zip) as zf:   # stored as they are: Blender installs them
         for w in wheels:
             assert zf.getinfo(w).file_size == (REPO / w).stat().st_size
@@ -287,7 +292,13 @@ def test_zip_holds_the_package_and_the_listed_wheels(built_zip, manifest):
 def test_zip_leaves_out_development_files(built_zip):
     with zipfile.ZipFile(built_zip) as zf:
         names = zf.namelist()
-    top_banned = ("tests/", "benchmarks/", "tools/", ".venv/", "dist/", "build/", ".git/", ".ci/")
+        sources = {n: zf.read(n).decode() for n in names if n.endswith(".py")}
+    top_banned = ("tests/", "benchmarks/", "tools/", "sample_blends/", ".venv/", "dist/",
+                  "build/", ".git/", ".ci/")
+    assert not {"setup.sh", "pyproject.toml"} & set(names)
+    # the Cycles harness (tests/support/cycles_reference.py) is no part of the extension
+    assert not [n for n in names if "cycles_reference" in n or n.endswith("/reference.py")]
+    assert not [n for n, text in sources.items() if "def render_cycles" in text]
     for name in names:
         parts = name.split("/")
         assert not name.startswith(top_banned), name

@@ -1,5 +1,7 @@
 """The extension's operators, run through this process's bpy: Render to Image, Clear
-Precompute Cache and Show Tessellation, and the functions behind them."""
+Precompute Cache and Show Tessellation, and the functions behind them. Show
+Tessellation's weights and picture are core's, tested without bpy in
+test_region_weights.py and test_tessellation_picture.py."""
 import os
 import warnings
 
@@ -13,17 +15,9 @@ from tessera.addon.engine import captured_results  # noqa: E402
 from tessera.addon.export import export_file  # noqa: E402
 from tessera.addon.pipeline import render_depsgraph, render_scene  # noqa: E402
 from tessera.addon.properties import render_settings  # noqa: E402
-from tessera.core.environment import Environment  # noqa: E402
-from tessera.core.integrator import RenderSettings  # noqa: E402
-from tessera.core.scene import World  # noqa: E402
-from tessera.core.tessellation import build_tessellation  # noqa: E402
 from tessera.operators.clear_precompute_cache import clear_cache  # noqa: E402
-from tessera.operators.region_weights import diffuse_plan, up_facing_probabilities  # noqa: E402
 from tessera.addon.reporting import warnings_reported  # noqa: E402
 from tessera.operators.show_tessellation import tessellation_view  # noqa: E402
-from tessera.operators.tessellation_picture import (pixel_directions,  # noqa: E402
-                                                    tessellation_picture)
-from support.scenes import sun_sky_image  # noqa: E402
 
 SAMPLES = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                        "sample_blends")
@@ -193,26 +187,6 @@ def test_show_tessellation_draws_the_scene_regions(tessera_registered):
     assert counts[8] == 8 and counts[64] > counts[8]
 
 
-@pytest.mark.parametrize("regions", [4, 8, 64])
-def test_up_facing_weights_are_the_region_samplers_probabilities(regions):
-    env = Environment(World(color=np.zeros(3, np.float32), image=sun_sky_image(128, 64)))
-    settings = RenderSettings(regions=regions, map_res=16, precompute_cache=False)
-    plan, _ = diffuse_plan(env, settings)
-    p = up_facing_probabilities(plan)
-    tess = plan.tessellation
-    assert p.shape == (tess.triangles.shape[0],) and np.all(p >= 0)
-    assert abs(p.sum() - 1.0) < 1e-9
-    z = tess.triangles[..., 2]
-    if regions >= 8:
-        assert np.all(p[np.all(z <= 0, axis=1)] == 0)       # never below the horizon
-        assert np.all(p[np.any(z > 1e-9, axis=1)] > 0)      # everything above reachable
-    picture = tessellation_picture(env, tess, p, width=128)
-    # M < 8 groups triangles: the picture outlines regions, not triangles (and a sun's
-    # smallest triangles may fall between pixel centres)
-    shown = np.unique(picture.region).size
-    assert shown == regions if regions <= 8 else 8 < shown <= regions
-
-
 def test_constant_world_gets_a_trivial_tessellation(tessera_registered):
     scene, _ = open_sample()
     scene.world = None
@@ -220,22 +194,3 @@ def test_constant_world_gets_a_trivial_tessellation(tessera_registered):
     view = tessellation_view(bpy.context, width=64)
     assert view.constant_world
     assert abs(view.probabilities.sum() - 1.0) < 1e-9
-
-
-def test_picture_uses_the_environment_equirect_convention():
-    d = pixel_directions(8, 4)
-    np.testing.assert_allclose(d[:, 3:5].mean(axis=(0, 1)) / np.linalg.norm(
-        d[:, 3:5].mean(axis=(0, 1))), [1, 0, 0], atol=1e-12)      # +X at the centre
-    assert d[0, :, 2].min() > 0.9 and d[-1, :, 2].max() < -0.9   # +Z on top
-    assert d[1, 2, 1] > 0.9 * np.hypot(*d[1, 2, :2])             # +Y at u = 0.25
-
-    sun = np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85])
-    env = Environment(World(color=np.zeros(3, np.float32),
-                            image=sun_sky_image(256, 128, sun_dir=sun)))
-    tess = build_tessellation(env, 8)
-    picture = tessellation_picture(env, tess, np.full(8, 1 / 8), width=256)
-    lum = picture.rgba[..., :3].sum(axis=2)
-    lum[picture.edges] = 0
-    row, col = np.unravel_index(np.argmax(lum), lum.shape)
-    assert np.degrees(np.arccos(pixel_directions(256, 128)[row, col] @ sun)) < 2.0
-    np.testing.assert_array_equal(picture.triangle, tess.locate(pixel_directions(256, 128)))

@@ -1,8 +1,12 @@
 """Cycles as the reference: render the open scene with Cycles, direct lighting only.
 
-Settings follow DESIGN.md so that Tessera and Cycles compute the same integral:
-no bounces after the first hit, a box pixel filter of width 1, no denoising, no adaptive
-sampling, no clamping, CPU.
+The settings are those of README.md's "Matching Cycles", under which Tessera and Cycles
+compute the same integral: no bounces after the first hit, a box pixel filter of width 1,
+no denoising, no adaptive sampling, no clamping, CPU.
+
+A test and benchmark harness, not part of the extension (it lives under tests/, which the
+package leaves out): tests import it as `support.cycles_reference`, and
+benchmarks/compare_cycles.py puts tests/ on sys.path to import it the same way.
 """
 from __future__ import annotations
 

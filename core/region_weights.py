@@ -1,5 +1,6 @@
 """The region sampler's triangle probabilities for one reference surface: diffuse, facing
-up (+Z), unshadowed. What Show Tessellation tints each triangle by.
+up (+Z), unshadowed. What Show Tessellation (operators/show_tessellation.py) tints each
+triangle by.
 
 The plan comes from the renderer's own builder and precompute cache, as a scene with a
 diffuse material would build it, so showing a tessellation warms the cache for the
@@ -7,25 +8,28 @@ render (and a render's entries are reused here).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from ..core import brdf
-from ..core.integrator import RenderSettings
-from ..core.precompute_cache import PrecomputeCache
-from ..core.region_plan import build_region_plan
-from ..core.region_sampler import RegionPlan, RegionTechnique
-from ..core.scene import Materials, default_material
-from ..core.shading import ShadingPoints
+from . import brdf
+from .precompute_cache import PrecomputeCache
+from .region_plan import build_region_plan
+from .region_sampler import RegionTechnique
+from .scene import Materials, default_material
+from .shading import ShadingPoints
+
+if TYPE_CHECKING:
+    from .region_plan import RegionPlan
 
 UP = np.array([0.0, 0.0, 1.0])
 
 
-def diffuse_plan(environment, settings: RenderSettings) -> tuple[RegionPlan, dict]:
-    """The tessellation into settings.regions triangles and its diffuse convolution map,
-    plus build_region_plan's report."""
-    cache = PrecomputeCache(settings.cache_dir, enabled=settings.precompute_cache)
+def diffuse_plan(environment, regions: int, map_res: int, cache: PrecomputeCache) -> RegionPlan:
+    """The tessellation into `regions` triangles and its diffuse convolution map (`map_res`
+    rows), read from or written to `cache`."""
     return build_region_plan(environment, Materials.from_list([default_material()]),
-                             np.zeros(1, np.int32), settings.regions, settings.map_res, cache)
+                             np.zeros(1, np.int32), regions, map_res, cache)[0]
 
 
 def up_facing_point() -> ShadingPoints:

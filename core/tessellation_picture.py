@@ -1,6 +1,7 @@
 """A picture of a tessellation: the environment as an equirectangular image, tone-mapped,
 each region tinted by its weight on a colour scale (the HDRI in grey beneath it) and
-outlined; regions never sampled keep the HDRI's colours, dimmed.
+outlined; regions never sampled keep the HDRI's colours, dimmed. Show Tessellation
+(operators/show_tessellation.py) puts it into a Blender image.
 
 Pixels follow core/environment.py's (and Cycles') equirectangular convention in world
 space: column j, row i from the top look along phi = pi - 2 pi (j + 0.5) / W,
@@ -14,8 +15,8 @@ import dataclasses
 
 import numpy as np
 
-from ..core.color import luminance
-from ..core.environment import equirect_to_direction
+from .color import luminance
+from .environment import equirect_to_direction
 
 # Reinhard's "key": the log-average luminance maps to this before x / (1 + x)
 KEY = 0.25
