@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from support.chi2 import chi2_test, frame, integrate_pdf_bins
+from support.chi2 import ChiSquareTest, SphericalBins
 from tessera.core import brdf, frames
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, Materials
 
@@ -28,16 +28,21 @@ def mirror(v):
 
 def sphere_integral(func, axis=(0, 0, 1), warp=None, n_theta=64, n_phi=64, sub=8):
     """Integral of func(dirs) over the sphere (midpoint rule, optionally warped about axis)."""
-    return float(integrate_pdf_bins(func, frame(axis), n_theta, n_phi, sub=sub, warp=warp).sum())
+    bins = SphericalBins(axis, n_theta, n_phi, warp=warp, sub=sub)
+    return float(bins.integrate(func).sum())
 
 
-def chi2_bsdf(p, v, n=N_UP, **kw):
+def chi2_bsdf(p, v, pdf_params=None, n=N_UP, **bins):
+    """Chi-square test of bsdf_sample against bsdf_pdf (of pdf_params, if given) on
+    SphericalBins(**bins)."""
     def sample(u):
         s = brdf.bsdf_sample(p, n, v, u)
         # delta picks are not part of the density: report them as rejected
         return np.where((s.valid & ~s.delta)[:, None], s.wi, 0.0)
 
-    return chi2_test(sample, lambda d: brdf.bsdf_pdf(p, n, v, d), u_dim=3, **kw)
+    q = p if pdf_params is None else pdf_params
+    return ChiSquareTest(SphericalBins(**bins), sample, lambda d: brdf.bsdf_pdf(q, n, v, d),
+                         u_dim=3)
 
 
 # --- frames --------------------------------------------------------------------------
@@ -82,12 +87,11 @@ CHI2_CASES = [
 
 
 @pytest.mark.parametrize("p,deg,kw", [c[1:] for c in CHI2_CASES], ids=[c[0] for c in CHI2_CASES])
-def test_chi2_sample_matches_pdf(p, deg, kw):
+def test_chi2_sample_matches_pdf(p, deg, kw, tmp_path):
     v = view(deg, 20.0)
     kw = dict(kw)
     kw.setdefault("axis", mirror(v))
-    res = chi2_bsdf(p, v, **kw)
-    assert res.p_value > 0.01, str(res)
+    res = chi2_bsdf(p, v, **kw).check(0.01, out_dir=tmp_path)
     # the rejected share is what the pdf does not cover (reflections below the horizon)
     assert abs(res.pdf_integral + res.rejected_fraction - 1.0) < 5e-3, str(res)
 
@@ -96,23 +100,16 @@ def test_chi2_has_power_on_narrow_lobes():
     """A 4% roughness error must be caught: the warped bins resolve the lobe."""
     v = view(30)
     s_p, pdf_p = params(GLOSSY, rough=0.05), params(GLOSSY, rough=0.052)
-
-    def sample(u):
-        s = brdf.bsdf_sample(s_p, N_UP, v, u)
-        return np.where(s.valid[:, None], s.wi, 0.0)
-
-    res = chi2_test(sample, lambda d: brdf.bsdf_pdf(pdf_p, N_UP, v, d), axis=mirror(v),
-                    warp=0.05 ** 2, sub=16, u_dim=3)
+    res = chi2_bsdf(s_p, v, pdf_p, axis=mirror(v), warp=0.05 ** 2, sub=16).run()
     assert res.p_value < 1e-6, str(res)
 
 
-def test_chi2_principled_with_delta_lobe_counts_delta_as_rejected():
+def test_chi2_principled_with_delta_lobe_counts_delta_as_rejected(tmp_path):
     """Roughness 0: the density covers only the diffuse share; the rest is the mirror."""
     p = params(PRINCIPLED, rough=0.0, metal=0.3, color=(0.5, 0.7, 0.2))
     v = view(50)
-    res = chi2_bsdf(p, v, axis=(0, 0, 1))
+    res = chi2_bsdf(p, v, axis=(0, 0, 1)).check(0.01, out_dir=tmp_path)
     p_d, p_s = brdf.lobe_probabilities(p, N_UP, v)
-    assert res.p_value > 0.01, str(res)
     assert abs(res.pdf_integral - float(p_d)) < 2e-3
     assert abs(res.rejected_fraction - float(p_s)) < 5e-3
 

@@ -11,8 +11,7 @@ from tessera.core import environment as envmod
 from tessera.core.environment import Environment, EnvironmentSampler, luminance
 from tessera.core.scene import World, clean_world
 
-from support import chi2 as chi2mod
-from support.chi2 import chi2_test
+from support.chi2 import ChiSquareTest, SphericalBins
 
 P_MIN = 1e-3
 
@@ -84,43 +83,29 @@ def integrate_radiance(env: Environment, sub: int = 4, chunk: int = 1 << 20) -> 
     return total
 
 
-def exact_bin_integrals(z_cells, phi_cells):
-    """Stand-in for chi2.integrate_pdf_bins, exact for a pdf that is constant on the cells of a
-    lat-long grid (cos theta edges z_cells, phi edges phi_cells) about +Z: the chi-square bins
-    are intersected with the cells and the pdf is taken once per piece. (The midpoint rule of
-    chi2.py cannot resolve one-pixel features of a 1k map.)"""
-    def integrate(pdf, basis, n_theta, n_phi, **_):
-        assert np.allclose(basis[2], [0, 0, 1]), "exact bins need the +Z axis"
-        tb = np.stack([basis[0], basis[1]])
-        e = np.stack([np.cos(phi_cells), np.sin(phi_cells), 0 * phi_cells], -1) @ tb.T
-        phi_local = np.mod(np.arctan2(e[:, 1], e[:, 0]), 2 * np.pi)
-        Z = np.unique(np.concatenate([1.0 - np.arange(n_theta + 1) / n_theta * 2.0,
-                                      np.clip(z_cells, -1, 1)]))
-        P = np.unique(np.concatenate([np.arange(n_phi + 1) / n_phi * 2 * np.pi, phi_local]))
-        zc, pc = 0.5 * (Z[1:] + Z[:-1]), 0.5 * (P[1:] + P[:-1])
-        area = np.outer(np.diff(Z), np.diff(P)).reshape(-1)
-        zz, pp = np.meshgrid(zc, pc, indexing="ij")
-        r = np.sqrt(np.maximum(0, 1 - zz ** 2))
-        local = np.stack([r * np.cos(pp), r * np.sin(pp), zz], -1).reshape(-1, 3)
-        values = np.asarray(pdf(local @ basis), np.float64).reshape(-1) * area
-        it = np.clip(((1.0 - zz.reshape(-1)) * 0.5 * n_theta).astype(np.int64), 0, n_theta - 1)
-        ip = np.clip((pp.reshape(-1) / (2 * np.pi) * n_phi).astype(np.int64), 0, n_phi - 1)
-        return np.bincount(it * n_phi + ip, values, minlength=n_theta * n_phi)
-    return integrate
+def exact_bins(sampler: EnvironmentSampler, n_theta: int = 32, n_phi: int = 64) -> SphericalBins:
+    """Bins about +Z in the sampler's own (map or world) space whose integration breaks at the
+    sampler's lat-long cells: its pdf is constant on each piece, so one point a piece makes the
+    expectations exact (a midpoint grid cannot resolve one-pixel features of a 1k map)."""
+    return SphericalBins((0, 0, 1), n_theta, n_phi, sub=1, z_breaks=sampler.z_edges,
+                         phi_breaks=np.pi - 2 * np.pi * sampler.u_edges)
 
 
-def exact_chi2(monkeypatch, sampler: EnvironmentSampler, **kw):
-    """chi2_test of a sampler, in its own (map or world) space so that bins can be exact."""
+def own_space(sampler: EnvironmentSampler):
+    """sample(u) and pdf(dirs) of a sampler in its own space (map space, if it samples there)."""
     env = sampler.env
-    if sampler.uniform:
-        return chi2_test(lambda u: sampler.sample(u)[0], sampler.pdf, **kw)
-    phi_cells = np.pi - 2 * np.pi * sampler.u_edges
-    monkeypatch.setattr(chi2mod, "integrate_pdf_bins",
-                        exact_bin_integrals(sampler.z_edges, phi_cells))
     if sampler.in_map_space:
-        return chi2_test(lambda u: env.to_map(sampler.sample(u)[0]),
-                         lambda m: sampler.pdf(env.to_world(m)), **kw)
-    return chi2_test(lambda u: sampler.sample(u)[0], sampler.pdf, **kw)
+        return (lambda u: env.to_map(sampler.sample(u)[0]),
+                lambda m: sampler.pdf(env.to_world(m)))
+    return (lambda u: sampler.sample(u)[0]), sampler.pdf
+
+
+def exact_chi2(sampler: EnvironmentSampler, n_theta: int = 32, n_phi: int = 64, **kw):
+    """ChiSquareTest of a sampler in its own space, on exact bins."""
+    if sampler.uniform:
+        bins = SphericalBins((0, 0, 1), n_theta, n_phi)
+        return ChiSquareTest(bins, lambda u: sampler.sample(u)[0], sampler.pdf, **kw)
+    return ChiSquareTest(exact_bins(sampler, n_theta, n_phi), *own_space(sampler), **kw)
 
 
 def env_of(image=None, color=(0, 0, 0), strength=1.0, rotation=None, scale=None, location=None):
@@ -226,72 +211,64 @@ def test_no_nan_for_any_finite_direction(kind):
 
 
 # -- sampling ------------------------------------------------------------------------
-def test_chi2_sun_map(monkeypatch):
+def test_chi2_sun_map(tmp_path):
     env = env_of(sun_map(), strength=3.0)
-    r = exact_chi2(monkeypatch, env.sampler, n_samples=400_000, seed=11)
-    assert r.p_value > P_MIN, r
+    r = exact_chi2(env.sampler, n_samples=400_000, seed=11).check(P_MIN, out_dir=tmp_path)
     assert abs(r.pdf_integral - 1) < 1e-9, r
 
 
-def test_chi2_blender_hdri(monkeypatch):
+def test_chi2_blender_hdri(tmp_path):
     env = env_of(blender_hdri("courtyard.exr"), strength=2.0)
-    r = exact_chi2(monkeypatch, env.sampler, n_samples=400_000, seed=12, n_theta=48, n_phi=96)
-    assert r.p_value > P_MIN, r
+    r = exact_chi2(env.sampler, 48, 96, n_samples=400_000, seed=12).check(P_MIN, out_dir=tmp_path)
     assert abs(r.pdf_integral - 1) < 1e-9, r
 
 
-def test_chi2_rotated_mapping(monkeypatch):
+def test_chi2_rotated_mapping(tmp_path):
     env = env_of(blender_hdri("sunset.exr"), rotation=ROT)
-    r = exact_chi2(monkeypatch, env.sampler, n_samples=400_000, seed=13)
-    assert r.p_value > P_MIN, r
+    exact_chi2(env.sampler, n_samples=400_000, seed=13).check(P_MIN, out_dir=tmp_path)
 
 
-def test_chi2_rotated_mapping_plain_bins_in_world_space():
-    # a smooth map: chi2.py's own midpoint integration is accurate, bins about a tilted axis
+def test_chi2_rotated_mapping_plain_bins_in_world_space(tmp_path):
+    # a smooth map: the bins' midpoint integration is accurate, bins about a tilted axis
     H, W = 32, 64
     theta = (np.arange(H) + 0.5) / H * np.pi
     phi = (np.arange(W) + 0.5) / W * 2 * np.pi
     img = (1.2 + np.cos(theta)[:, None] + 0.5 * np.sin(phi)[None, :])[..., None] * np.ones(3)
     env = env_of(img.astype(np.float32), rotation=ROT)
-    r = chi2_test(lambda u: env.sample(u)[0], env.pdf, n_samples=200_000, axis=(1, 2, 3),
-                  n_theta=16, n_phi=32, seed=14)
-    assert r.p_value > P_MIN, r
+    ChiSquareTest(SphericalBins((1, 2, 3), 16, 32), lambda u: env.sample(u)[0], env.pdf,
+                  n_samples=200_000, seed=14).check(P_MIN, out_dir=tmp_path)
 
 
-def test_chi2_coarse_map_uniform_in_solid_angle_inside_pixels(monkeypatch):
+def test_chi2_coarse_map_uniform_in_solid_angle_inside_pixels(tmp_path):
     # 45 degree pixels: bins much finer than a pixel see how samples spread inside it
     img = np.random.default_rng(24).random((4, 8, 3)).astype(np.float32) + 0.05
     env = env_of(img)
-    r = exact_chi2(monkeypatch, env.sampler, n_samples=400_000, seed=25, n_theta=40, n_phi=80)
-    assert r.p_value > P_MIN, r
+    exact_chi2(env.sampler, 40, 80, n_samples=400_000, seed=25).check(P_MIN, out_dir=tmp_path)
 
 
-def test_chi2_block_grid_for_large_maps(monkeypatch):
+def test_chi2_block_grid_for_large_maps(tmp_path):
     # the block-merged grid used above max_cells, exercised on a small map
     s = EnvironmentSampler(env_of(sun_map(64, 128)), max_cells=32 * 64)
     assert s.shape == (32, 64)
-    r = exact_chi2(monkeypatch, s, n_samples=200_000, seed=15)
-    assert r.p_value > P_MIN, r
+    exact_chi2(s, n_samples=200_000, seed=15).check(P_MIN, out_dir=tmp_path)
 
 
-def test_chi2_location_mapping_world_grid(monkeypatch):
+def test_chi2_location_mapping_world_grid(tmp_path):
     env = env_of(sun_map(k=1e3), scale=(1, 1, 2), location=(0.2, 0, 0))
     s = env.sampler
     assert not s.in_map_space and not s.uniform
-    r = exact_chi2(monkeypatch, s, n_samples=200_000, seed=16)
-    assert r.p_value > P_MIN, r
+    exact_chi2(s, n_samples=200_000, seed=16).check(P_MIN, out_dir=tmp_path)
 
 
 @pytest.mark.parametrize("world", ["constant", "black_image", "black_constant", "zero_strength"])
-def test_chi2_uniform_worlds(world):
+def test_chi2_uniform_worlds(world, tmp_path):
     env = {"constant": env_of(None, color=(0.3, 0.2, 0.1)),
            "black_image": env_of(np.zeros((32, 64, 3), np.float32)),
            "black_constant": env_of(None),
            "zero_strength": env_of(sun_map(), strength=0.0)}[world]
     s = env.sampler
     assert s.uniform
-    r = chi2_test(lambda u: s.sample(u)[0], s.pdf, n_samples=200_000, seed=17)
-    assert r.p_value > P_MIN, r
+    exact_chi2(s, n_samples=200_000, seed=17).check(P_MIN, out_dir=tmp_path)
     wi, pdf = s.sample(np.random.default_rng(0).random((1000, 2)))
     assert np.allclose(pdf, 1 / (4 * np.pi)) and np.allclose(s.pdf(wi), 1 / (4 * np.pi))
 
@@ -304,10 +281,8 @@ def test_pdf_integrates_to_one_and_matches_samples(case):
            "location": lambda: env_of(sun_map(k=1e3), location=(0.1, 0.2, 0.0))}[case]()
     s = env.sampler
     # exactly, piece by piece over the sampler's cells (in its own space)
-    phi_cells = np.pi - 2 * np.pi * s.u_edges
-    pdf_own = (lambda m: s.pdf(env.to_world(m))) if s.in_map_space else s.pdf
-    bins = exact_bin_integrals(s.z_edges, phi_cells)(pdf_own, chi2mod.frame((0, 0, 1)), 8, 16)
-    assert abs(bins.sum() - 1.0) < 1e-9
+    _, pdf_own = own_space(s)
+    assert abs(exact_bins(s, 8, 16).integrate(pdf_own).sum() - 1.0) < 1e-9
     # independent of the cells: a fine midpoint grid in world space
     d, dw = sphere_grid(1024, 2048)
     assert abs(s.pdf(d).sum() * dw - 1.0) < 1e-2

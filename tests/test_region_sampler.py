@@ -3,9 +3,8 @@ import functools
 
 import numpy as np
 import pytest
-from scipy import stats
-
-from support.chi2 import chi2_test
+from support.chi2 import ChiSquareTest, DiscreteBins, SphericalBins
+from support.points import as_sampler, one_point
 from support.scenes import sun_sky_image
 from tessera.core import brdf
 from tessera.core.environment import Environment
@@ -48,29 +47,6 @@ def plan_for(env_name: str, regions: int, kind: int, rough: float, map_res: int 
     return plan
 
 
-def one_point(kind, rough, n, wo, count=1):
-    n = np.asarray(n, float) / np.linalg.norm(n)
-    wo = np.asarray(wo, float) / np.linalg.norm(wo)
-    p = brdf.SurfaceParams(kind=np.full((count, 1), kind),
-                           base_color=np.full((count, 1, 3), [0.8, 0.6, 0.4]),
-                           roughness=np.full((count, 1), rough), metallic=np.zeros((count, 1)),
-                           ior=np.full((count, 1), 1.5))
-    nn, ww = np.tile(n, (count, 1)), np.tile(wo, (count, 1))
-    return ShadingPoints(np.zeros((count, 3)), nn, nn, ww, p, np.arange(count))
-
-
-def as_sampler(technique, points):
-    technique.prepare(points)
-
-    def sample(u):
-        s = technique.sample(points, u[None, :, :2])
-        return np.where(s.pdf[0, :, None] > 0, s.wi[0], np.nan)
-
-    def pdf(d):
-        return technique.pdf(points, d[None])[0]
-    return sample, pdf
-
-
 LOBES = [("diffuse", DIFFUSE, 1.0, (0.3, 0.2, 0.93)), ("glossy-0.3", GLOSSY, 0.3, (-0.5, 0.2, 0.84))]
 MORE_LOBES = [("glossy-0.2", GLOSSY, 0.2, (-0.5, 0.2, 0.84)), ("glossy-0.8", GLOSSY, 0.8, (0.9, 0.1, 0.3))]
 NORMAL = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
@@ -79,7 +55,7 @@ NORMAL = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
 @pytest.mark.parametrize("regions", [1, 8, 64, 1024])
 @pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
 @pytest.mark.parametrize("lobe", LOBES, ids=[c[0] for c in LOBES])
-def test_region_sampler_chi2(regions, split, lobe):
+def test_region_sampler_chi2(regions, split, lobe, tmp_path):
     _, kind, rough, wo = lobe
     # bins of a lat-long grid about the normal: checks the density inside triangles too
     # (a 10^4 sun's pixel-sized triangles are too small for these bins' integration: the
@@ -88,23 +64,27 @@ def test_region_sampler_chi2(regions, split, lobe):
     # leave a lobe this much narrower than an octant to BSDF sampling (M = 1, 8)
     tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough), horizon_split=split,
                            narrow_lobe_ratio=0.0)
-    points = one_point(kind, rough, NORMAL, wo)
-    sample, pdf = as_sampler(tech, points)
-    res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
-    assert res.p_value > 1e-3, str(res)
+    sample, pdf = as_sampler(tech, one_point(kind, rough, NORMAL, wo))
+    res = ChiSquareTest(SphericalBins(NORMAL, sub=24), sample, pdf, n_samples=200_000)
+    res.check(1e-3, out_dir=tmp_path)
     assert abs(res.pdf_integral - 1.0) < 2e-3, str(res)
 
 
 @pytest.mark.parametrize("regions", [64, 1024])
 @pytest.mark.parametrize("lobe", MORE_LOBES, ids=[c[0] for c in MORE_LOBES])
-def test_region_sampler_chi2_sharp_and_rough_lobes(regions, lobe):
+def test_region_sampler_chi2_sharp_and_rough_lobes(regions, lobe, tmp_path):
     _, kind, rough, wo = lobe
-    # map resolution 64 resolves alpha down to 2/64 (roughness 0.18)
-    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough, map_res=64))
+    # map resolution 64 resolves alpha down to 2/64 (roughness 0.18); narrow_lobe_ratio 0, as
+    # above: by default roughness 0.2 at M = 64 is left to BSDF sampling, and a technique that
+    # samples nothing has no chi-square to pass
+    tech = RegionTechnique(plan_for("soft-sun", regions, kind, rough, map_res=64),
+                           narrow_lobe_ratio=0.0)
     assert tech.plan.glossy
-    sample, pdf = as_sampler(tech, one_point(kind, rough, NORMAL, wo))
-    res = chi2_test(sample, pdf, n_samples=200_000, axis=NORMAL, sub=24)
-    assert res.p_value > 1e-3, str(res)
+    points = one_point(kind, rough, NORMAL, wo)
+    sample, pdf = as_sampler(tech, points)
+    assert tech.active(points)[0]
+    ChiSquareTest(SphericalBins(NORMAL, sub=24), sample, pdf,
+                  n_samples=200_000).check(1e-3, out_dir=tmp_path)
 
 
 def mixed_points(count=40, seed=4):
@@ -158,7 +138,7 @@ def points_cdf(tech, points):
     return points.scratch[tech]["cdf"]
 
 
-def test_mixed_batch_chi2_per_point():
+def test_mixed_batch_chi2_per_point(tmp_path):
     tech = RegionTechnique(mixed_plan())
     batch = mixed_points(count=8, seed=11)
     checked = 0
@@ -168,7 +148,8 @@ def test_mixed_batch_chi2_per_point():
                               np.zeros(1, int))
         tech.prepare(point)
         if tech.active(point)[0]:
-            assert triangle_chi2(tech, point, n_samples=100_000) > 1e-3, i
+            triangle_chi2(tech, point, n_samples=100_000, name=f"point-{i}").check(
+                1e-3, out_dir=tmp_path)
             checked += 1
         else:
             assert np.all(tech.sample(point, np.full((1, 4, 2), 0.5)).pdf == 0)
@@ -189,36 +170,30 @@ def test_a_zero_shading_normal_uses_the_bsdf_normal():
     np.testing.assert_array_equal(tech.pdf(zero, d), tech.pdf(up, d))
 
 
-def triangle_chi2(tech, points, n_samples=300_000, seed=7):
-    """p-value of the triangle counts of sample() against the triangle probabilities:
-    the bins are the tessellation's own triangles, so expectations are exact."""
+def triangle_chi2(tech, points, n_samples=300_000, seed=7, name=None):
+    """ChiSquareTest of the triangles sample() lands in against the triangle probabilities:
+    the bins are the tessellation's own triangles, so expectations are exact (and a sample in a
+    triangle of probability 0 fails it by itself)."""
     tech.prepare(points)
-    u = np.random.default_rng(seed).random((1, n_samples, 2))
-    s = tech.sample(points, u)
-    assert np.all(s.pdf > 0)
-    np.testing.assert_allclose(s.pdf, tech.pdf(points, s.wi), rtol=1e-9)
-    tri = tech.tess.locate(s.wi[0])
-    prob = tech.triangle_probabilities(points)[0]
-    observed = np.bincount(tri, minlength=prob.size)
-    expected = prob * n_samples
-    assert observed[expected == 0].sum() == 0, "samples in a triangle of probability 0"
-    big = expected >= 20
-    obs = np.append(observed[big], observed[~big].sum())
-    exp = np.append(expected[big], expected[~big].sum())
-    keep = exp > 0
-    chi = ((obs[keep] - exp[keep]) ** 2 / exp[keep]).sum()
-    return stats.chi2.sf(chi, max(1, keep.sum() - 1))
+
+    def sample(u):
+        s = tech.sample(points, u[None])
+        assert np.all(s.pdf > 0)
+        np.testing.assert_allclose(s.pdf, tech.pdf(points, s.wi), rtol=1e-9)
+        return s.wi[0]
+    bins = DiscreteBins(tech.triangle_probabilities(points)[0], locate=tech.tess.locate)
+    return ChiSquareTest(bins, sample, n_samples=n_samples, seed=seed, name=name)
 
 
 @pytest.mark.parametrize("regions", [1, 8, 64, 1024])
 @pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
 @pytest.mark.parametrize("lobe", LOBES, ids=[c[0] for c in LOBES])
-def test_triangle_frequencies_match_their_probabilities(regions, split, lobe):
+def test_triangle_frequencies_match_their_probabilities(regions, split, lobe, tmp_path):
     # under a 10^4 sun: checks the choice of triangle, the clipping and point location
     _, kind, rough, wo = lobe
     tech = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split,
                            narrow_lobe_ratio=0.0)
-    assert triangle_chi2(tech, one_point(kind, rough, NORMAL, wo)) > 1e-3
+    triangle_chi2(tech, one_point(kind, rough, NORMAL, wo)).check(1e-3, out_dir=tmp_path)
     if kind == GLOSSY and regions <= 8:
         # by default a lobe far narrower than an octant is left to BSDF sampling
         default = RegionTechnique(plan_for("sun", regions, kind, rough), horizon_split=split)
@@ -317,7 +292,7 @@ def test_only_the_lobes_in_use_are_built():
 
 @pytest.mark.parametrize("env_name", ["black", "one-pixel", "tiny"])
 @pytest.mark.parametrize("regions", [1, 512])
-def test_extreme_environments_give_valid_densities(env_name, regions):
+def test_extreme_environments_give_valid_densities(env_name, regions, tmp_path):
     tech = RegionTechnique(plan_for(env_name, regions, DIFFUSE, 1.0))
     points = one_point(DIFFUSE, 1.0, NORMAL, (0.3, 0.2, 0.93))
     sample, pdf = as_sampler(tech, points)
@@ -325,7 +300,7 @@ def test_extreme_environments_give_valid_densities(env_name, regions):
     wi = sample(u)
     assert np.isfinite(wi).all()
     assert np.all(wi @ NORMAL >= -1e-12)
-    assert triangle_chi2(tech, points, n_samples=100_000) > 1e-3
+    triangle_chi2(tech, points, n_samples=100_000).check(1e-3, out_dir=tmp_path)
 
 
 def test_plan_maps_are_finite_and_nonnegative():

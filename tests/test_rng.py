@@ -1,6 +1,7 @@
 import numpy as np
 from scipy import stats
 
+from support.chi2 import ChiSquareTest, UnitSquareBins
 from tessera.core import rng
 
 
@@ -27,11 +28,11 @@ def test_seed_pixel_sample_and_dimension_all_change_the_numbers():
         assert abs(np.corrcoef(base[:, 0], other[:, 0])[0, 1]) < 0.06
 
 
-def test_uniform_in_unit_interval():
+def test_uniform_in_unit_interval(tmp_path):
     x = rng.uniforms(rng.stream_keys(11, np.arange(200_000), 0), 0, 3)
     assert x.min() >= 0.0 and x.max() < 1.0
     for d in range(3):
         assert stats.kstest(x[:, d], "uniform").pvalue > 0.001
     # neighbouring pixels and samples are independent in 2D: a chi2 on a 16x16 grid
-    h, _, _ = np.histogram2d(x[:, 0], x[:, 1], bins=16, range=[[0, 1], [0, 1]])
-    assert stats.chisquare(h.ravel()).pvalue > 0.001
+    ChiSquareTest(UnitSquareBins(16), x[:, :2], lambda p: np.ones(len(p))).check(
+        0.001, out_dir=tmp_path)

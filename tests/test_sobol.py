@@ -3,6 +3,7 @@ decorrelated across pixels and dimension sets, a pure function of its counters."
 import numpy as np
 from scipy import stats
 
+from support.chi2 import ChiSquareTest, UnitSquareBins
 from tessera.core import sobol
 
 
@@ -56,15 +57,15 @@ def test_every_pixels_first_samples_are_a_net_in_each_set():
         assert np.unique(np.floor(u[:n] * n)).size == n
 
 
-def test_values_are_uniform_and_sets_and_pixels_decorrelated():
+def test_values_are_uniform_and_sets_and_pixels_decorrelated(tmp_path):
     n = 40_000
     pix = np.arange(n)
     first = sobol.sample_pattern(3, pix, np.zeros(n, np.int64), 0, 12)
     assert first.min() >= 0.0 and first.max() < 1.0
     for d in (0, 1, 5, 11):
         assert stats.kstest(first[:, d], "uniform").pvalue > 0.001
-    h, _, _ = np.histogram2d(first[:, 4], first[:, 5], bins=16, range=[[0, 1], [0, 1]])
-    assert stats.chisquare(h.ravel()).pvalue > 0.001
+    ChiSquareTest(UnitSquareBins(16), first[:, 4:6], lambda p: np.ones(len(p))).check(
+        0.001, out_dir=tmp_path)
     c = np.corrcoef(first.T)
     assert np.abs(c - np.eye(12)).max() < 0.05
     # a pixel's own sequence: its sets don't move together either

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 import pytest
-from scipy import stats
 
+from support.chi2 import ChiSquareTest, DiscreteBins
 from tessera.core import spherical_triangle as st
 
 N_CHI2 = 200_000
@@ -107,14 +107,14 @@ def cell_index(a, b, c, w, depth):
     return index
 
 
-def chi2_uniform(a, b, c, samples):
-    """p-value of the samples against the uniform density on the CCW triangle (a, b, c)."""
+def chi2_uniform(a, b, c, sample, seed, n_samples=N_CHI2, name=None):
+    """ChiSquareTest of sample(u) against the uniform density on the CCW triangle (a, b, c):
+    the bins are the subdivision's cells, of exact probability (area / total area)."""
     cells = subdivide(a, b, c, DEPTH)
     areas = solid_angle_ref(cells[:, 0], cells[:, 1], cells[:, 2])
     assert (areas > 0).all()
-    observed = np.bincount(cell_index(a, b, c, samples, DEPTH), minlength=len(cells))
-    expected = len(samples) * areas / areas.sum()
-    return stats.chisquare(observed, expected).pvalue
+    bins = DiscreteBins(areas / areas.sum(), locate=lambda w: cell_index(a, b, c, w, DEPTH))
+    return ChiSquareTest(bins, sample, n_samples=n_samples, seed=seed, name=name)
 
 
 def outside_det(a, b, c, w):
@@ -278,26 +278,28 @@ def _check_samples(a, b, c, w):
 
 
 @pytest.mark.parametrize("name", list(CHI2_CASES))
-def test_sample_uniform_chi2(name):
+def test_sample_uniform_chi2(name, tmp_path):
     a, b, c = ccw(*(unit(v) for v in CHI2_CASES[name]))
-    u = np.random.default_rng(31).random((N_CHI2, 2))
-    w = st.sample_uniform(a, b, c, u)
-    _check_samples(a, b, c, w)
-    assert st.contains(a, b, c, w).mean() > 0.999
-    p = chi2_uniform(a, b, c, w)
-    assert p > P_MIN, p
+
+    def sample(u):
+        w = st.sample_uniform(a, b, c, u)
+        _check_samples(a, b, c, w)
+        assert st.contains(a, b, c, w).mean() > 0.999
+        return w
+    chi2_uniform(a, b, c, sample, seed=31).check(P_MIN, out_dir=tmp_path)
 
 
 @pytest.mark.parametrize("name", ["large_obtuse_1.5sr", "sliver", "needle_1e-3", "tiny_arvo_1e-8sr"])
-def test_sample_uniform_any_vertex_order(name):
+def test_sample_uniform_any_vertex_order(name, tmp_path):
     """Every permutation (both orientations) samples the same triangle uniformly."""
     a, b, c = ccw(*(unit(v) for v in CHI2_CASES[name]))
-    rng = np.random.default_rng(32)
-    for p, q, r in itertools.permutations((a, b, c)):
-        w = st.sample_uniform(p, q, r, rng.random((N_CHI2 // 2, 2)))
-        _check_samples(a, b, c, w)
-        pv = chi2_uniform(a, b, c, w)
-        assert pv > P_MIN, ((p, q, r), pv)
+    for k, (p, q, r) in enumerate(itertools.permutations((a, b, c))):
+        def sample(u, p=p, q=q, r=r):
+            w = st.sample_uniform(p, q, r, u)
+            _check_samples(a, b, c, w)
+            return w
+        chi2_uniform(a, b, c, sample, seed=32 + k, n_samples=N_CHI2 // 2,
+                     name=f"{name}-order-{k}").check(P_MIN, out_dir=tmp_path)
 
 
 def test_sample_uniform_broadcasts():

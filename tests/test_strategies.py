@@ -2,40 +2,20 @@
 import numpy as np
 import pytest
 
-from scipy import stats
-
+from support.chi2 import ChiSquareTest, SphericalBins
+from support.points import as_sampler, one_point
 from support.scenes import sun_sky_image
-from tessera.core import brdf
-from tessera.core.environment import Environment, EnvironmentSampler
+from tessera.core.environment import Environment
 from tessera.core.integrator import RenderSettings
 from tessera.core.pixel_sampler import LatLongGrid, PixelTechnique
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
-from tessera.core.strategies import BsdfTechnique, Mixture, ShadingPoints, make_strategy
+from tessera.core.strategies import BsdfTechnique, Mixture, make_strategy
 
-
-def one_point(kind, rough, n, wo, metallic=0.0):
-    n = np.asarray(n, float) / np.linalg.norm(n)
-    wo = np.asarray(wo, float) / np.linalg.norm(wo)
-    p = brdf.SurfaceParams(kind=np.array([kind]), base_color=np.array([[0.8, 0.7, 0.6]]),
-                           roughness=np.array([rough]), metallic=np.array([metallic]),
-                           ior=np.array([1.5])).expand()
-    return ShadingPoints(np.zeros((1, 3)), n[None], n[None], wo[None], p, np.zeros(1, int))
+PIXEL_WIDTH = 16
 
 
 def env_sun():
     return Environment(World(image=sun_sky_image(128, 64, sun_dir=(0.2, 0.5, 0.8), sun_ratio=1e3)))
-
-
-def as_sampler(technique, points):
-    technique.prepare(points)
-
-    def sample(u):
-        s = technique.sample(points, u[None, :, :])
-        return np.where(s.pdf[0, :, None] > 0, s.wi[0], np.nan)   # failures are rejected
-
-    def pdf(d):
-        return technique.pdf(points, d[None])[0]
-    return sample, pdf
 
 
 CASES = [
@@ -45,50 +25,31 @@ CASES = [
 ]
 
 
-def grid_chi2(sample, pdf, n_samples=200_000, width=64, sub=4, seed=0):
-    """Chi-square with the bins of a lat-long grid that refines the technique's own cells,
-    so a piecewise-constant pdf is integrated exactly (sub x sub points per bin)."""
-    g = LatLongGrid(width)
-    u = np.random.default_rng(seed).random((n_samples, 4))
-    wi = sample(u)
-    ok = np.isfinite(wi).all(axis=1)
-    observed = np.bincount(g.cell_of(wi[ok]), minlength=g.size).astype(float)
-    q = (np.arange(sub) + 0.5) / sub
-    uu = np.stack(np.meshgrid(q, q, indexing="ij"), -1).reshape(-1, 2)
-    cells = np.repeat(np.arange(g.size), len(uu))
-    dirs = g.sample_in_cell(cells, np.tile(uu, (g.size, 1)))
-    expected_share = pdf(dirs).reshape(g.size, -1).mean(axis=1) * g.solid_angle
-    # rejected samples form a bin of their own, expected 1 - integral of the pdf
-    observed = np.append(observed, (~ok).sum())
-    expected = np.append(expected_share, max(0.0, 1 - expected_share.sum())) * n_samples
-    low = expected < 5
-    obs = np.append(observed[~low], observed[low].sum())
-    exp = np.append(expected[~low], expected[low].sum())
-    keep = exp > 0
-    assert not (obs[~keep] > 0).any(), "samples where the pdf is zero"
-    stat = ((obs[keep] - exp[keep]) ** 2 / exp[keep]).sum()
-    return stats.chi2.sf(stat, keep.sum() - 1), expected_share.sum()
+def grid_chi2(sample, pdf, sub=4, seed=0):
+    """ChiSquareTest on bins about +Z whose integration breaks at the pixel technique's own
+    cells, so its piecewise-constant pdf is integrated exactly (sub x sub points a piece)."""
+    g = LatLongGrid(PIXEL_WIDTH)
+    bins = SphericalBins((0, 0, 1), 32, 64, sub=sub, z_breaks=g.z_edges, phi_breaks=g.phi_edges)
+    return ChiSquareTest(bins, sample, pdf, n_samples=200_000, u_dim=4, seed=seed)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_pixel_technique_chi2(case):
+def test_pixel_technique_chi2(case, tmp_path):
     _, kind, rough, n, wo = case
     points = one_point(kind, rough, n, wo)
-    sample, pdf = as_sampler(PixelTechnique(env_sun(), 16), points)
-    p_value, integral = grid_chi2(sample, pdf)
-    assert p_value > 0.01
-    assert abs(integral - 1.0) < 1e-9
+    sample, pdf = as_sampler(PixelTechnique(env_sun(), PIXEL_WIDTH), points)
+    res = grid_chi2(sample, pdf, sub=1).check(0.01, out_dir=tmp_path)
+    assert abs(res.pdf_integral - 1.0) < 1e-9, str(res)
 
 
 @pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_mixture_of_pixel_and_bsdf_chi2(case):
+def test_mixture_of_pixel_and_bsdf_chi2(case, tmp_path):
     _, kind, rough, n, wo = case
     points = one_point(kind, rough, n, wo)
-    mix = Mixture([PixelTechnique(env_sun(), 16), BsdfTechnique()], [0.7, 0.3])
+    mix = Mixture([PixelTechnique(env_sun(), PIXEL_WIDTH), BsdfTechnique()], [0.7, 0.3])
     sample, pdf = as_sampler(mix, points)
-    p_value, integral = grid_chi2(sample, pdf, sub=8)
-    assert p_value > 0.01
-    assert abs(integral - 1.0) < 5e-3
+    res = grid_chi2(sample, pdf, sub=8).check(0.01, out_dir=tmp_path)
+    assert abs(res.pdf_integral - 1.0) < 5e-3, str(res)
 
 
 def test_pixel_technique_prefers_the_bright_product():

@@ -3,13 +3,14 @@ import io
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from tessera.core import spherical_triangle as st
 from tessera.core.environment import Environment
 from tessera.core.scene import World
 from tessera.core.tessellation import MAX_REGIONS, Tessellation, build_tessellation
 
+from support.chi2 import ChiSquareTest, DiscreteBins
+from support.points import sphere_uniform
 from support.scenes import sun_sky_image
 
 SUN = np.array([0.3, -0.4, 0.85]) / np.linalg.norm([0.3, -0.4, 0.85])   # sun_sky_image's
@@ -106,22 +107,19 @@ def test_locate_on_vertices_and_edges(sun_tess):
 
 
 @pytest.mark.parametrize("image", ["sun", "constant"])
-def test_locate_frequencies_match_solid_angles(image):
+def test_locate_frequencies_match_solid_angles(image, tmp_path):
     if image == "sun":
         tess = build_tessellation(sun_env(), 64)
     else:
         tess = build_tessellation(Environment(World(color=np.ones(3))), 64)
-    n = 400_000
-    counts = np.bincount(tess.locate(uniform_directions(n, seed=11)), minlength=64)
-    expected = n * tess.solid_angles / (4 * np.pi)
-    # per-triangle binomial bound, then a chi-square over bins with enough expectation
-    sd = np.sqrt(expected * (1 - tess.solid_angles / (4 * np.pi)))
+    share = tess.solid_angles / (4 * np.pi)
+    test = ChiSquareTest(DiscreteBins(share, locate=tess.locate), sphere_uniform,
+                         n_samples=400_000, seed=11).run()
+    # per-triangle binomial bound, then the chi-square
+    counts, expected = test.observed, test.expected
+    sd = np.sqrt(expected * (1 - share))
     assert (np.abs(counts - expected) <= 5 * sd + 3).all()
-    big = expected >= 20
-    obs = np.append(counts[big], counts[~big].sum())
-    exp = np.append(expected[big], expected[~big].sum())
-    keep = exp > 0
-    assert stats.chisquare(obs[keep], exp[keep]).pvalue > 1e-4
+    test.check(1e-4, out_dir=tmp_path)
 
 
 def test_sun_ends_in_small_triangles(sun_tess):

@@ -6,9 +6,10 @@ import functools
 import numpy as np
 import pytest
 
-from support.chi2 import chi2_test
+from support.chi2 import ChiSquareTest, SphericalBins
+from support.points import as_sampler, one_point
 from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
-from tessera.core import brdf, rng
+from tessera.core import rng
 from tessera.core.camera import generate_rays
 from tessera.core.environment import Environment
 from tessera.core.integrator import Renderer, RenderSettings
@@ -298,15 +299,6 @@ def soft_sun_plan(regions, kind, rough):
     return plan
 
 
-def one_point(kind, rough, position, normal, wo):
-    n = np.asarray(normal, float)[None] / np.linalg.norm(normal)
-    w = np.asarray(wo, float)[None] / np.linalg.norm(wo)
-    p = brdf.SurfaceParams(kind=np.full((1, 1), kind), base_color=np.full((1, 1, 3), [0.8, 0.6, 0.4]),
-                           roughness=np.full((1, 1), rough), metallic=np.zeros((1, 1)),
-                           ior=np.full((1, 1), 1.5))
-    return ShadingPoints(np.asarray(position, float).reshape(1, 3), n, n.copy(), w, p, np.arange(1))
-
-
 def half_dark_cache(res=8):
     """One cache point at the origin whose image is black for azimuths in [0, pi)."""
     col = np.arange(res * res) % res
@@ -331,7 +323,7 @@ LOBES = [("diffuse", DIFFUSE, 1.0), ("glossy-0.3", GLOSSY, 0.3)]
 @pytest.mark.parametrize("regions", [8, 64])
 @pytest.mark.parametrize("lobe", LOBES, ids=[x[0] for x in LOBES])
 @pytest.mark.parametrize("which", ["synthetic", "real"])
-def test_visibility_weighted_sampler_chi2(which, lobe, regions):
+def test_visibility_weighted_sampler_chi2(which, lobe, regions, tmp_path):
     _, kind, rough = lobe
     if which == "synthetic":
         cache, position, normal = half_dark_cache(), np.zeros(3), NORMAL
@@ -340,7 +332,7 @@ def test_visibility_weighted_sampler_chi2(which, lobe, regions):
         cache, position, normal, wo = real_cache_point()
     plan = soft_sun_plan(regions, kind, rough)
     tv = vc.TriangleVisibility(cache, plan.tessellation.triangles)
-    point = one_point(kind, rough, position, normal, wo)
+    point = one_point(kind, rough, normal, wo, position=position)
     f = tv.factors(point.position, point.ng)[0]
     up = (plan.tessellation.triangles @ normal > 0).any(axis=1)
     # the factors vary strongly over the visible triangles
@@ -348,15 +340,9 @@ def test_visibility_weighted_sampler_chi2(which, lobe, regions):
     tech = RegionTechnique(plan, narrow_lobe_ratio=0.0, visibility=tv)
     tech.prepare(point)
     assert tech.active(point)[0]
-
-    def sample(u):
-        s = tech.sample(point, u[None, :, :2])
-        return np.where(s.pdf[0, :, None] > 0, s.wi[0], np.nan)
-
-    def pdf(d):
-        return tech.pdf(point, d[None])[0]
-    res = chi2_test(sample, pdf, n_samples=150_000, axis=normal, sub=16)
-    assert res.p_value > 1e-3, str(res)
+    sample, pdf = as_sampler(tech, point)
+    res = ChiSquareTest(SphericalBins(normal, sub=16), sample, pdf, n_samples=150_000)
+    res.check(1e-3, out_dir=tmp_path)
     assert abs(res.pdf_integral - 1.0) < 3e-3, str(res)
     # claim 17 exactly: against no cache, each triangle's probability is scaled by its
     # factor (up to renormalisation, and where the small solid-angle floor is negligible)
