@@ -12,10 +12,7 @@ import os
 import sys
 import warnings
 
-from ..core.integrator import SAMPLE_PATTERNS, RenderSettings
-from ..core.strategies import STRATEGIES
-from ..core.tessellation import MAX_REGIONS
-from ..core.visibility_cache import MAX_RES
+from ..core.settings import SETTINGS, RenderSettings
 
 
 def _resolution(text: str) -> tuple[int, int]:
@@ -28,11 +25,30 @@ def _resolution(text: str) -> tuple[int, int]:
     return w, h
 
 
-def _non_negative_int(text: str) -> int:
-    v = int(text)
-    if v < 0:
-        raise argparse.ArgumentTypeError("must not be negative")
-    return v
+def _option_help(s) -> str:
+    """A setting's --help text: its tooltip, range and default."""
+    parts = [s.tooltip.rstrip(".")]
+    if s.range_text() and s.kind in ("int", "float"):
+        parts.append(f"range {s.range_text()}{(' ' + s.unit) if s.unit else ''}")
+    parts.append(f"default: the .blend's, else {s.default_text()}")
+    return "; ".join(parts).replace("%", "%%")
+
+
+def add_setting_options(parser: argparse.ArgumentParser) -> None:
+    """One option per setting that declares a CLI flag (core/settings.py). None stands
+    for "not given": the .blend's value is kept. Values are checked by validate()."""
+    types = {"int": int, "float": float, "path": str}
+    for s in SETTINGS:
+        if not s.cli:
+            continue
+        kw = dict(dest=s.name, default=None, help=_option_help(s))
+        if s.kind == "bool":
+            parser.add_argument(s.cli, action=argparse.BooleanOptionalAction, **kw)
+        elif s.kind == "enum":
+            parser.add_argument(s.cli, choices=s.values, **kw)
+        else:
+            metavar = {"path": "DIR"}.get(s.kind, s.unit.upper() or "N")
+            parser.add_argument(s.cli, type=types[s.kind], metavar=metavar, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -47,69 +63,21 @@ def build_parser() -> argparse.ArgumentParser:
                        "transform, values clipped to [0, 1]).")
     r.add_argument("blend", help="the .blend file")
     r.add_argument("-o", "--output", required=True, help="OUT.exr or OUT.png")
-    r.add_argument("--samples", type=_non_negative_int, default=None,
-                   help="samples per pixel (0 = until the time limit)")
-    r.add_argument("--time-limit", type=float, default=None, metavar="S",
-                   help="stop after S seconds of rendering, or at the sample count if that "
-                   "comes first (0 = no limit)")
-    r.add_argument("--strategy", choices=STRATEGIES, default=None,
-                   help="direction sampling: regions (BRDF x environment product over "
-                   "spherical triangles), env, brdf, mis (env+brdf, Cycles-like), "
-                   "pixel (per-pixel product, slow)")
-    r.add_argument("--regions", type=int, default=None, metavar="M",
-                   help=f"spherical triangles of the regions strategy (1..{MAX_REGIONS})")
-    r.add_argument("--map-res", type=int, default=None, metavar="R",
-                   help="convolution map resolution, 2R x R texels")
-    r.add_argument("--light-samples", type=int, default=None, metavar="K",
-                   help="directions per technique per camera sample")
-    r.add_argument("--horizon-split", action=argparse.BooleanOptionalAction, default=None,
-                   help="sample only the visible part of triangles cut by the horizon "
-                   "(--no-horizon-split: whole triangles, for comparisons)")
-    r.add_argument("--visibility-cache", action=argparse.BooleanOptionalAction, default=None,
-                   help="shadows in the region weights, from a visibility pre-pass")
-    r.add_argument("--cache-res", type=int, default=None, metavar="R",
-                   help=f"visibility images of R x R texels (1..{MAX_RES})")
-    r.add_argument("--cache-rays", type=int, default=None, metavar="K",
-                   help="rays per visibility cache point")
-    r.add_argument("--cache-spacing", type=int, default=None, metavar="PX",
-                   help="pixels between visibility cache points, halved where visibility "
-                   "changes")
-    r.add_argument("--cache-dir", default=None, metavar="DIR",
-                   help="precompute cache folder (default: the .blend's setting, else "
-                   "$TESSERA_CACHE_DIR or the user cache)")
-    r.add_argument("--cache", action=argparse.BooleanOptionalAction, default=None,
-                   help="read and write the precompute cache (--no-cache: neither)")
-    r.add_argument("--seed", type=int, default=None)
-    r.add_argument("--pattern", choices=SAMPLE_PATTERNS, default=None,
-                   help="camera sample pattern: sobol (Owen-scrambled, stratified; the "
-                   "default) or random (independent numbers, for comparisons)")
+    add_setting_options(r)
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
                    help="override the scene's resolution (at 100%%)")
     g.add_argument("--percentage", type=int, metavar="P", help="resolution percentage")
-    r.add_argument("--threads", type=int, default=None, help="worker threads (0 = one per core)")
-    r.add_argument("--tile-size", type=int, default=None)
     r.add_argument("--stats-json", metavar="PATH", help="write render statistics as JSON")
     r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
     return p
 
 
-# option -> RenderSettings field (None: not given, the .blend's setting stands)
-_VALUE_OPTIONS = {"samples": "samples", "time_limit": "time_limit", "strategy": "strategy",
-                  "seed": "seed", "pattern": "sample_pattern",
-                  "tile_size": "tile_size", "threads": "threads",
-                  "regions": "regions", "map_res": "map_res", "light_samples": "light_samples",
-                  "cache_dir": "cache_dir", "cache_res": "cache_res",
-                  "cache_rays": "cache_rays", "cache_spacing": "cache_spacing",
-                  "horizon_split": "horizon_split", "visibility_cache": "visibility_cache",
-                  "cache": "precompute_cache"}
-
-
 def settings_from_args(args, base: RenderSettings | None = None) -> RenderSettings:
     """`base` (the .blend's settings; the defaults without one) with the options given."""
     base = base if base is not None else RenderSettings()
-    changes = {field: getattr(args, opt) for opt, field in _VALUE_OPTIONS.items()
-               if getattr(args, opt) is not None}
+    changes = {s.name: getattr(args, s.name) for s in SETTINGS
+               if s.cli and getattr(args, s.name, None) is not None}
     return dataclasses.replace(base, **changes).validate()
 
 
@@ -168,13 +136,11 @@ def run_render(args) -> int:
     write_image(args.output, result.rgba)
     if args.stats_json:
         with open(args.stats_json, "w") as f:
-            json.dump(result.stats, f, indent=2)
+            json.dump(result.stats.to_json(), f, indent=2)
     if not args.quiet:
-        s = result.stats
-        print(f"{args.output}: {s['resolution'][0]}x{s['resolution'][1]}, "
-              f"{s['samples_per_pixel']['mean']:.1f} spp, strategy {s['strategy']}, "
-              f"render {s['time']['render']:.2f} s, est. relMSE {s['est_relmse']:.3e}",
-              file=sys.stderr)
+        for line in result.stats.build.lines():
+            print(f"  {line}", file=sys.stderr)
+        print(f"{args.output}: {result.stats.summary()}", file=sys.stderr)
     return 0
 
 

@@ -24,6 +24,8 @@ from .reporting import failure_message, warnings_reported
 
 UPDATE_SECONDS = 0.5   # how often a refining image is shown while tiles finish
 _result_sinks: list[list] = []    # see captured_results
+# the build log of each scene's last render (scene name -> lines), for the Build panel
+last_build_log: dict[str, list[str]] = {}
 
 
 @contextlib.contextmanager
@@ -91,8 +93,9 @@ class _FrameRender:
                 notes.extend(scene.warnings)
                 self.status("Preparing (BVH, regions, visibility cache)")
                 self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break)
-            for note in self.renderer.skipped:
-                print(f"Tessera: {note}")
+            lines = last_build_log[self.scene.name] = self.renderer.plan.log.lines()
+            for line in lines:
+                print(f"Tessera: {line}")
             self.open_result(scene.camera.width, scene.camera.height)
             final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
                                          tile_done=self.on_tile, region=self.window)
@@ -141,8 +144,8 @@ class _FrameRender:
                     f"{_clock(info['elapsed'])} | est. relMSE {info['est_relmse']:.2e}")
 
     def show_current(self) -> None:
-        acc = self.renderer.acc
-        self.write(self.renderer.current_rgba(), acc.normal, acc.albedo)
+        film = self.renderer.film
+        self.write(film.rgba(), film.normal, film.albedo)
         self.last_update = time.perf_counter()
 
     # -- output --------------------------------------------------------------------
@@ -166,12 +169,9 @@ class _FrameRender:
     def status(self, info: str) -> None:
         self.engine.update_stats("Tessera", info)
 
-    def report_done(self, stats: dict) -> None:
-        spp = stats["samples_per_pixel"]["mean"]
-        stopped = (" (stopped)" if stats["stopped_early"]
-                   else " (time limit)" if stats["time_limit_reached"] else "")
-        self.status(f"Done{stopped} | {spp:.1f} samples | {_clock(stats['time']['render'])} | "
-                    f"est. relMSE {stats['est_relmse']:.2e}")
+    def report_done(self, stats) -> None:
+        self.status(f"Done{stats.ending()} | {stats.spp_text()} samples | "
+                    f"{_clock(stats.time['render'])} | est. relMSE {stats.est_relmse:.2e}")
 
     def fail(self, message: str) -> None:
         self.engine.report({"ERROR"}, f"Tessera: {message}")

@@ -7,12 +7,16 @@ import threading
 import time
 
 from ..core.cancel import check as check_cancel
-from ..core.integrator import POLL_SECONDS, Renderer, RenderResult, RenderSettings
+from ..core.integrator import Renderer, RenderResult
+from ..core.plan import plan_render
+from ..core.scheduler import POLL_SECONDS
+from ..core.settings import RenderSettings
 
 
 def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = None,
             should_stop=None) -> Renderer:
-    """The Renderer of a core.Scene; camera_overrides replace Camera fields (resolution etc.).
+    """The Renderer of a core.Scene's plan (core/plan.py); camera_overrides replace Camera
+    fields (resolution etc.).
 
     With `should_stop`, the build (seconds, the first time a world is seen) runs in a
     thread while this one asks should_stop every POLL_SECONDS, and a yes raises
@@ -22,13 +26,13 @@ def prepare(scene, settings: RenderSettings, camera_overrides: dict | None = Non
         scene.camera = dataclasses.replace(scene.camera, **camera_overrides)
         scene.validate()
     if should_stop is None:
-        return Renderer(scene, settings)
+        return Renderer(plan_render(scene, settings))
     stopped = threading.Event()
     outcome: dict = {}
 
     def build():
         try:
-            outcome["renderer"] = Renderer(scene, settings, stopped.is_set)
+            outcome["renderer"] = Renderer(plan_render(scene, settings, stopped.is_set))
         except BaseException as e:      # handed to the caller's thread
             outcome["error"] = e
     worker = threading.Thread(target=build, name="tessera-prepare", daemon=True)
@@ -50,7 +54,7 @@ def render_scene(scene, settings: RenderSettings, camera_overrides: dict | None 
                  export_seconds: float = 0.0, **callbacks) -> RenderResult:
     renderer = prepare(scene, settings, camera_overrides, callbacks.get("should_stop"))
     result = renderer.render(**callbacks)
-    result.stats["time"]["export"] = export_seconds
+    result.stats.time["export"] = export_seconds
     return result
 
 

@@ -77,7 +77,7 @@ class TESSERA_PT_regions(_RegionsPanel, bpy.types.Panel):
         col = layout.column()
         col.prop(p, "regions")
         col.prop(p, "map_res")
-        col.prop(p, "horizon_split")
+        col.prop(p, "use_horizon_split")
         layout.operator("tessera.show_tessellation", icon="MESH_ICOSPHERE")
 
 
@@ -92,9 +92,9 @@ class TESSERA_PT_visibility_cache(_RegionsPanel, bpy.types.Panel):
         layout, p = self.prepare(context)
         col = layout.column()
         col.active = p.use_visibility_cache
-        col.prop(p, "cache_res", text="Resolution")
-        col.prop(p, "cache_rays")
-        col.prop(p, "cache_spacing")
+        col.prop(p, "visibility_resolution")
+        col.prop(p, "visibility_rays")
+        col.prop(p, "visibility_spacing")
 
 
 class TESSERA_PT_film(_TesseraPanel, bpy.types.Panel):
@@ -123,9 +123,25 @@ class TESSERA_PT_performance(_TesseraPanel, bpy.types.Panel):
         col.prop(p, "use_precompute_cache")
         sub = col.column()
         sub.active = p.use_precompute_cache
-        sub.prop(p, "cache_directory")
+        sub.prop(p, "precompute_cache_dir")
         layout.operator("tessera.clear_precompute_cache", icon="TRASH")
         layout.operator("tessera.render_to_image", icon="IMAGE_DATA")
+
+
+class TESSERA_PT_build_log(_TesseraPanel, bpy.types.Panel):
+    """What the last render built, read back or skipped, stage by stage (the log that
+    `tessera render` prints and --stats-json writes)."""
+    bl_label = "Last Render's Build"
+    bl_options = {"DEFAULT_CLOSED"}
+
+    def draw(self, context):
+        from .engine import last_build_log
+        col = self.layout.column(align=True)
+        lines = last_build_log.get(context.scene.name)
+        if not lines:
+            col.label(text="No Tessera render of this scene yet")
+        for line in lines or ():
+            col.label(text=line)
 
 
 class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
@@ -140,7 +156,7 @@ class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
 
 
 PANELS = (TESSERA_PT_sampling, TESSERA_PT_regions, TESSERA_PT_visibility_cache,
-          TESSERA_PT_film, TESSERA_PT_performance, TESSERA_PT_passes)
+          TESSERA_PT_film, TESSERA_PT_performance, TESSERA_PT_build_log, TESSERA_PT_passes)
 
 
 def _compatible_blender_panels():

@@ -97,11 +97,13 @@ class Measured:
 def measured_render(scene, ref, seed: int, **settings) -> Measured:
     """One Tessera render of `scene` with these RenderSettings (the on-disk precompute
     cache off unless given), timed and scored against `ref`."""
-    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.integrator import Renderer
+    from tessera.core.plan import plan_render
+    from tessera.core.settings import RenderSettings
     from tessera.core.metrics import relmse
-    settings.setdefault("precompute_cache", False)
+    settings.setdefault("use_precompute_cache", False)
     t = time.perf_counter()
-    renderer = Renderer(scene, RenderSettings(seed=seed, **settings))
+    renderer = Renderer(plan_render(scene, RenderSettings(seed=seed, **settings)))
     build = time.perf_counter() - t
     t = time.perf_counter()
     result = renderer.render()
@@ -116,10 +118,12 @@ def median_over_seeds(scene, ref, seeds: int, **settings):
 
 
 def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):
-    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.integrator import Renderer
+    from tessera.core.plan import plan_render
+    from tessera.core.settings import RenderSettings
     settings = RenderSettings(samples=samples, time_limit=time_limit, strategy=strategy, seed=1)
     t = time.perf_counter()
-    result = Renderer(scene, settings).render()   # a Renderer never modifies its scene
+    result = Renderer(plan_render(scene, settings)).render()   # a Renderer never modifies its scene
     return result, time.perf_counter() - t
 
 
@@ -145,7 +149,7 @@ def main() -> int:
             if not args.no_equal_time:
                 r, t = tessera_render(scene, strategy, 0, time_limit=t_cyc)
                 e = relmse(r.rgba, ref)
-                rows.append((name, strategy, round(r.stats["samples_per_pixel"]["mean"], 1), t, e,
+                rows.append((name, strategy, round(r.stats.samples_per_pixel["mean"], 1), t, e,
                              e / base, "equal time"))
     print(f"\nresolution {w}x{h}, reference Cycles {args.reference_samples} spp, "
           f"{os.cpu_count()} cores\n")

@@ -20,14 +20,16 @@ def main() -> int:
     p = benchmark_parser(__doc__, samples=256)
     p.add_argument("--strategy", default="regions")
     args = p.parse_args()
-    from tessera.core.integrator import Renderer, RenderSettings
+    from tessera.core.integrator import Renderer
+    from tessera.core.plan import plan_render
+    from tessera.core.settings import RenderSettings
     from tessera.core.metrics import block_means, block_relative_difference
     w, h = args.resolution
     rows = []
     for name in args.scenes:
         scene, ref = sample_scene(name, (w, h), args.reference_samples)
-        img = Renderer(scene, RenderSettings(samples=args.samples, strategy=args.strategy,
-                                             seed=7)).render().rgba
+        img = Renderer(plan_render(scene, RenderSettings(samples=args.samples, strategy=args.strategy,
+                                             seed=7))).render().rgba
         a, b = block_means(img), block_means(ref)
         signed = float(np.mean(a - b) / np.mean(b))
         rows.append((name, block_relative_difference(img, ref), signed))

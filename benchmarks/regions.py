@@ -36,8 +36,8 @@ def run(scene, ref, seeds: int, **settings):
     err, seconds, runs = median_over_seeds(scene, ref, seeds, **settings)
     r = runs[0].renderer
     first = dict(build=runs[0].build_seconds,
-                 precompute=sum(r.timings.get(k, 0.0) for k in ("tessellation", "convolution_maps")),
-                 mbytes=r.precompute.get("bytes", 0) / 2 ** 20)
+                 precompute=sum(r.plan.log.timings.get(k, 0.0) for k in ("tessellation", "convolution_maps")),
+                 mbytes=r.plan.precompute.get("bytes", 0) / 2 ** 20)
     return err, seconds, first
 
 

@@ -39,7 +39,7 @@ def main() -> int:
                 for pattern in ("random", "sobol"):
                     out[pattern] = median_over_seeds(
                         scene, ref, args.seeds, samples=spp, strategy=strategy,
-                        sample_pattern=pattern, precompute_cache=True)[:2]
+                        sample_pattern=pattern, use_precompute_cache=True)[:2]
                 (er, tr), (es, ts) = out["random"], out["sobol"]
                 rows.append((name, strategy, spp, er, es, es / er, tr, ts))
                 print(f"  {name} {strategy} {spp} spp: sobol/random relMSE {es / er:.2f}",

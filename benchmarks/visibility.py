@@ -46,7 +46,7 @@ def render(scene, ref, seed: int, **settings):
     """(relMSE, render seconds, spp reached, renderer) of one render; the pre-pass and
     the other precomputation happen before the clock starts."""
     m = measured_render(scene, ref, seed, **settings)
-    return m.relmse, m.seconds, m.result.stats["samples_per_pixel"]["mean"], m.renderer
+    return m.relmse, m.seconds, m.result.stats.samples_per_pixel["mean"], m.renderer
 
 
 def main() -> int:
@@ -62,7 +62,7 @@ def main() -> int:
         common = dict(regions=args.regions)
 
         def base(seed):
-            return render(scene, ref, seed, samples=args.samples, visibility_cache=False, **common)
+            return render(scene, ref, seed, samples=args.samples, use_visibility_cache=False, **common)
         first = [base(s) for s in seeds]
         base_err = statistics.median(b[0] for b in first)
         rows.append([name, "off", "", f"{base_err:.3e}", "1.00",
@@ -72,17 +72,17 @@ def main() -> int:
         configs += [(int(x.split("@")[1]), x.split("@")[0]) for x in args.extra]
         for spacing, cfg in configs:
             res, rays = (int(x) for x in cfg.split("x"))
-            vis = dict(cache_res=res, cache_rays=rays, cache_spacing=spacing, **common)
+            vis = dict(visibility_resolution=res, visibility_rays=rays, visibility_spacing=spacing, **common)
             # each cache render is timed right after a no-cache render of the same seed:
             # the machine's drift over a long run cancels in the ratios
             eq, et, base_times = [], [], []
             for s in seeds:
                 base_times.append(base(s)[1])
                 eq.append(render(scene, ref, s, samples=args.samples, **vis))
-                prepass = eq[-1][3].precompute.get("visibility", {}).get("seconds", 0.0)
+                prepass = eq[-1][3].plan.precompute.get("visibility", {}).get("seconds", 0.0)
                 et.append(render(scene, ref, s, samples=0,
                                  time_limit=max(base_times[-1] - prepass, 0.05), **vis))
-            report = eq[0][3].precompute.get("visibility", {})
+            report = eq[0][3].plan.precompute.get("visibility", {})
             prepass = report.get("seconds", 0.0)
             base_time = statistics.median(base_times)
             e_eq = statistics.median(x[0] for x in eq)
@@ -98,7 +98,7 @@ def main() -> int:
                 f"{100 * report.get('occluded_share', 0.0):.0f} %",
                 "dropped" if report.get("dropped") else ""])
             print(" | ".join(rows[-1]), file=sys.stderr, flush=True)
-    from tessera.core.integrator import RenderSettings
+    from tessera.core.settings import RenderSettings
     defaults = RenderSettings()
     print(f"\n{w}x{h}, {args.samples} spp x {defaults.light_samples} light samples, "
           f"{defaults.mis_heuristic} heuristic, M = {args.regions}, median of {args.seeds} seeds, "

@@ -40,6 +40,7 @@ from .color import luminance
 # >= 2/3 of the peak; at 1 / R it is ~30 % off with the peak down to ~1/4 (measured in
 # test_minimum_alpha_resolves_the_lobe).
 ALPHA_TEXELS = 2.0
+MIN_MAP_RES, MAX_MAP_RES = 2, 256   # rows of a map (the settings' range)
 # bumped whenever the method or the arrays of to_arrays() change (part of cache keys)
 FORMAT_VERSION = 1
 

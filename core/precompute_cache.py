@@ -22,7 +22,7 @@ import tempfile
 import threading
 import time
 import warnings
-from typing import Callable, Optional, Union
+from typing import Any, Callable, Optional, Union
 
 import numpy as np
 
@@ -333,11 +333,29 @@ class PrecomputeCache:
                       stacklevel=4)
 
     # -- both ------------------------------------------------------------------------
-    def get_or_build(self, kind: str, key: str,
-                     build: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        """The cached arrays, or build() stored for next time. Recorded in `stats`."""
+    @property
+    def calls(self) -> list[dict]:
+        """One record per get_or_build call, oldest first (see the class docstring)."""
+        return self.stats["calls"]
+
+    def get_or_build(self, kind: str, key: str, build: Callable[[], dict[str, np.ndarray]],
+                     parse: Callable[[dict[str, np.ndarray]], Any] = dict) -> Any:
+        """parse(arrays) of the cached entry, or of build()'s arrays stored for next time.
+
+        The one place that rebuilds: an entry that fails to load, or that `parse` refuses
+        (ValueError, KeyError, TypeError: readable, but not what this version expects),
+        is rebuilt and replaced, with one warning. Recorded in `stats`."""
         start = time.perf_counter()
         arrays, reason, nbytes = self._load(kind, key)
+        value = None
+        if arrays is not None:
+            try:
+                value = parse(arrays)
+            except (ValueError, KeyError, TypeError) as exc:
+                reason = f"unusable: {exc}"
+                warnings.warn(f"Tessera precompute cache: {kind} entry {key[:12]} unusable "
+                              f"({exc}); rebuilding it", PrecomputeCacheWarning, stacklevel=2)
+                arrays = None
         hit = arrays is not None
         if not hit:
             built = build()
@@ -345,6 +363,8 @@ class PrecomputeCache:
             self._payload(kind, key, built)
             arrays = {name: np.asarray(value) for name, value in built.items()}
             nbytes = self._store(kind, key, arrays)
+            # parsed as stored: a later read gives the same value
+            value = parse(arrays)
         seconds = time.perf_counter() - start
         record = {"kind": kind, "key": key, "hit": hit, "seconds": seconds,
                   "bytes": int(nbytes), "rebuilt": reason}
@@ -352,7 +372,7 @@ class PrecomputeCache:
             self.stats["calls"].append(record)
             self.stats["hits" if hit else "misses"] += 1
             self.stats["seconds"] += seconds
-        return arrays
+        return value
 
     def clear(self) -> int:
         """Delete this cache's entries (and temp files left by writers that died); other

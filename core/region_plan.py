@@ -9,19 +9,17 @@ roughness in the scene builds one map and reuses the rest.
 """
 from __future__ import annotations
 
-import time
-import warnings
+import dataclasses
 
 import numpy as np
 
 from . import brdf
 from . import convolution_maps, tessellation
 from .convolution_maps import ConvolutionMap, LobeSpec, build_convolution_map, minimum_alpha
-from .precompute_cache import (PrecomputeCache, PrecomputeCacheWarning, content_key,
-                               environment_fingerprint)
-from .region_sampler import RegionPlan
+from .build_log import BuildLog
+from .precompute_cache import PrecomputeCache, content_key, environment_fingerprint
 from .scene import GLOSSY, Materials
-from .tessellation import MAX_REGIONS, Tessellation, build_tessellation
+from .tessellation import Tessellation, build_tessellation
 
 MAX_GLOSSY_LEVELS = 8
 # glossy levels closer than this factor in alpha share one map
@@ -55,46 +53,44 @@ def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: floa
     return diffuse, levels
 
 
+@dataclasses.dataclass
+class RegionPlan:
+    """What region sampling needs for a scene: built once before rendering (and cached)."""
+    tessellation: Tessellation
+    diffuse: ConvolutionMap | None
+    glossy: list[ConvolutionMap]            # sorted by alpha
+    alpha_min: float                        # narrowest lobe the maps resolve
+
+    @property
+    def glossy_alphas(self) -> np.ndarray:
+        return np.array([m.lobe.alpha for m in self.glossy], np.float64)
+
+    @property
+    def lobes(self) -> list[str]:
+        return ((["diffuse"] if self.diffuse is not None else [])
+                + [f"glossy alpha {a:.3g}" for a in self.glossy_alphas])
+
+    @property
+    def nbytes(self) -> int:
+        maps = ([self.diffuse] if self.diffuse is not None else []) + list(self.glossy)
+        tess_bytes = sum(a.nbytes for a in self.tessellation.to_arrays().values())
+        return int(sum(m.values.nbytes for m in maps) + tess_bytes)
+
+
 def build_region_plan(environment, materials: Materials, material_ids: np.ndarray,
                       regions: int, map_res: int, cache: PrecomputeCache,
-                      should_stop=None) -> tuple[RegionPlan, dict]:
-    """The plan plus a report: {"timings": {stage: s}, "built": [...], "cache": [...]}.
+                      log: BuildLog | None = None, should_stop=None) -> RegionPlan:
+    """The plan, its stages (tessellation, convolution maps) recorded in `log`.
     `should_stop` is asked as the maps are computed (RenderCancelled: nothing is cached
     of the map being built)."""
-    if not 1 <= int(regions) <= MAX_REGIONS:
-        raise ValueError(f"regions must be in [1, {MAX_REGIONS}], got {regions}")
+    log = log if log is not None else BuildLog()
     alpha_min = minimum_alpha(map_res)
     need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min)
-    report = {"timings": {}, "built": [], "cache": []}
     env_key = environment_fingerprint(environment)
-
-    def cached(stage: str, kind: str, key: str, build, parse):
-        t0 = time.perf_counter()
-        before = len(cache.stats["calls"])
-        arrays = cache.get_or_build(kind, key, build)
-        try:
-            value = parse(arrays)
-        except (ValueError, KeyError, TypeError) as e:
-            # readable but not what this version expects: rebuild, replace the entry
-            warnings.warn(f"precompute cache: {kind} entry {key[:12]} unusable ({e}); "
-                          "rebuilding it", PrecomputeCacheWarning, stacklevel=3)
-            arrays = build()
-            cache.store(kind, key, arrays)
-            value = parse(arrays)
-            calls = cache.stats["calls"]
-            if len(calls) > before and calls[-1]["hit"]:
-                calls[-1].update(hit=False, rebuilt=f"unusable: {e}")
-                cache.stats["hits"] -= 1
-                cache.stats["misses"] += 1
-        report["timings"][stage] = report["timings"].get(stage, 0.0) + time.perf_counter() - t0
-        for entry in cache.stats["calls"][before:]:
-            report["cache"].append({"stage": stage, "hit": bool(entry["hit"]),
-                                    "seconds": float(entry["seconds"]),
-                                    "rebuilt": entry.get("rebuilt")})
-        return value
 
     tess_key = content_key("tessellation", environment=env_key, regions=int(regions),
                            format=tessellation.FORMAT_VERSION)
+
     def parse_tessellation(arrays) -> Tessellation:
         t = Tessellation.from_arrays(arrays)
         V = t.vertices.shape[0]
@@ -104,11 +100,13 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
             raise ValueError("tessellation does not match its key")
         return t
 
-    tess = cached("tessellation", "tessellation", tess_key,
-                  lambda: build_tessellation(environment, int(regions)).to_arrays(),
-                  parse_tessellation)
-    report["built"].append(f"tessellation: {tess.regions} regions ({tess.triangles.shape[0]} "
-                           f"spherical triangles, depth {tess.depth})")
+    with log.stage("tessellation", cache) as stage:
+        tess = cache.get_or_build(
+            "tessellation", tess_key,
+            lambda: build_tessellation(environment, int(regions)).to_arrays(),
+            parse_tessellation)
+        stage.built = (f"tessellation: {tess.regions} regions ({tess.triangles.shape[0]} "
+                       f"spherical triangles, depth {tess.depth})")
 
     def parse_map(lobe: LobeSpec):
         def parse(arrays) -> ConvolutionMap:
@@ -126,17 +124,20 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
         key = content_key("convolution_map", environment=env_key, triangles=tess.triangles,
                           lobe=lobe.key(), map_res=int(map_res),
                           format=convolution_maps.FORMAT_VERSION)
-        return cached("convolution_maps", "convolution_map", key,
-                      lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
-                                                    environment, int(map_res),
-                                                    should_stop=should_stop).to_arrays(),
-                      parse_map(lobe))
+        return cache.get_or_build(
+            "convolution_map", key,
+            lambda: build_convolution_map(lobe, tess.triangles, tess.solid_angles,
+                                          environment, int(map_res),
+                                          should_stop=should_stop).to_arrays(),
+            parse_map(lobe))
 
-    diffuse = conv_map(LobeSpec("diffuse")) if need_diffuse else None
-    glossy = [conv_map(LobeSpec("glossy", float(a))) for a in levels]
-    lobes = (["diffuse"] if diffuse is not None else []) + [f"glossy alpha {a:.3g}" for a in levels]
-    res = f"{2 * int(map_res)}x{int(map_res)}"
-    report["built"].append(f"convolution maps {res}: " + (", ".join(lobes) if lobes else "none"))
-    if not lobes:
-        report["skipped"] = ["convolution maps: no material has a lobe the regions can sample"]
-    return RegionPlan(tess, diffuse, glossy, alpha_min), report
+    with log.stage("convolution_maps", cache) as stage:
+        diffuse = conv_map(LobeSpec("diffuse")) if need_diffuse else None
+        glossy = [conv_map(LobeSpec("glossy", float(a))) for a in levels]
+        plan = RegionPlan(tess, diffuse, glossy, alpha_min)
+        stage.built = (f"convolution maps {2 * int(map_res)}x{int(map_res)}: "
+                       + (", ".join(plan.lobes) if plan.lobes else "none"))
+        if not plan.lobes:
+            stage.skipped = "convolution maps: no material has a lobe the regions can sample"
+        stage.details = {"bytes": plan.nbytes}
+    return plan

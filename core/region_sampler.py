@@ -18,15 +18,12 @@ is, roughly, constant per region too.)
 """
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from . import spherical_triangle as sph
 from .convolution_maps import ConvolutionMap
 from .frames import dot, reflect
 from .shading import DirectionSamples, ShadingPoints
-from .tessellation import Tessellation
 
 # a GGX lobe narrower than this share of the triangle its mirror direction falls in is
 # left to BSDF and environment sampling. Measured (city HDRI, M = 256): at roughness 0.2
@@ -37,25 +34,6 @@ LOBE_TO_TRIANGLE = 0.25
 # share of every point's weight spread by solid angle over its visible triangles, so that
 # no visible region has zero density whatever the maps say
 WEIGHT_FLOOR = 1e-3
-
-
-@dataclasses.dataclass
-class RegionPlan:
-    """What region sampling needs for a scene: built once before rendering (and cached)."""
-    tessellation: Tessellation
-    diffuse: ConvolutionMap | None
-    glossy: list[ConvolutionMap]            # sorted by alpha
-    alpha_min: float                        # narrowest lobe the maps resolve
-
-    @property
-    def glossy_alphas(self) -> np.ndarray:
-        return np.array([m.lobe.alpha for m in self.glossy], np.float64)
-
-    @property
-    def nbytes(self) -> int:
-        maps = ([self.diffuse] if self.diffuse is not None else []) + list(self.glossy)
-        tess_bytes = sum(a.nbytes for a in self.tessellation.to_arrays().values())
-        return int(sum(m.values.nbytes for m in maps) + tess_bytes)
 
 
 def _heights(normals: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -100,9 +78,10 @@ class RegionTechnique:
     """Samples directions from the per-point region weights; exact pdf for any direction."""
     name = "regions"
 
-    def __init__(self, plan: RegionPlan, horizon_split: bool = True,
+    def __init__(self, plan, horizon_split: bool = True,
                  narrow_lobe_ratio: float = LOBE_TO_TRIANGLE, visibility=None):
-        """visibility: a core.visibility_cache.TriangleVisibility for this plan's
+        """plan: the scene's core.region_plan.RegionPlan. visibility: a
+        core.visibility_cache.TriangleVisibility for this plan's
         triangles (claim 17), or None to weight by BRDF x environment only."""
         self.plan = plan
         self.visibility = visibility

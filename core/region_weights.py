@@ -29,7 +29,7 @@ def diffuse_plan(environment, regions: int, map_res: int, cache: PrecomputeCache
     """The tessellation into `regions` triangles and its diffuse convolution map (`map_res`
     rows), read from or written to `cache`."""
     return build_region_plan(environment, Materials.from_list([default_material()]),
-                             np.zeros(1, np.int32), regions, map_res, cache)[0]
+                             np.zeros(1, np.int32), regions, map_res, cache)
 
 
 def up_facing_point() -> ShadingPoints:

@@ -124,31 +124,33 @@ class Strategy:
         return np.where(den > 0, own * own / np.where(den > 0, den, 1.0), 0.0)
 
 
-def make_strategy(name: str, environment, env_sampler, settings, region_plan=None,
+def make_strategy(name: str, environment, settings, region_plan=None,
                   visibility=None) -> Strategy:
-    """Build the named strategy for a scene. `settings` supplies heuristic and map sizes;
-    `regions` needs the scene's RegionPlan (core.region_plan.build_region_plan) and takes
-    an optional TriangleVisibility (core.visibility_cache) for its weights."""
-    heuristic = getattr(settings, "mis_heuristic", "balance")
+    """Build the named strategy for a scene's Environment. `settings` (core.settings'
+    RenderSettings) supplies the heuristic and the samplers' sizes; `regions` needs the
+    scene's RegionPlan (core.region_plan) and takes an optional TriangleVisibility
+    (core.visibility_cache) for its weights."""
+    heuristic = settings.mis_heuristic
     if name == "regions":
         if region_plan is None:
             raise ValueError("the regions strategy needs a region plan")
         # the product sampler, with BSDF sampling (lobes sharper than its triangles or
         # maps) and environment sampling (bright details smaller than its triangles),
         # combined by the settings' MIS heuristic (balance by default)
-        regions = RegionTechnique(region_plan, bool(getattr(settings, "horizon_split", True)),
+        regions = RegionTechnique(region_plan, bool(settings.use_horizon_split),
                                   visibility=visibility)
-        return Strategy("regions", [regions, BsdfTechnique(), EnvironmentTechnique(env_sampler)],
-                        heuristic)
+        return Strategy("regions", [regions, BsdfTechnique(),
+                                    EnvironmentTechnique(environment.sampler)], heuristic)
     if name == "env":
-        return Strategy("env", [EnvironmentTechnique(env_sampler)], heuristic)
+        return Strategy("env", [EnvironmentTechnique(environment.sampler)], heuristic)
     if name == "brdf":
         return Strategy("brdf", [BsdfTechnique()], heuristic)
     if name == "mis":
-        return Strategy("mis", [EnvironmentTechnique(env_sampler), BsdfTechnique()], heuristic)
+        return Strategy("mis", [EnvironmentTechnique(environment.sampler), BsdfTechnique()],
+                        heuristic)
     if name == "pixel":
-        share = float(getattr(settings, "defensive_share", 0.1))
-        pixel = PixelTechnique(environment, int(getattr(settings, "pixel_map_width", 64)))
+        share = float(settings.defensive_share)
+        pixel = PixelTechnique(environment, int(settings.pixel_map_width))
         return Strategy("pixel", [Mixture([pixel, BsdfTechnique()], [1 - share, share])],
                         heuristic)
     raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")

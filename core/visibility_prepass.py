@@ -24,7 +24,6 @@ import concurrent.futures
 import dataclasses
 import math
 import time
-import warnings
 from typing import Optional
 
 import numpy as np
@@ -34,8 +33,8 @@ from .camera import generate_rays
 from .color import luminance
 from .frames import frame_from_normal
 from .tracing import surface_at
-from .precompute_cache import PrecomputeCache, PrecomputeCacheWarning, camera_key, content_key
-from .visibility_cache import MAX_RES, MIN_RES, VisibilityCache, decode, encode, texel_index
+from .precompute_cache import PrecomputeCache, camera_key, content_key
+from .visibility_cache import VisibilityCache, decode, encode, texel_index
 
 FORMAT_VERSION = 2
 MIN_RAYS, MAX_RAYS = 1, 16384
@@ -60,14 +59,6 @@ class CacheSettings:
     rays: int = 512         # rays per cache point
     spacing: int = 8        # pixels between cache points of the coarse grid
 
-    def validate(self) -> "CacheSettings":
-        if not MIN_RES <= self.resolution <= MAX_RES:
-            raise ValueError(f"cache resolution must be in [{MIN_RES}, {MAX_RES}]")
-        if not MIN_RAYS <= self.rays <= MAX_RAYS:
-            raise ValueError(f"rays per cache point must be in [{MIN_RAYS}, {MAX_RAYS}]")
-        if not MIN_SPACING <= self.spacing <= MAX_SPACING:
-            raise ValueError(f"cache spacing must be in [{MIN_SPACING}, {MAX_SPACING}] pixels")
-        return self
 
 
 @dataclasses.dataclass
@@ -318,7 +309,6 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                            disk: PrecomputeCache, threads: int = 1):
     """(VisibilityCache or None, report). The probe always runs (it is cheap, and the only
     part that depends on the world); the images are read from `disk` or cast and stored."""
-    st = st.validate()
     t0 = time.perf_counter()
     grid = _coarse_grid(tracer, scene, st)        # traced once, for the probe and the images
     found = probe(tracer, scene, environment, st, grid)
@@ -333,18 +323,10 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
         key = content_key("visibility", geometry=np.ascontiguousarray(scene.positions, np.float32),
                           camera=camera_key(scene.camera), resolution=st.resolution,
                           rays=st.rays, spacing=st.spacing, format=FORMAT_VERSION)
-        before = len(disk.stats["calls"])
-        arrays = disk.get_or_build("visibility", key,
-                                   lambda: _to_arrays(cast_images(tracer, scene, st, threads, grid)))
-        hit = bool(disk.stats["calls"][before]["hit"])
-        try:
-            cache = _from_arrays(arrays)
-        except (ValueError, KeyError, TypeError) as e:
-            warnings.warn(f"precompute cache: visibility entry {key[:12]} unusable ({e}); "
-                          "rebuilding it", PrecomputeCacheWarning, stacklevel=2)
-            arrays, hit = _to_arrays(cast_images(tracer, scene, st, threads, grid)), False
-            disk.store("visibility", key, arrays)
-            cache = _from_arrays(arrays)    # as stored: a later read renders the same image
+        cache = disk.get_or_build(
+            "visibility", key,
+            lambda: _to_arrays(cast_images(tracer, scene, st, threads, grid)), _from_arrays)
+        hit = bool(disk.calls[-1]["hit"])
         report.update(points=len(cache), refined_cells=cache.stats["refined_cells"],
                       rays=found["probe_rays"] + cache.stats["rays"], bytes=cache.nbytes,
                       cache_hit=hit)

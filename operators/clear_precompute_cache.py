@@ -6,7 +6,7 @@ import pathlib
 
 import bpy
 
-from ..addon.properties import cache_directory
+from ..addon.properties import render_settings
 from ..core.precompute_cache import PrecomputeCache
 
 
@@ -14,7 +14,7 @@ def clear_cache(scene) -> tuple[int, pathlib.Path]:
     """(files removed, folder) for the scene's cache folder (empty setting: the default).
     Only Tessera's own entries go; other files in the folder stay."""
     # enabled whatever the scene's "use" toggle says: clearing was asked for explicitly
-    cache = PrecomputeCache(cache_directory(scene.tessera), enabled=True)
+    cache = PrecomputeCache(render_settings(scene).precompute_cache_dir, enabled=True)
     return cache.clear(), cache.directory
 
 

@@ -54,13 +54,8 @@ def render_into_image(context, image_name: str):
 
 
 def summary(image, result, seconds: float) -> str:
-    st = result.stats
-    w, h = st["resolution"]
-    spp = st["samples_per_pixel"]
-    samples = (f"{spp['min']}" if spp["min"] == spp["max"] else f"{spp['min']}-{spp['max']}")
-    stopped = ", stopped early" if st["stopped_early"] else ""
-    return (f"Tessera: {w}x{h}, {samples} spp ({st['strategy']}{stopped}) in {seconds:.2f} s "
-            f"(rendering {st['time']['render']:.2f} s) -> image {image.name!r}")
+    return (f"Tessera: {result.stats.summary()}; {seconds:.2f} s in all -> image "
+            f"{image.name!r}")
 
 
 class TESSERA_OT_render_to_image(bpy.types.Operator):

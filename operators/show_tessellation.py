@@ -40,10 +40,11 @@ def tessellation_view(context, width: int = MAX_WIDTH) -> TessellationView:
     settings = render_settings(context.scene).validate()
     with Progress(context.window_manager) as progress:
         environment = Environment(export_world(context.evaluated_depsgraph_get().scene_eval))
-        cache = PrecomputeCache(settings.cache_dir, enabled=settings.precompute_cache)
+        cache = PrecomputeCache(settings.precompute_cache_dir,
+                                enabled=settings.use_precompute_cache)
         plan = diffuse_plan(environment, settings.regions, settings.map_res, cache)
         progress(0.8)
-        probabilities = up_facing_probabilities(plan, settings.horizon_split)
+        probabilities = up_facing_probabilities(plan, settings.use_horizon_split)
         picture = tessellation_picture(environment, plan.tessellation, probabilities,
                                        min(int(width), MAX_WIDTH))
     return TessellationView(picture, probabilities, plan.tessellation.regions,

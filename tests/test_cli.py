@@ -52,7 +52,7 @@ def test_region_settings_reach_the_renderer_and_the_cache(tmp_path):
     out, stats, cache = tmp_path / "r.exr", tmp_path / "s.json", tmp_path / "cache"
     args = ["render", GLOSSY, "-o", str(out), "--samples", "1", "--resolution", "24x18",
             "--regions", "40", "--map-res", "8", "--light-samples", "3",
-            "--cache-dir", str(cache), "--stats-json", str(stats), "--quiet"]
+            "--precompute-cache-dir", str(cache), "--stats-json", str(stats), "--quiet"]
     r = tessera(*args)
     assert r.returncode == 0, r.stderr
     s = json.loads(stats.read_text())
@@ -68,8 +68,8 @@ def test_region_settings_reach_the_renderer_and_the_cache(tmp_path):
 def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
     out, stats = tmp_path / "r.exr", tmp_path / "s.json"
     base = ["render", OCCLUSION, "-o", str(out), "--samples", "1", "--resolution", "32x24",
-            "--regions", "16", "--map-res", "8", "--no-cache", "--stats-json", str(stats), "--quiet"]
-    r = tessera(*base, "--cache-res", "4", "--cache-rays", "64", "--cache-spacing", "4")
+            "--regions", "16", "--map-res", "8", "--no-precompute-cache", "--stats-json", str(stats), "--quiet"]
+    r = tessera(*base, "--visibility-res", "4", "--visibility-rays", "64", "--visibility-spacing", "4")
     assert r.returncode == 0, r.stderr
     s = json.loads(stats.read_text())
     v = s["precompute"]["visibility"]
@@ -84,11 +84,11 @@ def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
 
 
 @pytest.mark.parametrize("args, words", [
-    (["render", GLOSSY, "-o", "x.exr", "--cache-res", "0"], "cache resolution"),
-    (["render", GLOSSY, "-o", "x.exr", "--cache-rays", "0"], "rays per cache point"),
-    (["render", GLOSSY, "-o", "x.exr", "--cache-spacing", "0"], "cache spacing"),
-    (["render", GLOSSY, "-o", "x.exr", "--regions", "0"], "regions must be in [1, 16384]"),
-    (["render", GLOSSY, "-o", "x.exr", "--map-res", "1"], "map resolution"),
+    (["render", GLOSSY, "-o", "x.exr", "--visibility-res", "0"], "(visibility_resolution) must be in [1, 64]"),
+    (["render", GLOSSY, "-o", "x.exr", "--visibility-rays", "0"], "Rays per Point (visibility_rays)"),
+    (["render", GLOSSY, "-o", "x.exr", "--visibility-spacing", "0"], "Point Spacing (visibility_spacing)"),
+    (["render", GLOSSY, "-o", "x.exr", "--regions", "0"], "Regions (regions) must be in [1, 16384], got 0"),
+    (["render", GLOSSY, "-o", "x.exr", "--map-res", "1"], "Map Resolution (map_res) must be in [2, 256]"),
     (["render", "missing.blend", "-o", "x.exr"], "does not exist"),
     (["render", GLOSSY, "-o", "x.jpg"], ".exr or .png"),
     (["render", GLOSSY, "-o", "x.exr", "--samples", "0"], "sample count, a time limit"),
@@ -138,15 +138,16 @@ def test_the_blends_settings_are_the_defaults_and_options_override_them(tessera_
         return json.loads(js.read_text())
     s = stats()
     assert s["strategy"] == "mis" and s["samples_per_pixel"]["min"] == 3
-    assert s["resolution"] == [24, 18] and s["precompute"] == {}
+    assert s["resolution"] == [24, 18]
+    assert s["precompute"] == {"cache_dir": None, "cache": []}   # cache off, nothing built
     # --time-limit keeps the .blend's sample count (0 = no limit); --samples overrides it
     s = stats("--time-limit", "0")
     assert s["samples_per_pixel"]["min"] == 3 and not s["time_limit_reached"]
     s = stats("--samples", "2", "--strategy", "regions", "--regions", "16", "--map-res", "8",
-              "--visibility-cache", "--cache")
+              "--visibility-cache", "--precompute-cache")
     assert s["strategy"] == "regions" and s["samples_per_pixel"]["min"] == 2
     assert "visibility" in s["precompute"] and s["precompute"]["cache_dir"]
-    s = stats("--strategy", "regions", "--regions", "16", "--map-res", "8", "--no-cache")
+    s = stats("--strategy", "regions", "--regions", "16", "--map-res", "8", "--no-precompute-cache")
     assert "visibility" not in s["precompute"] and s["precompute"]["cache_dir"] is None
     assert any("visibility cache: turned off" in x for x in s["skipped"])
 

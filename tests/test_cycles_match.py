@@ -15,7 +15,7 @@ bpy = pytest.importorskip("bpy")
 
 from tessera.addon import export
 from tessera.addon.pipeline import render_scene
-from tessera.core.integrator import RenderSettings
+from tessera.core.settings import RenderSettings
 from tessera.core.metrics import block_means, block_relative_difference
 from support.cycles_reference import render_cycles
 
@@ -99,7 +99,7 @@ def test_occlusion_scene_with_the_visibility_cache_agrees_with_cycles():
     result = render_scene(scene, RenderSettings(samples=128, seed=2),
                           camera_overrides=dict(resolution_x=160, resolution_y=120,
                                                 resolution_percentage=100))
-    v = result.stats["precompute"]["visibility"]
+    v = result.stats.precompute["visibility"]
     assert v["dropped"] is None and v["points"] > 0, v
     ours = result.rgba
     assert np.isfinite(ours).all()

@@ -123,19 +123,19 @@ def test_settings_survive_save_and_reload_and_reach_the_cli(tessera_registered, 
     scene = _open("diffuse.blend")
     p = scene.tessera
     p.samples, p.time_limit, p.seed, p.strategy = 5, 12.5, 3, "mis"
-    p.regions, p.map_res, p.light_samples, p.horizon_split = 99, 16, 3, False
-    p.use_visibility_cache, p.cache_res, p.cache_rays, p.cache_spacing = False, 8, 128, 4
-    p.tile_size, p.use_precompute_cache, p.cache_directory = 32, False, "//tessera_cache"
-    expected = dataclasses.replace(render_settings(scene), cache_dir=None)
+    p.regions, p.map_res, p.light_samples, p.use_horizon_split = 99, 16, 3, False
+    p.use_visibility_cache, p.visibility_resolution, p.visibility_rays, p.visibility_spacing = False, 8, 128, 4
+    p.tile_size, p.use_precompute_cache, p.precompute_cache_dir = 32, False, "//tessera_cache"
+    expected = dataclasses.replace(render_settings(scene), precompute_cache_dir=None)
     path = tmp_path / "saved.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))
     bpy.ops.wm.open_mainfile(filepath=os.path.join(SAMPLES, "glossy.blend"))
     assert bpy.context.scene.tessera.samples != 5
     bpy.ops.wm.open_mainfile(filepath=str(path))
     got = render_settings(bpy.context.scene)
-    assert dataclasses.replace(got, cache_dir=None) == expected
+    assert dataclasses.replace(got, precompute_cache_dir=None) == expected
     # a relative cache folder is relative to the .blend, wherever it now is
-    assert got.cache_dir == os.path.join(str(tmp_path), "tessera_cache")
+    assert got.precompute_cache_dir == os.path.join(str(tmp_path), "tessera_cache")
     # the command line reads the same settings from the file, options override them
     from tessera.addon import cli
     args = cli.build_parser().parse_args(["render", str(path), "-o", "x.exr", "--seed", "9"])
@@ -327,8 +327,8 @@ class _Layout:
     def column(self, **kw):
         return self
 
-    def label(self, **kw):
-        pass
+    def label(self, text="", **kw):
+        self.drawn.append(f"label: {text}")
 
     def separator(self, **kw):
         pass

@@ -6,7 +6,7 @@ import pytest
 from support.scenes import sun_sky_image
 from tessera.core import brdf, rng
 from tessera.core.environment import Environment, EnvironmentSampler
-from tessera.core.integrator import RenderSettings
+from tessera.core.settings import RenderSettings
 from tessera.core.precompute_cache import PrecomputeCache
 from tessera.core.region_plan import build_region_plan
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, Materials, World
@@ -39,7 +39,7 @@ def quadrature(params, n, wo, env, axis, k=1500, m=1500):
 def region_plan(env, params, regions=256, map_res=64):
     mats = Materials.from_list([dict(kind=int(params.kind), roughness=float(params.roughness),
                                      metallic=float(params.metallic))])
-    plan, _ = build_region_plan(env, mats, np.zeros(1, np.int64), regions, map_res,
+    plan = build_region_plan(env, mats, np.zeros(1, np.int64), regions, map_res,
                                 PrecomputeCache(enabled=False))
     return plan
 
@@ -47,7 +47,7 @@ def region_plan(env, params, regions=256, map_res=64):
 def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3, **plan_args):
     settings = RenderSettings(strategy=strategy_name, pixel_map_width=32)
     plan = region_plan(env, params, **plan_args) if strategy_name == "regions" else None
-    strategy = make_strategy(strategy_name, env, EnvironmentSampler(env), settings, region_plan=plan)
+    strategy = make_strategy(strategy_name, env, settings, region_plan=plan)
     nvec = np.broadcast_to(n, (count, 3)).copy()
     wov = np.broadcast_to(wo, (count, 3)).copy()
     p = brdf.SurfaceParams(kind=np.full((count, 1), params.kind), base_color=np.broadcast_to(

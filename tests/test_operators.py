@@ -157,7 +157,7 @@ def test_user_warnings_become_reports_and_others_pass_through():
 def test_clear_precompute_cache_removes_the_entries_of_the_scene_folder(
         tessera_registered, tmp_path):
     scene, _ = open_sample()
-    scene.tessera.cache_directory = str(tmp_path)
+    scene.tessera.precompute_cache_dir = str(tmp_path)
     assert bpy.ops.tessera.render_to_image() == {"FINISHED"}
     entries = list(tmp_path.glob("*.npz"))
     assert entries                     # tessellation, convolution map, visibility cache

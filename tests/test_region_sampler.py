@@ -42,7 +42,7 @@ def environment(name: str) -> Environment:
 @functools.lru_cache(maxsize=None)
 def plan_for(env_name: str, regions: int, kind: int, rough: float, map_res: int = 32):
     mats = Materials.from_list([dict(kind=kind, roughness=rough, base_color=(0.8, 0.6, 0.4))])
-    plan, _ = build_region_plan(environment(env_name), mats, np.zeros(1, np.int64), regions,
+    plan = build_region_plan(environment(env_name), mats, np.zeros(1, np.int64), regions,
                                 map_res, PrecomputeCache(enabled=False))
     return plan
 
@@ -107,7 +107,7 @@ def mixed_points(count=40, seed=4):
 def mixed_plan():
     mats = Materials.from_list([dict(kind=DIFFUSE), dict(kind=GLOSSY, roughness=0.1),
                                 dict(kind=GLOSSY, roughness=0.7), dict(kind=PRINCIPLED, roughness=0.3)])
-    plan, _ = build_region_plan(environment("sun"), mats, np.arange(4), 200, 32,
+    plan = build_region_plan(environment("sun"), mats, np.arange(4), 200, 32,
                                 PrecomputeCache(enabled=False))
     return plan
 
@@ -271,9 +271,9 @@ def test_lobes_sharper_than_the_maps_are_left_to_bsdf_and_environment_sampling()
     assert np.all(tech.pdf(points, np.array([[[0.0, 0.0, 1.0]]])) == 0)
     # and the strategy keeps BSDF and environment sampling next to the regions
     from tessera.core.strategies import make_strategy
-    from tessera.core.integrator import RenderSettings
+    from tessera.core.settings import RenderSettings
     env = environment("sky")
-    s = make_strategy("regions", env, env.sampler, RenderSettings(), region_plan=plan)
+    s = make_strategy("regions", env, RenderSettings(), region_plan=plan)
     assert [t.name for t in s.techniques] == ["regions", "brdf", "env"]
 
 
@@ -336,8 +336,8 @@ def test_plan_cache_hits_and_rebuilds_bad_entries(tmp_path):
 
     def build():
         cache = PrecomputeCache(tmp_path)
-        plan, report = build_region_plan(env, mats, ids, 100, 16, cache)
-        return plan, report
+        plan = build_region_plan(env, mats, ids, 100, 16, cache)
+        return plan, {"cache": cache.calls}
 
     first, r1 = build()
     assert [c["hit"] for c in r1["cache"]] == [False, False, False]   # tessellation, 2 maps

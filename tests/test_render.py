@@ -3,7 +3,9 @@ import numpy as np
 import pytest
 
 from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
-from tessera.core.integrator import Renderer, RenderSettings, render
+from tessera.core.integrator import Renderer, render
+from tessera.core.plan import plan_render
+from tessera.core.settings import RenderSettings
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
 
 WHITE = dict(name="white", kind=DIFFUSE, base_color=(1.0, 1.0, 1.0))
@@ -58,39 +60,39 @@ def test_white_furnace_with_the_region_sampler(regions, light_samples):
     world = World(image=np.ones((16, 32, 3), np.float32))
     scene = make_scene([(*uv_sphere(), 0)], [WHITE], world, eye=(0, -5, 0), target=(0, 0, 0),
                        res=(32, 32))
-    r = Renderer(scene, RenderSettings(samples=8, regions=regions, light_samples=light_samples))
+    r = Renderer(plan_render(scene, RenderSettings(samples=8, regions=regions, light_samples=light_samples)))
     assert r.strategy.name == "regions"
     res = r.render()
     rgb = res.rgba[..., :3]
     se = np.sqrt(res.variance)
     assert np.mean(np.abs(rgb - 1.0) <= 4 * se + 1e-6) > 0.99
     assert abs(rgb.mean() - 1.0) < 4 * np.sqrt(res.variance.mean() / rgb[..., 0].size) + 1e-6
-    assert res.stats["light_samples"] == light_samples
+    assert res.stats.light_samples == light_samples
 
 
 def test_regions_are_skipped_where_they_cannot_help():
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(color=np.ones(3, np.float32)), res=(8, 8))
-    r = Renderer(scene, RenderSettings(samples=1))
+    r = Renderer(plan_render(scene, RenderSettings(samples=1)))
     assert r.strategy.name == "brdf"
-    assert any("constant world" in s for s in r.skipped)
-    empty = Renderer(make_scene([], [], World(image=sun_sky_image(32, 16))), RenderSettings(samples=1))
-    assert any("no surfaces" in s for s in empty.skipped)
-    assert "tessellation" not in empty.timings
+    assert any("constant world" in s for s in r.plan.log.skipped)
+    empty = Renderer(plan_render(make_scene([], [], World(image=sun_sky_image(32, 16))), RenderSettings(samples=1)))
+    assert any("no surfaces" in s for s in empty.plan.log.skipped)
+    assert "tessellation" not in empty.plan.log.timings
 
 
 def test_the_second_render_reads_the_precompute_cache(tmp_path):
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(image=sun_sky_image(64, 32)), res=(8, 8))
-    settings = RenderSettings(samples=1, regions=128, cache_dir=str(tmp_path))
-    first = Renderer(scene, settings)
-    second = Renderer(scene, settings)
-    assert first.precompute["cache"] and not any(c["hit"] for c in first.precompute["cache"])
-    assert all(c["hit"] for c in second.precompute["cache"])
+    settings = RenderSettings(samples=1, regions=128, precompute_cache_dir=str(tmp_path))
+    first = Renderer(plan_render(scene, settings))
+    second = Renderer(plan_render(scene, settings))
+    assert first.plan.precompute["cache"] and not any(c["hit"] for c in first.plan.precompute["cache"])
+    assert all(c["hit"] for c in second.plan.precompute["cache"])
     assert np.array_equal(first.render().rgba, second.render().rgba)
-    off = Renderer(scene, RenderSettings(samples=1, regions=128, cache_dir=str(tmp_path / "x"),
-                                         precompute_cache=False))
-    assert not (tmp_path / "x").exists() and not any(c["hit"] for c in off.precompute["cache"])
+    off = Renderer(plan_render(scene, RenderSettings(samples=1, regions=128, precompute_cache_dir=str(tmp_path / "x"),
+                                         use_precompute_cache=False)))
+    assert not (tmp_path / "x").exists() and not any(c["hit"] for c in off.plan.precompute["cache"])
 
 
 def test_nan_inf_negative_hdri_pixels_never_reach_the_image():
@@ -112,12 +114,12 @@ def test_nan_inf_negative_hdri_pixels_never_reach_the_image():
 def test_empty_scene_shows_the_world_and_builds_no_bvh():
     world = World(color=np.array([0.2, 0.4, 0.6], np.float32), strength=2.0)
     scene = make_scene([], [], world, res=(8, 6))
-    r = Renderer(scene, RenderSettings(samples=1))
+    r = Renderer(plan_render(scene, RenderSettings(samples=1)))
     res = r.render()
     np.testing.assert_allclose(res.rgba[..., :3], np.broadcast_to([0.4, 0.8, 1.2], (6, 8, 3)), rtol=1e-6)
     assert res.rgba[..., 3].min() == 1.0
-    assert any("no triangles" in s for s in res.stats["skipped"])
-    assert res.stats["rays"]["shadow_rays"] == 0
+    assert any("no triangles" in s for s in res.stats.skipped)
+    assert res.stats.rays["shadow_rays"] == 0
 
 
 def test_black_world_renders_black_without_nan():
@@ -132,13 +134,13 @@ def test_time_limit_and_cancel_are_told_apart():
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(color=np.ones(3, np.float32)), res=(24, 18))
     timed = render(scene, RenderSettings(samples=0, time_limit=0.2, strategy="mis"))
-    assert timed.stats["time_limit_reached"] and not timed.stats["stopped_early"]
+    assert timed.stats.time_limit_reached and not timed.stats.stopped_early
     calls = []
-    renderer = Renderer(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6))
+    renderer = Renderer(plan_render(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6)))
     stopped = renderer.render(should_stop=lambda: calls.append(1) or len(calls) > 3)
-    assert stopped.stats["stopped_early"] and not stopped.stats["time_limit_reached"]
+    assert stopped.stats.stopped_early and not stopped.stats.time_limit_reached
     done = render(scene, RenderSettings(samples=2, strategy="mis"))
-    assert not done.stats["stopped_early"] and not done.stats["time_limit_reached"]
+    assert not done.stats.stopped_early and not done.stats.time_limit_reached
 
 
 def test_one_sample_and_the_time_limit():
@@ -152,7 +154,7 @@ def test_one_sample_and_the_time_limit():
     assert tiny.samples.min() == 1
     timed = render(scene, RenderSettings(samples=0, time_limit=0.5))
     assert timed.samples.min() >= 1
-    assert timed.stats["time"]["render"] < 3.0
+    assert timed.stats.time["render"] < 3.0
 
 
 def test_mirror_reflects_the_world_exactly():
@@ -174,7 +176,7 @@ def test_mirror_under_an_image_world_with_the_region_sampler():
     img = np.ones((16, 32, 3), np.float32) * np.array([1.0, 2.0, 3.0], np.float32)
     scene = make_scene([(*plane(size=100), 0)], [mirror], World(image=img), eye=(0, 0, 3),
                        target=(0, 0.001, 0), res=(8, 8))
-    r = Renderer(scene, RenderSettings(samples=2, regions=16))
+    r = Renderer(plan_render(scene, RenderSettings(samples=2, regions=16)))
     assert r.strategy.name == "regions"
     np.testing.assert_allclose(r.render().rgba[..., :3],
                                np.broadcast_to([0.5, 1.4, 2.7], (8, 8, 3)), rtol=1e-5)

@@ -6,7 +6,7 @@ from support.chi2 import ChiSquareTest, SphericalBins
 from support.points import as_sampler, one_point
 from support.scenes import sun_sky_image
 from tessera.core.environment import Environment
-from tessera.core.integrator import RenderSettings
+from tessera.core.settings import RenderSettings
 from tessera.core.pixel_sampler import LatLongGrid, PixelTechnique
 from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
 from tessera.core.strategies import BsdfTechnique, Mixture, make_strategy
@@ -79,7 +79,8 @@ def test_grid_cells_cover_the_sphere_and_locate_their_own_samples():
 
 @pytest.mark.parametrize("heuristic", ["power", "balance"])
 def test_mis_weights_sum_to_one(heuristic):
-    s = make_strategy("mis", None, None, RenderSettings(mis_heuristic=heuristic))
+    s = make_strategy("mis", Environment(World(color=np.ones(3, np.float32))),
+                      RenderSettings(mis_heuristic=heuristic))
     rng = np.random.default_rng(2)
     p1, p2 = rng.random(1000) * 5, rng.random(1000) * 5
     p2[:10] = 0.0

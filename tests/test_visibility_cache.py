@@ -12,7 +12,9 @@ from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
 from tessera.core import rng
 from tessera.core.camera import generate_rays
 from tessera.core.environment import Environment
-from tessera.core.integrator import Renderer, RenderSettings
+from tessera.core.integrator import Renderer
+from tessera.core.plan import plan_render
+from tessera.core.settings import RenderSettings
 from tessera.core.precompute_cache import PrecomputeCache, PrecomputeCacheWarning
 from tessera.core.region_plan import build_region_plan
 from tessera.core.region_sampler import RegionTechnique
@@ -69,7 +71,7 @@ def box(half=2.0):
 
 
 def settings(**kw):
-    base = dict(samples=2, regions=64, map_res=32, precompute_cache=False)
+    base = dict(samples=2, regions=64, map_res=32, use_precompute_cache=False)
     base.update(kw)
     return RenderSettings(**base)
 
@@ -197,7 +199,7 @@ def test_cached_images_match_brute_force_visibility():
 
 @functools.lru_cache(maxsize=None)
 def occluder_renderer():
-    return Renderer(occluder_scene(), settings(cache_res=8, cache_rays=512))
+    return Renderer(plan_render(occluder_scene(), settings(visibility_resolution=8, visibility_rays=512)))
 
 
 def point_estimate(renderer, strategy, p, ng, wo, mid, count, seed):
@@ -228,7 +230,7 @@ POINTS = {"shadow": (10, 19), "lit": (28, 18), "top": (24, 2), "underside": (16,
 def test_wrong_caches_cost_variance_never_the_mean():
     r = occluder_renderer()
     regions = r.strategy.techniques[0]
-    assert regions.visibility is not None, r.skipped
+    assert regions.visibility is not None, r.plan.log.skipped
     plan, good = regions.plan, regions.visibility.cache
     tri = plan.tessellation.triangles
     img = good.images
@@ -246,7 +248,7 @@ def test_wrong_caches_cost_variance_never_the_mean():
     count = 20_000
     results = {}
     for k, (name, tv) in enumerate(caches.items()):
-        s = make_strategy("regions", r.environment, r.env_sampler, r.settings,
+        s = make_strategy("regions", r.environment, r.settings,
                           region_plan=plan, visibility=tv)
         results[name] = [point_estimate(r, s, p[i], ng[i], wo[i], mid[i], count, seed=11 + k)
                          for i in range(len(POINTS))]
@@ -294,7 +296,7 @@ NORMAL = np.array([0.5, 0.1, 0.86]) / np.linalg.norm([0.5, 0.1, 0.86])
 def soft_sun_plan(regions, kind, rough):
     env = Environment(World(image=sun_sky_image(128, 64, sun_dir=(0.2, 0.5, 0.8), sun_ratio=30)))
     mats = Materials.from_list([dict(kind=kind, roughness=rough, base_color=(0.8, 0.6, 0.4))])
-    plan, _ = build_region_plan(env, mats, np.zeros(1, np.int64), regions, 32,
+    plan = build_region_plan(env, mats, np.zeros(1, np.int64), regions, 32,
                                 PrecomputeCache(enabled=False))
     return plan
 
@@ -380,16 +382,16 @@ def test_a_closed_box_blocks_every_ray_and_renders_black():
     world = World(image=sun_sky_image(64, 32, sun_dir=SUN_DIR, sun_ratio=1e3))
     scene = make_scene([(*box(), 0)], [GROUND], world, eye=(0, -0.5, 0.2), target=(0.5, 1, 0),
                        res=(16, 12))
-    r = Renderer(scene, settings(cache_spacing=4))
-    report = r.precompute["visibility"]
+    r = Renderer(plan_render(scene, settings(visibility_spacing=4)))
+    report = r.plan.precompute["visibility"]
     assert report["dropped"] is None and report["points"] > 0
     assert report["occluded_share"] > 0.999, report
     images = r.strategy.techniques[0].visibility.cache.images
     known = images != vc.UNKNOWN
     assert known.any() and np.all(images[known] == 0)
     res = r.render()
-    assert res.stats["precompute"]["visibility"]["occluded_share"] == report["occluded_share"]
-    assert any(s.startswith("visibility cache:") for s in res.stats["built"])
+    assert res.stats.precompute["visibility"]["occluded_share"] == report["occluded_share"]
+    assert any(s.startswith("visibility cache:") for s in res.stats.built)
     assert np.isfinite(res.rgba).all()
     # the world is the only light and the box hides it
     assert res.rgba[..., :3].max() < 1e-6
@@ -409,34 +411,34 @@ def test_a_sky_beyond_float32_still_measures_the_blocked_share():
 def test_open_sky_drops_the_cache_and_says_why():
     world = World(image=sun_sky_image(64, 32, sun_dir=SUN_DIR, sun_ratio=1e3))
     scene = make_scene([(*plane(size=20), 0)], [GROUND], world, res=(16, 12))
-    r = Renderer(scene, settings(cache_spacing=4))
-    report = r.precompute["visibility"]
+    r = Renderer(plan_render(scene, settings(visibility_spacing=4)))
+    report = r.plan.precompute["visibility"]
     # dropped after the probe, before any image is cast
     assert report["coarse_points"] > 0 and report["points"] == 0, report
     assert report["occluded_share"] < 1e-3, report
     assert report["dropped"]
     assert r.strategy.techniques[0].visibility is None
     res = r.render()
-    assert any(s.startswith("visibility cache: dropped") for s in res.stats["skipped"])
-    assert res.stats["precompute"]["visibility"]["dropped"] == report["dropped"]
+    assert any(s.startswith("visibility cache: dropped") for s in res.stats.skipped)
+    assert res.stats.precompute["visibility"]["dropped"] == report["dropped"]
     assert np.isfinite(res.rgba).all()
 
 
-@pytest.mark.parametrize("kw", [dict(cache_res=1), dict(cache_res=vc.MAX_RES),
-                                dict(cache_rays=1, cache_spacing=1), dict(cache_spacing=1)],
+@pytest.mark.parametrize("kw", [dict(visibility_resolution=1), dict(visibility_resolution=vc.MAX_RES),
+                                dict(visibility_rays=1, visibility_spacing=1), dict(visibility_spacing=1)],
                          ids=["res-1", "res-64", "one-ray", "spacing-1"])
 def test_extreme_cache_settings_render_finite_images(kw):
     scene = occluder_scene(res=(16, 12))
-    kw = dict(dict(cache_spacing=2), **kw)
-    r = Renderer(scene, settings(**kw))
-    report = r.precompute["visibility"]
+    kw = dict(dict(visibility_spacing=2), **kw)
+    r = Renderer(plan_render(scene, settings(**kw)))
+    report = r.plan.precompute["visibility"]
     assert report["dropped"] is None, report      # the cache is in use
     cache = r.strategy.techniques[0].visibility.cache
     assert cache.images.shape == (report["points"], report["resolution"] ** 2)
-    if kw.get("cache_rays") == 1:
+    if kw.get("visibility_rays") == 1:
         # one ray per point: exactly one known texel each
         np.testing.assert_array_equal((cache.images != vc.UNKNOWN).sum(axis=1), 1)
-    if kw["cache_spacing"] == 1:
+    if kw["visibility_spacing"] == 1:
         # a point per pixel that sees a surface, and nothing left to refine
         ys, xs = np.mgrid[0:12, 0:16]
         o, d = generate_rays(scene.camera, xs.ravel() + 0.5, ys.ravel() + 0.5, np.zeros((192, 2)))
@@ -454,25 +456,25 @@ def test_one_triangle_and_the_world_alone():
     # one triangle cannot shadow itself: the pre-pass runs and drops the cache
     one = plane(size=20)
     scene = make_scene([(one[0][:1], one[1][:1], 0)], [GROUND], world, res=(16, 12))
-    r = Renderer(scene, settings(cache_spacing=2))
-    report = r.precompute["visibility"]
+    r = Renderer(plan_render(scene, settings(visibility_spacing=2)))
+    report = r.plan.precompute["visibility"]
     assert report["coarse_points"] > 0 and report["points"] == 0
     assert report["occluded_share"] == 0.0 and report["dropped"]
     assert np.isfinite(r.render().rgba).all()
     # the camera looks up at the sky, the ground is behind it: no cache points
     scene = make_scene([(*plane(size=20), 0)], [GROUND], world, eye=(0, 0, 1), target=(0, 0.5, 5),
                        res=(16, 12))
-    r = Renderer(scene, settings())
+    r = Renderer(plan_render(scene, settings()))
     assert r.strategy.name == "regions"
-    report = r.precompute["visibility"]
+    report = r.plan.precompute["visibility"]
     assert report["points"] == 0 and "no surface" in report["dropped"]
     res = r.render()
-    assert np.isfinite(res.rgba).all() and res.stats["rays"]["shadow_rays"] == 0
+    assert np.isfinite(res.rgba).all() and res.stats.rays["shadow_rays"] == 0
     # no triangles at all: no regions, no pre-pass; and the pre-pass itself copes
     scene = make_scene([], [], world, res=(16, 12))
-    r = Renderer(scene, settings())
-    assert r.strategy.name == "env" and "visibility" not in r.precompute
-    assert not any("visibility cache" in s for s in r.built)
+    r = Renderer(plan_render(scene, settings()))
+    assert r.strategy.name == "env" and "visibility" not in r.plan.precompute
+    assert not any("visibility cache" in s for s in r.plan.log.built)
     assert np.isfinite(r.render().rgba).all()
     cache, report = build_visibility_cache(Tracer(scene.positions, scene.extent()), scene,
                                            Environment(world), CacheSettings(),
@@ -482,29 +484,29 @@ def test_one_triangle_and_the_world_alone():
 
 def test_the_cache_is_skipped_when_off_or_useless():
     scene = occluder_scene(res=(16, 12))
-    r = Renderer(scene, settings(visibility_cache=False))
-    assert "visibility" not in r.precompute and r.strategy.techniques[0].visibility is None
-    assert any("turned off" in s for s in r.skipped)
+    r = Renderer(plan_render(scene, settings(use_visibility_cache=False)))
+    assert "visibility" not in r.plan.precompute and r.strategy.techniques[0].visibility is None
+    assert any("turned off" in s for s in r.plan.log.skipped)
     # a mirror uses no region weights: no pre-pass for it
     mirror = dict(name="m", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.0)
     scene = occluder_scene(res=(16, 12), materials=(mirror, mirror))
-    r = Renderer(scene, settings())
-    assert "visibility" not in r.precompute
-    assert any("no lobe uses the region weights" in s for s in r.skipped)
+    r = Renderer(plan_render(scene, settings()))
+    assert "visibility" not in r.plan.precompute
+    assert any("no lobe uses the region weights" in s for s in r.plan.log.skipped)
 
 
 # -- 5. settings ----------------------------------------------------------------------
 
-@pytest.mark.parametrize("kw", [dict(cache_res=0), dict(cache_res=65), dict(cache_rays=0),
-                                dict(cache_rays=16385), dict(cache_spacing=0),
-                                dict(cache_spacing=257)])
+@pytest.mark.parametrize("kw", [dict(visibility_resolution=0), dict(visibility_resolution=65), dict(visibility_rays=0),
+                                dict(visibility_rays=16385), dict(visibility_spacing=0),
+                                dict(visibility_spacing=257)])
 def test_bad_cache_settings_are_refused(kw):
     with pytest.raises(ValueError):
         RenderSettings(**kw).validate()
 
 
 def test_edge_cache_settings_are_accepted():
-    for kw in (dict(cache_res=1), dict(cache_res=64), dict(cache_rays=1), dict(cache_spacing=1)):
+    for kw in (dict(visibility_resolution=1), dict(visibility_resolution=64), dict(visibility_rays=1), dict(visibility_spacing=1)):
         RenderSettings(**kw).validate()
 
 
@@ -512,12 +514,12 @@ def test_edge_cache_settings_are_accepted():
 
 def test_the_prepass_is_read_back_and_keyed_by_what_it_depends_on(tmp_path):
     def build(scene, **kw):
-        r = Renderer(scene, settings(precompute_cache=True, cache_dir=str(tmp_path), **kw))
-        return r, r.precompute["visibility"]
+        r = Renderer(plan_render(scene, settings(use_precompute_cache=True, precompute_cache_dir=str(tmp_path), **kw)))
+        return r, r.plan.precompute["visibility"]
 
     scene = occluder_scene(res=(16, 12))
-    first, rep1 = build(scene, cache_spacing=4)
-    second, rep2 = build(scene, cache_spacing=4)
+    first, rep1 = build(scene, visibility_spacing=4)
+    second, rep2 = build(scene, visibility_spacing=4)
     assert not rep1["cache_hit"] and rep2["cache_hit"]
     assert len(list(tmp_path.glob("visibility-*.npz"))) == 1
     c1 = first.strategy.techniques[0].visibility.cache
@@ -528,27 +530,27 @@ def test_the_prepass_is_read_back_and_keyed_by_what_it_depends_on(tmp_path):
     np.testing.assert_allclose(c1.normal, c2.normal, atol=1e-6)
     for k in ("points", "coarse_points", "refined_cells", "spacing_px", "rays", "occluded_share"):
         assert rep1[k] == rep2[k], k
-    assert any("read from the precompute cache" in s for s in second.built)
+    assert any("read from the precompute cache" in s for s in second.plan.log.built)
     # materials don't change what is visible: still a hit
     other_mats = occluder_scene(res=(16, 12), materials=(SHINY, GROUND))
-    assert build(other_mats, cache_spacing=4)[1]["cache_hit"]
+    assert build(other_mats, visibility_spacing=4)[1]["cache_hit"]
     # nor does the world: only the probe (re-run every time) depends on it
     dimmer = occluder_scene(res=(16, 12), sun_ratio=1e2)
-    rep = build(dimmer, cache_spacing=4)[1]
+    rep = build(dimmer, visibility_spacing=4)[1]
     assert rep["cache_hit"] and rep["occluded_share"] != rep1["occluded_share"]
     # a moved camera, a moved triangle, other settings: misses
     moved_camera = occluder_scene(res=(16, 12), eye=(0.5, -4, 1.5))
     moved = occluder_scene(res=(16, 12))
     moved.positions = moved.positions.copy()
     moved.positions[-1] += np.float32(0.05)
-    for s, kw in ((moved_camera, {}), (moved, {}), (scene, dict(cache_rays=128))):
-        assert not build(s, cache_spacing=4, **kw)[1]["cache_hit"]
+    for s, kw in ((moved_camera, {}), (moved, {}), (scene, dict(visibility_rays=128))):
+        assert not build(s, visibility_spacing=4, **kw)[1]["cache_hit"]
 
 
 def test_an_unusable_entry_is_rebuilt(tmp_path):
     scene = occluder_scene(res=(16, 12))
-    st = settings(precompute_cache=True, cache_dir=str(tmp_path), cache_spacing=4)
-    first = Renderer(scene, st)
+    st = settings(use_precompute_cache=True, precompute_cache_dir=str(tmp_path), visibility_spacing=4)
+    first = Renderer(plan_render(scene, st))
     [entry] = tmp_path.glob("visibility-*.npz")
     with np.load(entry) as npz:
         arrays = {k: npz[k] for k in npz.files}
@@ -556,19 +558,19 @@ def test_an_unusable_entry_is_rebuilt(tmp_path):
     with open(entry, "wb") as f:
         np.savez(f, **arrays)
     with pytest.warns(PrecomputeCacheWarning, match="unusable"):
-        again = Renderer(scene, st)
-    assert not again.precompute["visibility"]["cache_hit"]
+        again = Renderer(plan_render(scene, st))
+    assert not again.plan.precompute["visibility"]["cache_hit"]
     np.testing.assert_array_equal(first.strategy.techniques[0].visibility.cache.images,
                                   again.strategy.techniques[0].visibility.cache.images)
     # and the rebuilt entry is good again
-    assert Renderer(scene, st).precompute["visibility"]["cache_hit"]
+    assert Renderer(plan_render(scene, st)).plan.precompute["visibility"]["cache_hit"]
 
 
 def test_a_rebuilt_entry_renders_what_a_cold_build_renders(tmp_path):
     scene = occluder_scene(res=(24, 18))
-    st = settings(samples=2, seed=3, precompute_cache=True, cache_dir=str(tmp_path),
-                  cache_spacing=4)
-    cold = Renderer(scene, st)
+    st = settings(samples=2, seed=3, use_precompute_cache=True, precompute_cache_dir=str(tmp_path),
+                  visibility_spacing=4)
+    cold = Renderer(plan_render(scene, st))
     [entry] = tmp_path.glob("visibility-*.npz")
     with np.load(entry) as npz:
         arrays = {k: npz[k] for k in npz.files}
@@ -576,9 +578,9 @@ def test_a_rebuilt_entry_renders_what_a_cold_build_renders(tmp_path):
     with open(entry, "wb") as f:
         np.savez(f, **arrays)
     with pytest.warns(PrecomputeCacheWarning, match="unusable"):
-        rebuilt = Renderer(scene, st)
-    warm = Renderer(scene, st)
-    assert warm.precompute["visibility"]["cache_hit"]
+        rebuilt = Renderer(plan_render(scene, st))
+    warm = Renderer(plan_render(scene, st))
+    assert warm.plan.precompute["visibility"]["cache_hit"]
     image = cold.render().rgba
     # the same shot, the same seed: the same image whatever state the disk cache was in
     assert np.array_equal(image, warm.render().rgba)
@@ -659,7 +661,7 @@ def test_renders_with_the_cache_are_the_same_for_any_tile_size_and_thread_count(
     scene = occluder_scene(res=(24, 18))
 
     def run(**kw):
-        r = Renderer(scene, settings(samples=3, seed=5, cache_spacing=4, **kw))
+        r = Renderer(plan_render(scene, settings(samples=3, seed=5, visibility_spacing=4, **kw)))
         return r, r.render().rgba
 
     r, base = run(tile_size=64, threads=1)
@@ -667,4 +669,4 @@ def test_renders_with_the_cache_are_the_same_for_any_tile_size_and_thread_count(
     for tile, threads in ((7, 2), (16, 1), (5, 2)):
         assert np.array_equal(base, run(tile_size=tile, threads=threads)[1]), (tile, threads)
     # the cache does change the image (same seed, other weights)
-    assert not np.array_equal(base, run(visibility_cache=False)[1])
+    assert not np.array_equal(base, run(use_visibility_cache=False)[1])

@@ -1,0 +1,67 @@
+"""The film: per-pixel running means and variances of the camera samples, and the passes.
+
+Means and M2 are kept with Chan et al.'s parallel update, so the image, its noise estimate
+and the sample counts come out together. `window` is the part of the frame being rendered
+(Blender's Render Region); the rest keeps 0 samples.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .color import luminance
+
+
+def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
+    """Expected relMSE of the image from its own variance (the metric benchmarks report)."""
+    return float(np.mean(variance_of_mean / (mean ** 2 + 1e-2)))
+
+
+class Film:
+    def __init__(self, height: int, width: int, window: tuple[slice, slice],
+                 transparent_background: bool = False):
+        h, w = height, width
+        self.window = window
+        self.transparent_background = transparent_background
+        self.count = np.zeros((h, w), np.int64)
+        self.mean = np.zeros((h, w, 3))
+        self.m2 = np.zeros((h, w, 3))
+        self.albedo = np.zeros((h, w, 3))
+        self.normal = np.zeros((h, w, 3))
+        self.coverage = np.zeros((h, w))     # share of camera samples that hit a surface
+
+    def add(self, ys: slice, xs: slice, values: np.ndarray, albedo: np.ndarray,
+            normal: np.ndarray, coverage: np.ndarray):
+        """values, albedo, normal: (th, tw, m, 3) new samples of this tile; coverage (th, tw, m)."""
+        m = values.shape[2]
+        b_mean = values.mean(axis=2)
+        b_m2 = ((values - b_mean[:, :, None, :]) ** 2).sum(axis=2)
+        n_a = self.count[ys, xs][..., None].astype(np.float64)
+        n = n_a + m
+        delta = b_mean - self.mean[ys, xs]
+        self.mean[ys, xs] += delta * (m / n)
+        self.m2[ys, xs] += b_m2 + delta ** 2 * (n_a * m / n)
+        self.albedo[ys, xs] += (albedo.sum(axis=2) - m * self.albedo[ys, xs]) / n
+        self.normal[ys, xs] += (normal.sum(axis=2) - m * self.normal[ys, xs]) / n
+        self.coverage[ys, xs] += (coverage.sum(axis=2) - m * self.coverage[ys, xs]) / n[..., 0]
+        self.count[ys, xs] += m
+
+    def variance_of_mean(self) -> np.ndarray:
+        c = self.count[..., None].astype(np.float64)
+        return np.where(c > 1, self.m2 / np.maximum(c - 1, 1) / np.maximum(c, 1), 0.0)
+
+    def rgba(self) -> np.ndarray:
+        """The image so far, (H, W, 4) float32 (alpha 1 unless the background is transparent)."""
+        rgba = np.empty(self.mean.shape[:2] + (4,), np.float32)
+        rgba[..., :3] = self.mean
+        rgba[..., 3] = self.coverage if self.transparent_background else 1.0
+        return rgba
+
+    def relmse(self) -> float:
+        """The estimated relMSE of the rendered window."""
+        return relmse_estimate(self.mean[self.window], self.variance_of_mean()[self.window])
+
+    def window_counts(self) -> np.ndarray:
+        return self.count[self.window]
+
+    def mean_luminance(self) -> float:
+        return float(luminance(self.mean[self.window]).mean())

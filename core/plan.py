@@ -1,0 +1,125 @@
+"""What a scene needs before its first sample, decided and built in one place.
+
+`plan_render(scene, settings)` builds, in order: the Embree BVH, the environment's
+lookup and sampling tables, the strategy's choice (the settings' one, unless the scene
+makes its precomputation pointless), the region plan (tessellation and the convolution
+maps of the lobes in use), the visibility cache (unless the probe finds too little
+occlusion) and the strategy itself. Every stage goes into the plan's BuildLog: its time,
+what it built or why it was skipped, and whether the precompute cache had it. The
+Renderer only consumes the plan.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, Optional
+
+from .build_log import BuildLog
+from .cancel import check as check_cancel
+from .environment import Environment
+from .precompute_cache import PrecomputeCache
+from .region_plan import RegionPlan, build_region_plan
+from .scene import Scene
+from .strategies import Strategy, make_strategy
+from .tracing import Tracer
+from .visibility_cache import TriangleVisibility
+from .visibility_prepass import build_visibility_cache
+
+
+@dataclasses.dataclass
+class RenderPlan:
+    scene: Scene
+    settings: "RenderSettings"  # noqa: F821 (core.settings; validated)
+    tracer: Tracer
+    environment: Environment
+    strategy: Strategy
+    region_plan: Optional[RegionPlan]
+    visibility: Optional[TriangleVisibility]
+    log: BuildLog
+    # the precompute cache's folder (None when off), the region plan's bytes and the
+    # visibility pre-pass's report (points, rays, blocked share, ...)
+    precompute: dict
+
+
+def _strategy_for(scene: Scene, environment: Environment, name: str):
+    """(strategy name, why the settings' one was not used or None)."""
+    if name == "regions" and environment.is_constant:
+        return "brdf", "regions: a constant world makes the product BRDF-shaped; BSDF sampling used"
+    if name == "regions" and scene.triangle_count == 0:
+        return "env", "regions: no surfaces to shade"
+    return name, None
+
+
+def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]] = None
+                ) -> RenderPlan:
+    """Build what `scene` needs under `settings` (a core.settings.RenderSettings).
+
+    `should_stop` is asked between the stages and inside the long ones (the convolution
+    maps); a yes raises RenderCancelled."""
+    st = settings.validate()
+    log = BuildLog()
+    disk = PrecomputeCache(st.precompute_cache_dir, enabled=st.use_precompute_cache)
+    precompute: dict = {"cache_dir": str(disk.directory) if st.use_precompute_cache else None}
+
+    with log.stage("bvh") as stage:
+        tracer = Tracer(scene.positions, scene.extent())
+        stage.built = f"Embree BVH over {scene.triangle_count} triangles"
+        if scene.triangle_count == 0:
+            stage.skipped = "no triangles: every camera ray sees the world"
+    check_cancel(should_stop)
+    with log.stage("environment") as stage:
+        environment = Environment(scene.world)
+        if scene.world.is_constant:
+            stage.skipped = "constant world: uniform sphere sampling"
+        else:
+            stage.built = "environment lookup and importance sampling tables"
+    check_cancel(should_stop)
+
+    name, not_regions = _strategy_for(scene, environment, st.strategy)
+    region_plan = visibility = None
+    if name == "regions":
+        region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
+                                        st.regions, st.map_res, disk, log, should_stop)
+        precompute["bytes"] = region_plan.nbytes
+        check_cancel(should_stop)
+        visibility = _visibility(tracer, scene, environment, st, region_plan, disk, log,
+                                 precompute)
+        check_cancel(should_stop)
+
+    with log.stage("strategy") as stage:
+        strategy = make_strategy(name, environment, st, region_plan=region_plan,
+                                 visibility=visibility)
+        stage.built = f"strategy {strategy.name}: " + ", ".join(
+            getattr(x, "name", type(x).__name__) for x in strategy.techniques)
+        stage.skipped = not_regions
+    precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
+    check_cancel(should_stop)
+    return RenderPlan(scene, st, tracer, environment, strategy, region_plan, visibility, log,
+                      precompute)
+
+
+def _visibility(tracer, scene, environment, st, region_plan: RegionPlan,
+                disk: PrecomputeCache, log: BuildLog, precompute: dict):
+    """The visibility cache's per-triangle factors, or None (off, or not worth it)."""
+    with log.stage("visibility_cache", disk) as stage:
+        if not st.use_visibility_cache:
+            stage.skipped = "visibility cache: turned off"
+            return None
+        if region_plan.diffuse is None and not region_plan.glossy:
+            stage.skipped = "visibility cache: no lobe uses the region weights"
+            return None
+        cache, report = build_visibility_cache(tracer, scene, environment,
+                                               st.visibility_settings(), disk,
+                                               threads=st.worker_threads())
+        precompute["visibility"] = stage.details = report
+        if cache is None:
+            stage.skipped = f"visibility cache: dropped, {report['dropped']}"
+            return None
+        factors = TriangleVisibility(cache, region_plan.tessellation.triangles)
+        # what the queries hold: images, their float32 copy or per-triangle table, overlap
+        report["bytes"] = factors.nbytes
+        stage.built = (
+            f"visibility cache: {report['points']} points ({report['refined_cells']} cells "
+            f"refined), {report['rays_per_point']} rays each, {st.visibility_resolution}x"
+            f"{st.visibility_resolution} images, {100 * report['occluded_share']:.0f} % of the "
+            "light blocked" + (" (read from the precompute cache)" if report["cache_hit"] else ""))
+        return factors
