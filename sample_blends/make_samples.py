@@ -1,6 +1,11 @@
 """Build the sample scenes: small .blend files lit only by one of Blender's bundled HDRIs.
 
-    python sample_blends/make_samples.py [OUTDIR]      (default: this directory)
+    python sample_blends/make_samples.py [OUTDIR] [--scenes NAME ...]
+        (default: this directory, every scene)
+
+The first four (diffuse, glossy, occlusion, principled) are 320x240 test scenes; the
+benchmark scenes (metal_sun, window_room, character, clutter) are 640x480, with 10k-200k
+triangles, for what users light with HDRIs (benchmarks/equal_time.py).
 
 Each HDRI is packed into its .blend, so the files are self-contained. The render settings
 make Cycles compute what Tessera computes, for reference renders: direct lighting from the
@@ -23,13 +28,13 @@ REFERENCE_SAMPLES = 1024
 
 # --------------------------------------------------------------------------- helpers
 
-def new_file(name: str) -> bpy.types.Scene:
+def new_file(name: str, resolution=RESOLUTION) -> bpy.types.Scene:
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
     scene.name = name
     r = scene.render
     r.engine = "CYCLES"
-    r.resolution_x, r.resolution_y = RESOLUTION
+    r.resolution_x, r.resolution_y = resolution
     r.resolution_percentage = 100
     r.pixel_aspect_x = r.pixel_aspect_y = 1.0
     r.film_transparent = False
@@ -290,13 +295,197 @@ def principled(outdir):
     return save(outdir, "principled")
 
 
+# --------------------------------------------------------------------------- benchmark scenes
+
+BENCH_RESOLUTION = (640, 480)
+
+
+def quad_mesh(name: str, verts, faces, mat, location=(0, 0, 0)) -> bpy.types.Object:
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(verts, [], faces)
+    mesh.validate()
+    mesh.materials.append(mat)
+    obj = link(bpy.data.objects.new(name, mesh))
+    obj.location = location
+    return obj
+
+
+def triangles(scene) -> int:
+    """Render-time triangles of the scene's meshes (modifiers applied)."""
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+    count = 0
+    for inst in depsgraph.object_instances:
+        if inst.object.type == "MESH":
+            mesh = inst.object.evaluated_get(depsgraph).to_mesh()
+            mesh.calc_loop_triangles()
+            count += len(mesh.loop_triangles)
+            inst.object.evaluated_get(depsgraph).to_mesh_clear()
+    return count
+
+
+def save_clean(outdir: str, name: str) -> str:
+    """save() without the meshes' edit-mode selection attributes: Blender writes some of
+    them (.select_edge of the operator-made primitives) partly uninitialised, which can
+    put stray bytes of this process's memory, paths included, into the file."""
+    for mesh in bpy.data.meshes:
+        for attr in [a.name for a in mesh.attributes if a.name.startswith(".select")]:
+            mesh.attributes.remove(mesh.attributes[attr])
+    return save(outdir, name)
+
+
+def metal_sun(outdir):
+    """Polished metal (Glossy GGX, roughness 0.05-0.15) under the low sun of 'sunrise',
+    which carries about half of the HDRI's light in 0.1 % of its pixels."""
+    scene = new_file("metal_sun", BENCH_RESOLUTION)
+    hdri_world(scene, "sunrise")
+    uv_sphere("Sphere08", material("Metal08", "glossy", Color=rgba(0.95, 0.93, 0.88),
+                                   Roughness=0.08),
+              segments=64, rings=32, radius=0.8, subdivide=1, location=(-1.7, 0.3, 0.8))
+    monkey = mesh_object("Suzanne15", bpy.ops.mesh.primitive_monkey_add,
+                         material("Metal15", "glossy", Color=rgba(0.95, 0.7, 0.45), Roughness=0.15),
+                         smooth=True, subdivide=2, size=1.6, location=(0.2, 0.0, 0.95))
+    monkey.rotation_euler = (math.radians(-15), 0, math.radians(-20))
+    torus = mesh_object("Torus05", bpy.ops.mesh.primitive_torus_add,
+                        material("Metal05", "glossy", Color=rgba(0.8, 0.85, 0.9), Roughness=0.05),
+                        smooth=True, subdivide=1, major_segments=64, minor_segments=24,
+                        major_radius=0.6, minor_radius=0.22, location=(1.9, 0.2, 0.85))
+    torus.rotation_euler = (math.radians(75), 0, math.radians(30))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.4, 0.4, 0.4)))
+    camera(scene, (0.4, -6.8, 2.0), (0.1, 0, 0.7), lens=45.0)
+    print(f"  metal_sun: {triangles(scene)} triangles")
+    return save_clean(outdir, "metal_sun")
+
+
+def window_room(outdir):
+    """A closed room (floor, ceiling, four walls) with one window; the HDRI ('city', its
+    sun 48 degrees up) lights it only through that opening. Diffuse walls, a Principled
+    floor of roughness 0.35, a glossy sphere and a Principled Suzanne, a few diffuse blocks."""
+    scene = new_file("window_room", BENCH_RESOLUTION)
+    hdri_world(scene, "city", strength=3.0)
+    sx, sy, sz = 3.0, 3.0, 3.0
+    x0, x1, z0, z1 = -2.6, 0.4, 0.6, 2.6     # the window, in the wall y = -sy
+    v = [(-sx, -sy, 0), (sx, -sy, 0), (sx, sy, 0), (-sx, sy, 0),
+         (-sx, -sy, sz), (sx, -sy, sz), (sx, sy, sz), (-sx, sy, sz)]
+    walls = [(3, 2, 6, 7), (0, 3, 7, 4), (1, 5, 6, 2)]            # back, left, right
+    quad_mesh("Walls", v, walls, material("Walls", "diffuse", Color=rgba(0.78, 0.76, 0.72)))
+    quad_mesh("Ceiling", v, [(4, 7, 6, 5)], material("Ceiling", "diffuse", Color=rgba(0.85, 0.85, 0.85)))
+    quad_mesh("Floor", v, [(0, 1, 2, 3)],
+              material("Floor", "principled", **{"Base Color": rgba(0.45, 0.3, 0.18)},
+                       Roughness=0.35, Metallic=0.0, IOR=1.5))
+    # the window wall y = -sy: a 4x4 grid of vertices, every cell but the window's
+    xs, zs = (-sx, x0, x1, sx), (0.0, z0, z1, sz)
+    wv = [(x, -sy, z) for z in zs for x in xs]
+    cells = [(i, j) for j in range(3) for i in range(3) if (i, j) != (1, 1)]
+    quad_mesh("WindowWall", wv, [(4 * j + i, 4 * (j + 1) + i, 4 * (j + 1) + i + 1, 4 * j + i + 1)
+                                 for i, j in cells],
+              material("WindowWall", "diffuse", Color=rgba(0.78, 0.76, 0.72)))
+    uv_sphere("GlossySphere", material("GlossySphere", "glossy", Color=rgba(0.9, 0.9, 0.9),
+                                       Roughness=0.1),
+              segments=48, rings=24, radius=0.45, subdivide=1, location=(0.6, 0.2, 1.25))
+    mesh_object("Pedestal", bpy.ops.mesh.primitive_cube_add,
+                material("Pedestal", "diffuse", Color=rgba(0.6, 0.6, 0.62)),
+                size=0.8, location=(0.6, 0.2, 0.4))
+    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
+                         material("SuzannePrincipled", "principled",
+                                  **{"Base Color": rgba(0.2, 0.45, 0.8)}, Roughness=0.25,
+                                  Metallic=0.0, IOR=1.45),
+                         smooth=True, subdivide=2, size=1.0, location=(-1.6, 1.2, 0.55))
+    monkey.rotation_euler = (math.radians(-10), 0, math.radians(200))
+    sofa = material("Sofa", "diffuse", Color=rgba(0.55, 0.2, 0.15))
+    mesh_object("SofaSeat", bpy.ops.mesh.primitive_cube_add, sofa, size=1.0,
+                location=(2.2, 1.2, 0.25)).scale = (0.7, 1.6, 0.25)
+    mesh_object("SofaBack", bpy.ops.mesh.primitive_cube_add, sofa, size=1.0,
+                location=(2.8, 1.2, 0.7)).scale = (0.2, 1.6, 0.7)
+    camera(scene, (2.4, 2.6, 1.7), (-0.8, -1.2, 0.9), lens=22.0)
+    print(f"  window_room: {triangles(scene)} triangles")
+    return save_clean(outdir, "window_room")
+
+
+def character(outdir):
+    """A diffuse character (a Suzanne head subdivided twice, a body and limbs) standing on a
+    ground plane under 'forest'."""
+    scene = new_file("character", BENCH_RESOLUTION)
+    hdri_world(scene, "forest", rotation=(0.0, 0.0, 40.0))
+    skin = material("Skin", "diffuse", Color=rgba(0.8, 0.55, 0.4))
+    cloth = material("Cloth", "diffuse", Color=rgba(0.25, 0.4, 0.6))
+    head = mesh_object("Head", bpy.ops.mesh.primitive_monkey_add, skin, smooth=True,
+                       subdivide=2, size=0.9, location=(0, 0, 2.35))
+    head.rotation_euler = (math.radians(-5), 0, math.radians(10))
+    body = uv_sphere("Body", cloth, segments=48, rings=24, radius=1.0, subdivide=1,
+                     location=(0, 0, 1.35))
+    body.scale = (0.5, 0.35, 0.65)
+    limbs = (("ArmL", skin, 0.11, 0.95, (-0.72, 0, 1.45), (0, math.radians(-35), 0)),
+             ("ArmR", skin, 0.11, 0.95, (0.72, 0, 1.45), (0, math.radians(35), 0)),
+             ("LegL", cloth, 0.15, 0.9, (-0.22, 0, 0.45), (0, 0, 0)),
+             ("LegR", cloth, 0.15, 0.9, (0.22, 0, 0.45), (0, 0, 0)))
+    for name, mat, radius, depth, loc, rot in limbs:
+        limb = mesh_object(name, bpy.ops.mesh.primitive_cylinder_add, mat, smooth=True,
+                           subdivide=2, vertices=24, radius=radius, depth=depth, location=loc)
+        limb.rotation_euler = rot
+    for i, x in enumerate((-0.22, 0.22)):
+        uv_sphere(f"Foot{i}", cloth, segments=24, rings=12, radius=1.0,
+                  location=(x, -0.08, 0.06)).scale = (0.17, 0.26, 0.1)
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.35, 0.4, 0.3)))
+    camera(scene, (2.2, -6.0, 2.1), (0, 0, 1.2), lens=45.0)
+    print(f"  character: {triangles(scene)} triangles")
+    return save_clean(outdir, "character")
+
+
+def clutter(outdir):
+    """A cluttered table top: 120 small boxes, spheres and cylinders close together on a
+    plane (many contact shadows), under 'interior' (a room HDRI with one bright window)."""
+    import random
+    scene = new_file("clutter", BENCH_RESOLUTION)
+    hdri_world(scene, "interior", rotation=(0.0, 0.0, -30.0))
+    rng = random.Random(1234)   # fixed seed: the same layout on every run
+    colours = [rgba(0.8, 0.2, 0.15), rgba(0.2, 0.55, 0.25), rgba(0.85, 0.75, 0.3),
+               rgba(0.25, 0.35, 0.75), rgba(0.75, 0.75, 0.75)]
+    mats = [material(f"Diffuse{i}", "diffuse", Color=c) for i, c in enumerate(colours)]
+    mats += [material("Plastic", "principled", **{"Base Color": rgba(0.8, 0.8, 0.85)},
+                      Roughness=0.3, Metallic=0.0, IOR=1.45),
+             material("Brass", "glossy", Color=rgba(0.9, 0.7, 0.4), Roughness=0.2)]
+    n, spacing = 12, 0.42
+    for k in range(n * 10):
+        i, j = k % n, k // n
+        x = (i - (n - 1) / 2) * spacing + rng.uniform(-0.06, 0.06)
+        y = (j - 4.5) * spacing + rng.uniform(-0.06, 0.06)
+        mat = mats[rng.randrange(len(mats))]
+        kind = rng.randrange(3)
+        if kind == 0:
+            size = rng.uniform(0.18, 0.34)
+            obj = mesh_object(f"Box{k}", bpy.ops.mesh.primitive_cube_add, mat, size=size,
+                              location=(x, y, size / 2))
+            obj.rotation_euler = (0, 0, rng.uniform(0, math.pi))
+        elif kind == 1:
+            r = rng.uniform(0.1, 0.18)
+            uv_sphere(f"Ball{k}", mat, segments=32, rings=16, radius=r, location=(x, y, r))
+        else:
+            r, h = rng.uniform(0.07, 0.15), rng.uniform(0.15, 0.5)
+            obj = mesh_object(f"Can{k}", bpy.ops.mesh.primitive_cylinder_add, mat, smooth=False,
+                              vertices=32, radius=r, depth=h, location=(x, y, h / 2))
+    ground(material("Table", "diffuse", Color=rgba(0.55, 0.5, 0.45)))
+    camera(scene, (0.6, -4.6, 2.6), (0, 0.1, 0.0), lens=35.0)
+    print(f"  clutter: {triangles(scene)} triangles")
+    return save_clean(outdir, "clutter")
+
+
 SCENES = (diffuse, glossy, occlusion, principled)
+BENCHMARK_SCENES = (metal_sun, window_room, character, clutter)
 
 
 def main(argv) -> None:
-    outdir = os.path.abspath(argv[0]) if argv else HERE
+    import argparse
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("outdir", nargs="?", default=HERE)
+    p.add_argument("--scenes", nargs="+", metavar="NAME",
+                   choices=[m.__name__ for m in SCENES + BENCHMARK_SCENES],
+                   help="build only these (default: all)")
+    args = p.parse_args(argv)
+    outdir = os.path.abspath(args.outdir)
     os.makedirs(outdir, exist_ok=True)
-    for make in SCENES:
+    for make in SCENES + BENCHMARK_SCENES:
+        if args.scenes and make.__name__ not in args.scenes:
+            continue
         path = make(outdir)
         print(f"{path}  {os.path.getsize(path) / 1024:.0f} KiB")
 
