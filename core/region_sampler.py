@@ -171,23 +171,29 @@ class RegionTechnique:
         the same float64 heights that sample() and pdf() use), i.e. when the triangle has
         a visible part (the lower hemisphere is convex). It only shapes weights;
         densities use exact clipped areas."""
-        heights = _heights(normals[:, None, :], self.tess.vertices[None, :, :])   # (n, V)
+        # vertex-major (V, n) then (T, n): each corner gather copies whole contiguous rows
+        # of n values, far cheaper than gathering columns of an (n, V) table; the heights
+        # are the same elementwise products, so the values are the same bit for bit
+        heights = _heights(self.tess.vertices[:, None, :], normals[None, :, :])   # (V, n)
         # per vertex, before the gather to corners (V < T): the sign in float64, the
         # magnitudes in float32 (they only shape the share)
         up = heights > 0
         pos = np.maximum(heights, 0.0).astype(np.float32)
         mag = np.abs(heights).astype(np.float32)
         c0, c1, c2 = self._corner
-        visible = up.take(c0, axis=1) | up.take(c1, axis=1) | up.take(c2, axis=1)
-        above = pos.take(c0, axis=1)
-        above += pos.take(c1, axis=1)
-        above += pos.take(c2, axis=1)
-        size = mag.take(c0, axis=1)
-        size += mag.take(c1, axis=1)
-        size += mag.take(c2, axis=1)
+        visible = up.take(c0, axis=0)
+        visible |= up.take(c1, axis=0)
+        visible |= up.take(c2, axis=0)
+        above = pos.take(c0, axis=0)
+        above += pos.take(c1, axis=0)
+        above += pos.take(c2, axis=0)
+        size = mag.take(c0, axis=0)
+        size += mag.take(c1, axis=0)
+        size += mag.take(c2, axis=0)
         out = np.divide(above, size, out=np.zeros_like(above), where=visible & (size > 0))
         # a float32 rounding to 0 must not hide a visible triangle
-        return np.where(visible & (out <= 0), np.float32(1e-30), out)
+        out[visible & (out <= 0)] = np.float32(1e-30)
+        return np.ascontiguousarray(out.T)                                         # (n, T)
 
     def visible_area(self, tri: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Exact solid angle of triangles `tri` (...) above the horizons `normals` (..., 3)."""
