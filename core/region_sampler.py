@@ -91,6 +91,8 @@ class RegionTechnique:
         self.tess = tess
         # vertex heights are computed once per unique vertex, then gathered per corner
         self._corner = [np.ascontiguousarray(tess.tri_vertices[:, i]) for i in range(3)]
+        # Arvo's map of whole (uncut) triangles from per-triangle tables
+        self._triangles = sph.TriangleSampler(tess.triangles)
         # M < 8 groups octahedron faces: weights are shared per region (claim 6)
         self._grouped = tess.regions < tess.triangles.shape[0]
         if self._grouped:
@@ -284,28 +286,37 @@ class RegionTechnique:
         start = cdf[rows, tri] - prob
         # claim 9: renormalise u0 within its sub-interval and reuse it
         u0 = np.clip((u[..., 0] - start) / np.where(prob > 0, prob, 1.0), 0.0, np.nextafter(1.0, 0.0))
-        verts = tess.triangles[tri]                          # (n, k, 3, 3), a copy
         area = tess.solid_angles[tri]
+        u1 = u[..., 1]
+        cut = None
         if self.horizon_split:
-            # only triangles the horizon cuts need clipping: pick one of the (up to) two
-            # pieces by area, and reuse u0 once more, renormalised inside its choice
             normal = np.broadcast_to(self.normals(points)[:, None, :], (n, k, 3))
             h = _heights(normal[..., None, :], tess.vertices[tess.tri_vertices[tri]])
             area = np.where(h.max(axis=-1) > 0, area, 0.0)     # (never chosen: guard)
-            cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
-            if cut[0].size:
-                v = verts[cut]
-                pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal[cut])
-                first = areas[:, 0] / np.where(total > 0, total, 1.0)
-                x = u0[cut]
-                second = x >= first
-                x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
-                             x / np.where(first > 0, first, 1.0))
-                u0[cut] = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
-                verts[cut] = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
-                area[cut] = total
-        a, b, c = verts[..., 0, :], verts[..., 1, :], verts[..., 2, :]
-        wi = sph.sample_uniform(a, b, c, np.stack([u0, u[..., 1]], axis=-1))
+            is_cut = (h.min(axis=-1) < 0) & (h.max(axis=-1) > 0)
+            if is_cut.any():
+                cut = np.nonzero(is_cut)
+        if cut is None:
+            # whole triangles (the common case) map through their precomputed tables
+            wi = self._triangles.sample(tri, u0, u1)
+        else:
+            wi = np.empty((n, k, 3))
+            whole = np.nonzero(~is_cut)
+            wi[whole] = self._triangles.sample(tri[whole], u0[whole], u1[whole])
+            # a triangle the horizon cuts is clipped: pick one of the (up to) two pieces
+            # by area, and reuse u0 once more, renormalised inside its choice
+            v = tess.triangles[tri[cut]]
+            pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal[cut])
+            first = areas[:, 0] / np.where(total > 0, total, 1.0)
+            x = u0[cut]
+            second = x >= first
+            x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
+                         x / np.where(first > 0, first, 1.0))
+            x = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
+            piece = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
+            area[cut] = total
+            wi[cut] = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
+                                         np.stack([x, u1[cut]], axis=-1))
         pdf = self._density(prob, area) * table["active"][:, None]
         ok = (pdf > 0) & np.isfinite(wi).all(axis=-1)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))

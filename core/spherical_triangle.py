@@ -70,19 +70,27 @@ def _corner_angles(a, b, c):
     return between(n_ab, -n_ca), between(n_bc, -n_ab), between(n_ca, -n_bc)
 
 
-def _arvo(a, b, c, alpha, area, u0, u1):
-    """Arvo's map for triangles whose vertex a has the interior angle alpha."""
+def _arvo_setup(a, b, c):
+    """The parts of Arvo's map that depend on the triangle only: tan(|AB|/2), tan(|AC|/2)
+    and the unit direction of C orthogonal to A."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        tan_half_ab = np.linalg.norm(a - b, axis=-1) / np.linalg.norm(a + b, axis=-1)
+        tan_half_ac = np.linalg.norm(a - c, axis=-1) / np.linalg.norm(a + c, axis=-1)
+    return tan_half_ab, tan_half_ac, _orthogonal_part(c, a)
+
+
+def _arvo_map(a, b, alpha, area, tan_half_ab, tan_half_ac, orth_ca, u0, u1):
+    """Arvo's map for triangles whose vertex a has the interior angle alpha, given
+    _arvo_setup's parts."""
     # C' on the arc AC closes the sub-triangle (A, B, C') of area E = u0 * area. With the
     # included angle alpha: tan(|AC'|/2) = sin(E/2) / (tan(|AB|/2) sin(alpha - E/2)). The
     # tangent of the half arc keeps C' precise near A, where a cosine would not.
     half = 0.5 * u0 * area
     with np.errstate(divide="ignore", invalid="ignore"):
-        tan_half_ab = np.linalg.norm(a - b, axis=-1) / np.linalg.norm(a + b, axis=-1)
-        tan_half_ac = np.linalg.norm(a - c, axis=-1) / np.linalg.norm(a + c, axis=-1)
         x = np.sin(half) / (tan_half_ab * np.sin(alpha - half))
     x = np.clip(np.where(np.isfinite(x), x, 0.0), 0.0, tan_half_ac)
     cos_b, sin_b = (1.0 - x * x) / (1.0 + x * x), 2.0 * x / (1.0 + x * x)
-    c_prime = cos_b[..., None] * a + sin_b[..., None] * _orthogonal_part(c, a)
+    c_prime = cos_b[..., None] * a + sin_b[..., None] * orth_ca
     # 1 - cos(theta) from the chord, which keeps its precision for short arcs
     one_minus_cos = u1 * 0.5 * np.sum((c_prime - b) ** 2, axis=-1)
     sin_theta = np.sqrt(np.clip(one_minus_cos * (2.0 - one_minus_cos), 0.0, 1.0))
@@ -97,28 +105,65 @@ def _flat(a, b, c, u0, u1):
     return _unit(p)
 
 
+def _best_corner_first(a, b, c):
+    """The triangle's vertices rotated so that the corner whose angle has the largest sine
+    (it divides least badly in Arvo's map) comes first, and that angle. Rotating keeps the
+    orientation."""
+    verts = np.stack([a, b, c], axis=-2)                       # (..., 3 vertices, 3)
+    angles = np.stack(_corner_angles(a, b, c), axis=-1)        # (..., 3)
+    k = np.argmax(np.sin(angles), axis=-1)
+    order = (k[..., None] + np.arange(3)) % 3
+    v = np.take_along_axis(verts, order[..., None], axis=-2)
+    alpha = np.take_along_axis(angles, k[..., None], axis=-1)[..., 0]
+    return v[..., 0, :], v[..., 1, :], v[..., 2, :], alpha
+
+
+def _longest_chord(a, b, c):
+    return np.maximum(np.maximum(np.linalg.norm(a - b, axis=-1), np.linalg.norm(b - c, axis=-1)),
+                      np.linalg.norm(c - a, axis=-1))
+
+
 def sample_uniform(a: np.ndarray, b: np.ndarray, c: np.ndarray, u: np.ndarray) -> np.ndarray:
     """Map u in [0,1)^2 (..., 2) onto the triangle, preserving area: density 1/solid_angle."""
     lead = np.broadcast_shapes(a.shape[:-1], b.shape[:-1], c.shape[:-1], u.shape[:-1])
     a, b, c = (np.broadcast_to(x, lead + (3,)) for x in (a, b, c))
     u = np.broadcast_to(u, lead + (2,))
     shape = a.shape
-    verts = np.stack([a, b, c], axis=-2)                       # (..., 3 vertices, 3)
-    angles = np.stack(_corner_angles(a, b, c), axis=-1)        # (..., 3)
-    # rotating the vertices keeps the orientation; the largest sine divides least badly
-    k = np.argmax(np.sin(angles), axis=-1)
-    order = (k[..., None] + np.arange(3)) % 3
-    v = np.take_along_axis(verts, order[..., None], axis=-2)
-    alpha = np.take_along_axis(angles, k[..., None], axis=-1)[..., 0]
-    a2, b2, c2 = v[..., 0, :], v[..., 1, :], v[..., 2, :]
+    a2, b2, c2, alpha = _best_corner_first(a, b, c)
     area = solid_angle(a2, b2, c2)
     u0, u1 = u[..., 0], u[..., 1]
-    chord = np.maximum(np.maximum(np.linalg.norm(a2 - b2, axis=-1),
-                                  np.linalg.norm(b2 - c2, axis=-1)),
-                       np.linalg.norm(c2 - a2, axis=-1))
-    out = np.where((chord < _FLAT_CHORD)[..., None], _flat(a2, b2, c2, u0, u1),
-                   _arvo(a2, b2, c2, alpha, area, u0, u1))
+    out = np.where((_longest_chord(a2, b2, c2) < _FLAT_CHORD)[..., None], _flat(a2, b2, c2, u0, u1),
+                   _arvo_map(a2, b2, alpha, area, *_arvo_setup(a2, b2, c2), u0, u1))
     return out.reshape(shape)
+
+
+class TriangleSampler:
+    """sample_uniform for a fixed set of triangles (T, 3, 3), with everything that depends
+    on a triangle alone (its best corner, angle, area, half-arc tangents, ...) computed once.
+
+    sample(index, u0, u1) equals sample_uniform(*triangles[index], u) bit for bit: the same
+    operations on the same numbers, only the per-triangle ones are gathered from tables
+    instead of recomputed for every sample (they are most of sample_uniform's cost)."""
+
+    def __init__(self, triangles: np.ndarray):
+        triangles = np.asarray(triangles, np.float64)
+        a2, b2, c2, alpha = _best_corner_first(triangles[:, 0], triangles[:, 1], triangles[:, 2])
+        self.a, self.b, self.c = (np.ascontiguousarray(v) for v in (a2, b2, c2))
+        self.alpha = alpha
+        self.area = solid_angle(self.a, self.b, self.c)
+        self.tan_half_ab, self.tan_half_ac, self.orth_ca = _arvo_setup(self.a, self.b, self.c)
+        self.flat = _longest_chord(self.a, self.b, self.c) < _FLAT_CHORD
+
+    def sample(self, index: np.ndarray, u0: np.ndarray, u1: np.ndarray) -> np.ndarray:
+        """(..., 3) unit directions: u (u0, u1), each shaped like `index`, mapped onto the
+        triangles `index`."""
+        a, b = self.a[index], self.b[index]
+        out = _arvo_map(a, b, self.alpha[index], self.area[index], self.tan_half_ab[index],
+                        self.tan_half_ac[index], self.orth_ca[index], u0, u1)
+        flat = self.flat[index]
+        if flat.any():      # tiny triangles only: the flat map is rarely needed
+            out = np.where(flat[..., None], _flat(a, b, self.c[index], u0, u1), out)
+        return out
 
 
 def _crossing(p: np.ndarray, hp: np.ndarray, q: np.ndarray, hq: np.ndarray) -> np.ndarray:

@@ -315,6 +315,32 @@ def test_sample_uniform_broadcasts():
     assert st.contains(a, b, c, w).all()
 
 
+def test_triangle_sampler_is_sample_uniform_bit_for_bit():
+    """The precomputed tables give exactly sample_uniform's directions: random triangles of
+    every size (flat-map ones included), any vertex order, the named hard cases and the
+    degenerate ones, batches shaped (n, k)."""
+    rng = np.random.default_rng(34)
+    tris = [np.stack(random_triangles(rng, 200, spread), axis=1)
+            for spread in (1.0, 0.3, 1e-2, 1e-4, 3e-5, 1e-7)]
+    named = [np.stack([unit(v) for v in CHI2_CASES[k]]) for k in CHI2_CASES]
+    p, q = unit([1.0, 2.0, 3.0]), unit([3.0, 1.0, 1.0])
+    degenerate = [np.stack(t) for t in ((p, p, p), (p, p, q), (p, unit(p + q), q))]
+    tris = np.concatenate(tris + [np.stack(named), np.stack(degenerate)])
+    tris = np.concatenate([tris, tris[:, ::-1], tris[:, [1, 2, 0]]])   # both orientations
+    with np.errstate(all="ignore"):
+        sampler = st.TriangleSampler(tris)
+        assert sampler.flat.any() and not sampler.flat.all()
+        index = rng.integers(0, len(tris), size=(3000, 2))
+        index[:len(tris) // 2] = np.arange(len(tris)).reshape(-1, 2)     # every triangle
+        u = rng.random((3000, 2, 2))
+        u[:4, 0] = [[0, 0], [0, 1 - 1e-16], [1 - 1e-16, 0], [1 - 1e-16, 1 - 1e-16]]
+        got = sampler.sample(index, u[..., 0], u[..., 1])
+        v = tris[index]
+        want = st.sample_uniform(v[..., 0, :], v[..., 1, :], v[..., 2, :], u)
+    assert got.shape == (3000, 2, 3)
+    np.testing.assert_array_equal(got, want)
+
+
 # ----------------------------------------------------------------------------- 4. area preservation
 
 def image_area(mapping, u0_lo, u0_hi, u1_lo, u1_hi, per_side=2000):
