@@ -59,7 +59,6 @@ def _byte_tables(directions: list[int]) -> np.ndarray:
 
 
 _SOBOL_TABLES = np.stack([_byte_tables(d) for d in _DIRECTIONS])          # (4, 4, 256)
-_REVERSED_BYTES = np.array([int(f"{b:08b}"[::-1], 2) for b in range(256)], np.uint32)
 
 
 def _bytes(x: np.ndarray):
@@ -67,9 +66,37 @@ def _bytes(x: np.ndarray):
 
 
 def reverse_bits(x: np.ndarray) -> np.ndarray:
-    b = _bytes(x)
-    r = _REVERSED_BYTES
-    return (r[b[0]] << _U32(24)) | (r[b[1]] << _U32(16)) | (r[b[2]] << _U32(8)) | r[b[3]]
+    """The 32 bits of uint32 x in reverse order (by swapping ever smaller halves: five
+    shift-and-mask passes, cheaper than gathering from a byte table)."""
+    x = ((x >> _U32(1)) & _U32(0x55555555)) | ((x & _U32(0x55555555)) << _U32(1))
+    x = ((x >> _U32(2)) & _U32(0x33333333)) | ((x & _U32(0x33333333)) << _U32(2))
+    x = ((x >> _U32(4)) & _U32(0x0F0F0F0F)) | ((x & _U32(0x0F0F0F0F)) << _U32(4))
+    x = ((x >> _U32(8)) & _U32(0x00FF00FF)) | ((x & _U32(0x00FF00FF)) << _U32(8))
+    return (x >> _U32(16)) | (x << _U32(16))
+
+
+def _reversed_tables(directions: list[int]) -> np.ndarray:
+    """(2, 65536) uint32 tables of reverse_bits(sobol(reverse_bits(y))), read from y's low
+    and high 16 bits: bit p of y is bit 31 - p of the index, which selects direction number
+    31 - p, and the reversal of an XOR is the XOR of the reversals."""
+    reversed_dirs = [int(f"{directions[31 - p]:032b}"[::-1], 2) for p in range(32)]
+    tables = []
+    for half in range(2):
+        t = np.zeros(1, np.uint32)
+        for p in range(16):     # entries with bit p set: those without it, XOR its number
+            t = np.concatenate([t, t ^ _U32(reversed_dirs[16 * half + p])])
+        tables.append(t)
+    return np.stack(tables)
+
+
+_REVERSED_SOBOL = np.stack([_reversed_tables(d) for d in _DIRECTIONS])   # (4, 2, 65536), 2 MB
+
+
+def _reversed_sobol(y: np.ndarray, dim: int) -> np.ndarray:
+    """reverse_bits(sobol(reverse_bits(y), dim)) in two gathers: what the Owen scramble of
+    a Sobol' point needs, without reversing the bits twice."""
+    t = _REVERSED_SOBOL[dim]
+    return t[0][y & _U32(0xFFFF)] ^ t[1][y >> _U32(16)]
 
 
 def sobol(index: np.ndarray, dim: int) -> np.ndarray:
@@ -124,12 +151,17 @@ def pattern(keys: np.ndarray, sample_idx: np.ndarray, first_dim: int, count: int
     index = np.asarray(sample_idx, np.uint64).astype(np.uint32)
     out = np.empty(index.shape + (count,))
     per_pixel = (slice(None),) + (None,) * (index.ndim - 1)     # seeds broadcast over K
+    # owen_scramble(sobol(owen_scramble(index, shuffle)), seed) with the reversals that
+    # cancel left out: the shuffled index stays bit-reversed and is read through the
+    # reversed Sobol' tables (the same numbers as the definition, tested)
+    reversed_index = reverse_bits(index)
     with np.errstate(over="ignore"):
         for d in range(first_dim, first_dim + count):
             set_index, component = divmod(d, SET_SIZE)
             if d == first_dim or component == 0:     # a new set: its shuffled index
                 shuffle, *value_seeds = (s[per_pixel] for s in _seeds(keys, set_index, 1 + SET_SIZE))
-                shuffled = owen_scramble(index, shuffle)
-            x = owen_scramble(sobol(shuffled, component), value_seeds[component])
+                shuffled_reversed = _lk_permutation(reversed_index, shuffle)
+            x = reverse_bits(_lk_permutation(_reversed_sobol(shuffled_reversed, component),
+                                             value_seeds[component]))
             out[..., d - first_dim] = x.astype(np.float64) * _TO_UNIT
     return out

@@ -122,3 +122,45 @@ def test_a_pixels_light_samples_are_points_of_its_one_sequence():
     for a in range(5):
         cells = np.floor(u[:, 0] * 2 ** a) * 2 ** (4 - a) + np.floor(u[:, 1] * 2 ** (4 - a))
         assert np.unique(cells).size == K * N, a
+
+
+def test_pattern_is_owen_scrambled_sobol_by_definition():
+    # pattern() leaves out the bit reversals that cancel (reversed Sobol' tables, an
+    # arithmetic bit reversal); it must give the numbers of the definition exactly
+    rng = np.random.default_rng(5)
+    x = rng.integers(0, 2 ** 32, 20_000, dtype=np.uint64).astype(np.uint32)
+    x[:4] = [0, 1, 2 ** 31, 2 ** 32 - 1]
+    by_string = np.array([int(f"{v:032b}"[::-1], 2) for v in x.tolist()], np.uint32)
+    np.testing.assert_array_equal(sobol.reverse_bits(x), by_string)
+    for dim in range(4):
+        np.testing.assert_array_equal(sobol._reversed_sobol(x, dim),
+                                      sobol.reverse_bits(sobol.sobol(sobol.reverse_bits(x), dim)))
+    keys = sobol.pixel_keys(8, rng.integers(0, 1 << 24, 500))
+    index = rng.integers(0, 2 ** 32, (500, 3), dtype=np.uint64)
+    got = sobol.pattern(keys, index, 3, 10)
+    want = np.empty_like(got)
+    for d in range(3, 13):
+        set_index, component = divmod(d, sobol.SET_SIZE)
+        shuffle, *value_seeds = (s[:, None] for s in sobol._seeds(keys, set_index, 5))
+        with np.errstate(over="ignore"):
+            shuffled = sobol.owen_scramble(index.astype(np.uint32), shuffle)
+            value = sobol.owen_scramble(sobol.sobol(shuffled, component), value_seeds[component])
+        want[..., d - 3] = value / 2.0 ** 32
+    np.testing.assert_array_equal(got, want)
+
+
+def test_pattern_values_are_pinned():
+    # values of the first implementation (table bit reversal, two scrambles per value)
+    u = sobol.sample_pattern(7, np.array([0, 5, 123456, 2 ** 31 + 3]),
+                             np.array([0, 3, 1000, 2 ** 32 - 1]), 0, 9)
+    np.testing.assert_array_equal(u * 2.0 ** 32, [
+        [2421156108, 2461984374, 435268269, 993996307, 439943903, 2389093343, 331271316, 3666825395, 29370672],
+        [3273562101, 3143739456, 3373866200, 2515370154, 2789307144, 865305682, 1846796354, 471564830, 1829090795],
+        [2388706702, 3083083617, 2706149467, 1321970126, 1101882623, 3252754606, 2108389868, 2148140016, 889985860],
+        [3146767290, 1972707539, 2339152611, 238172755, 1594524798, 3139210510, 2209551226, 2571899217, 3275498233]])
+    v = sobol.pattern(sobol.pixel_keys(7, np.array([0, 5])), np.array([[0, 1], [6, 7]]), 4, 5)
+    np.testing.assert_array_equal(v * 2.0 ** 32, [
+        [[439943903, 2389093343, 331271316, 3666825395, 29370672],
+         [3411147414, 748898386, 3234008240, 89329961, 3694255529]],
+        [[1857339143, 133760753, 2339932426, 4080451246, 1255718922],
+         [2473820102, 3630707784, 696095495, 815718561, 3145611958]]])
