@@ -27,7 +27,10 @@ def _property(s):
     if s.kind == "bool":
         return BoolProperty(default=s.default, **common)
     if s.kind == "enum":
-        return EnumProperty(items=list(s.items), default=s.default, **common)
+        # (identifier, name, description, number): Blender's form with a fixed number
+        items = [(v, label, tip, item[3] if len(item) > 3 else i)
+                 for i, item in enumerate(s.items) for v, label, tip in [item[:3]]]
+        return EnumProperty(items=items, default=s.default, **common)
     if s.kind == "path":
         return StringProperty(default=s.default or "", subtype=s.subtype,
                               options=_RELATIVE_PATH, **common)

@@ -62,11 +62,11 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
 
 
 class _RegionsPanel(_TesseraPanel):
-    """Settings that only the regions strategy reads."""
+    """Settings that only the regions strategy (and auto, which may choose it) reads."""
 
     @classmethod
     def poll(cls, context):
-        return super().poll(context) and context.scene.tessera.strategy == "regions"
+        return super().poll(context) and context.scene.tessera.strategy in ("regions", "auto")
 
 
 class TESSERA_PT_regions(_RegionsPanel, bpy.types.Panel):

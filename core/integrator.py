@@ -15,7 +15,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import brdf, rng
+from . import brdf, rng, strategy_choice
 from .camera import generate_rays
 from .film import Film
 from .plan import RenderPlan, plan_render
@@ -54,6 +54,26 @@ class Renderer:
         self.params_table = brdf.SurfaceParams.from_materials(
             self.scene.materials, np.arange(len(self.scene.materials)))
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))
+        if plan.candidates:
+            self.strategy = self._pilot_choice(plan.candidates)
+
+    def _pilot_choice(self, strategies):
+        """The `auto` strategy's choice among `strategies` (core/strategy_choice.py),
+        recorded in the build log."""
+        region_plan = self.plan.region_plan
+        candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(
+            s.name, region_plan.tessellation.triangles.shape[0], self.plan.visibility is not None))
+            for s in strategies]
+
+        def shade(strategy, pixel_ids, sample_idx):
+            self.strategy = strategy
+            return self.shade(pixel_ids, sample_idx)[0]
+        cam = self.scene.camera
+        with self.plan.log.stage("strategy_choice") as stage:
+            best, stage.built = strategy_choice.choose(candidates, shade, cam.width, cam.height)
+            stage.details = {c.strategy.name: {"relative_variance": c.variance,
+                                               "relative_cost": c.cost} for c in candidates}
+        return best.strategy
 
     # -- shading ---------------------------------------------------------------------
 

@@ -38,10 +38,16 @@ class RenderPlan:
     # the precompute cache's folder (None when off), the region plan's bytes and the
     # visibility pre-pass's report (points, rays, blocked share, ...)
     precompute: dict
+    # strategy "auto": the strategies the Renderer's pilot chooses from (core/strategy_choice.py)
+    candidates: list = dataclasses.field(default_factory=list)
 
 
 def _strategy_for(scene: Scene, environment: Environment, name: str):
-    """(strategy name, why the settings' one was not used or None)."""
+    """(strategy name, why the settings' one was not used or None). "auto" is planned as
+    regions, with mis beside it for the pilot."""
+    if name == "auto":
+        name, why = _strategy_for(scene, environment, "regions")
+        return name, (why.replace("regions:", "auto:", 1) if why else None)
     if name == "regions" and environment.is_constant:
         return "brdf", "regions: a constant world makes the product BRDF-shaped; BSDF sampling used"
     if name == "regions" and scene.triangle_count == 0:
@@ -91,10 +97,14 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions
+        candidates = []
+        if st.strategy == "auto" and name == "regions":
+            candidates = [strategy, make_strategy("mis", environment, st)]
+            stage.built = "strategy auto: regions or mis, by a pilot"
     precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
     check_cancel(should_stop)
     return RenderPlan(scene, st, tracer, environment, strategy, region_plan, visibility, log,
-                      precompute)
+                      precompute, candidates)
 
 
 def _visibility(tracer, scene, environment, st, region_plan: RegionPlan,

@@ -41,7 +41,10 @@ class Setting:
     soft_max: Optional[float] = None  # the UI slider's end; `max` is the hard limit
     min_exclusive: bool = False
     unit: str = ""                   # shown in the README and --help ("px", "s", ...)
-    items: tuple = ()                # enum: (value, label, tooltip) each
+    # enum: (value, label, tooltip) each, or (value, label, tooltip, number): a .blend
+    # stores an enum by its number (by default its position), so an item added later
+    # takes a new number and older files keep their choice
+    items: tuple = ()
     cli: Optional[str] = None        # the option, e.g. "--samples"; None: not on the CLI
     # where Blender keeps it, relative to the Scene: "tessera.<name>" for Tessera's own
     # properties, "render.<name>" for Blender's; None: not in Blender
@@ -51,7 +54,7 @@ class Setting:
 
     @property
     def values(self) -> tuple:
-        return tuple(v for v, _, _ in self.items)
+        return tuple(item[0] for item in self.items)
 
     @property
     def tessera_property(self) -> Optional[str]:
@@ -131,16 +134,19 @@ SETTINGS: tuple[Setting, ...] = (
                     "stratified, so noise falls faster with samples"),
                    ("random", "Random", "Independent random numbers (for comparisons)")),
             cli="--pattern", blender="tessera.sample_pattern"),
-    Setting("strategy", "enum", "regions", "Sampling", "Strategy",
+    Setting("strategy", "enum", "auto", "Sampling", "Strategy",
             "How each shading point chooses its light directions",
-            items=(("regions", "Regions",
+            items=(("auto", "Auto",
+                    "Regions or MIS, whichever a short pilot of both expects to give the "
+                    "cleaner image in the same time (the stats say which)", 5),
+                   ("regions", "Regions",
                     "Product of BRDF and environment over spherical triangles adapted to "
-                    "the HDRI, with shadows from the visibility cache (the method)"),
-                   ("mis", "MIS", "Environment and BSDF sampling combined, as Cycles does"),
-                   ("env", "Environment", "Environment importance sampling only"),
-                   ("brdf", "BSDF", "BSDF importance sampling only"),
+                    "the HDRI, with shadows from the visibility cache (the method)", 0),
+                   ("mis", "MIS", "Environment and BSDF sampling combined, as Cycles does", 1),
+                   ("env", "Environment", "Environment importance sampling only", 2),
+                   ("brdf", "BSDF", "BSDF importance sampling only", 3),
                    ("pixel", "Pixel Product",
-                    "Per-point product on a coarse grid: slow, a correctness baseline")),
+                    "Per-point product on a coarse grid: slow, a correctness baseline", 4)),
             cli="--strategy", blender="tessera.strategy"),
     Setting("light_samples", "int", 2, "Sampling", "Light Samples",
             "Light directions per technique per camera sample; they share the point's setup",

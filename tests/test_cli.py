@@ -51,7 +51,7 @@ def test_png_percentage_and_same_seed_same_pixels(tmp_path):
 def test_region_settings_reach_the_renderer_and_the_cache(tmp_path):
     out, stats, cache = tmp_path / "r.exr", tmp_path / "s.json", tmp_path / "cache"
     args = ["render", GLOSSY, "-o", str(out), "--samples", "1", "--resolution", "24x18",
-            "--regions", "40", "--map-res", "8", "--light-samples", "3",
+            "--strategy", "regions", "--regions", "40", "--map-res", "8", "--light-samples", "3",
             "--precompute-cache-dir", str(cache), "--stats-json", str(stats), "--quiet"]
     r = tessera(*args)
     assert r.returncode == 0, r.stderr

@@ -345,7 +345,7 @@ def test_panels_show_for_tessera_only_and_draw_real_properties(tessera_registere
             for cls in ui.PANELS:
                 shown = cls.poll(context)
                 region_only = cls in (ui.TESSERA_PT_regions, ui.TESSERA_PT_visibility_cache)
-                assert shown == (engine == "TESSERA" and (strategy == "regions" or not region_only))
+                assert shown == (engine == "TESSERA" and (strategy in ("regions", "auto") or not region_only))
                 if shown:
                     drawn = []
                     panel = ui._TesseraPanel()      # a stand-in self: bpy panels can't be made

@@ -60,7 +60,8 @@ def test_white_furnace_with_the_region_sampler(regions, light_samples):
     world = World(image=np.ones((16, 32, 3), np.float32))
     scene = make_scene([(*uv_sphere(), 0)], [WHITE], world, eye=(0, -5, 0), target=(0, 0, 0),
                        res=(32, 32))
-    r = Renderer(plan_render(scene, RenderSettings(samples=8, regions=regions, light_samples=light_samples)))
+    r = Renderer(plan_render(scene, RenderSettings(samples=8, strategy="regions", regions=regions,
+                                                   light_samples=light_samples)))
     assert r.strategy.name == "regions"
     res = r.render()
     rgb = res.rgba[..., :3]
@@ -176,7 +177,7 @@ def test_mirror_under_an_image_world_with_the_region_sampler():
     img = np.ones((16, 32, 3), np.float32) * np.array([1.0, 2.0, 3.0], np.float32)
     scene = make_scene([(*plane(size=100), 0)], [mirror], World(image=img), eye=(0, 0, 3),
                        target=(0, 0.001, 0), res=(8, 8))
-    r = Renderer(plan_render(scene, RenderSettings(samples=2, regions=16)))
+    r = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="regions", regions=16)))
     assert r.strategy.name == "regions"
     np.testing.assert_allclose(r.render().rgba[..., :3],
                                np.broadcast_to([0.5, 1.4, 2.7], (8, 8, 3)), rtol=1e-5)
@@ -228,3 +229,32 @@ def test_transparent_background_keeps_surfaces_and_clears_the_world():
     np.testing.assert_allclose(clear.rgba[inside, :3], opaque.rgba[inside, :3], rtol=1e-6)
     # a silhouette pixel's colour is its surface samples only: never more than the opaque one
     assert (clear.rgba[edge, :3] <= opaque.rgba[edge, :3] + 1e-6).all()
+
+
+def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_so():
+    from tessera.core import strategy_choice
+    world = World(image=sun_sky_image(64, 32, sun_ratio=1e4))
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.4)
+    scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
+                       [glossy, WHITE], world, res=(40, 30))
+    r = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=2)))
+    stage = r.plan.log.find("strategy_choice")
+    assert stage is not None and stage.built.startswith(f"auto: {r.strategy.name} ")
+    errors = {name: d["relative_variance"] * d["relative_cost"] for name, d in stage.details.items()}
+    assert set(errors) == {"regions", "mis"} and all(e > 0 for e in errors.values())
+    assert r.strategy.name == min(errors, key=errors.get)
+    # the cost is a model and the pilot is seeded: the same scene makes the same choice
+    again = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=2)))
+    assert again.strategy.name == r.strategy.name
+    assert again.plan.log.find("strategy_choice").details == stage.details
+    assert any(b.startswith("auto:") for b in r.render().stats.built)
+    # a region sampler made cheap enough wins wherever its variance is lower
+    assert strategy_choice.relative_cost("regions", 64) > strategy_choice.relative_cost("mis")
+
+
+def test_auto_needs_no_pilot_where_the_regions_cannot_help():
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
+                       World(color=np.ones(3, np.float32)), res=(8, 8))
+    r = Renderer(plan_render(scene, RenderSettings(samples=1, strategy="auto")))
+    assert r.strategy.name == "brdf" and r.plan.log.find("strategy_choice") is None
+    assert any(s.startswith("auto: a constant world") for s in r.plan.log.skipped)

@@ -23,7 +23,7 @@ def test_every_field_is_a_declared_setting_with_its_default():
 
 
 def test_enum_values_are_what_the_core_knows():
-    assert set(schema.BY_NAME["strategy"].values) == set(STRATEGIES)
+    assert set(schema.BY_NAME["strategy"].values) == set(STRATEGIES) | {"auto"}
     assert set(schema.BY_NAME["sample_pattern"].values) == set(PATTERNS)
 
 
@@ -119,3 +119,12 @@ def test_the_readme_settings_table_is_current():
     assert current == schema.markdown_table(), (
         "README.md's settings table is out of date; run "
         "`.venv/bin/python tools/update_readme_settings.py`")
+
+
+def test_an_enum_keeps_the_numbers_older_blend_files_stored(tessera_registered):
+    # Blender saves an enum as its number: Auto came after the first release, so the five
+    # strategies keep the numbers they were saved under
+    import bpy
+    props = bpy.types.Scene.bl_rna.properties["tessera"].fixed_type.properties
+    numbers = {i.identifier: i.value for i in props["strategy"].enum_items}
+    assert numbers == {"regions": 0, "mis": 1, "env": 2, "brdf": 3, "pixel": 4, "auto": 5}

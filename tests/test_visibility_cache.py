@@ -71,7 +71,7 @@ def box(half=2.0):
 
 
 def settings(**kw):
-    base = dict(samples=2, regions=64, map_res=32, use_precompute_cache=False)
+    base = dict(samples=2, strategy="regions", regions=64, map_res=32, use_precompute_cache=False)
     base.update(kw)
     return RenderSettings(**base)
 
