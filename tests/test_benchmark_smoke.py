@@ -11,6 +11,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 @pytest.mark.slow
 def test_equal_time_quick_runs_and_writes_its_table():
+    pytest.importorskip("matplotlib", reason="the benchmark's plots need the bench extra: "
+                        "pip install -e '.[bench]'")
     tag = f"pytest-smoke-{os.getpid()}"
     outdir = os.path.join(ROOT, "benchmarks", "out", "equal_time", tag)
     try:
