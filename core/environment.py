@@ -23,6 +23,7 @@ ray direction. For pixel (row i from the top, column j) of an H x W map:
 """
 from __future__ import annotations
 
+import threading
 from typing import Optional
 
 import numpy as np
@@ -32,6 +33,10 @@ from .color import luminance
 from .scene import World
 
 FOUR_PI = 4.0 * np.pi
+# the bilinear lookup gathers each cell's 2 x 2 texels as one row of a patch table
+# (48 bytes per texel: 25 MB for a 1k map, 100 MB for 2k, 400 MB for 4k, 1.6 GB for 8k);
+# maps whose table would pass this size gather their four texels one by one
+PATCH_TABLE_BYTES = 256 << 20
 
 
 def safe_normalize(d: np.ndarray) -> np.ndarray:
@@ -73,6 +78,8 @@ class Environment:
                 img = np.repeat(img, 3, axis=2)
             img = np.ascontiguousarray(img[..., :3])
         self.image = img
+        self._patches: Optional[np.ndarray] = None
+        self._patches_lock = threading.Lock()
         self.rotation = np.asarray(world.rotation, np.float64).reshape(3, 3)
         self.scale = np.asarray(world.mapping_scale, np.float64).reshape(3)
         self.location = np.asarray(world.mapping_location, np.float64).reshape(3)
@@ -157,12 +164,31 @@ class Environment:
         ty = (y - y0)[..., None]
         ix = np.mod(x0.astype(np.int64), W)
         iy = np.mod(y0.astype(np.int64), H)
-        nix = np.mod(ix + 1, W)
-        niy = np.mod(iy + 1, H)
-        r0 = H - 1 - iy          # Cycles counts rows from the bottom
-        r1 = H - 1 - niy
-        return ((1 - ty) * ((1 - tx) * img[r0, ix] + tx * img[r0, nix])
-                + ty * ((1 - tx) * img[r1, ix] + tx * img[r1, nix]))
+        patches = self._patch_table()
+        if patches is not None:
+            # one gather of the cell's four texels (the same float32 values as below)
+            p = patches.take(iy * W + ix, axis=0)
+            c00, c01, c10, c11 = p[..., 0:3], p[..., 3:6], p[..., 6:9], p[..., 9:12]
+        else:
+            flat = img.reshape(-1, 3)
+            nix = np.mod(ix + 1, W)
+            niy = np.mod(iy + 1, H)
+            r0 = (H - 1 - iy) * W          # Cycles counts rows from the bottom
+            r1 = (H - 1 - niy) * W
+            c00, c01, c10, c11 = (flat.take(i, axis=0) for i in (r0 + ix, r0 + nix, r1 + ix, r1 + nix))
+        return ((1 - ty) * ((1 - tx) * c00 + tx * c01)
+                + ty * ((1 - tx) * c10 + tx * c11))
+
+    def _patch_table(self) -> Optional[np.ndarray]:
+        """(H * W, 12) float32: row iy * W + ix (Cycles' texel, rows counted from the
+        bottom) holds the texels (iy, ix), (iy, ix + 1), (iy + 1, ix), (iy + 1, ix + 1),
+        wrapping in both directions; built on first use. None for maps over
+        PATCH_TABLE_BYTES."""
+        if self._patches is None and self.image.size * 16 <= PATCH_TABLE_BYTES:
+            with self._patches_lock:        # render threads share the environment
+                if self._patches is None:
+                    self._patches = _patch_table(self.image)
+        return self._patches
 
     # -- per-pixel helpers (map space) -----------------------------------------------
     def pixel_edges(self) -> tuple[np.ndarray, np.ndarray]:
@@ -255,6 +281,19 @@ class Environment:
 
     def pdf(self, wi):
         return self.sampler.pdf(wi)
+
+
+def _patch_table(image: np.ndarray) -> np.ndarray:
+    """Environment._patch_table of an (H, W, 3) image (row 0 at the top)."""
+    H, W = image.shape[:2]
+    rows = image[::-1]                          # Cycles' order: row 0 at the bottom
+    p = np.empty((H, W, 4, 3), np.float32)
+    p[:, :, 0] = rows
+    p[:, :-1, 1] = rows[:, 1:]
+    p[:, -1, 1] = rows[:, 0]
+    p[:-1, :, 2:] = p[1:, :, :2]
+    p[-1, :, 2:] = p[0, :, :2]
+    return p.reshape(H * W, 12)
 
 
 def _box_reduce(a: np.ndarray, axis: int, src: np.ndarray, dst: np.ndarray) -> np.ndarray:

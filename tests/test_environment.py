@@ -155,6 +155,36 @@ def test_bilinear_wraps_seam_and_poles_like_cycles_repeat():
     assert np.allclose(env.radiance(d), 0.5 * (img[row, 3] + img[row, 4]), rtol=1e-5)
 
 
+@pytest.mark.parametrize("patches", [True, False])
+def test_lookup_is_plain_bilinear_bit_for_bit(patches, monkeypatch):
+    """The lookup (a patch table of each cell's 2 x 2 texels, or for maps over
+    PATCH_TABLE_BYTES four gathers) is the plain REPEAT bilinear formula exactly, wrap at
+    the seam and both poles included."""
+    if not patches:
+        monkeypatch.setattr(envmod, "PATCH_TABLE_BYTES", 0)
+    for H, W in [(6, 12), (1, 5), (3, 1), (37, 80)]:
+        rng = np.random.default_rng(H * W)
+        img = (rng.random((H, W, 3)) * 10.0 ** rng.uniform(-3, 4, (H, W, 1))).astype(np.float32)
+        env = env_of(img)
+        # texel centres and edges, the seam (u = 0, 1), the poles (v = 0, 1), random points,
+        # and (u, v) outside [0, 1] (periodic)
+        edges = np.concatenate([np.arange(2 * W + 1) / (2 * W), [-1e-12, 1 + 1e-12]])
+        u = np.concatenate([np.repeat(edges, 5), rng.random(4000), rng.uniform(-2, 3, 500)])
+        v = np.concatenate([np.tile([0.0, 1e-9, 0.5 / H, 1 - 1e-9, 1.0], edges.size),
+                            rng.random(4000), rng.uniform(-2, 3, 500)])
+        x, y = u * W - 0.5, v * H - 0.5
+        tx, ty = (x - np.floor(x))[:, None], (y - np.floor(y))[:, None]
+        ix, iy = np.mod(np.floor(x).astype(np.int64), W), np.mod(np.floor(y).astype(np.int64), H)
+        r0, r1 = H - 1 - iy, H - 1 - np.mod(iy + 1, H)
+        nix = np.mod(ix + 1, W)
+        want = ((1 - ty) * ((1 - tx) * img[r0, ix] + tx * img[r0, nix])
+                + ty * ((1 - tx) * img[r1, ix] + tx * img[r1, nix]))
+        np.testing.assert_array_equal(env.lookup(u, v), want)
+        np.testing.assert_array_equal(env.lookup(u.reshape(-1, 5), v.reshape(-1, 5)),
+                                      want.reshape(-1, 5, 3))
+        assert (env._patches is not None) == patches
+
+
 def test_zero_vector_reads_uv_origin_like_cycles():
     img = np.random.default_rng(5).random((4, 8, 3)).astype(np.float32)
     env = env_of(img)
