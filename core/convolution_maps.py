@@ -21,12 +21,24 @@ Construction (vectorised over groups of triangles that share grid sizes):
    from the mean and variance of f . w over the cell (exact to second order in the cell
    size; see LobeSpec._cell_mean), at every texel direction and at the two poles (stored
    so that lookups are continuous there).
-The cost is dominated by the environment lookups (~5 x its pixel count, capped at
-MAX_ENVIRONMENT_LOOKUPS).
+Cheaper where it does not change the map (FORMAT_VERSION 2):
+- cells that would need more than COARSE_SUPERSAMPLES_PER_SIDE supersamples per side read
+  a box-filtered level of the luminance (_LuminancePyramid) at that many, unless their
+  samples touch a pixel PEAK_RATIO x brighter than the cell's mean (a sun, a bright edge
+  the box would blur in): those triangles are redone at full resolution;
+- glossy maps are computed at the rows their lobe needs (build_resolution) and read out
+  bilinearly at the map's texels (same shape, same lookup);
+- chunks run on BUILD_THREADS threads, `should_stop` asked before each.
+The cost is the full-resolution triangles' lookups and, for narrow lobes, the
+(cells x texels) lobe evaluation.
 """
 from __future__ import annotations
 
+import collections
+import concurrent.futures
 import dataclasses
+import functools
+import os
 
 import numpy as np
 
@@ -41,8 +53,14 @@ from .color import luminance
 # test_minimum_alpha_resolves_the_lobe).
 ALPHA_TEXELS = 2.0
 MIN_MAP_RES, MAX_MAP_RES = 2, 256   # rows of a map (the settings' range)
+# A map is computed at the resolution its lobe needs and read out bilinearly at the
+# texels of the one asked for: rows enough for alpha x rows >= BUILD_TEXELS_PER_ALPHA
+# (bilinear reads of such a lobe are ~1 % off in L1, see ALPHA_TEXELS: the error falls
+# like (alpha R)^-2). Diffuse maps are computed at full resolution: read out from 32 rows
+# their exact zeros (a triangle wholly behind f) blur into up to 17x-off values.
+BUILD_TEXELS_PER_ALPHA = 8.0
 # bumped whenever the method or the arrays of to_arrays() change (part of cache keys)
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 # Quadrature cells: at most this fraction of the lobe's width in w, K clamped to the range.
 CELL_PER_LOBE_WIDTH = 0.35
@@ -57,12 +75,24 @@ SUPERSAMPLE_SPACING_PIXELS = 0.5
 MAX_SUPERSAMPLES_PER_SIDE = 64
 # Beyond this many environment lookups (maps over ~2k x 1k) the spacing grows instead.
 MAX_ENVIRONMENT_LOOKUPS = 1 << 22
+# Cells wider than COARSE_SUPERSAMPLES_PER_SIDE samples at that spacing read a box-filtered
+# level of the luminance (2^l pixels, spacing at most 2^l pixels: the box integrates what
+# point samples would alias) with at least this many samples per side, unless a cell's
+# samples touch a pixel over PEAK_RATIO x the cell's mean (plus PEAK_FLOOR x the world's
+# mean): a sun, or the edge of a bright region the box would blur into the triangle; such
+# triangles are sampled at full resolution as before.
+COARSE_SUPERSAMPLES_PER_SIDE = 4
+PEAK_RATIO = 4.0
+PEAK_FLOOR = 1e-3
 # Memory bounds: supersamples per chunk (~100 MB of temporaries), and float32 entries per
 # (nodes x texels) block (4M entries = 16 MB; three are alive at a time).
 _SAMPLES_PER_CHUNK = 1 << 18
 _BLOCK_ENTRIES = 1 << 22
 _LOOKUP_BLOCK_ENTRIES = 1 << 17
 _FLOAT32_MAX = np.finfo(np.float32).max
+# chunks built at once (each on its own thread; about 100 MB of temporaries each)
+BUILD_THREADS = max(1, min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity")
+                           else (os.cpu_count() or 1)))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,6 +169,13 @@ class LobeSpec:
 def minimum_alpha(map_res: int) -> float:
     """The narrowest glossy lobe (alpha) a map with `map_res` rows represents."""
     return float(ALPHA_TEXELS / max(1, int(map_res)))
+
+
+def build_resolution(lobe: LobeSpec, map_res: int) -> int:
+    """Rows at which `lobe`'s map is computed, for a map of `map_res` rows."""
+    R = int(map_res)
+    need = R if lobe.kind == "diffuse" else int(np.ceil(BUILD_TEXELS_PER_ALPHA / lobe.alpha))
+    return int(min(R, max(MIN_MAP_RES, need)))
 
 
 def texel_directions(map_res: int) -> np.ndarray:
@@ -331,16 +368,100 @@ def _grid_points(tris: np.ndarray, g0: np.ndarray, g1: np.ndarray) -> np.ndarray
     return p.reshape(n, g0.size, g1.size, 3)
 
 
+class _LuminancePyramid:
+    """The environment's luminance (strength included, NaN and negatives as 0) box-filtered
+    into levels 2^l pixels wide, each with a 3 x 3-dilated block maximum, for bilinear
+    lookups that match Environment.radiance's at level 0 (Cycles' REPEAT wrap in u and v).
+
+    A sample at level l stands for the box-filtered image, so samples spaced up to 2^l
+    pixels apart integrate it without aliasing; the dilated maximum bounds every pixel
+    such a lookup touches (`peak`), which is how a cell finds out that it holds (or
+    borders) a feature that the box blurs."""
+
+    def __init__(self, environment):
+        lum = np.nan_to_num(environment.luminance_image().astype(np.float32), nan=0.0,
+                            posinf=_FLOAT32_MAX)
+        np.maximum(lum, 0, out=lum)
+        lum = lum[::-1]                       # rows counted from the bottom, as Cycles does
+        self.levels, self.peaks = [], []
+        peak = lum
+        while True:
+            H, W = lum.shape
+            self.levels.append(self._padded(lum))
+            self.peaks.append(self._dilated(peak))
+            if H % 2 or W % 2 or min(H, W) < 4:
+                break
+            lum = 0.25 * (lum[0::2, 0::2] + lum[1::2, 0::2] + lum[0::2, 1::2] + lum[1::2, 1::2])
+            peak = np.maximum(np.maximum(peak[0::2, 0::2], peak[1::2, 0::2]),
+                              np.maximum(peak[0::2, 1::2], peak[1::2, 1::2]))
+
+    @staticmethod
+    def _padded(img):
+        """(H + 1, W + 1): row and column 0 repeated at the end, so no lookup wraps."""
+        H, W = img.shape
+        out = np.empty((H + 1, W + 1), np.float32)
+        out[:H, :W] = img
+        out[H, :W] = img[0]
+        out[:, W] = out[:, 0]
+        return out
+
+    @staticmethod
+    def _dilated(img):
+        m = img.copy()
+        for axis in (0, 1):
+            np.maximum(m, np.maximum(np.roll(m, 1, axis), np.roll(m, -1, axis)), out=m)
+        return m
+
+    @property
+    def max_level(self) -> int:
+        return len(self.levels) - 1
+
+    def _coords(self, level: int, m: np.ndarray):
+        img = self.levels[level]
+        H, W = img.shape[0] - 1, img.shape[1] - 1
+        u = 0.5 - np.arctan2(m[:, 1], m[:, 0]) * (1.0 / (2 * np.pi))
+        v = 1.0 - np.arccos(np.clip(m[:, 2], -1.0, 1.0)) * (1.0 / np.pi)
+        return u * W - 0.5, v * H - 0.5, H, W
+
+    def bilinear(self, level: int, m: np.ndarray) -> np.ndarray:
+        """(n,) float64 luminance at unit map-space directions (n, 3)."""
+        x, y, H, W = self._coords(level, m)
+        x0, y0 = np.floor(x), np.floor(y)
+        tx, ty = x - x0, y - y0
+        ix = x0.astype(np.int64) % W
+        iy = y0.astype(np.int64) % H
+        flat = self.levels[level].reshape(-1)
+        i = iy * (W + 1) + ix
+        a, b = flat[i], flat[i + 1]
+        c, d = flat[i + (W + 1)], flat[i + (W + 2)]
+        return (1 - ty) * (a + tx * (b - a)) + ty * (c + tx * (d - c))
+
+    def peak(self, level: int, m: np.ndarray) -> np.ndarray:
+        """(n,) float32: at least every pixel value `bilinear(level, m)` can touch."""
+        x, y, H, W = self._coords(level, m)
+        ix = np.rint(x).astype(np.int64) % W
+        iy = np.rint(y).astype(np.int64) % H
+        return self.peaks[level][iy, ix]
+
+
 def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
-                  environment, constant_lum: float | None):
+                  environment, constant_lum: float | None, pyramid=None, level: int = 0,
+                  peak_floor: float = 0.0):
     """Per cell of triangles sharing grid K x K (S x S supersamples, S >= 2): the
     luminance-weighted mean direction (n, K*K, 3) (not normalised: |m| < 1 carries the
-    spread along the mean), covariance (n, K*K, 6) and energy (n, K*K)."""
+    spread along the mean), covariance (n, K*K, 6) and energy (n, K*K); and for level > 0
+    which triangles (n,) bool have a cell whose samples touch a peak (see PEAK_RATIO)."""
     n = tris.shape[0]
     g0, g1, share = _cell_grid(K, S)
     p = _grid_points(tris, g0, g1).reshape(n, K, S, K, S, 3)
+    peaky = np.zeros(n, bool)
     if constant_lum is None:
-        lum = _luminance(environment, p.reshape(-1, 3)).reshape(n, K, S, K, S, 1)
+        m = environment.to_map(p.reshape(-1, 3))
+        lum = pyramid.bilinear(level, m).reshape(n, K, S, K, S, 1)
+        if level > 0:
+            peak = pyramid.peak(level, m).reshape(n, K, S, K, S).max(axis=(2, 4))
+            mean = lum.reshape(n, K, S, K, S).mean(axis=(2, 4))
+            peaky = np.any(peak > PEAK_RATIO * mean + peak_floor, axis=(1, 2))
     else:
         lum = np.ones((n, K, S, K, S, 1))
     cell_area = solid_angles[:, None] * share.reshape(1, K * K)
@@ -365,7 +486,7 @@ def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
     cov = lum_cov - outer + sub_cov
     # and a sub-cell's mean direction is shorter than its centre by half its spread
     mean = (centre + shift) * (1.0 - 0.5 * sub_cov[..., :3].sum(axis=-1, keepdims=True))
-    return mean.reshape(n, K * K, 3), cov.reshape(n, K * K, 6), energy
+    return mean.reshape(n, K * K, 3), cov.reshape(n, K * K, 6), energy, peaky
 
 
 def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: np.ndarray,
@@ -382,7 +503,8 @@ def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: n
     R = int(map_res)
     if R < 1:
         raise ValueError(f"map_res must be >= 1, got {map_res}")
-    F = _free_directions(R)
+    Rb = build_resolution(lobe, R)
+    F = _free_directions(Rb)
     out = np.zeros((F.shape[0], T), np.float32)       # the values' own layout: no transpose
 
     constant_lum = None
@@ -398,48 +520,100 @@ def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: n
         spacing = _sample_spacing(environment, tris, omega, max_lookups)
         # one triangle's supersamples must fit in a chunk
         S_cap = np.minimum(MAX_SUPERSAMPLES_PER_SIDE, int(np.sqrt(_SAMPLES_PER_CHUNK)) // K)
-        S = np.clip(np.rint(size / K / spacing), 2, np.maximum(2, S_cap)).astype(np.int64)
-        group_id = K * (MAX_SUPERSAMPLES_PER_SIDE + 1) + S
-        for gid in np.unique(group_id):
-            members = np.nonzero(group_id == gid)[0]
-            k, s = int(K[members[0]]), int(S[members[0]])
-            _accumulate_group(out, members, tris, omega, k, s, lobe, F, environment,
-                              constant_lum, should_stop)
+        per_side = size / K / spacing                 # full-resolution samples per cell side
+        S_fine = np.clip(np.rint(per_side), 2, np.maximum(2, S_cap)).astype(np.int64)
+        pyramid, level, S, peak_floor = None, np.zeros(T, np.int64), S_fine, 0.0
+        if constant_lum is None:
+            pyramid = _LuminancePyramid(environment)
+            ratio = np.nan_to_num(per_side / COARSE_SUPERSAMPLES_PER_SIDE, nan=0.0, posinf=0.0)
+            level = np.clip(np.floor(np.log2(np.maximum(ratio, 1.0))), 0,
+                            pyramid.max_level).astype(np.int64)
+            S = np.where(level > 0, np.clip(np.rint(per_side / 2.0 ** level), 2,
+                                            np.maximum(2, S_cap)), S_fine).astype(np.int64)
+            peak_floor = PEAK_FLOOR * float(pyramid.levels[-1][:-1, :-1].mean())
+        F32, forms = F.astype(np.float32), _quadratic_forms(F).astype(np.float32)
+        members_all, again = np.arange(T), []
+        for fine in (False, True):
+            if fine:                  # triangles whose cells touch a peak: full resolution
+                members_all = np.concatenate(again) if again else np.zeros(0, np.int64)
+                level[members_all] = 0
+                S[members_all] = S_fine[members_all]
+            tasks = []
+            group_id = (K * (MAX_SUPERSAMPLES_PER_SIDE + 1) + S) * 64 + level
+            for gid in np.unique(group_id[members_all]):
+                members = members_all[group_id[members_all] == gid]
+                k, s, lv = int(K[members[0]]), int(S[members[0]]), int(level[members[0]])
+                per_chunk = max(1, _SAMPLES_PER_CHUNK // (k * k * s * s))
+                tasks += [functools.partial(_accumulate_chunk, out, members[i:i + per_chunk],
+                                            tris, omega, k, s, lobe, F32, forms, environment,
+                                            constant_lum, pyramid, lv, peak_floor)
+                          for i in range(0, members.size, per_chunk)]
+            again = [r for r in _run_tasks(tasks, should_stop) if r.size]
 
     np.minimum(out, _FLOAT32_MAX, out=out)      # sums of huge radiance stay finite
+    if Rb < R:                                  # read out at the texels asked for
+        coarse = ConvolutionMap(lobe, Rb, out[:2 * Rb * Rb].reshape(Rb, 2 * Rb, T),
+                                out[2 * Rb * Rb:])
+        out = coarse.lookup(_free_directions(R))
     return ConvolutionMap(lobe, R, out[:2 * R * R].reshape(R, 2 * R, T), out[2 * R * R:])
 
 
-def _accumulate_group(out, members, tris, omega, K, S, lobe, F, environment, constant_lum,
-                      should_stop=None):
-    """out[members] = C_t at every free direction, for triangles sharing grid K x K, S x S."""
+def _run_tasks(tasks, should_stop) -> list:
+    """Run the chunks in order on up to BUILD_THREADS threads (NumPy releases the GIL),
+    asking `should_stop` before each one is started; their results in order."""
+    workers = max(1, min(BUILD_THREADS, len(tasks)))
+    if workers == 1:
+        out = []
+        for task in tasks:
+            check_cancel(should_stop)
+            out.append(task())
+        return out
+    results, pending = [], collections.deque()
+    with concurrent.futures.ThreadPoolExecutor(workers) as pool:
+        try:
+            for task in tasks:
+                check_cancel(should_stop)
+                pending.append(pool.submit(task))
+                while len(pending) >= workers:
+                    results.append(pending.popleft().result())
+            while pending:
+                results.append(pending.popleft().result())
+        finally:
+            for f in pending:
+                f.cancel()
+    return results
+
+
+def _accumulate_chunk(out, idx, tris, omega, K, S, lobe, F32, forms, environment, constant_lum,
+                      pyramid, level, peak_floor) -> np.ndarray:
+    """out[:, idx] = C_t at every free direction, for triangles sharing grid K x K, S x S
+    read at luminance level `level`; returns those of idx to redo at full resolution
+    (left untouched in out)."""
     nodes_per_tri = K * K
-    tris_per_chunk = max(1, _SAMPLES_PER_CHUNK // (K * K * S * S))
     # texels per block so that a single triangle's (nodes x texels) block fits the budget
-    f_chunk = int(min(F.shape[0], max(1, _BLOCK_ENTRIES // nodes_per_tri)))
-    F32 = F.astype(np.float32)
-    forms = _quadratic_forms(F).astype(np.float32)
-    for start in range(0, members.size, tris_per_chunk):
-        check_cancel(should_stop)
-        idx = members[start:start + tris_per_chunk]
-        mean, cov, energy = _cell_moments(tris[idx], omega[idx], K, S, environment,
-                                          constant_lum)
-        mean = mean.reshape(-1, 3).astype(np.float32)
-        cov = cov.reshape(-1, 6).astype(np.float32)
-        energy = energy.reshape(-1)
-        tri_block = max(1, _BLOCK_ENTRIES // (nodes_per_tri * f_chunk))
-        for t0 in range(0, idx.size, tri_block):
-            t1 = min(idx.size, t0 + tri_block)
-            sl = slice(t0 * nodes_per_tri, t1 * nodes_per_tri)
-            for f0 in range(0, F.shape[0], f_chunk):
-                f1 = min(F.shape[0], f0 + f_chunk)
-                x = mean[sl] @ F32[f0:f1].T                               # (nodes, texels)
-                spread = cov[sl] @ forms[f0:f1].T                         # variance of f.w
-                np.maximum(spread, 0, out=spread)
-                spread *= 3                                   # uniform: half-range^2 = 3 var
-                np.sqrt(spread, out=spread)
-                block, scale = lobe._cell_mean(x, spread)
-                del spread
-                block *= (energy[sl] * scale).astype(np.float32)[:, None]
-                sums = block.reshape(t1 - t0, nodes_per_tri, f1 - f0).sum(axis=1)
-                out[f0:f1, idx[t0:t1]] = sums.T
+    f_chunk = int(min(F32.shape[0], max(1, _BLOCK_ENTRIES // nodes_per_tri)))
+    mean, cov, energy, peaky = _cell_moments(tris[idx], omega[idx], K, S, environment,
+                                             constant_lum, pyramid, level, peak_floor)
+    redo = idx[peaky]
+    if peaky.any():
+        idx, mean, cov, energy = idx[~peaky], mean[~peaky], cov[~peaky], energy[~peaky]
+    mean = mean.reshape(-1, 3).astype(np.float32)
+    cov = cov.reshape(-1, 6).astype(np.float32)
+    energy = energy.reshape(-1)
+    tri_block = max(1, _BLOCK_ENTRIES // (nodes_per_tri * f_chunk))
+    for t0 in range(0, idx.size, tri_block):
+        t1 = min(idx.size, t0 + tri_block)
+        sl = slice(t0 * nodes_per_tri, t1 * nodes_per_tri)
+        for f0 in range(0, F32.shape[0], f_chunk):
+            f1 = min(F32.shape[0], f0 + f_chunk)
+            x = mean[sl] @ F32[f0:f1].T                               # (nodes, texels)
+            spread = cov[sl] @ forms[f0:f1].T                         # variance of f.w
+            np.maximum(spread, 0, out=spread)
+            spread *= 3                                   # uniform: half-range^2 = 3 var
+            np.sqrt(spread, out=spread)
+            block, scale = lobe._cell_mean(x, spread)
+            del spread
+            block *= (energy[sl] * scale).astype(np.float32)[:, None]
+            sums = block.reshape(t1 - t0, nodes_per_tri, f1 - f0).sum(axis=1)
+            out[f0:f1, idx[t0:t1]] = sums.T
+    return redo
