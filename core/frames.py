@@ -17,6 +17,11 @@ def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
     v = np.asarray(v, np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
         length = np.sqrt(dot(v, v))
+    # the common case, every length finite and not tiny: the plain division, which is what
+    # the general path below computes for such vectors, without its masks
+    if length.size and np.all(length >= 1e-150) and np.all(length < np.inf):
+        return v / length[..., None]
+    with np.errstate(over="ignore", invalid="ignore"):
         # the squared length overflows for huge vectors and underflows for tiny ones:
         # rescale just those by their largest component (any finite non-zero v has a direction)
         odd = ((np.isinf(length) | (length < 1e-150)) & np.isfinite(v).all(axis=-1)
