@@ -41,14 +41,18 @@ def add_setting_options(parser: argparse.ArgumentParser) -> None:
     for s in SETTINGS:
         if not s.cli:
             continue
-        kw = dict(dest=s.name, default=None, help=_option_help(s))
-        if s.kind == "bool":
-            parser.add_argument(s.cli, action=argparse.BooleanOptionalAction, **kw)
-        elif s.kind == "enum":
-            parser.add_argument(s.cli, choices=s.values, **kw)
-        else:
-            metavar = {"path": "DIR"}.get(s.kind, s.unit.upper() or "N")
-            parser.add_argument(s.cli, type=types[s.kind], metavar=metavar, **kw)
+        for flag in (s.cli, *s.old_options):
+            old = flag != s.cli
+            # an option's old name still works, unlisted, and says what it is called now
+            kw = dict(dest=(f"_old_{s.name}_{flag}" if old else s.name), default=None,
+                      help=argparse.SUPPRESS if old else _option_help(s))
+            if s.kind == "bool":
+                parser.add_argument(flag, action=argparse.BooleanOptionalAction, **kw)
+            elif s.kind == "enum":
+                parser.add_argument(flag, choices=s.values, **kw)
+            else:
+                metavar = {"path": "DIR"}.get(s.kind, s.unit.upper() or "N")
+                parser.add_argument(flag, type=types[s.kind], metavar=metavar, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -76,8 +80,18 @@ def build_parser() -> argparse.ArgumentParser:
 def settings_from_args(args, base: RenderSettings | None = None) -> RenderSettings:
     """`base` (the .blend's settings; the defaults without one) with the options given."""
     base = base if base is not None else RenderSettings()
-    changes = {s.name: getattr(args, s.name) for s in SETTINGS
-               if s.cli and getattr(args, s.name, None) is not None}
+    changes = {}
+    for s in SETTINGS:
+        for flag in s.old_options:
+            value = getattr(args, f"_old_{s.name}_{flag}", None)
+            if value is not None:
+                warnings.warn(f"{flag} is now {s.cli}")
+                changes[s.name] = value
+        value = getattr(args, s.name, None) if s.cli else None
+        if value is not None:
+            changes[s.name] = value
+        if s.kind == "path" and changes.get(s.name) == "":
+            changes[s.name] = None       # empty, as in Blender: the default folder
     return dataclasses.replace(base, **changes).validate()
 
 

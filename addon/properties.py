@@ -57,6 +57,13 @@ TesseraSceneSettings = type("TesseraSceneSettings", (bpy.types.PropertyGroup,), 
 
 def _value(scene, s):
     value = operator.attrgetter(s.blender)(scene)
+    if s.tessera_property and s.old_properties and scene.tessera.get(s.tessera_property) is None:
+        # never set under its name: a file saved before a rename keeps the old key
+        for old in s.old_properties:
+            stored = scene.tessera.get(old)
+            if stored is not None:
+                value = type(s.default)(stored) if s.kind in ("bool", "int") else stored
+                break
     if s.kind == "path":
         path = value.strip()
         return bpy.path.abspath(path) if path else None

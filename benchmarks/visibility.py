@@ -59,7 +59,7 @@ def main() -> int:
     rows = []
     for name in args.scenes:
         scene, ref = sample_scene(name, (w, h), args.reference_samples)
-        common = dict(regions=args.regions)
+        common = dict(strategy="regions", regions=args.regions)
 
         def base(seed):
             return render(scene, ref, seed, samples=args.samples, use_visibility_cache=False, **common)

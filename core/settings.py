@@ -51,6 +51,10 @@ class Setting:
     blender: Optional[str] = None
     subtype: str = "NONE"            # Blender property subtype (PIXEL, TIME_ABSOLUTE, ...)
     zero_means: str = ""             # what a 0 stands for, if it is special
+    # names it had before (Blender property names, CLI options): a .blend saved with an
+    # old name still gives its value, an old option still works (with a warning)
+    old_properties: tuple = ()
+    old_options: tuple = ()
 
     @property
     def values(self) -> tuple:
@@ -163,7 +167,8 @@ SETTINGS: tuple[Setting, ...] = (
             min=MIN_MAP_RES, max=MAX_MAP_RES, cli="--map-res", blender="tessera.map_res"),
     Setting("use_horizon_split", "bool", True, "Regions", "Split at Horizon",
             "Sample only the part of a triangle above the surface (off: whole triangles, "
-            "for comparisons)", cli="--horizon-split", blender="tessera.use_horizon_split"),
+            "for comparisons)", cli="--horizon-split", blender="tessera.use_horizon_split",
+            old_properties=("horizon_split",)),
     # -- visibility cache ------------------------------------------------------------
     Setting("use_visibility_cache", "bool", True, "Visibility Cache", "Visibility Cache",
             "Bring shadows into the region weights with a visibility pre-pass. Dropped by "
@@ -172,26 +177,30 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("visibility_resolution", "int", CacheSettings.resolution, "Visibility Cache",
             "Resolution", "Texels per side of each cache point's visibility image",
             min=MIN_VISIBILITY_RES, max=MAX_VISIBILITY_RES, cli="--visibility-res",
-            blender="tessera.visibility_resolution"),
+            blender="tessera.visibility_resolution", old_properties=("cache_res",),
+            old_options=("--cache-res",)),
     Setting("visibility_rays", "int", CacheSettings.rays, "Visibility Cache", "Rays per Point",
             "Shadow rays cast from each visibility cache point",
             min=MIN_RAYS, max=MAX_RAYS, soft_max=4096, cli="--visibility-rays",
-            blender="tessera.visibility_rays"),
+            blender="tessera.visibility_rays", old_properties=("cache_rays",),
+            old_options=("--cache-rays",)),
     Setting("visibility_spacing", "int", CacheSettings.spacing, "Visibility Cache",
             "Point Spacing",
             "Pixels between visibility cache points; halved where visibility changes quickly",
             min=MIN_SPACING, max=MAX_SPACING, unit="px", cli="--visibility-spacing",
-            blender="tessera.visibility_spacing", subtype="PIXEL"),
+            blender="tessera.visibility_spacing", subtype="PIXEL",
+            old_properties=("cache_spacing",), old_options=("--cache-spacing",)),
     # -- precompute cache ------------------------------------------------------------
     Setting("use_precompute_cache", "bool", True, "Precompute Cache", "Precompute Cache",
             "Keep tessellations, convolution maps and visibility caches on disk and reuse "
             "them in later renders", cli="--precompute-cache",
-            blender="tessera.use_precompute_cache"),
+            blender="tessera.use_precompute_cache", old_options=("--cache",)),
     Setting("precompute_cache_dir", "path", None, "Precompute Cache", "Cache Folder",
             "Where the precompute cache lives; empty uses $TESSERA_CACHE_DIR or the user "
             "cache folder. A shared folder serves a whole render farm",
             cli="--precompute-cache-dir", blender="tessera.precompute_cache_dir",
-            subtype="DIR_PATH"),
+            subtype="DIR_PATH", old_properties=("cache_directory",),
+            old_options=("--cache-dir",)),
     # -- film ------------------------------------------------------------------------
     # camera rays that see the world give alpha 0 and no colour (premultiplied, as
     # Cycles), so the frame composites over a background

@@ -128,3 +128,39 @@ def test_an_enum_keeps_the_numbers_older_blend_files_stored(tessera_registered):
     props = bpy.types.Scene.bl_rna.properties["tessera"].fixed_type.properties
     numbers = {i.identifier: i.value for i in props["strategy"].enum_items}
     assert numbers == {"regions": 0, "mis": 1, "env": 2, "brdf": 3, "pixel": 4, "auto": 5}
+
+
+def test_old_option_names_still_work_and_say_their_new_name():
+    from tessera.addon import cli
+    args = cli.build_parser().parse_args(
+        ["render", "x.blend", "-o", "x.exr", "--cache-res", "8", "--cache-rays", "64",
+         "--cache-spacing", "4", "--no-cache", "--cache-dir", "/c"])
+    with pytest.warns(UserWarning, match="--cache-res is now --visibility-res"):
+        got = cli.settings_from_args(args)
+    assert (got.visibility_resolution, got.visibility_rays, got.visibility_spacing,
+            got.use_precompute_cache, got.precompute_cache_dir) == (8, 64, 4, False, "/c")
+    # an empty folder means the default folder, as in Blender, not the current directory
+    args = cli.build_parser().parse_args(["render", "x.blend", "-o", "x.exr",
+                                          "--precompute-cache-dir", ""])
+    assert cli.settings_from_args(args).precompute_cache_dir is None
+
+
+def test_a_blend_saved_before_the_renames_keeps_its_values(tessera_registered):
+    import bpy
+    from tessera.addon.properties import render_settings
+    scene = bpy.data.scenes.new("old-names")
+    try:
+        # what a file saved with the first release holds: ID properties under the old names
+        old = {"cache_res": 8, "cache_rays": 64, "cache_spacing": 16, "horizon_split": 0,
+               "cache_directory": "/farm/cache"}
+        for name, value in old.items():
+            scene.tessera[name] = value
+        got = render_settings(scene)
+        assert (got.visibility_resolution, got.visibility_rays, got.visibility_spacing,
+                got.use_horizon_split) == (8, 64, 16, False)
+        assert got.precompute_cache_dir.replace("\\", "/").endswith("/farm/cache")
+        # a value set under the new name wins
+        scene.tessera.visibility_resolution = 32
+        assert render_settings(scene).visibility_resolution == 32
+    finally:
+        bpy.data.scenes.remove(scene)
