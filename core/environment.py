@@ -46,7 +46,7 @@ def safe_normalize(d: np.ndarray) -> np.ndarray:
 
 def direction_to_equirect(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Cycles' direction_to_equirectangular for unit (or zero) map-space vectors."""
-    zero = ~(np.abs(m) > 0).any(axis=-1)
+    zero = ~frames.any3(np.abs(m) > 0)
     u = 0.5 - np.arctan2(m[..., 1], m[..., 0]) / (2 * np.pi)
     v = 1.0 - np.arccos(np.clip(m[..., 2], -1.0, 1.0)) / np.pi
     return np.where(zero, 0.0, u), np.where(zero, 0.0, v)
@@ -453,7 +453,7 @@ class EnvironmentSampler:
         wi = np.asarray(wi, np.float64)
         shape = wi.shape[:-1]
         d = safe_normalize(wi.reshape(-1, 3))
-        valid = (np.abs(d) > 0).any(axis=-1)
+        valid = frames.any3(np.abs(d) > 0)
         if self.uniform:
             return np.where(valid, 1.0 / FOUR_PI, 0.0).reshape(shape)
         if self.in_map_space and not self.env._identity:

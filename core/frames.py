@@ -12,6 +12,49 @@ def dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.einsum("...i,...i->...", *np.broadcast_arrays(a, b))
 
 
+# Reductions over the xyz axis as component operations: several times faster than a NumPy
+# reduction over a length-3 axis, and the same values. (NumPy's sum and norm add left to
+# right from +0.0, which the `0.0 +` below repeats: a sum of -0.0s stays +0.0; max, min,
+# any and all do not depend on the order.)
+
+def norm3(v: np.ndarray) -> np.ndarray:
+    """np.linalg.norm(v, axis=-1), the same rounding."""
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    return np.sqrt(x * x + y * y + z * z)
+
+
+def weighted_corners(w: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """(w[..., :, None] * corners).sum(axis=-2) for three corners (..., 3, 3), the same
+    rounding: a barycentric interpolation."""
+    return (0.0 + w[..., 0:1] * corners[..., 0, :] + w[..., 1:2] * corners[..., 1, :]
+            + w[..., 2:3] * corners[..., 2, :])
+
+
+def dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(a * b).sum(axis=-1), the same rounding (dot's einsum rounds differently)."""
+    return 0.0 + a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
+
+
+def any3(v: np.ndarray) -> np.ndarray:
+    """v.any(axis=-1): a non-zero (or NaN) component."""
+    return (v[..., 0] != 0) | (v[..., 1] != 0) | (v[..., 2] != 0)
+
+
+def finite3(v: np.ndarray) -> np.ndarray:
+    """np.isfinite(v).all(axis=-1)."""
+    return np.isfinite(v[..., 0]) & np.isfinite(v[..., 1]) & np.isfinite(v[..., 2])
+
+
+def max3(v: np.ndarray) -> np.ndarray:
+    """v.max(axis=-1) (NaN propagates; of a +0.0 and a -0.0 either may come out)."""
+    return np.maximum(np.maximum(v[..., 0], v[..., 1]), v[..., 2])
+
+
+def min3(v: np.ndarray) -> np.ndarray:
+    """v.min(axis=-1) (NaN propagates; of a +0.0 and a -0.0 either may come out)."""
+    return np.minimum(np.minimum(v[..., 0], v[..., 1]), v[..., 2])
+
+
 def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
     """v / |v|; zero or non-finite vectors become `fallback` (no NaN ever comes out)."""
     v = np.asarray(v, np.float64)

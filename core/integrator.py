@@ -18,6 +18,7 @@ import numpy as np
 from . import brdf, rng, strategy_choice
 from .camera import generate_rays
 from .film import Film
+from .frames import any3, dot3, norm3, weighted_corners
 from .plan import RenderPlan, plan_render
 from .render_stats import RenderStats
 from .sample_pattern import SampleNumbers
@@ -100,8 +101,8 @@ class Renderer:
             tri = hits.prim[h]
             surface = surface_at(sc.positions, hits, h, dirs[h])
             position, ng = surface.position, surface.ng
-            ns = (surface.bary[:, :, None] * sc.normals[tri].astype(np.float64)).sum(axis=1)
-            length = np.linalg.norm(ns, axis=1, keepdims=True)
+            ns = weighted_corners(surface.bary, sc.normals[tri].astype(np.float64))
+            length = norm3(ns)[:, None]
             # corner normals that cancel leave no shading normal: use the geometric one;
             # a back face is shaded as its front, both normals turned toward the ray
             ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
@@ -121,14 +122,14 @@ class Renderer:
                 for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3), contrib.reshape(-1, 3))
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)
-                    shadow_rays += int(np.count_nonzero(contrib.any(axis=-1)))
+                    shadow_rays += int(np.count_nonzero(any3(contrib)))
                 albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
             if self.has_delta:
                 wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
                 contrib = np.where(mask[:, None], throughput * self.environment.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib)
-                shadow_rays += int(np.count_nonzero(contrib.any(axis=1)))
+                shadow_rays += int(np.count_nonzero(any3(contrib)))
             value[h] = total
             normal[h] = ns
         # non-finite values never reach the image (a guard; each stage already avoids them)
@@ -137,10 +138,10 @@ class Renderer:
 
     def _visible(self, position, ng, wi, contrib):
         """contrib where the shadow ray along wi escapes to the world, else 0."""
-        active = np.nonzero(contrib.any(axis=1))[0]
+        active = np.nonzero(any3(contrib))[0]
         if active.size == 0:
             return np.zeros_like(contrib)
-        side = np.where((ng[active] * wi[active]).sum(axis=1) >= 0, 1.0, -1.0)[:, None]
+        side = np.where(dot3(ng[active], wi[active]) >= 0, 1.0, -1.0)[:, None]
         origin = self.tracer.spawn_origins(position[active], ng[active] * side)
         blocked = self.tracer.occluded(origin, wi[active])
         out = np.zeros_like(contrib)

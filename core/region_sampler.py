@@ -22,7 +22,7 @@ import numpy as np
 
 from . import spherical_triangle as sph
 from .convolution_maps import ConvolutionMap
-from .frames import dot, reflect
+from .frames import any3, dot, finite3, max3, min3, reflect
 from .shading import DirectionSamples, ShadingPoints
 
 # a GGX lobe narrower than this share of the triangle its mirror direction falls in is
@@ -202,8 +202,8 @@ class RegionTechnique:
         tess = self.tess
         area = tess.solid_angles[tri]
         h = _heights(normals[..., None, :], tess.vertices[tess.tri_vertices[tri]])
-        cut = np.nonzero((h.min(axis=-1) < 0) & (h.max(axis=-1) > 0))
-        area = np.where((h > 0).any(axis=-1), area, 0.0)
+        cut = np.nonzero((min3(h) < 0) & (max3(h) > 0))
+        area = np.where(any3(h > 0), area, 0.0)
         if cut[0].size:
             v = tess.triangles[tri[cut]]
             area[cut] = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normals[cut])[2]
@@ -292,8 +292,9 @@ class RegionTechnique:
         if self.horizon_split:
             normal = np.broadcast_to(self.normals(points)[:, None, :], (n, k, 3))
             h = _heights(normal[..., None, :], tess.vertices[tess.tri_vertices[tri]])
-            area = np.where(h.max(axis=-1) > 0, area, 0.0)     # (never chosen: guard)
-            is_cut = (h.min(axis=-1) < 0) & (h.max(axis=-1) > 0)
+            top = max3(h)
+            area = np.where(top > 0, area, 0.0)     # (never chosen: guard)
+            is_cut = (min3(h) < 0) & (top > 0)
             if is_cut.any():
                 cut = np.nonzero(is_cut)
         if cut is None:
@@ -318,7 +319,7 @@ class RegionTechnique:
             wi[cut] = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
                                          np.stack([x, u1[cut]], axis=-1))
         pdf = self._density(prob, area) * table["active"][:, None]
-        ok = (pdf > 0) & np.isfinite(wi).all(axis=-1)
+        ok = (pdf > 0) & finite3(wi)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
 
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
@@ -335,4 +336,5 @@ class RegionTechnique:
         else:
             p = self._density(prob, self.tess.solid_angles[tri])
         active = table["active"].reshape((n,) + (1,) * (wi.ndim - 2))
-        return np.where(active & np.isfinite(wi).all(axis=-1) & (np.abs(wi).sum(axis=-1) > 0), p, 0.0)
+        # (a finite wi has a non-zero |wi| sum exactly when a component is non-zero)
+        return np.where(active & finite3(wi) & any3(wi), p, 0.0)

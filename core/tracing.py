@@ -9,6 +9,8 @@ import dataclasses
 
 import numpy as np
 
+from .frames import dot3, max3, norm3, weighted_corners
+
 CHUNK = 1 << 16
 FAR = np.float32(1e30)
 
@@ -44,7 +46,7 @@ class Tracer:
 
     def offset_at(self, points: np.ndarray) -> np.ndarray:
         """(n,) distance to move a spawned ray's origin off the surface at points (n, 3)."""
-        return np.maximum(np.abs(points).max(axis=1) * 2e-5, self.min_offset)
+        return np.maximum(max3(np.abs(points)) * 2e-5, self.min_offset)
 
     def spawn_origins(self, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
         """Origins of rays leaving points (n, 3) on the side of normals (n, 3)."""
@@ -97,8 +99,8 @@ def surface_at(triangles: np.ndarray, hits: Hits, idx: np.ndarray, dirs: np.ndar
     u, v = hits.u[idx].astype(np.float64), hits.v[idx].astype(np.float64)
     bary = np.stack([1.0 - u - v, u, v], axis=1)
     corners = triangles[tri].astype(np.float64)
-    position = (bary[:, :, None] * corners).sum(axis=1)
+    position = weighted_corners(bary, corners)
     ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
-    ng /= np.maximum(np.linalg.norm(ng, axis=1, keepdims=True), 1e-300)
-    flip = np.where((ng * dirs).sum(axis=1) > 0, -1.0, 1.0)[:, None]
+    ng /= np.maximum(norm3(ng)[:, None], 1e-300)
+    flip = np.where(dot3(ng, dirs) > 0, -1.0, 1.0)[:, None]
     return SurfaceHits(position, ng * flip, flip, bary)
