@@ -10,7 +10,8 @@ fixing a point C' on the arc AC, and u1 places the sample on the arc from B to C
 found from the tangent of its half arc rather than Arvo's cosine, which loses half the
 digits near A (slivers and needles, as clipping makes them). Two more guards: triangles under about 1e-4 radians across are sampled through the flat
 triangle (the projection's distortion there is ~1e-8, less than Arvo's cancellation), and
-the vertex with the best-conditioned angle plays A.
+the vertex with the best-conditioned angle plays A. `TriangleSampler` is the same map for
+a fixed set of triangles (a tessellation's), their per-triangle quantities computed once.
 """
 from __future__ import annotations
 
