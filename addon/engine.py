@@ -89,7 +89,9 @@ class _FrameRender:
             self.status("Exporting scene")
             # approximated materials, cleaned HDRI pixels, an unwritable cache: reported
             with warnings_reported(engine) as notes:
+                t = time.perf_counter()
                 scene = export_scene(self.depsgraph)
+                export_seconds = time.perf_counter() - t
                 notes.extend(scene.warnings)
                 self.status("Preparing (BVH, regions, visibility cache)")
                 self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break)
@@ -99,6 +101,7 @@ class _FrameRender:
             self.open_result(scene.camera.width, scene.camera.height)
             final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
                                          tile_done=self.on_tile, region=self.window)
+            final.stats.time["export"] = export_seconds     # as the command line's stats
             self.write(final.rgba, final.normal, final.albedo)
             engine.update_progress(1.0)
             self.report_done(final.stats)

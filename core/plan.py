@@ -4,7 +4,8 @@
 lookup and sampling tables, the strategy's choice (the settings' one, unless the scene
 makes its precomputation pointless), the region plan (tessellation and the convolution
 maps of the lobes in use), the visibility cache (unless the probe finds too little
-occlusion) and the strategy itself. Every stage goes into the plan's BuildLog: its time,
+occlusion) and the strategy itself; for `auto`, a seeded pilot then picks `regions` or
+`mis` (core/strategy_choice.py). Every stage goes into the plan's BuildLog: its time,
 what it built or why it was skipped, and whether the precompute cache had it. The
 Renderer only consumes the plan.
 """
@@ -13,7 +14,9 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Optional
 
+from . import strategy_choice
 from .build_log import BuildLog
+from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
 from .environment import Environment
 from .precompute_cache import PrecomputeCache
@@ -38,8 +41,6 @@ class RenderPlan:
     # the precompute cache's folder (None when off), the region plan's bytes and the
     # visibility pre-pass's report (points, rays, blocked share, ...)
     precompute: dict
-    # strategy "auto": the strategies the Renderer's pilot chooses from (core/strategy_choice.py)
-    candidates: list = dataclasses.field(default_factory=list)
 
 
 def _strategy_for(scene: Scene, environment: Environment, name: str):
@@ -77,6 +78,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         if scene.world.is_constant:
             stage.skipped = "constant world: uniform sphere sampling"
         else:
+            environment.sampler         # built here, so its time is this stage's
             stage.built = "environment lookup and importance sampling tables"
     check_cancel(should_stop)
 
@@ -97,14 +99,33 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions
-        candidates = []
-        if st.strategy == "auto" and name == "regions":
-            candidates = [strategy, make_strategy("mis", environment, st)]
-            stage.built = "strategy auto: regions or mis, by a pilot"
+    if st.strategy == "auto" and name == "regions":
+        strategy = _pilot_choice(scene, st, tracer, environment, region_plan, visibility,
+                                 [strategy, make_strategy("mis", environment, st)], log,
+                                 should_stop)
     precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
     check_cancel(should_stop)
     return RenderPlan(scene, st, tracer, environment, strategy, region_plan, visibility, log,
-                      precompute, candidates)
+                      precompute)
+
+
+def _pilot_choice(scene, st, tracer, environment, region_plan, visibility, strategies,
+                  log: BuildLog, should_stop):
+    """The `auto` strategy's choice among `strategies` (core/strategy_choice.py)."""
+    triangles = region_plan.tessellation.triangles.shape[0]
+    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(
+        s.name, triangles, visibility is not None)) for s in strategies]
+
+    def shade(strategy, pixel_ids, sample_idx):
+        check_cancel(should_stop)
+        shader = CameraSampleShader(scene, st, tracer, environment, strategy, region_plan)
+        return shader.shade(pixel_ids, sample_idx, seed=strategy_choice.PILOT_SEED)[0]
+    with log.stage("strategy_choice") as stage:
+        best, stage.built = strategy_choice.choose(candidates, shade, scene.camera.width,
+                                                   scene.camera.height)
+        stage.details = {c.strategy.name: {"relative_variance": c.variance,
+                                           "relative_cost": c.cost} for c in candidates}
+    return best.strategy
 
 
 def _visibility(tracer, scene, environment, st, region_plan: RegionPlan,

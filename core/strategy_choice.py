@@ -4,10 +4,12 @@ the same time, decided per scene before the render.
 Efficiency at equal time is 1 / (variance per sample x cost per sample). The variance
 is measured: a short pilot renders a sparse grid of pixels with each candidate, at the
 render's own seed, and takes each pixel's relative variance across its samples. The cost
-is a model, not a stopwatch, so the same scene and settings always make the same choice
-(a farm's frames must not flicker between strategies): CPU time per camera sample
-relative to `mis`, measured by benchmarks/shading_cost.py. The region sampler's part
-grows with its M triangles; the visibility cache adds its queries.
+is a model, not a stopwatch, and the pilot has its own seed, so a scene and its settings
+always make the same choice whatever the render's seed (an animated seed must not make a
+farm's frames flicker between strategies): CPU time per camera sample relative to `mis`,
+measured on the sample scenes (benchmarks/README.md, "Cost per camera sample"). The region
+sampler's part grows with its M triangles; the visibility cache adds its queries. A tie
+goes to the cheaper strategy.
 """
 from __future__ import annotations
 
@@ -17,12 +19,15 @@ from typing import Callable
 import numpy as np
 
 PILOT_PIXELS = 1024          # pixels on the pilot's grid, spread over the frame
-PILOT_SAMPLES = 4            # camera samples per pilot pixel
-# CPU per camera sample relative to mis (benchmarks/README.md, "Cost per camera sample"):
-# regions = fixed part + the O(M) per-point weight work, + the visibility cache queries
-REGIONS_FIXED_COST = 2.6
+PILOT_SAMPLES = 8            # camera samples per pilot pixel
+PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the render's seed
+# CPU per camera sample relative to mis, measured 2026-12-18 on the glossy, diffuse and
+# occlusion scenes at 320x240 and 640x480 (2.9-3.5x at M = 256): regions = a fixed part
+# + the O(M) per-point weight work (about 23 ns per triangle and point), + the visibility
+# cache's queries
+REGIONS_FIXED_COST = 2.4
 REGIONS_COST_PER_256_TRIANGLES = 0.7
-VISIBILITY_CACHE_COST = 0.9
+VISIBILITY_CACHE_COST = 0.3
 
 
 def relative_cost(name: str, triangles: int = 256, visibility: bool = False) -> float:
@@ -70,7 +75,7 @@ def choose(candidates: list[Candidate], shade: Callable, width: int, height: int
     for c in candidates:
         values = shade(c.strategy, pids, sidx)
         c.variance = relative_variance(values.reshape(pixels.size, samples, 3))
-    best = min(candidates, key=lambda c: c.error_at_equal_time)
+    best = min(candidates, key=lambda c: (c.error_at_equal_time, c.cost))
     why = "; ".join(f"{c.strategy.name}: relative variance {c.variance:.3g} x cost "
                     f"{c.cost:.2f}" for c in candidates)
     return best, (f"auto: {best.strategy.name} expected cleanest at equal time ({why}; "

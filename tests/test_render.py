@@ -243,8 +243,9 @@ def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_
     errors = {name: d["relative_variance"] * d["relative_cost"] for name, d in stage.details.items()}
     assert set(errors) == {"regions", "mis"} and all(e > 0 for e in errors.values())
     assert r.strategy.name == min(errors, key=errors.get)
-    # the cost is a model and the pilot is seeded: the same scene makes the same choice
-    again = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=2)))
+    # the cost is a model and the pilot has its own seed: the same scene makes the same
+    # choice, whatever the render's seed (an animated seed must not flip it)
+    again = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=7)))
     assert again.strategy.name == r.strategy.name
     assert again.plan.log.find("strategy_choice").details == stage.details
     assert any(b.startswith("auto:") for b in r.render().stats.built)

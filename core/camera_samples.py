@@ -1,0 +1,110 @@
+"""What one camera sample computes.
+
+A camera sample is one jittered primary ray; at its hit point the strategy draws K
+directions per technique (the light samples, which share the point's setup), shadow rays
+test visibility, and delta (mirror) lobes add their reflection exactly. The random numbers
+are core/sample_pattern.py's, keyed by (seed, pixel, sample index), so a sample's value
+does not depend on the batch it is shaded in.
+"""
+from __future__ import annotations
+
+from typing import Optional
+
+import numpy as np
+
+from . import brdf, rng
+from .camera import generate_rays
+from .frames import any3, dot3, norm3, weighted_corners
+from .sample_pattern import SampleNumbers
+from .shading import ShadingPoints
+from .strategies import DIMS_PER_TECHNIQUE, estimate
+from .tracing import surface_at
+
+# points shaded together are capped so that per-point region tables (points x triangles)
+# stay near this many entries: bounded memory, and arrays that stay in cache
+_REGION_TABLE_ENTRIES = 1 << 20
+
+
+class CameraSampleShader:
+    """Shades camera samples of a scene with one strategy (thread-safe: it keeps no
+    per-batch state)."""
+
+    def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None):
+        self.scene, self.settings = scene, settings
+        self.tracer, self.environment, self.strategy = tracer, environment, strategy
+        self._chunk = (max(64, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
+                       if region_plan is not None else None)
+        self.params_table = brdf.SurfaceParams.from_materials(
+            scene.materials, np.arange(len(scene.materials)))
+        self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))
+
+    def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None):
+        """Radiance, albedo, normal and coverage (1 = hit a surface) of one camera sample
+        per entry, and the camera and shadow ray counts. `seed`: the settings' unless given."""
+        sc, cam = self.scene, self.scene.camera
+        m = pixel_ids.shape[0]
+        numbers = SampleNumbers(self.settings.sample_pattern,
+                                self.settings.seed if seed is None else seed, pixel_ids,
+                                sample_idx)
+        jitter = numbers.draw(None, rng.Dimensions.PIXEL, 2)
+        origins, dirs = generate_rays(cam, (pixel_ids % cam.width).astype(np.float64),
+                                      (pixel_ids // cam.width).astype(np.float64), jitter)
+        hits = self.tracer.intersect(origins, dirs)
+        value = np.zeros((m, 3))
+        albedo = np.zeros((m, 3))
+        normal = np.zeros((m, 3))
+        miss = ~hits.hit
+        if not self.settings.transparent_background:
+            value[miss] = self.environment.radiance(dirs[miss])
+        shadow_rays = 0
+        h = np.nonzero(hits.hit)[0]
+        if h.size:
+            tri = hits.prim[h]
+            surface = surface_at(sc.positions, hits, h, dirs[h])
+            position, ng = surface.position, surface.ng
+            ns = weighted_corners(surface.bary, sc.normals[tri].astype(np.float64))
+            length = norm3(ns)[:, None]
+            # corner normals that cancel leave no shading normal: use the geometric one;
+            # a back face is shaded as its front, both normals turned toward the ray
+            ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
+            wo = -dirs[h]
+            params = self.params_table.take(sc.material_ids[tri]).expand()
+            total = np.zeros((h.size, 3))
+            k = self.settings.light_samples
+            dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
+            chunk = self._chunk or h.size
+            for a in range(0, h.size, chunk):
+                part = slice(a, min(h.size, a + chunk))
+                points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
+                                       params.take(part), h[part])
+                u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
+                origin = np.repeat(position[part], k, axis=0)
+                normal_g = np.repeat(ng[part], k, axis=0)
+                for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
+                    seen = self._visible(origin, normal_g, wi.reshape(-1, 3), contrib.reshape(-1, 3))
+                    total[part] += seen.reshape(-1, k, 3).mean(axis=1)
+                    shadow_rays += int(np.count_nonzero(any3(contrib)))
+                albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
+            if self.has_delta:
+                wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
+                wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
+                contrib = np.where(mask[:, None], throughput * self.environment.radiance(wi), 0.0)
+                total += self._visible(position, ng, wi, contrib)
+                shadow_rays += int(np.count_nonzero(any3(contrib)))
+            value[h] = total
+            normal[h] = ns
+        # non-finite values never reach the image (a guard; each stage already avoids them)
+        value = np.where(np.isfinite(value), value, 0.0)
+        return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
+
+    def _visible(self, position, ng, wi, contrib):
+        """contrib where the shadow ray along wi escapes to the world, else 0."""
+        active = np.nonzero(any3(contrib))[0]
+        if active.size == 0:
+            return np.zeros_like(contrib)
+        side = np.where(dot3(ng[active], wi[active]) >= 0, 1.0, -1.0)[:, None]
+        origin = self.tracer.spawn_origins(position[active], ng[active] * side)
+        blocked = self.tracer.occluded(origin, wi[active])
+        out = np.zeros_like(contrib)
+        out[active] = np.where(blocked[:, None], 0.0, contrib[active])
+        return out
