@@ -99,6 +99,8 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions
+        if st.strategy == "auto" and name == "regions":
+            stage.built = f"strategy auto: regions ({stage.built.split(': ', 1)[1]}) or mis, by a pilot"
     if st.strategy == "auto" and name == "regions":
         strategy = _pilot_choice(scene, st, tracer, environment, region_plan, visibility,
                                  [strategy, make_strategy("mis", environment, st)], log,
