@@ -21,13 +21,13 @@ import numpy as np
 PILOT_PIXELS = 1024          # pixels on the pilot's grid, spread over the frame
 PILOT_SAMPLES = 8            # camera samples per pilot pixel
 PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the render's seed
-# CPU per camera sample relative to mis, measured 2026-12-18 on the glossy, diffuse and
-# occlusion scenes at 320x240 and 640x480 (2.9-3.5x at M = 256): regions = a fixed part
-# + the O(M) per-point weight work (about 23 ns per triangle and point), + the visibility
-# cache's queries
-REGIONS_FIXED_COST = 2.4
+# CPU per camera sample relative to mis, measured 2026-12-18 by benchmarks/shading_cost.py
+# on five sample scenes at 640x480 (2.7-3.2x at M = 256, the occlusion scene's visibility
+# cache included: its queries did not show): regions = a fixed part + the O(M)
+# per-point weight work (about 23 ns per triangle and point)
+REGIONS_FIXED_COST = 2.3
 REGIONS_COST_PER_256_TRIANGLES = 0.7
-VISIBILITY_CACHE_COST = 0.3
+VISIBILITY_CACHE_COST = 0.0
 
 
 def relative_cost(name: str, triangles: int = 256, visibility: bool = False) -> float:
