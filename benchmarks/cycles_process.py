@@ -36,7 +36,7 @@ def main() -> int:
     a = p.parse_args()
     clocks = {}
     import bpy
-    from support.cycles_reference import configure_cycles, render_cycles
+    from support.cycles_reference import configure_cycles, configure_exr_output, render_cycles
     clocks["bpy_imported"] = time.perf_counter() - T0
     bpy.ops.wm.open_mainfile(filepath=os.path.abspath(a.blend))
     clocks["opened"] = time.perf_counter() - T0
@@ -51,14 +51,7 @@ def main() -> int:
         write_image(a.output, rgba)
     else:
         configure_cycles(scene, a.samples, seed=a.seed, threads=a.threads)
-        if res is not None:
-            scene.render.resolution_x, scene.render.resolution_y = res
-            scene.render.resolution_percentage = 100
-        settings = scene.render.image_settings
-        settings.file_format = "OPEN_EXR"
-        settings.color_depth = "32"
-        settings.exr_codec = "ZIP"
-        scene.render.filepath = os.path.abspath(a.output)
+        configure_exr_output(scene, os.path.abspath(a.output), res)
         scene.render.use_file_extension = False
         clocks["render_start"] = time.perf_counter() - T0
         bpy.ops.render.render(write_still=True, scene=scene.name)

@@ -20,7 +20,7 @@ class BuildStage:
     built: Optional[str] = None      # what was built, for a person to read
     skipped: Optional[str] = None    # why it was not
     # precompute-cache reads of this stage: None when it has no disk entry, else
-    # {"hit", "seconds", "bytes", "rebuilt"} per entry
+    # {"kind", "hit", "seconds", "bytes", "rebuilt"} per entry
     cache: Optional[list] = None
     details: dict = dataclasses.field(default_factory=dict)   # numbers of the stage
 

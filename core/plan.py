@@ -102,7 +102,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         if st.strategy == "auto" and name == "regions":
             stage.built = f"strategy auto: regions ({stage.built.split(': ', 1)[1]}) or mis, by a pilot"
     if st.strategy == "auto" and name == "regions":
-        strategy = _pilot_choice(scene, st, tracer, environment, region_plan, visibility,
+        strategy = _pilot_choice(scene, st, tracer, environment, region_plan,
                                  [strategy, make_strategy("mis", environment, st)], log,
                                  should_stop)
     precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
@@ -111,16 +111,17 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                       precompute)
 
 
-def _pilot_choice(scene, st, tracer, environment, region_plan, visibility, strategies,
+def _pilot_choice(scene, st, tracer, environment, region_plan, strategies,
                   log: BuildLog, should_stop):
     """The `auto` strategy's choice among `strategies` (core/strategy_choice.py)."""
     triangles = region_plan.tessellation.triangles.shape[0]
-    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(
-        s.name, triangles, visibility is not None)) for s in strategies]
+    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(s.name, triangles))
+                  for s in strategies]
+    shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan)
 
     def shade(strategy, pixel_ids, sample_idx):
         check_cancel(should_stop)
-        shader = CameraSampleShader(scene, st, tracer, environment, strategy, region_plan)
+        shader.strategy = strategy
         return shader.shade(pixel_ids, sample_idx, seed=strategy_choice.PILOT_SEED)[0]
     with log.stage("strategy_choice") as stage:
         best, stage.built = strategy_choice.choose(candidates, shade, scene.camera.width,

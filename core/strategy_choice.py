@@ -8,7 +8,7 @@ is a model, not a stopwatch, and the pilot has its own seed, so a scene and its 
 always make the same choice whatever the render's seed (an animated seed must not make a
 farm's frames flicker between strategies): CPU time per camera sample relative to `mis`,
 measured on the sample scenes (benchmarks/README.md, "Cost per camera sample"). The region
-sampler's part grows with its M triangles; the visibility cache adds its queries. A tie
+sampler's part grows with its M triangles. A tie
 goes to the cheaper strategy.
 """
 from __future__ import annotations
@@ -27,15 +27,13 @@ PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the r
 # per-point weight work (about 23 ns per triangle and point)
 REGIONS_FIXED_COST = 2.3
 REGIONS_COST_PER_256_TRIANGLES = 0.7
-VISIBILITY_CACHE_COST = 0.0
 
 
-def relative_cost(name: str, triangles: int = 256, visibility: bool = False) -> float:
+def relative_cost(name: str, triangles: int = 256) -> float:
     """Modelled CPU time per camera sample of a strategy, in units of mis's."""
     if name != "regions":
         return 1.0
-    return (REGIONS_FIXED_COST + REGIONS_COST_PER_256_TRIANGLES * triangles / 256
-            + (VISIBILITY_CACHE_COST if visibility else 0.0))
+    return REGIONS_FIXED_COST + REGIONS_COST_PER_256_TRIANGLES * triangles / 256
 
 
 def pilot_pixels(width: int, height: int, count: int = PILOT_PIXELS) -> np.ndarray:

@@ -75,10 +75,10 @@ def test_the_command_line_has_one_option_per_setting_with_its_range_and_default(
     # an option given overrides the base; one not given keeps it
     base = RenderSettings(samples=7, regions=99)
     args = parser.parse_args(["render", "x.blend", "-o", "x.exr", "--regions", "33",
-                              "--no-visibility-cache", "--precompute-cache-dir", "/c"])
+                              "--no-visibility-cache", "--precompute-cache-dir", "shared-cache"])
     got = cli.settings_from_args(args, base)
     assert (got.samples, got.regions, got.use_visibility_cache, got.precompute_cache_dir) == \
-        (7, 33, False, "/c")
+        (7, 33, False, "shared-cache")
 
 
 def test_the_blender_properties_match_the_declarations(tessera_registered):
@@ -134,11 +134,11 @@ def test_old_option_names_still_work_and_say_their_new_name():
     from tessera.addon import cli
     args = cli.build_parser().parse_args(
         ["render", "x.blend", "-o", "x.exr", "--cache-res", "8", "--cache-rays", "64",
-         "--cache-spacing", "4", "--no-cache", "--cache-dir", "/c"])
+         "--cache-spacing", "4", "--no-cache", "--cache-dir", "shared-cache"])
     with pytest.warns(UserWarning, match="--cache-res is now --visibility-res"):
         got = cli.settings_from_args(args)
     assert (got.visibility_resolution, got.visibility_rays, got.visibility_spacing,
-            got.use_precompute_cache, got.precompute_cache_dir) == (8, 64, 4, False, "/c")
+            got.use_precompute_cache, got.precompute_cache_dir) == (8, 64, 4, False, "shared-cache")
     # an empty folder means the default folder, as in Blender, not the current directory
     args = cli.build_parser().parse_args(["render", "x.blend", "-o", "x.exr",
                                           "--precompute-cache-dir", ""])
@@ -152,13 +152,13 @@ def test_a_blend_saved_before_the_renames_keeps_its_values(tessera_registered):
     try:
         # what a file saved with the first release holds: ID properties under the old names
         old = {"cache_res": 8, "cache_rays": 64, "cache_spacing": 16, "horizon_split": 0,
-               "cache_directory": "/farm/cache"}
+               "cache_directory": "farm_cache"}
         for name, value in old.items():
             scene.tessera[name] = value
         got = render_settings(scene)
         assert (got.visibility_resolution, got.visibility_rays, got.visibility_spacing,
                 got.use_horizon_split) == (8, 64, 16, False)
-        assert got.precompute_cache_dir.replace("\\", "/").endswith("/farm/cache")
+        assert got.precompute_cache_dir.endswith("farm_cache")
         # a value set under the new name wins
         scene.tessera.visibility_resolution = 32
         assert render_settings(scene).visibility_resolution == 32

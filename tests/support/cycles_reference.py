@@ -45,6 +45,18 @@ def configure_cycles(scene, samples: int, seed: int = 0, threads: int = 0,
     scene.view_settings.gamma = 1.0
 
 
+def configure_exr_output(scene, path: str, resolution: tuple[int, int] | None = None) -> None:
+    """Write the render to `path` as a 32-bit EXR, at `resolution` (100 %) if given."""
+    if resolution is not None:
+        scene.render.resolution_x, scene.render.resolution_y = resolution
+        scene.render.resolution_percentage = 100
+    settings = scene.render.image_settings
+    settings.file_format = "OPEN_EXR"
+    settings.color_depth = "32"
+    settings.exr_codec = "ZIP"
+    scene.render.filepath = path
+
+
 def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0,
                   time_limit: float = 0.0, resolution: tuple[int, int] | None = None):
     """Render `scene` (default: the context scene) with Cycles.
@@ -55,16 +67,9 @@ def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0
     import OpenImageIO as oiio
     scene = scene or bpy.context.scene
     configure_cycles(scene, samples, seed, threads, time_limit)
-    if resolution is not None:
-        scene.render.resolution_x, scene.render.resolution_y = resolution
-        scene.render.resolution_percentage = 100
-    settings = scene.render.image_settings
-    settings.file_format = "OPEN_EXR"
-    settings.color_depth = "32"
-    settings.exr_codec = "ZIP"
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "cycles.exr")
-        scene.render.filepath = path
+        configure_exr_output(scene, path, resolution)
         t = time.perf_counter()
         bpy.ops.render.render(write_still=True, scene=scene.name)
         seconds = time.perf_counter() - t
