@@ -21,8 +21,11 @@ from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .tracing import surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
-# stay near this many entries: bounded memory, and arrays that stay in cache
-_REGION_TABLE_ENTRIES = 1 << 20
+# stay near this many entries: bounded memory (tens of MB per thread). Not smaller: each
+# chunk's many NumPy calls hold Python's lock, and at 1 M entries (4096 points at M = 256)
+# a second thread added 1.5x, at 2 M 1.8x (metal_sun)
+_REGION_TABLE_ENTRIES = 1 << 21
+_MIN_REGION_CHUNK = 1024
 
 
 class CameraSampleShader:
@@ -32,7 +35,7 @@ class CameraSampleShader:
     def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None):
         self.scene, self.settings = scene, settings
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
-        self._chunk = (max(64, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
+        self._chunk = (max(_MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
                        if region_plan is not None else None)
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))

@@ -212,8 +212,12 @@ SETTINGS: tuple[Setting, ...] = (
             "Worker threads (Blender's Auto-detect or Fixed, as for Cycles)",
             min=0, max=1024, cli="--threads", blender="render.threads",
             zero_means="one per core"),
-    Setting("tile_size", "int", 64, "Performance", "Tile Size",
-            "Pixels per side of the squares rendered in parallel",
+    # 128: a tile's 16 k camera samples per call amortise NumPy's per-call cost, which
+    # holds Python's lock, so that 2 threads render 1.8x one (64: 1.3x); see
+    # benchmarks/README.md, "Cost per camera sample"
+    Setting("tile_size", "int", 128, "Performance", "Tile Size",
+            "Pixels per side of the squares rendered in parallel (smaller tiles render "
+            "slower: each one pays a fixed cost)",
             min=1, max=4096, unit="px", cli="--tile-size", blender="tessera.tile_size",
             subtype="PIXEL"),
     # -- passes (Blender only: the command line writes the Combined image) ----------
