@@ -18,6 +18,13 @@ GLOSSY = 1      # Glossy BSDF, GGX, no Fresnel
 PRINCIPLED = 2  # Principled BSDF approximation: diffuse + GGX specular + metallic
 KIND_NAMES = {DIFFUSE: "diffuse", GLOSSY: "glossy", PRINCIPLED: "principled"}
 
+# vertices at or beyond this are Blender's stand-in for infinity (FLT_MAX), or near it
+HUGE_COORDINATE = 1e30
+# a triangle whose doubled area is at most this share of its longest edge squared has
+# collinear corners and no face normal (far above float64's rounding of the cross
+# product, far below the thinnest real sliver)
+DEGENERATE_SINE = 1e-12
+
 
 class SceneError(ValueError):
     """Input that cannot be rendered; the message names the offending object."""
@@ -174,15 +181,23 @@ class Scene:
             more = f" and {len(ids) - 3} more" if len(ids) > 3 else ""
             return f" (in {shown}{more})" if shown else ""
 
-        finite = np.isfinite(pos).all(axis=(1, 2))
-        face_n = np.cross(pos[:, 1] - pos[:, 0], pos[:, 2] - pos[:, 0]).astype(np.float64)
+        # Blender stores an infinite coordinate as FLT_MAX: such a vertex is as unusable
+        # as a NaN, and must not take part in any other triangle's judgement
+        with np.errstate(invalid="ignore"):
+            finite = (np.abs(pos) < HUGE_COORDINATE).all(axis=(1, 2))
+        # a triangle is degenerate by its own shape, judged in float64 (its area against
+        # its longest edge), never by the size of the rest of the scene
+        p64 = np.where(finite[:, None, None], pos, 0.0).astype(np.float64)
+        e1, e2 = p64[:, 1] - p64[:, 0], p64[:, 2] - p64[:, 0]
+        face_n = np.cross(e1, e2)
         area2 = np.linalg.norm(face_n, axis=1)
-        scale = max(float(np.abs(pos[finite]).max()) if finite.any() else 1.0, 1e-30)
-        nondegenerate = area2 > (scale * 1e-7) ** 2
+        longest2 = np.maximum(np.maximum((e1 * e1).sum(1), (e2 * e2).sum(1)),
+                              ((e2 - e1) ** 2).sum(1))
+        nondegenerate = (area2 > DEGENERATE_SINE * longest2) & (longest2 > 0)
         keep = finite & nondegenerate
         if (~finite).any():
-            warn(f"{int((~finite).sum())} triangles with non-finite vertices were dropped"
-                 + objects(~finite))
+            warn(f"{int((~finite).sum())} triangles with non-finite or infinite "
+                 f"(|x| >= {HUGE_COORDINATE:g}) vertices were dropped" + objects(~finite))
         if (finite & ~nondegenerate).any():
             warn(f"{int((finite & ~nondegenerate).sum())} zero-area triangles were dropped"
                  + objects(finite & ~nondegenerate))

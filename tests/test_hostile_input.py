@@ -1,0 +1,115 @@
+"""Geometry a hostile (or unlucky) user hands over: degenerate, tiny, huge, infinite.
+
+A triangle is judged by its own shape; a bad vertex drops only its own triangle and
+never decides anything about the others (issue 12).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from tessera.core import scene as sc
+from tessera.core.integrator import render
+from tessera.core.scene import World
+from tessera.core.settings import RenderSettings
+
+from support.scenes import make_scene, plane, uv_sphere
+
+WHITE = dict(name="w", kind=sc.DIFFUSE, base_color=(0.8, 0.8, 0.8))
+
+
+def _scene(pos, nrm=None):
+    pos = np.asarray(pos, np.float32)
+    if nrm is None:
+        nrm = np.tile(np.array([0, 0, 1], np.float32), (len(pos), 3, 1))
+    camera = make_scene([], [], World()).camera
+    return sc.Scene(pos, np.asarray(nrm, np.float32), np.zeros(len(pos), np.int32),
+                    sc.Materials.from_list([WHITE]), camera, World(color=np.ones(3, np.float32)))
+
+
+def _validated(pos, nrm=None):
+    s = _scene(pos, nrm)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        s.validate()
+    return s, [str(w.message) for w in caught]
+
+
+def test_a_centimetre_bead_on_a_20_km_ground_keeps_every_triangle():
+    ground, _ = plane(size=2e4)
+    bead, _ = uv_sphere(center=(0, 0, 0.005), radius=0.005, rings=8, segments=16)
+    s, messages = _validated(np.concatenate([ground, bead]))
+    assert s.triangle_count == len(ground) + len(bead), messages
+    assert not messages
+
+
+def test_one_far_away_triangle_does_not_make_the_scene_disappear():
+    bead, _ = uv_sphere(radius=0.5, rings=8, segments=16)
+    far = np.array([[[1e9, 0, 0], [1e9 + 1e4, 0, 0], [1e9, 1e4, 0]]], np.float32)
+    s, messages = _validated(np.concatenate([bead, far]))
+    assert s.triangle_count == len(bead) + 1, messages
+
+
+def test_an_infinite_vertex_drops_only_its_own_triangle_and_says_why():
+    bead, _ = uv_sphere(radius=0.5, rings=8, segments=16)
+    inf = np.array([[[0, 0, 0], [np.finfo(np.float32).max, 0, 0], [0, 1, 0]]], np.float32)
+    s, messages = _validated(np.concatenate([bead, inf]))
+    assert s.triangle_count == len(bead)
+    assert len(messages) == 1 and "1 triangles with non-finite or infinite" in messages[0]
+    assert s.extent() < 2.0          # the dropped vertex plays no part in the scene's size
+
+
+@pytest.mark.parametrize("size", [1e-4, 1.0, 1e6])
+def test_collinear_and_coincident_corners_are_dropped_at_any_size(size):
+    good = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]], np.float64) * size
+    collinear = np.array([[0, 0, 0], [1, 1, 0], [2, 2, 0]], np.float64) * size
+    point = np.zeros((3, 3))
+    sliver = np.array([[0, 0, 0], [1, 0, 0], [0.5, 1e-4, 0]], np.float64) * size
+    s, messages = _validated(np.stack([good, collinear, point, sliver]))
+    assert s.triangle_count == 2                         # the good one and the thin sliver
+    assert any("2 zero-area triangles were dropped" in m for m in messages), messages
+
+
+def test_fuzzed_meshes_keep_every_valid_triangle_and_render_finite():
+    # random meshes with NaN, Inf, FLT_MAX, huge and tiny coordinates, duplicated and
+    # degenerate triangles, zero and NaN normals, and both windings: each valid triangle
+    # (finite, below the infinite stand-in, corners clearly not collinear) is kept, and
+    # the render is finite
+    rng = np.random.default_rng(12)
+    for case in range(12):
+        n = 60
+        scale = 10.0 ** rng.uniform(-4, 6)
+        centre = rng.normal(size=3) * scale * 3
+        pos = centre + rng.normal(size=(n, 3, 3)) * scale
+        nrm = rng.normal(size=(n, 3, 3))
+        kind = rng.integers(0, 8, n)
+        pos[kind == 1, 0, 0] = np.nan
+        pos[kind == 2, 1, 2] = np.inf
+        pos[kind == 3, 2, 1] = np.finfo(np.float32).max
+        pos[kind == 4, 2] = pos[kind == 4, 1]                       # coincident corners
+        pos[kind == 5] = pos[kind == 5][:, [0, 2, 1]]               # other winding
+        pos[kind == 6] = pos[np.nonzero(kind == 6)[0] - 1]          # a duplicate
+        nrm[kind == 7] = 0.0
+        nrm[rng.random(n) < 0.1, 0, 0] = np.nan
+        p32 = pos.astype(np.float32)
+        p = p32.astype(np.float64)
+        area2 = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        longest2 = np.max([((p[:, i] - p[:, j]) ** 2).sum(1) for i, j in ((0, 1), (0, 2), (1, 2))],
+                          axis=0)
+        with np.errstate(invalid="ignore"):
+            valid = (np.isfinite(p) & (np.abs(p) < 1e30)).all(axis=(1, 2)) & (area2 > 1e-6 * longest2)
+        s = _scene(p32, nrm.astype(np.float32))
+        s.object_names, s.object_ids = ["fuzz"], np.zeros(n, np.int32)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            s.validate()
+        kept = {tuple(t.ravel()) for t in s.positions}
+        assert all(tuple(t.ravel()) in kept for t in p32[valid]), case
+        assert np.isfinite(s.normals).all() and np.allclose(np.linalg.norm(s.normals, axis=2), 1, atol=1e-5)
+        look = s.positions.reshape(-1, 3).mean(axis=0) if s.triangle_count else np.zeros(3)
+        s.camera = make_scene([], [], World(), eye=tuple(look + [0, -8 * scale, 2 * scale]),
+                              target=tuple(look), res=(16, 12)).camera
+        out = render(s, RenderSettings(samples=1, strategy="mis", seed=case))
+        assert np.isfinite(out.rgba).all(), case
