@@ -334,13 +334,16 @@ class EnvironmentSampler:
 
     def __init__(self, env: Environment, max_cells: int = 4096 * 2048, floor: float = 1e-3,
                  world_grid: int = 256):
-        self.env = env
+        # no reference to env is kept (env holds its sampler: a cycle would keep both
+        # images alive until the cyclic collector ran), only the rotation to world
         self.uniform = True
         self.in_map_space = False
+        self._q = None              # map -> world: d @ q, for a rotated map sampled in map space
         if env.image is None or env.strength <= 0 or not env.image.any():
             return
         if env.is_rotation_only:
             self.in_map_space = True
+            self._q = None if env._identity else env._q.copy()
             weights, rows, cols = self._map_weights(env, max_cells)
             H, W = env.height, env.width
             theta = np.pi * rows / H
@@ -443,9 +446,20 @@ class EnvironmentSampler:
         uu = ue[j] + fx * (ue[j + 1] - ue[j])
         d = equirect_to_direction(np.pi - 2 * np.pi * uu, z)
         pdf = (cdf[c + 1] - cdf[c]) / (self.total * self.cell_solid_angle(i, j))
-        if self.in_map_space:
-            d = self.env.to_world(d)
+        d = self.to_world(d)
         return d.reshape(shape + (3,)), pdf.reshape(shape)
+
+    def to_world(self, own: np.ndarray) -> np.ndarray:
+        """Directions in the sampler's own space (map space, or world) -> world."""
+        if not self.in_map_space:
+            return own
+        m = safe_normalize(own)
+        return m if self._q is None else m @ self._q
+
+    def to_own(self, world: np.ndarray) -> np.ndarray:
+        """World directions -> unit directions in the sampler's own space."""
+        d = safe_normalize(world)
+        return d if self._q is None else d @ self._q.T
 
     def pdf(self, wi) -> np.ndarray:
         """Solid-angle density (float64) of world directions wi (..., 3); any length,
@@ -456,8 +470,8 @@ class EnvironmentSampler:
         valid = frames.any3(np.abs(d) > 0)
         if self.uniform:
             return np.where(valid, 1.0 / FOUR_PI, 0.0).reshape(shape)
-        if self.in_map_space and not self.env._identity:
-            d = d @ self.env._q.T
+        if self._q is not None:
+            d = d @ self._q.T
         Hs, Ws = self.shape
         z = np.clip(d[:, 2], -1.0, 1.0)
         # z_edges decrease: row i holds z_edges[i+1] <= z <= z_edges[i]

@@ -93,11 +93,8 @@ def exact_bins(sampler: EnvironmentSampler, n_theta: int = 32, n_phi: int = 64) 
 
 def own_space(sampler: EnvironmentSampler):
     """sample(u) and pdf(dirs) of a sampler in its own space (map space, if it samples there)."""
-    env = sampler.env
-    if sampler.in_map_space:
-        return (lambda u: env.to_map(sampler.sample(u)[0]),
-                lambda m: sampler.pdf(env.to_world(m)))
-    return (lambda u: sampler.sample(u)[0]), sampler.pdf
+    return (lambda u: sampler.to_own(sampler.sample(u)[0]),
+            lambda m: sampler.pdf(sampler.to_world(m)))
 
 
 def exact_chi2(sampler: EnvironmentSampler, n_theta: int = 32, n_phi: int = 64, **kw):

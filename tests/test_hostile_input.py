@@ -113,3 +113,32 @@ def test_fuzzed_meshes_keep_every_valid_triangle_and_render_finite():
                               target=tuple(look), res=(16, 12)).camera
         out = render(s, RenderSettings(samples=1, strategy="mis", seed=case))
         assert np.isfinite(out.rgba).all(), case
+
+
+def test_a_render_leaves_no_reference_cycle_holding_the_hdri():
+    # each render's environment (HDRI pixels, sampling tables) must be freed when the
+    # render's objects go, not when the cyclic garbage collector happens to run
+    import gc
+    import weakref
+
+    from tessera.core.integrator import Renderer
+    from tessera.core.plan import plan_render
+    from support.scenes import sun_sky_image
+
+    world = World(image=sun_sky_image(64, 32, sun_ratio=1e3))
+    scene = make_scene([(*uv_sphere(rings=8, segments=16), 0), (*plane(), 0)], [WHITE], world,
+                       res=(16, 12))
+    gc.collect()
+    gc.disable()
+    try:
+        for strategy in ("mis", "regions", "pixel", "auto"):
+            renderer = Renderer(plan_render(scene, RenderSettings(samples=1, strategy=strategy,
+                                                                  regions=16)))
+            renderer.render()
+            refs = [weakref.ref(x) for x in (renderer, renderer.plan, renderer.environment,
+                                             renderer.environment.sampler, renderer.shader)]
+            del renderer
+            alive = [r() for r in refs if r() is not None]
+            assert not alive, (strategy, [type(x).__name__ for x in alive])
+    finally:
+        gc.enable()
