@@ -278,6 +278,11 @@ class ConvolutionMap:
                 "values": np.ascontiguousarray(self.values),
                 "pole_values": np.ascontiguousarray(self.pole_values)}
 
+    def usable_as_weights(self) -> bool:
+        """Every texel and pole value finite and non-negative."""
+        t = self._table
+        return bool(np.isfinite(t).all() and (t >= 0).all())
+
     @classmethod
     def from_arrays(cls, arrays) -> "ConvolutionMap":
         lobe = LobeSpec(str(np.asarray(arrays["kind"])), float(np.asarray(arrays["alpha"])))

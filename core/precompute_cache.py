@@ -5,9 +5,11 @@ by a sha256 content hash (`content_key`) of everything that determines it plus
 `FORMAT_VERSION`. Files are written to a temporary name in the cache directory and moved
 into place with `os.replace`, so a reader sees either the old entry or the new one, never
 half a file. Nothing is pickled: arrays are saved as .npy members and loaded with
-``allow_pickle=False``. The full key, the kind and the format version are stored inside
-the file and checked on load, so a stale entry or a 32-hex-digit prefix collision is
-rebuilt, as is any file that fails to load (with a warning). A cache that cannot be
+``allow_pickle=False``. The full key, the kind, the format version and a checksum of the
+arrays are stored inside the file and checked on load, so a stale entry, a
+32-hex-digit prefix collision or an entry changed after it was written is rebuilt, as is
+any file that fails to load (with a warning); the callers' parsers then check the
+contents themselves. A cache that cannot be
 written to warns once and carries on without storing.
 """
 from __future__ import annotations
@@ -29,13 +31,14 @@ import numpy as np
 from .environment import Environment
 from .scene import World
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2      # 2: entries carry a checksum of their arrays
 
 # Members every entry carries besides the caller's arrays; callers may not use these names.
 _VERSION_MEMBER = "__tessera_format__"
 _KEY_MEMBER = "__tessera_key__"
 _KIND_MEMBER = "__tessera_kind__"
-_RESERVED = (_VERSION_MEMBER, _KEY_MEMBER, _KIND_MEMBER)
+_CHECKSUM_MEMBER = "__tessera_checksum__"
+_RESERVED = (_VERSION_MEMBER, _KEY_MEMBER, _KIND_MEMBER, _CHECKSUM_MEMBER)
 
 _ENTRY_NAME = re.compile(r"^[a-z0-9_]+-[0-9a-f]{32}\.npz$")
 _TEMP_NAME = re.compile(r"^\.[a-z0-9_]+-[0-9a-f]{32}\..*\.tmp$")
@@ -164,6 +167,17 @@ def _sanitize_kind(kind: str) -> str:
     return name or "entry"
 
 
+def _checksum(arrays: dict) -> str:
+    """Digest of the caller's arrays as written (names, dtypes, shapes, bytes): an entry
+    whose members were changed after writing, in any way, no longer matches it."""
+    h = hashlib.blake2b(digest_size=16)
+    for name in sorted(arrays):
+        a = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}\0{a.dtype.str}\0{a.shape}\0".encode())
+        h.update(a.view(np.uint8).reshape(-1) if a.size else b"")
+    return h.hexdigest()
+
+
 def _write_npz(file, payload: dict) -> None:
     """Write the entry's arrays (a seam so tests can make a write fail half way)."""
     np.savez(file, **payload)
@@ -251,9 +265,12 @@ class PrecomputeCache:
                 raise _BadEntry(f"stored kind {str(stored_kind)!r} is not {kind!r}")
             # reading each member here (not lazily) checks its CRC and detaches it from the file
             arrays = {name: npz[name] for name in npz.files if name not in _RESERVED}
+            stored_sum = npz[_CHECKSUM_MEMBER]
         for name, value in arrays.items():
             if not isinstance(value, np.ndarray):      # NpzFile hands non-.npy members as bytes
                 raise _BadEntry(f"member {name!r} is not an array")
+        if stored_sum.shape != () or str(stored_sum) != _checksum(arrays):
+            raise _BadEntry("its arrays do not match the checksum written with them")
         return arrays
 
     @staticmethod
@@ -319,6 +336,7 @@ class PrecomputeCache:
             if a.dtype.hasobject:
                 raise TypeError(f"array {name!r} has object dtype; it would need pickle")
             payload[name] = a
+        payload[_CHECKSUM_MEMBER] = np.array(_checksum(payload))
         payload[_VERSION_MEMBER] = np.array(FORMAT_VERSION, np.int64)
         payload[_KEY_MEMBER] = np.array(key)
         payload[_KIND_MEMBER] = np.array(kind)

@@ -92,11 +92,8 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
                            format=tessellation.FORMAT_VERSION)
 
     def parse_tessellation(arrays) -> Tessellation:
-        t = Tessellation.from_arrays(arrays)
-        V = t.vertices.shape[0]
-        if (t.regions != int(regions) or t.tri_vertices.min() < 0 or t.tri_vertices.max() >= V
-                or not np.all(np.isfinite(t.triangles))
-                or abs(t.solid_angles.sum() - 4 * np.pi) > 1e-6):
+        t = Tessellation.from_arrays(arrays)        # checks every member's contents
+        if t.regions != int(regions):
             raise ValueError("tessellation does not match its key")
         return t
 
@@ -110,12 +107,18 @@ def build_region_plan(environment, materials: Materials, material_ids: np.ndarra
 
     def parse_map(lobe: LobeSpec):
         def parse(arrays) -> ConvolutionMap:
+            T = tess.triangles.shape[0]
+            alpha = np.asarray(arrays["alpha"])
+            if (np.shape(arrays.get("pole_values")) != (2, T) or alpha.shape != ()
+                    or float(alpha) != lobe.alpha):
+                raise ValueError("map's pole values or alpha do not fit")
             m = ConvolutionMap.from_arrays(arrays)
             # an entry must be the map that was asked for, and usable as weights
             if (m.lobe != lobe or m.map_res != int(map_res)
-                    or m.values.shape != (int(map_res), 2 * int(map_res), tess.triangles.shape[0])
-                    or not np.all(np.isfinite(m.values)) or np.any(m.values < 0)):
+                    or m.values.shape != (int(map_res), 2 * int(map_res), T)):
                 raise ValueError("map does not match its key")
+            if not m.usable_as_weights():
+                raise ValueError("map has NaN, infinite or negative values")
             return m
         return parse
 

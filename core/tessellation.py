@@ -169,7 +169,46 @@ class Tessellation:
                 and len(tess._node_children) == len(tess._node_normals)
                 == len(tess._node_triangle) >= 8):
             raise ValueError("tessellation arrays have inconsistent shapes")
+        tess._check_contents()
         return tess
+
+    def _check_contents(self) -> None:
+        """Refuse arrays whose values (not only shapes) cannot be this tessellation's: a
+        cache entry that passes is safe to index with and to sample from (ValueError)."""
+        T, V, N = len(self.triangles), len(self.vertices), len(self._node_children)
+        kids, leaf_tri = self._node_children, self._node_triangle
+        leaf = (kids == -1).all(axis=1)
+        split = ~leaf
+        # children come after their parent (the builder appends them), so the tree has
+        # no cycle and locate always ends at a leaf
+        parent = np.arange(N)[:, None]
+        if not (np.all((kids[split] > parent[split]) & (kids[split] < N))
+                and np.all(leaf_tri[split] == -1) and kids.shape[1] == 2):
+            raise ValueError("tessellation tree has children out of range")
+        if not np.array_equal(np.sort(leaf_tri[leaf]), np.arange(T)):
+            raise ValueError("tessellation tree's leaves do not name each triangle once")
+        level = np.zeros(N, np.int64)
+        for node in np.flatnonzero(split):          # parents first: children come later
+            level[kids[node]] = level[node] + 1
+        if self.depth != int(level[leaf].max(initial=0)):
+            raise ValueError("tessellation depth does not match its tree")
+        # the tree's planes put each triangle's own centre in that triangle
+        if T and not np.array_equal(self.locate(self.triangles.sum(axis=1)), np.arange(T)):
+            raise ValueError("tessellation tree does not locate its own triangles")
+        if not (np.isfinite(self._node_normals).all() and np.isfinite(self.vertices).all()
+                and np.allclose(np.linalg.norm(self.vertices, axis=1), 1.0, atol=1e-9)):
+            raise ValueError("tessellation has non-finite or non-unit directions")
+        if (self.tri_vertices.min(initial=0) < 0 or self.tri_vertices.max(initial=0) >= V
+                or not np.array_equal(self.vertices[self.tri_vertices], self.triangles)):
+            raise ValueError("tessellation triangles do not match their vertices")
+        omega = self.solid_angles
+        if (not np.all(np.isfinite(omega) & (omega > 0))
+                or abs(omega.sum() - 4 * np.pi) > 1e-6
+                or self.region.min(initial=0) < 0 or self.region.max(initial=0) >= self.regions
+                or not np.allclose(np.bincount(self.region, weights=omega,
+                                               minlength=self.regions),
+                                   self.region_solid_angles, rtol=1e-9, atol=1e-12)):
+            raise ValueError("tessellation solid angles or regions are inconsistent")
 
 
 # -- building -------------------------------------------------------------------------

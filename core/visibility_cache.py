@@ -97,8 +97,10 @@ class VisibilityCache:
         n = self.position.shape[0]
         if self.normal.shape[0] != n or self.radius.shape[0] != n:
             raise ValueError("cache point arrays differ in length")
-        if n and (not np.all(self.radius > 0) or not np.all(np.isfinite(self.position))
-                  or np.abs(np.linalg.norm(self.normal, axis=1) - 1.0).max() > 1e-3):
+        # (written so that a NaN anywhere fails: every comparison with NaN is False)
+        if n and not (np.all((self.radius > 0) & np.isfinite(self.radius))
+                      and np.all(np.isfinite(self.position))
+                      and np.all(np.abs(np.linalg.norm(self.normal, axis=1) - 1.0) <= 1e-3)):
             raise ValueError("cache points need finite positions, unit normals and radii > 0")
         self._max_radius = float(self.radius.max()) if n else 0.0
         self._tree = None
@@ -128,7 +130,10 @@ class VisibilityCache:
         res = int(np.asarray(arrays["resolution"]))
         images = np.asarray(arrays["images"])
         n = np.asarray(arrays["position"]).shape[0]
-        if not MIN_RES <= res <= MAX_RES or images.dtype != np.uint8 or images.shape != (n, res * res):
+        if (not MIN_RES <= res <= MAX_RES or images.dtype != np.uint8
+                or images.shape != (n, res * res)
+                or np.shape(arrays["position"]) != (n, 3) or np.shape(arrays["normal"]) != (n, 3)
+                or np.shape(arrays["radius"]) != (n,)):
             raise ValueError("visibility cache arrays do not fit together")
         return cls(res, arrays["position"], arrays["normal"], arrays["radius"], images,
                    dict(stats or {}))

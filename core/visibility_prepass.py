@@ -300,7 +300,7 @@ def _to_arrays(cache: VisibilityCache) -> dict:
 
 def _from_arrays(arrays) -> VisibilityCache:
     stats = np.asarray(arrays["stats"]).reshape(-1)
-    if stats.size != len(_STAT_KEYS) or stats.dtype.kind != "i":
+    if stats.size != len(_STAT_KEYS) or stats.dtype.kind != "i" or (stats < 0).any():
         raise ValueError("visibility cache stats do not fit")
     return VisibilityCache.from_arrays(arrays, dict(zip(_STAT_KEYS, (int(x) for x in stats))))
 

@@ -142,3 +142,123 @@ def test_a_render_leaves_no_reference_cycle_holding_the_hdri():
             assert not alive, (strategy, [type(x).__name__ for x in alive])
     finally:
         gc.enable()
+
+
+# -- a precompute cache that lies ---------------------------------------------------------
+
+def _damages(name: str, a: np.ndarray):
+    """(label, damaged copy) for one member: out-of-range values of its own kind, a
+    shorter array and a reshaped one."""
+    out = []
+    if a.dtype.kind == "f":
+        for label, value in (("nan", np.nan), ("negative", -1.0), ("inf", np.inf)):
+            d = a.copy()
+            d.reshape(-1)[d.size // 2 if d.size else 0:][:1] = value
+            out.append((label, d))
+    elif a.dtype.kind in "iu":
+        for label, value in (("negative", -5), ("too large", 10 ** 6)):
+            d = a.astype(np.int64)
+            d.reshape(-1)[d.size // 2 if d.size else 0:][:1] = value
+            out.append((label, d.astype(a.dtype) if a.dtype.kind == "i" else d))
+    else:
+        out.append(("wrong text", np.array("bogus")))
+    if name == "node_normals":                   # a plane turned over: a valid-looking tree
+        d = a.copy()
+        split = np.flatnonzero(np.any(a != 0, axis=1))[0]
+        d[split] = -d[split]
+        out.append(("flipped", d))
+    if a.ndim:
+        out.append(("truncated", a[:-1]))
+        if a.ndim > 1:
+            out.append(("flattened", a.reshape(-1)))
+    return out
+
+
+def _corruption_cases():
+    return [(kind, member) for kind, members in (
+        ("tessellation", ("regions", "depth", "triangles", "solid_angles", "region",
+                          "region_solid_angles", "vertices", "tri_vertices", "node_normals",
+                          "node_children", "node_triangle")),
+        ("convolution_map", ("kind", "alpha", "map_res", "values", "pole_values")),
+        ("visibility", ("resolution", "position", "normal", "radius", "images", "stats")))
+        for member in members]
+
+
+@pytest.fixture(scope="module")
+def cached_occluder(tmp_path_factory):
+    from support.scenes import sun_sky_image
+    world = World(image=sun_sky_image(64, 32, sun_dir=(0.3, 0.5, 0.8), sun_ratio=1e3))
+    glossy = dict(name="g", kind=sc.GLOSSY, base_color=(0.8, 0.8, 0.8), roughness=0.4)
+    scene = make_scene([(*plane(size=20), 0),
+                        (*uv_sphere(center=(0, 0, 1.1), radius=1.0, rings=12, segments=24), 1)],
+                       [WHITE, glossy], world, eye=(0, -4, 1.5), target=(0, 0, 0.5), res=(24, 18))
+    settings = dict(samples=1, strategy="regions", regions=16, map_res=8,
+                    visibility_resolution=8, visibility_rays=64, seed=3)
+    clean_dir = tmp_path_factory.mktemp("clean_cache")
+    clean = render(scene, RenderSettings(precompute_cache_dir=str(clean_dir), **settings))
+    assert {p.name.split("-")[0] for p in clean_dir.glob("*.npz")} == \
+        {"tessellation", "convolution_map", "visibility"}
+    return scene, settings, clean_dir, clean.rgba
+
+
+@pytest.mark.parametrize("kind,member", _corruption_cases())
+def test_every_corrupted_cache_member_is_rebuilt_with_a_warning(cached_occluder, tmp_path,
+                                                               kind, member):
+    # each member of each kind of entry, damaged in every way its type allows, is refused
+    # with one warning naming the kind, rebuilt, and the image equals the clean render's
+    import shutil
+
+    from tessera.core.precompute_cache import PrecomputeCacheWarning
+    scene, settings, clean_dir, clean = cached_occluder
+    files = sorted(clean_dir.glob(f"{kind}-*.npz"))
+    with np.load(files[0], allow_pickle=False) as npz:
+        original = {name: npz[name] for name in npz.files}
+    for label, damaged in _damages(member, original[member]):
+        cache = tmp_path / f"{member}-{label}".replace(" ", "_")
+        shutil.copytree(clean_dir, cache)
+        np.savez(cache / files[0].name, **dict(original, **{member: damaged}))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            got = render(scene, RenderSettings(precompute_cache_dir=str(cache), **settings))
+        cache_warnings = [str(w.message) for w in caught
+                          if issubclass(w.category, PrecomputeCacheWarning)]
+        assert len(cache_warnings) == 1 and kind in cache_warnings[0], (label, cache_warnings)
+        np.testing.assert_array_equal(got.rgba, clean, err_msg=f"{kind}.{member} {label}")
+
+
+# members whose negative values are legitimate (coordinates, directions), and counts that
+# may be as large as they like (the visibility pass's statistics: reports only)
+_SIGNED = {"triangles", "vertices", "node_normals", "position", "normal"}
+_UNBOUNDED = {"stats"}
+
+
+@pytest.mark.parametrize("kind,member", _corruption_cases())
+def test_impossible_contents_are_refused_even_under_a_matching_checksum(cached_occluder,
+                                                                        tmp_path, kind, member):
+    # a builder bug (or a hand edit that rewrites the checksum) must still not reach the
+    # render: every value no valid entry can hold is refused by the entry's own parser
+    import shutil
+
+    from tessera.core import precompute_cache as pc
+    scene, settings, clean_dir, clean = cached_occluder
+    files = sorted(clean_dir.glob(f"{kind}-*.npz"))
+    with np.load(files[0], allow_pickle=False) as npz:
+        original = {name: npz[name] for name in npz.files}
+    arrays = {k: v for k, v in original.items() if k not in pc._RESERVED}
+    for label, damaged in _damages(member, original[member]):
+        if (label == "negative" and member in _SIGNED) or (label == "too large"
+                                                           and member in _UNBOUNDED):
+            continue
+        cache = tmp_path / f"{member}-{label}".replace(" ", "_")
+        shutil.copytree(clean_dir, cache)
+        entry = dict(arrays, **{member: damaged})
+        reserved = {k: original[k] for k in pc._RESERVED}
+        reserved[pc._CHECKSUM_MEMBER] = np.array(pc._checksum(entry))
+        np.savez(cache / files[0].name, **entry, **reserved)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            got = render(scene, RenderSettings(precompute_cache_dir=str(cache), **settings))
+        cache_warnings = [str(w.message) for w in caught
+                          if issubclass(w.category, pc.PrecomputeCacheWarning)]
+        assert len(cache_warnings) == 1 and kind in cache_warnings[0], (label, cache_warnings)
+        np.testing.assert_array_equal(got.rgba, clean, err_msg=f"{kind}.{member} {label}")

@@ -557,7 +557,7 @@ def test_an_unusable_entry_is_rebuilt(tmp_path):
     arrays["images"] = arrays["images"][:, :-1]        # a layout that does not fit
     with open(entry, "wb") as f:
         np.savez(f, **arrays)
-    with pytest.warns(PrecomputeCacheWarning, match="unusable"):
+    with pytest.warns(PrecomputeCacheWarning, match="checksum|unusable"):
         again = Renderer(plan_render(scene, st))
     assert not again.plan.precompute["visibility"]["cache_hit"]
     np.testing.assert_array_equal(first.strategy.techniques[0].visibility.cache.images,
@@ -577,7 +577,7 @@ def test_a_rebuilt_entry_renders_what_a_cold_build_renders(tmp_path):
     arrays["images"] = arrays["images"][:, :-1]
     with open(entry, "wb") as f:
         np.savez(f, **arrays)
-    with pytest.warns(PrecomputeCacheWarning, match="unusable"):
+    with pytest.warns(PrecomputeCacheWarning, match="checksum|unusable"):
         rebuilt = Renderer(plan_render(scene, st))
     warm = Renderer(plan_render(scene, st))
     assert warm.plan.precompute["visibility"]["cache_hit"]
