@@ -28,6 +28,12 @@ _REGION_TABLE_ENTRIES = 1 << 21
 _MIN_REGION_CHUNK = 1024
 
 
+def _first_of_each_pixel(pixel_of: np.ndarray) -> np.ndarray:
+    """(n,) for each point, the first point (in batch order) of the same pixel."""
+    _, first, inverse = np.unique(pixel_of, return_index=True, return_inverse=True)
+    return first[inverse]
+
+
 class CameraSampleShader:
     """Shades camera samples of a scene with one strategy (thread-safe: it keeps no
     per-batch state)."""
@@ -75,11 +81,12 @@ class CameraSampleShader:
             total = np.zeros((h.size, 3))
             k = self.settings.light_samples
             dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
-            chunk = self._chunk or h.size
-            for a in range(0, h.size, chunk):
-                part = slice(a, min(h.size, a + chunk))
+            share = self._chunk is not None and self.settings.use_pixel_region_tables
+            for part in self._chunks(pixel_ids[h], aligned=share):
                 points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
                                        params.take(part), h[part])
+                if share:
+                    points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
                 u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
                 origin = np.repeat(position[part], k, axis=0)
                 normal_g = np.repeat(ng[part], k, axis=0)
@@ -99,6 +106,20 @@ class CameraSampleShader:
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
         return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
+
+    def _chunks(self, pixel_of: np.ndarray, aligned: bool) -> list[slice]:
+        """Slices of the hit points shaded together: at most about self._chunk points
+        (all of them without a region plan); `aligned` moves each cut to the next change of
+        pixel, so a pixel's samples share a chunk whatever the tile (pixel-major order)."""
+        n = pixel_of.size
+        step = self._chunk or max(n, 1)
+        cuts = list(range(step, n, step))
+        if aligned and cuts:
+            starts = np.flatnonzero(np.r_[True, pixel_of[1:] != pixel_of[:-1]])
+            at = np.searchsorted(starts, cuts)
+            cuts = sorted({int(starts[i]) if i < starts.size else n for i in at} - {0, n})
+        bounds = [0] + cuts + [n]
+        return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
     def _visible(self, position, ng, wi, contrib):
         """contrib where the shadow ray along wi escapes to the world, else 0."""

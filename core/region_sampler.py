@@ -44,19 +44,20 @@ def _heights(normals: np.ndarray, vertices: np.ndarray) -> np.ndarray:
             + normals[..., 2] * vertices[..., 2])
 
 
-def _count_at_or_below(cdf: np.ndarray, u: np.ndarray, block: int = 16) -> np.ndarray:
-    """(n, k) how many of each row's non-decreasing values cdf (n, T) are <= u (n, k):
-    exactly what comparing with every value gives, in O(T / block + block) per sample.
-    The blocks whose last value is <= u lie wholly at or below it; after them only the
-    next `block` values can be <= u (a window moved back to end at the row's end, if it
-    would pass it: the values it then repeats are <= u and counted in place)."""
-    n, T = cdf.shape
-    if T < 2 * block or n == 0:
-        return (cdf[:, None, :] <= u[..., None]).sum(axis=-1)
-    full = (cdf[:, block - 1::block][:, None, :] <= u[..., None]).sum(axis=-1)
+def _count_at_or_below(cdf: np.ndarray, u: np.ndarray, rows: np.ndarray,
+                       block: int = 16) -> np.ndarray:
+    """(n, k) how many of the non-decreasing values in row rows[i] of cdf (m, T) are
+    <= u[i] (n, k): exactly what comparing with every value gives, in O(T / block + block)
+    per sample. The blocks whose last value is <= u lie wholly at or below it; after them
+    only the next `block` values can be <= u (a window moved back to end at the row's end,
+    if it would pass it: the values it then repeats are <= u and counted in place)."""
+    T = cdf.shape[1]
+    if T < 2 * block or u.shape[0] == 0:
+        return (cdf[rows][:, None, :] <= u[..., None]).sum(axis=-1)
+    full = (cdf[:, block - 1::block][rows][:, None, :] <= u[..., None]).sum(axis=-1)
     start = np.minimum(full * block, T - block)
     windows = np.lib.stride_tricks.sliding_window_view(cdf.reshape(-1), block)
-    inside = windows[start + (np.arange(n) * T)[:, None]] <= u[..., None]
+    inside = windows[start + (rows * T)[:, None]] <= u[..., None]
     return start + inside.sum(axis=-1)
 
 
@@ -210,6 +211,20 @@ class RegionTechnique:
         return area
 
     def prepare(self, points: ShadingPoints) -> None:
+        """The cumulative triangle weights of each point's table: its own, or, where
+        points.table_of says so, another point's (one table serves all the samples of a
+        pixel; a density is exact whichever point's weights shaped it, as sample() and
+        pdf() use the same row)."""
+        if points.table_of is None:
+            cdf, active = self._table(points)
+            rows = np.arange(len(points))
+        else:
+            owners, rows = np.unique(points.table_of, return_inverse=True)
+            cdf, active = self._table(points.subset(owners))
+        points.scratch[self] = {"cdf": cdf, "active": active, "rows": rows}
+
+    def _table(self, points: ShadingPoints):
+        """(cdf (n, T) float64, active (n,)) of the points' own weights."""
         omega = self.tess.solid_angles.astype(np.float32)
         fraction = self._visible_fraction(self.normals(points))
         p_diffuse, p_spec, mirror = self.lobe_shares(points)
@@ -253,11 +268,12 @@ class RegionTechnique:
         last = cdf[:, -1:]
         cdf /= np.where((last > 0) & np.isfinite(last), last, 1.0)
         cdf[:, -1] = 1.0
-        points.scratch[self] = {"cdf": cdf, "active": (p_diffuse > 0) | (p_spec > 0)}
+        return cdf, (p_diffuse > 0) | (p_spec > 0)
 
     def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
         """(n, T) probability of each triangle for the prepared points."""
-        return np.diff(points.scratch[self]["cdf"], axis=1, prepend=0.0)
+        table = points.scratch[self]
+        return np.diff(table["cdf"], axis=1, prepend=0.0)[table["rows"]]
 
     @staticmethod
     def probability(cdf: np.ndarray, rows: np.ndarray, tri: np.ndarray) -> np.ndarray:
@@ -277,11 +293,11 @@ class RegionTechnique:
         tess = self.tess
         n, k = u.shape[0], u.shape[1]
         T = tess.triangles.shape[0]
-        rows = np.arange(n)[:, None]
+        rows = table["rows"][:, None]
         # claim 8: u0 falls in the sub-interval of one triangle: count the cumulative
         # values at or below it, per point (exact, and independent of the batch)
         cdf = table["cdf"]
-        tri = np.minimum(_count_at_or_below(cdf, u[..., 0]), T - 1)
+        tri = np.minimum(_count_at_or_below(cdf, u[..., 0], table["rows"]), T - 1)
         prob = self.probability(cdf, rows, tri)
         start = cdf[rows, tri] - prob
         # claim 9: renormalise u0 within its sub-interval and reuse it
@@ -318,14 +334,14 @@ class RegionTechnique:
             area[cut] = total
             wi[cut] = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
                                          np.stack([x, u1[cut]], axis=-1))
-        pdf = self._density(prob, area) * table["active"][:, None]
+        pdf = self._density(prob, area) * table["active"][rows]
         ok = (pdf > 0) & finite3(wi)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
 
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
         table = points.scratch[self]
         n = wi.shape[0]
-        rows = np.arange(n).reshape((-1,) + (1,) * (wi.ndim - 2))
+        rows = table["rows"].reshape((-1,) + (1,) * (wi.ndim - 2))
         tri = self.tess.locate(wi)
         prob = self.probability(table["cdf"], rows, tri)
         if self.horizon_split:
@@ -335,6 +351,6 @@ class RegionTechnique:
             p = np.where(dot(wi, ns) >= 0.0, p, 0.0)
         else:
             p = self._density(prob, self.tess.solid_angles[tri])
-        active = table["active"].reshape((n,) + (1,) * (wi.ndim - 2))
+        active = table["active"][rows]
         # (a finite wi has a non-zero |wi| sum exactly when a component is non-zero)
         return np.where(active & finite3(wi) & any3(wi), p, 0.0)

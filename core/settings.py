@@ -232,6 +232,9 @@ SETTINGS: tuple[Setting, ...] = (
             "BSDF share in the pixel product sampler", min=0.0, max=1.0, min_exclusive=True),
     Setting("pixel_map_width", "int", 32, "Internal", "Pixel Map Width",
             "Cells across the pixel strategy's grid", min=2, max=1024),
+    Setting("use_pixel_region_tables", "bool", True, "Internal", "Pixel Region Tables",
+            "The regions' per-point weights built once per pixel and pass, from its first "
+            "sample, and shared by its other samples (benchmarks/regions.py measures both)"),
     Setting("max_pass_samples", "int", 8, "Internal", "Samples per Pass",
             "Samples per pixel one pass adds at most", min=1, max=1024),
 )

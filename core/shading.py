@@ -22,9 +22,17 @@ class ShadingPoints:
     # per-batch tables of techniques (e.g. the pixel sampler's cell probabilities): kept
     # here, never on the technique, because one strategy serves every tile thread
     scratch: dict = dataclasses.field(default_factory=dict)
+    # (n,) for each point, the point of the batch whose per-point tables (the regions'
+    # weights) it samples with, e.g. the first sample of its pixel; None: its own
+    table_of: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.position.shape[0]
+
+    def subset(self, index: np.ndarray) -> "ShadingPoints":
+        """The points `index` (int array) as a batch of their own."""
+        return ShadingPoints(self.position[index], self.ng[index], self.ns[index],
+                             self.wo[index], self.params.take(index), self.pixel_index[index])
 
     @property
     def bsdf(self):

@@ -1,5 +1,6 @@
 """The region sampler (claims 6-16, 20): sample() against pdf(), weights, horizon, extremes."""
 import functools
+import dataclasses
 
 import numpy as np
 import pytest
@@ -385,4 +386,42 @@ def test_triangle_choice_counts_exactly_what_a_full_comparison_counts(T):
     u[:, 2] = np.nextafter(1.0, 0.0)
     u[:, 3] = 1.0                      # at the last value: every value counts
     full = (cdf[:, None, :] <= u[..., None]).sum(axis=-1)
-    np.testing.assert_array_equal(_count_at_or_below(cdf, u), full)
+    np.testing.assert_array_equal(_count_at_or_below(cdf, u, np.arange(300)), full)
+    # points that share rows (a pixel's samples reading one table)
+    rows = rng_.integers(0, 300, 500)
+    u2 = rng_.random((500, 4))
+    full2 = (cdf[rows][:, None, :] <= u2[..., None]).sum(axis=-1)
+    np.testing.assert_array_equal(_count_at_or_below(cdf, u2, rows), full2)
+
+
+@pytest.mark.parametrize("lobe", LOBES, ids=[c[0] for c in LOBES])
+def test_a_point_sampling_with_another_points_table_keeps_an_exact_density(lobe, tmp_path):
+    # a pixel's samples share its first sample's table (core/camera_samples.py): point B,
+    # its normal 40 degrees from A's, samples with A's triangle probabilities. It lands in
+    # each triangle with a visible part above B's horizon with exactly A's probability
+    # (the rest of the samples fail, pdf 0: left to the other techniques in MIS), and its
+    # pdf() agrees with sample()
+    _, kind, rough, wo = lobe
+    tech = RegionTechnique(plan_for("sun", 256, kind, rough), narrow_lobe_ratio=0.0)
+    tilt = np.radians(40)
+    normal_b = np.array([np.sin(tilt), 0.0, np.cos(tilt)])
+    a, b = one_point(kind, rough, (0, 0, 1), wo), one_point(kind, rough, normal_b, wo)
+    pair = ShadingPoints(np.zeros((2, 3)), np.concatenate([a.ng, b.ng]),
+                         np.concatenate([a.ns, b.ns]), np.concatenate([a.wo, b.wo]),
+                         brdf.SurfaceParams(*(np.concatenate([x, y]) for x, y in zip(
+                             dataclasses.astuple(a.params), dataclasses.astuple(b.params)))),
+                         np.zeros(2, int), table_of=np.array([0, 0]))
+    tech.prepare(pair)
+    prob_a = tech.triangle_probabilities(pair)
+    np.testing.assert_array_equal(prob_a[0], prob_a[1])
+    T = tech.tess.triangles.shape[0]
+    seen_by_b = tech.visible_area(np.arange(T), np.broadcast_to(normal_b, (T, 3))) > 0
+    assert prob_a[0][~seen_by_b].sum() > 1e-4           # some of A's mass is below B
+
+    def sample_b(u):
+        s = tech.sample(pair, np.stack([u, u]))
+        ok = s.pdf[1] > 0
+        np.testing.assert_allclose(tech.pdf(pair, s.wi)[1][ok], s.pdf[1][ok], rtol=1e-9)
+        return np.where(ok[:, None], s.wi[1], np.nan)
+    bins = DiscreteBins(prob_a[1] * seen_by_b, locate=tech.tess.locate)
+    ChiSquareTest(bins, sample_b, n_samples=200_000, seed=5).check(1e-3, out_dir=tmp_path)

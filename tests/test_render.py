@@ -43,7 +43,9 @@ def test_same_seed_same_image_for_any_tile_size_and_thread_count(strategy):
     scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
                        [glossy, WHITE], world, res=(40, 30))
     def run(**kw):
-        return render(scene, RenderSettings(samples=3, strategy=strategy, **kw)).rgba
+        # 6 samples: passes of 1, 1, 2 and 2, so that a pixel's samples share a pass (and
+        # with the regions, a region table)
+        return render(scene, RenderSettings(samples=6, strategy=strategy, **kw)).rgba
     base = run(tile_size=64, threads=1, seed=9)
     # small tiles on two threads: techniques must keep no per-batch state of their own
     for tile, threads in ((7, 2), (16, 1), (13, 2)):
@@ -259,3 +261,26 @@ def test_auto_needs_no_pilot_where_the_regions_cannot_help():
     r = Renderer(plan_render(scene, RenderSettings(samples=1, strategy="auto")))
     assert r.strategy.name == "brdf" and r.plan.log.find("strategy_choice") is None
     assert any(s.startswith("auto: a constant world") for s in r.plan.log.skipped)
+
+
+def test_a_pixels_shared_region_table_leaves_the_image_unbiased():
+    # one region table per pixel and pass (built at its first sample, used by all of its
+    # samples) changes the density each sample is drawn from, never the expected value:
+    # converged renders with and without sharing agree within their noise, block by
+    # block, on a curved glossy sphere, its shadow and its silhouette under a sun
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.35)
+    world = World(image=sun_sky_image(64, 32, sun_dir=(0.3, 0.5, 0.8), sun_ratio=1e3))
+    scene = make_scene([(*uv_sphere(center=(0, 0, 1.0), radius=1.0, rings=16, segments=32), 0),
+                        (*plane(size=20), 1)], [glossy, WHITE], world, eye=(0, -4, 1.5),
+                       target=(0, 0, 0.6), res=(16, 12))
+    images = {}
+    for share in (True, False):
+        r = render(scene, RenderSettings(samples=512, strategy="regions", regions=64, seed=4,
+                                         use_pixel_region_tables=share,
+                                         use_visibility_cache=False))
+        images[share] = (r.rgba[..., :3].astype(np.float64), r.variance.astype(np.float64))
+    (a, va), (b, vb) = images[True], images[False]
+    blocks = lambda x: x.reshape(3, 4, 4, 4, 3).sum(axis=(1, 3))       # 4x4-pixel blocks
+    z = (blocks(a) - blocks(b)) / np.sqrt(blocks(va) + blocks(vb) + 1e-30)
+    assert np.abs(z).max() < 4.5, np.abs(z).max()
+    assert abs(a.mean() / b.mean() - 1) < 0.01
