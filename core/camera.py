@@ -59,3 +59,15 @@ def generate_rays(cam: Camera, px: np.ndarray, py: np.ndarray, jitter: np.ndarra
     # Cycles starts camera rays at the near clip plane (measured along the view axis)
     t0 = cam.clip_start / np.maximum(-(d @ rot[:, 2]), 1e-12)
     return origins + d * t0[:, None], d
+
+
+def clip_lengths(cam: Camera, dirs: np.ndarray) -> np.ndarray:
+    """(n,) how far camera rays along unit dirs (n, 3) reach from their start (the near
+    clip plane, see generate_rays) to the far one: Cycles ends a camera ray at clip_end,
+    measured along the view axis, and what lies beyond shows the world."""
+    length = max(0.0, float(cam.clip_end) - float(cam.clip_start))
+    if cam.type == "ORTHO":
+        return np.full(dirs.shape[0], length)
+    m = np.asarray(cam.matrix_world, np.float64)
+    forward = -m[:3, 2] / np.linalg.norm(m[:3, 2])
+    return length / np.maximum(dirs @ forward, 1e-12)

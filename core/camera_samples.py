@@ -13,7 +13,7 @@ from typing import Optional
 import numpy as np
 
 from . import brdf, rng
-from .camera import generate_rays
+from .camera import clip_lengths, generate_rays
 from .frames import any3, dot3, norm3, weighted_corners
 from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
@@ -58,7 +58,7 @@ class CameraSampleShader:
         jitter = numbers.draw(None, rng.Dimensions.PIXEL, 2)
         origins, dirs = generate_rays(cam, (pixel_ids % cam.width).astype(np.float64),
                                       (pixel_ids // cam.width).astype(np.float64), jitter)
-        hits = self.tracer.intersect(origins, dirs)
+        hits = self.tracer.intersect(origins, dirs, clip_lengths(cam, dirs))
         value = np.zeros((m, 3))
         albedo = np.zeros((m, 3))
         normal = np.zeros((m, 3))

@@ -52,7 +52,8 @@ class Tracer:
         """Origins of rays leaving points (n, 3) on the side of normals (n, 3)."""
         return points + normals * self.offset_at(points)[:, None]
 
-    def intersect(self, origins: np.ndarray, dirs: np.ndarray) -> Hits:
+    def intersect(self, origins: np.ndarray, dirs: np.ndarray, tmax=None) -> Hits:
+        """Closest hits before tmax (n,) (default: infinity)."""
         n = origins.shape[0]
         if self._scene is None or n == 0:
             return Hits(np.full(n, -1, np.int64), np.full(n, FAR, np.float32),
@@ -61,7 +62,9 @@ class Tracer:
         for i in range(0, n, CHUNK):
             o = np.ascontiguousarray(origins[i:i + CHUNK], np.float32)
             d = np.ascontiguousarray(dirs[i:i + CHUNK], np.float32)
-            r = self._scene.run(o, d, output=1)
+            dist = (None if tmax is None
+                    else np.ascontiguousarray(np.minimum(tmax[i:i + CHUNK], FAR), np.float32))
+            r = self._scene.run(o, d, dists=dist, output=1)
             prim.append(r["primID"].astype(np.int64))
             t.append(r["tfar"])
             u.append(r["u"])

@@ -29,7 +29,7 @@ from typing import Optional
 import numpy as np
 
 from . import rng
-from .camera import generate_rays
+from .camera import clip_lengths, generate_rays
 from .color import luminance
 from .frames import frame_from_normal
 from .tracing import surface_at
@@ -73,7 +73,7 @@ def _camera_points(tracer, scene, px: np.ndarray, py: np.ndarray, spacing: float
     cam = scene.camera
     zero = np.zeros((px.size, 2))
     origin, d = generate_rays(cam, px, py, zero)
-    hits = tracer.intersect(origin, d)
+    hits = tracer.intersect(origin, d, clip_lengths(cam, d))
     h = np.nonzero(hits.hit)[0]
     surface = surface_at(scene.positions, hits, h, d[h])
     # a zero-area triangle has no normal to blend by: no cache point there

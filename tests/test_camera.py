@@ -58,3 +58,26 @@ def test_rays_span_the_frame_corners_and_follow_the_camera_transform():
     expect /= np.linalg.norm(expect, axis=1, keepdims=True)
     np.testing.assert_allclose(d, expect, atol=1e-12)
     np.testing.assert_allclose(o, [[1, 2, 3], [1, 2, 3]])
+
+
+@pytest.mark.parametrize("cam_type", ["PERSP", "ORTHO"])
+def test_objects_beyond_clip_end_show_the_world_as_in_cycles(cam_type):
+    # Cycles ends camera rays at the far clip plane, measured along the view axis: a
+    # ground 10 m below a camera looking straight down fills the whole frame, corners
+    # included (their rays are longer than 10.05 m), at clip_end 10.05, and is gone, the
+    # world shown instead, at 9.95
+    import dataclasses
+
+    from support.scenes import make_scene, plane
+    from tessera.core.integrator import render
+    from tessera.core.scene import DIFFUSE, World
+    from tessera.core.settings import RenderSettings
+    sky = np.array([0.2, 0.4, 0.9], np.float32)
+    scene = make_scene([(*plane(size=400), 0)], [dict(name="d", kind=DIFFUSE)], World(color=sky),
+                       eye=(0, 0, 10), target=(0, 0.0001, 0), res=(16, 12), type=cam_type)
+    images = {}
+    for end in (9.95, 10.05):
+        scene.camera = dataclasses.replace(scene.camera, clip_end=end)
+        images[end] = render(scene, RenderSettings(samples=1, strategy="mis", seed=1)).rgba[..., :3]
+    np.testing.assert_allclose(images[9.95], np.broadcast_to(sky, images[9.95].shape), rtol=1e-6)
+    assert (np.abs(images[10.05] - sky).max(axis=-1) > 1e-2).all()
