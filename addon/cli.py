@@ -133,6 +133,11 @@ def run_render(args) -> int:
         if not 1 <= args.percentage <= 1000:
             raise SceneError("percentage must be between 1 and 1000")
         overrides["resolution_percentage"] = args.percentage
+    from ..core.image_io import check_writable, write_image
+    # found now, not after a long render
+    check_writable(args.output)
+    if args.stats_json:
+        check_writable(args.stats_json, "stats")
     t = time.perf_counter()
     blend_scene = export.open_file(args.blend)
     settings = settings_from_args(args, properties.blend_render_settings(blend_scene))
@@ -144,9 +149,6 @@ def run_render(args) -> int:
                                        export_seconds=export_seconds, progress=bar)
     finally:
         bar.close()
-    from ..core.image_io import write_image
-    out_dir = os.path.dirname(os.path.abspath(args.output))
-    os.makedirs(out_dir, exist_ok=True)
     write_image(args.output, result.rgba)
     if args.stats_json:
         with open(args.stats_json, "w") as f:

@@ -10,6 +10,23 @@ from .color import linear_to_srgb
 FORMATS = (".exr", ".png")
 
 
+def check_writable(path: str, what: str = "output") -> None:
+    """Refuse, before any work, a file that could not be written at the end: OSError
+    naming the file and the reason. Its folder is created if missing (as Blender does)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if os.path.isdir(path):
+        raise OSError(f"cannot write {what} {path!r}: it is a folder")
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as exc:
+        raise OSError(f"cannot write {what} {path!r}: its folder cannot be created "
+                      f"({exc.strerror or exc})") from None
+    if not os.access(folder, os.W_OK):
+        raise OSError(f"cannot write {what} {path!r}: its folder {folder!r} is not writable")
+    if os.path.exists(path) and not os.access(path, os.W_OK):
+        raise OSError(f"cannot write {what} {path!r}: the file is read-only")
+
+
 def write_image(path: str, rgba: np.ndarray) -> None:
     """rgba: (H, W, 4) float32 linear, premultiplied, row 0 at the top. The format follows
     the extension (EXR keeps it premultiplied, as Blender's EXRs are)."""
@@ -35,14 +52,21 @@ def write_image(path: str, rgba: np.ndarray) -> None:
     else:       # the values are straight already: OpenImageIO must not divide them again
         spec.attribute("oiio:UnassociatedAlpha", 1)
     tmp = path + ".tmp" + ext
-    out = oiio.ImageOutput.create(tmp)
-    if out is None or not out.open(tmp, spec):
-        raise OSError(f"cannot write {path!r}: {oiio.geterror()}")
-    ok = out.write_image(data)
-    out.close()
-    if not ok:
-        raise OSError(f"cannot write {path!r}: {oiio.geterror()}")
-    os.replace(tmp, path)   # never leave a half-written image under the final name
+    try:
+        out = oiio.ImageOutput.create(tmp)
+        if out is None or not out.open(tmp, spec):
+            raise OSError(f"cannot write {path!r}: {oiio.geterror() or 'no writer'}")
+        ok = out.write_image(data)
+        out.close()
+        if not ok:
+            raise OSError(f"cannot write {path!r}: {oiio.geterror() or 'write failed'}")
+        try:
+            os.replace(tmp, path)   # never leave a half-written image under the final name
+        except OSError as exc:
+            raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
+    finally:
+        if os.path.exists(tmp):     # a failed write or rename leaves nothing behind
+            os.remove(tmp)
 
 
 def read_image(path: str) -> np.ndarray:

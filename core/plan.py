@@ -19,6 +19,7 @@ from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
 from .environment import Environment
+from .memory_budget import check_fits
 from .precompute_cache import PrecomputeCache
 from .region_plan import RegionPlan, build_region_plan
 from .scene import Scene
@@ -63,6 +64,8 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     `should_stop` is asked between the stages and inside the long ones (the convolution
     maps); a yes raises RenderCancelled."""
     st = settings.validate()
+    cam = scene.camera
+    check_fits(cam.width, cam.height, st.tile_size, st.max_pass_samples, st.worker_threads())
     log = BuildLog()
     disk = PrecomputeCache(st.precompute_cache_dir, enabled=st.use_precompute_cache)
     precompute: dict = {"cache_dir": str(disk.directory) if st.use_precompute_cache else None}

@@ -93,6 +93,14 @@ def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
     (["render", GLOSSY, "-o", "x.jpg"], ".exr or .png"),
     (["render", GLOSSY, "-o", "x.exr", "--samples", "0"], "sample count, a time limit"),
     (["render", GLOSSY, "-o", "x.exr", "--percentage", "0"], "percentage"),
+    (["render", GLOSSY, "-o", "x.exr", "--threads", "-3"], "Threads (threads) must be in [0, 1024]"),
+    (["render", GLOSSY, "-o", "x.exr", "--light-samples", "100000"], "(light_samples) must be in [1, 256]"),
+    (["render", GLOSSY, "-o", "x.exr", "--seed", str(2 ** 64)], "Seed (seed) must be in [0, 2147483647]"),
+    (["render", GLOSSY, "-o", "x.exr", "--resolution", "65536x65536"],
+     "image buffers 859.0 GB"),
+    (["render", GLOSSY, "-o", os.path.join(GLOSSY, "x.exr")], "its folder cannot be created"),
+    (["render", GLOSSY, "-o", "x.exr", "--stats-json", os.path.join(GLOSSY, "s.json")],
+     "cannot write stats"),
 ])
 def test_user_errors_are_one_line_and_exit_2(args, words):
     r = tessera(*args)
@@ -100,6 +108,26 @@ def test_user_errors_are_one_line_and_exit_2(args, words):
     assert "Traceback" not in r.stderr
     lines = [l for l in r.stderr.splitlines() if l.startswith("tessera: error")]
     assert len(lines) == 1 and words in lines[0], r.stderr
+
+
+def test_an_output_that_cannot_be_written_is_refused_before_the_render(tmp_path):
+    # a folder in the way of the output file: refused at once, nothing left behind
+    folder = tmp_path / "out.exr"
+    folder.mkdir()
+    (folder / "keep.txt").write_text("mine")
+    r = tessera("render", GLOSSY, "-o", str(folder), "--samples", "64")
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert "it is a folder" in r.stderr
+    assert sorted(p.name for p in tmp_path.rglob("*")) == ["keep.txt", "out.exr"]
+
+
+def test_a_failed_final_rename_leaves_no_temporary_file(tmp_path):
+    from tessera.core.image_io import write_image
+    folder = tmp_path / "out.exr"
+    folder.mkdir()
+    with pytest.raises(OSError, match="cannot write"):
+        write_image(str(folder), np.ones((4, 4, 4), np.float32))
+    assert [p.name for p in tmp_path.iterdir()] == ["out.exr"]
 
 
 def test_a_file_that_is_not_a_blend_is_a_clear_error(tmp_path):
