@@ -49,6 +49,10 @@ def parse_args():
                    help="folder of the sample .blend files")
     p.add_argument("--blas-threads", type=int, default=1,
                    help="OpenBLAS threads (0: its default)")
+    p.add_argument("--pixel-tables", nargs="+", default=["on"], choices=["on", "off"],
+                   help="regions: one region table per pixel and pass (on), or per sample "
+                        "(off); compare with --samples 16 or more (passes of 1 sample share "
+                        "nothing)")
     return p.parse_args()
 
 
@@ -117,23 +121,28 @@ def main() -> int:
         scene = export.export_file(blend)
         scene.camera = dataclasses.replace(scene.camera, resolution_x=W, resolution_y=H,
                                            resolution_percentage=100)
-        for strategy in args.strategies:
+        variants = [(s, t) for s in args.strategies
+                    for t in (args.pixel_tables if s == "regions" else ["on"])]
+        for strategy, tables in variants:
             renderers = {}
             for threads in args.threads:
                 r = Renderer(plan_render(scene, RenderSettings(
-                    samples=args.samples, strategy=strategy, threads=threads)))
+                    samples=args.samples, strategy=strategy, threads=threads,
+                    use_pixel_region_tables=tables == "on")))
                 renderers[threads] = (r, _EmbreeClock(r.tracer))
             runs = {threads: [] for threads in args.threads}
             for _ in range(args.repeats):
                 for threads, (r, clock) in renderers.items():
                     runs[threads].append(measure(r, clock))
+            label = strategy if len(args.pixel_tables) == 1 or strategy != "regions" else \
+                f"{strategy} (pixel tables {tables})"
             for threads, rs in runs.items():
                 n = rs[0].camera_samples
                 cam, shadow = rs[0].camera_rays / n, rs[0].shadow_rays / n
                 embree_bound = 1.0 / (cam / EMBREE_CLOSEST_HIT + shadow / EMBREE_OCCLUSION)
                 share = (f"{100 * statistics.median(x.embree / x.wall for x in rs):.0f} %"
                          if threads == 1 else "")
-                rows.append([name, strategy, threads,
+                rows.append([name, label, threads,
                              f"{statistics.median(n / x.wall for x in rs) / 1e6:.3f}",
                              f"{statistics.median(1e6 * x.cpu / n for x in rs):.1f}",
                              f"{cam + shadow:.2f}", share, f"{embree_bound / 1e6:.2f}"])

@@ -118,7 +118,10 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies,
                   log: BuildLog, should_stop):
     """The `auto` strategy's choice among `strategies` (core/strategy_choice.py)."""
     triangles = region_plan.tessellation.triangles.shape[0]
-    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(s.name, triangles))
+    tables = strategy_choice.tables_per_sample(st.samples, st.max_pass_samples,
+                                               st.use_pixel_region_tables)
+    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(s.name, triangles,
+                                                                             tables))
                   for s in strategies]
     shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan)
 

@@ -27,6 +27,12 @@ def window_tiles(window: Tile, tile_size: int) -> list[Tile]:
             for y in range(y0, y1, tile_size) for x in range(x0, x1, tile_size)]
 
 
+def pass_samples(passes: int, remaining: int, max_pass_samples: int) -> int:
+    """Samples per pixel of the pass after `passes` passes: 1, 1, 2, 4, ... up to
+    max_pass_samples, never more than `remaining`."""
+    return int(min(remaining, max_pass_samples, max(1, 2 ** max(passes - 1, 0))))
+
+
 @dataclasses.dataclass
 class PassOutcome:
     samples: int          # per pixel, in completed passes
@@ -73,7 +79,7 @@ def run_passes(tiles: list[Tile], shade_tile: Callable[[Tile, int, int], None], 
             remaining = (target - done_samples) if target is not None else max_pass_samples
             if remaining <= 0:
                 break
-            count = int(min(remaining, max_pass_samples, max(1, 2 ** max(passes - 1, 0))))
+            count = pass_samples(passes, remaining, max_pass_samples)
             finished = _run_pass(pool, tiles, lambda t: run_tile(t, done_samples, count),
                                  tile_done, asked_to_stop, stop)
             if any(finished):

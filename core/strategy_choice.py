@@ -18,22 +18,42 @@ from typing import Callable
 
 import numpy as np
 
+from .scheduler import pass_samples
+
 PILOT_PIXELS = 1024          # pixels on the pilot's grid, spread over the frame
 PILOT_SAMPLES = 8            # camera samples per pilot pixel
 PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the render's seed
 # CPU per camera sample relative to mis, measured 2026-12-18 by benchmarks/shading_cost.py
-# on five sample scenes at 640x480 (2.7-3.2x at M = 256, the occlusion scene's visibility
-# cache included: its queries did not show): regions = a fixed part + the O(M)
-# per-point weight work (about 23 ns per triangle and point)
-REGIONS_FIXED_COST = 2.3
-REGIONS_COST_PER_256_TRIANGLES = 0.7
+# on the four benchmark scenes at 320x240, 1 thread, 16 spp with and without pixel tables
+# (2.1-3.0x without, 1.4-2.1x with): regions = a per-sample part (1.1-1.9, mean 1.5) + the
+# per-table part, the O(M) weights and visibility factors (0.7-1.6 at M = 256, mean 1.15)
+# times the tables built per camera sample
+REGIONS_FIXED_COST = 1.5
+REGIONS_COST_PER_256_TRIANGLES = 1.15
 
 
-def relative_cost(name: str, triangles: int = 256) -> float:
-    """Modelled CPU time per camera sample of a strategy, in units of mis's."""
+def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.0) -> float:
+    """Modelled CPU time per camera sample of a strategy, in units of mis's; the regions'
+    per-point weights are built `tables_per_sample` times per camera sample."""
     if name != "regions":
         return 1.0
-    return REGIONS_FIXED_COST + REGIONS_COST_PER_256_TRIANGLES * triangles / 256
+    return (REGIONS_FIXED_COST
+            + REGIONS_COST_PER_256_TRIANGLES * triangles / 256 * tables_per_sample)
+
+
+def tables_per_sample(samples: int, max_pass_samples: int, shared: bool) -> float:
+    """Region tables built per camera sample of a render of `samples` per pixel (0: until
+    a time limit, taken as long): one per pixel and pass when shared, else one per sample.
+    The passes are core/scheduler.py's."""
+    if not shared:
+        return 1.0
+    if samples <= 0:
+        return 1.0 / max_pass_samples
+    done = passes = 0
+    while done < samples:
+        done += pass_samples(passes, samples - done, max_pass_samples)
+        passes += 1
+    return passes / samples
 
 
 def pilot_pixels(width: int, height: int, count: int = PILOT_PIXELS) -> np.ndarray:

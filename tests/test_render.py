@@ -284,3 +284,16 @@ def test_a_pixels_shared_region_table_leaves_the_image_unbiased():
     z = (blocks(a) - blocks(b)) / np.sqrt(blocks(va) + blocks(vb) + 1e-30)
     assert np.abs(z).max() < 4.5, np.abs(z).max()
     assert abs(a.mean() / b.mean() - 1) < 0.01
+
+
+@pytest.mark.parametrize("samples", [1, 2, 3, 7, 8, 16, 33, 100])
+def test_auto_counts_the_region_tables_the_scheduler_will_build(samples):
+    # the cost model's tables per camera sample are the scheduler's passes per sample
+    from tessera.core import strategy_choice
+    from tessera.core.scheduler import run_passes
+    counts = []
+    run_passes([(0, 0, 1, 1)], lambda tile, s0, count: counts.append(count), samples=samples,
+               time_limit=0, max_pass_samples=8, threads=1)
+    assert sum(counts) == samples
+    assert strategy_choice.tables_per_sample(samples, 8, True) == pytest.approx(len(counts) / samples)
+    assert strategy_choice.tables_per_sample(samples, 8, False) == 1.0
