@@ -69,7 +69,7 @@ class CameraSampleShader:
         h = np.nonzero(hits.hit)[0]
         if h.size:
             tri = hits.prim[h]
-            surface = surface_at(sc.positions, hits, h, dirs[h])
+            surface = surface_at(sc.positions, hits, h, dirs[h], origins[h])
             position, ng = surface.position, surface.ng
             ns = weighted_corners(surface.bary, sc.normals[tri].astype(np.float64))
             length = norm3(ns)[:, None]

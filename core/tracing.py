@@ -33,8 +33,10 @@ class Tracer:
         self.triangle_count = int(positions.shape[0])
         # Spawned rays start off the surface by a distance that clears the float32
         # rounding of the hit point (relative to its own coordinates) and stays far below
-        # any feature size; `extent` (the geometry's size) only sets a floor near the origin.
-        self.min_offset = float(extent) * 1e-6
+        # any feature size; `extent` (the geometry's size) only sets a floor near the
+        # origin, and a tiny one: a 1 cm bead on a 20 km ground keeps its contact shadow
+        # (at 1e-6 of the extent, 2 cm, it had none; Embree showed no self-hits down to 1e-9)
+        self.min_offset = float(extent) * 1e-9
         self._scene = None
         if self.triangle_count:
             from embreex import rtcore_scene
@@ -95,15 +97,27 @@ class SurfaceHits:
     bary: np.ndarray       # (n, 3) barycentric weights of the triangle's corners
 
 
-def surface_at(triangles: np.ndarray, hits: Hits, idx: np.ndarray, dirs: np.ndarray) -> SurfaceHits:
-    """Hit points `idx` of `hits` on `triangles` (T, 3, 3), for rays along `dirs` (n, 3).
-    A back face is seen as its front (Cycles turns both normals toward the ray)."""
+def surface_at(triangles: np.ndarray, hits: Hits, idx: np.ndarray, dirs: np.ndarray,
+               origins: np.ndarray) -> SurfaceHits:
+    """Hit points `idx` of `hits` on `triangles` (T, 3, 3), for rays from `origins` along
+    `dirs` (n, 3). A back face is seen as its front (Cycles turns both normals toward the
+    ray).
+
+    The point is where the ray meets the triangle's plane, in float64: Embree's float32
+    barycentrics place it only to about 1e-7 of the triangle's size (0.6 mm on a 20 km
+    ground, as much as the bead sitting on it would notice). Grazing rays, where that
+    division is ill-conditioned, keep the barycentric point."""
     tri = hits.prim[idx]
     u, v = hits.u[idx].astype(np.float64), hits.v[idx].astype(np.float64)
     bary = np.stack([1.0 - u - v, u, v], axis=1)
     corners = triangles[tri].astype(np.float64)
-    position = weighted_corners(bary, corners)
     ng = np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0])
     ng /= np.maximum(norm3(ng)[:, None], 1e-300)
-    flip = np.where(dot3(ng, dirs) > 0, -1.0, 1.0)[:, None]
+    cos = dot3(ng, dirs)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = dot3(ng, corners[:, 0] - origins) / cos
+    on_plane = origins + dirs * t[:, None]
+    steep = (np.abs(cos) > 1e-3) & np.isfinite(t) & (t >= 0)
+    position = np.where(steep[:, None], on_plane, weighted_corners(bary, corners))
+    flip = np.where(cos > 0, -1.0, 1.0)[:, None]
     return SurfaceHits(position, ng * flip, flip, bary)

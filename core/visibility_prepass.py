@@ -75,7 +75,7 @@ def _camera_points(tracer, scene, px: np.ndarray, py: np.ndarray, spacing: float
     origin, d = generate_rays(cam, px, py, zero)
     hits = tracer.intersect(origin, d, clip_lengths(cam, d))
     h = np.nonzero(hits.hit)[0]
-    surface = surface_at(scene.positions, hits, h, d[h])
+    surface = surface_at(scene.positions, hits, h, d[h], origin[h])
     # a zero-area triangle has no normal to blend by: no cache point there
     ok = np.linalg.norm(surface.ng, axis=1) > 0.5
     hit = hits.hit.copy()

@@ -262,3 +262,22 @@ def test_impossible_contents_are_refused_even_under_a_matching_checksum(cached_o
                           if issubclass(w.category, pc.PrecomputeCacheWarning)]
         assert len(cache_warnings) == 1 and kind in cache_warnings[0], (label, cache_warnings)
         np.testing.assert_array_equal(got.rgba, clean, err_msg=f"{kind}.{member} {label}")
+
+
+def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():
+    # the ray offsets must follow the geometry near the point, not the scene's extent:
+    # the bead, its contact shadow and the ground around it render the same whether the
+    # ground is 1 m or 20 km across (the 20 km one lost its contact shadow entirely when
+    # the offset floor was 1e-6 of the extent, 2 cm)
+    bead = (*uv_sphere(center=(0, 0, 0.005), radius=0.005, rings=16, segments=32), 0)
+    images = {}
+    for size in (1.0, 2e4):
+        scene = make_scene([(*plane(size=size), 0), bead], [WHITE], World(color=np.ones(3, np.float32)),
+                           eye=(0, -0.03, 0.012), target=(0, 0, 0.003), res=(48, 36),
+                           clip_start=1e-4)
+        images[size] = render(scene, RenderSettings(samples=128, strategy="brdf", seed=1)).rgba[..., 0]
+    small, huge = images[1.0], images[2e4]
+    contact = (slice(22, 26), slice(15, 33))        # the ground just in front of the bead
+    assert small[contact].mean() < 0.6                # there is a contact shadow to keep
+    assert abs(huge[contact].mean() / small[contact].mean() - 1) < 0.05
+    assert abs(huge.mean() / small.mean() - 1) < 0.01
