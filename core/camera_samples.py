@@ -41,9 +41,8 @@ class CameraSampleShader:
     def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None):
         self.scene, self.settings = scene, settings
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
-        triangles = region_plan.tessellation.triangles.shape[0] if region_plan else 0
-        self._chunk = (max(_MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // triangles)
-                       if region_plan is not None else None)
+        self._chunk = None if region_plan is None else max(
+            _MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))

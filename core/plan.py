@@ -108,6 +108,10 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         strategy = _pilot_choice(scene, st, tracer, environment, region_plan,
                                  [strategy, make_strategy("mis", environment, st)], log,
                                  should_stop)
+        if strategy.name != "regions":
+            # the render shades without region tables: no chunking for them, and the
+            # maps and the visibility cache need not stay in memory
+            region_plan = visibility = None
     precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
     check_cancel(should_stop)
     return RenderPlan(scene, st, tracer, environment, strategy, region_plan, visibility, log,
