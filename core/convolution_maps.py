@@ -39,6 +39,8 @@ import concurrent.futures
 import dataclasses
 import functools
 import os
+import threading
+import weakref
 
 import numpy as np
 
@@ -494,6 +496,20 @@ def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
     return mean.reshape(n, K * K, 3), cov.reshape(n, K * K, 6), energy, peaky
 
 
+_PYRAMIDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+_PYRAMIDS_LOCK = threading.Lock()
+
+
+def _pyramid_of(environment) -> _LuminancePyramid:
+    """The environment's luminance pyramid, built by its first map and shared by the rest
+    (a plan builds one map per lobe), gone with the environment."""
+    with _PYRAMIDS_LOCK:
+        pyramid = _PYRAMIDS.get(environment)
+        if pyramid is None:
+            pyramid = _PYRAMIDS[environment] = _LuminancePyramid(environment)
+        return pyramid
+
+
 def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: np.ndarray,
                           environment, map_res: int,
                           max_lookups: int = MAX_ENVIRONMENT_LOOKUPS,
@@ -529,7 +545,7 @@ def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: n
         S_fine = np.clip(np.rint(per_side), 2, np.maximum(2, S_cap)).astype(np.int64)
         pyramid, level, S, peak_floor = None, np.zeros(T, np.int64), S_fine, 0.0
         if constant_lum is None:
-            pyramid = _LuminancePyramid(environment)
+            pyramid = _pyramid_of(environment)
             ratio = np.nan_to_num(per_side / COARSE_SUPERSAMPLES_PER_SIDE, nan=0.0, posinf=0.0)
             level = np.clip(np.floor(np.log2(np.maximum(ratio, 1.0))), 0,
                             pyramid.max_level).astype(np.int64)

@@ -466,12 +466,10 @@ class EnvironmentSampler:
         zero vectors give 0."""
         wi = np.asarray(wi, np.float64)
         shape = wi.shape[:-1]
-        d = safe_normalize(wi.reshape(-1, 3))
+        d = self.to_own(wi.reshape(-1, 3))
         valid = frames.any3(np.abs(d) > 0)
         if self.uniform:
             return np.where(valid, 1.0 / FOUR_PI, 0.0).reshape(shape)
-        if self._q is not None:
-            d = d @ self._q.T
         Hs, Ws = self.shape
         z = np.clip(d[:, 2], -1.0, 1.0)
         # z_edges decrease: row i holds z_edges[i+1] <= z <= z_edges[i]
