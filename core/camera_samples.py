@@ -123,12 +123,13 @@ class CameraSampleShader:
 
     def _visible(self, position, ng, wi, contrib):
         """contrib where the shadow ray along wi escapes to the world, else 0."""
-        active = np.nonzero(any3(contrib))[0]
+        lit = any3(contrib)
+        active = np.flatnonzero(lit)
         if active.size == 0:
             return np.zeros_like(contrib)
-        side = np.where(dot3(ng[active], wi[active]) >= 0, 1.0, -1.0)[:, None]
-        origin = self.tracer.spawn_origins(position[active], ng[active] * side)
-        blocked = self.tracer.occluded(origin, wi[active])
-        out = np.zeros_like(contrib)
-        out[active] = np.where(blocked[:, None], 0.0, contrib[active])
-        return out
+        if active.size < lit.size:      # take(): several times faster than x[active]
+            position, ng, wi = (a.take(active, axis=0) for a in (position, ng, wi))
+        side = np.where(dot3(ng, wi) >= 0, 1.0, -1.0)[:, None]
+        origin = self.tracer.spawn_origins(position, ng * side)
+        lit[active] = ~self.tracer.occluded(origin, wi)
+        return np.where(lit[:, None], contrib, 0.0)

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import frames
 from .color import luminance
+from .interval_index import IntervalIndex, locate_in_order
 from .scene import World
 
 FOUR_PI = 4.0 * np.pi
@@ -148,20 +149,21 @@ class Environment:
             return np.broadcast_to(c, shape + (3,)).copy()
         m = self.to_map(dirs.reshape(-1, 3))
         u, v = direction_to_equirect(m)
-        return (self.lookup(u, v) * self.strength).astype(np.float32).reshape(shape + (3,))
+        return (self.lookup(u, v) * np.float32(self.strength)).reshape(shape + (3,))
 
     def lookup(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Bilinear texture lookup at Cycles (u, v) (v = 0 at the bottom), REPEAT wrap.
 
-        Returns float64 (n, 3), without strength."""
+        Returns float32 (n, 3), without strength: the texels are float32, and so is
+        the blend (half the memory traffic of float64, for a 1e-7 relative error)."""
         img = self.image
         H, W = img.shape[:2]
         x = np.asarray(u, np.float64) * W - 0.5
         y = np.asarray(v, np.float64) * H - 0.5
         x0 = np.floor(x)
         y0 = np.floor(y)
-        tx = (x - x0)[..., None]
-        ty = (y - y0)[..., None]
+        tx = (x - x0).astype(np.float32)[..., None]
+        ty = (y - y0).astype(np.float32)[..., None]
         ix = np.mod(x0.astype(np.int64), W)
         iy = np.mod(y0.astype(np.int64), H)
         patches = self._patch_table()
@@ -176,8 +178,9 @@ class Environment:
             r0 = (H - 1 - iy) * W          # Cycles counts rows from the bottom
             r1 = (H - 1 - niy) * W
             c00, c01, c10, c11 = (flat.take(i, axis=0) for i in (r0 + ix, r0 + nix, r1 + ix, r1 + nix))
-        return ((1 - ty) * ((1 - tx) * c00 + tx * c01)
-                + ty * ((1 - tx) * c10 + tx * c11))
+        one = np.float32(1)
+        return ((one - ty) * ((one - tx) * c00 + tx * c01)
+                + ty * ((one - tx) * c10 + tx * c11))
 
     def _patch_table(self) -> Optional[np.ndarray]:
         """(H * W, 12) float32: row iy * W + ix (Cycles' texel, rows counted from the
@@ -372,6 +375,9 @@ class EnvironmentSampler:
         self.row_cdf = self.cdf[::Ws]               # (Hs+1,) marginal, slices of cdf
         self._dz = z[:-1] - z[1:]                   # cell solid angle = dz[i] * dphi[j]
         self._dphi = np.diff(phi_u) * 2 * np.pi
+        self._row_of_cdf = IntervalIndex(self.row_cdf)
+        self._row_of_z = IntervalIndex(-z)          # increasing
+        self._column_of_u = IntervalIndex(phi_u)
 
     def cell_solid_angle(self, i, j) -> np.ndarray:
         return self._dz[i] * self._dphi[j]
@@ -433,12 +439,12 @@ class EnvironmentSampler:
         cdf, rc = self.cdf, self.row_cdf
         # row from the marginal
         t1 = np.minimum(u[:, 1] * self.total, np.nextafter(self.total, 0))
-        i = np.clip(np.searchsorted(rc, t1, side="right") - 1, 0, Hs - 1)
+        i = self._row_of_cdf.locate(t1)
         r0, r1 = rc[i], rc[i + 1]
         fy = np.clip((t1 - r0) / (r1 - r0), 0.0, 1.0)
         # column from the row's conditional: same cumulative sum, restricted to the row
         t0 = np.clip(r0 + u[:, 0] * (r1 - r0), r0, np.nextafter(r1, 0))
-        c = np.clip(np.searchsorted(cdf, t0, side="right") - 1, i * Ws, i * Ws + Ws - 1)
+        c = np.clip(locate_in_order(cdf, t0) - 1, i * Ws, i * Ws + Ws - 1)
         fx = np.clip((t0 - cdf[c]) / (cdf[c + 1] - cdf[c]), 0.0, 1.0)
         j = c - i * Ws
         ze, ue = self.z_edges, self.u_edges
@@ -473,9 +479,9 @@ class EnvironmentSampler:
         Hs, Ws = self.shape
         z = np.clip(d[:, 2], -1.0, 1.0)
         # z_edges decrease: row i holds z_edges[i+1] <= z <= z_edges[i]
-        i = np.clip(np.searchsorted(-self.z_edges, -z, side="right") - 1, 0, Hs - 1)
+        i = self._row_of_z.locate(-z)
         uu = np.mod(0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi), 1.0)
-        j = np.clip(np.searchsorted(self.u_edges, uu, side="right") - 1, 0, Ws - 1)
+        j = self._column_of_u.locate(uu)
         c = i * Ws + j
         p = (self.cdf[c + 1] - self.cdf[c]) / (self.total * self.cell_solid_angle(i, j))
         return np.where(valid, p, 0.0).reshape(shape)

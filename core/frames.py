@@ -59,10 +59,11 @@ def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
     """v / |v|; zero or non-finite vectors become `fallback` (no NaN ever comes out)."""
     v = np.asarray(v, np.float64)
     with np.errstate(over="ignore", invalid="ignore"):
-        length = np.sqrt(dot(v, v))
+        length = norm3(v)
     # the common case, every length finite and not tiny: the plain division, which is what
-    # the general path below computes for such vectors, without its masks
-    if length.size and np.all(length >= 1e-150) and np.all(length < np.inf):
+    # the general path below computes for such vectors, without its masks (a NaN length
+    # fails both comparisons)
+    if length.size and length.min() >= 1e-150 and length.max() < np.inf:
         return v / length[..., None]
     with np.errstate(over="ignore", invalid="ignore"):
         # the squared length overflows for huge vectors and underflows for tiny ones:
@@ -71,7 +72,7 @@ def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
                & (v != 0).any(axis=-1))
         if np.any(odd):
             v = np.where(odd[..., None], v / np.abs(v).max(axis=-1, keepdims=True), v)
-            length = np.sqrt(dot(v, v))
+            length = norm3(v)
     ok = np.isfinite(length) & (length > 0)
     out = v / np.where(ok, length, 1.0)[..., None]
     return np.where(ok[..., None], out, np.asarray(fallback, np.float64))
