@@ -19,6 +19,7 @@ import numpy as np
 
 from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
                           World, default_material)
+from ..core.sun import Sun
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
            "ExportWarning"]
@@ -60,13 +61,14 @@ def export_scene(depsgraph) -> Scene:
     positions, normals, material_ids, object_ids, names = _export_geometry(depsgraph, materials, log)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
+    suns = _export_lights(depsgraph, log)
     scene = Scene(
         positions=_concat(positions, (0, 3, 3), np.float32),
         normals=_concat(normals, (0, 3, 3), np.float32),
         material_ids=_concat(material_ids, (0,), np.int32),
         object_ids=_concat(object_ids, (0,), np.int32),
         materials=Materials.from_list(materials.rows),
-        camera=camera, world=world, object_names=names, warnings=log.messages)
+        camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns)
     return scene.validate()
 
 
@@ -279,6 +281,11 @@ def _hidden_for_render(inst, parent) -> bool:
 def _report_visibility(obj, label: str, log) -> None:
     if obj.is_holdout:
         log(f"object {label!r} is a holdout: not supported, rendered as black diffuse")
+    if getattr(obj, "is_shadow_catcher", False):
+        log(f"object {label!r} is a shadow catcher: not supported, rendered as a plain surface")
+    linking = getattr(obj, "light_linking", None)
+    if linking is not None and (linking.receiver_collection or linking.blocker_collection):
+        log(f"object {label!r}: light linking is ignored (every light reaches every surface)")
     off = [name for name in ("camera", "diffuse", "glossy", "shadow")
            if not getattr(obj, "visible_" + name, True)]
     if off:
@@ -335,6 +342,68 @@ def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
     return np.concatenate(parts).astype(dtype, copy=False)
 
 
+# --------------------------------------------------------------------------- lights
+
+def _export_lights(depsgraph, log) -> list:
+    """Sun lamps as core.sun.Sun; every other lamp is named in one warning (Tessera
+    renders World and sun light only)."""
+    suns, others = [], []
+    viewport = depsgraph.mode == "VIEWPORT"
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type != "LIGHT":
+            continue
+        parent = inst.parent if inst.is_instance else None
+        if viewport and (obj.original.hide_render
+                         or (parent is not None and _hidden_for_render(inst, parent))):
+            continue
+        if parent is None and not inst.show_self:
+            continue
+        label = obj.name if parent is None else f"{parent.name}/{obj.name}"
+        light = obj.data
+        if light.type != "SUN":
+            others.append(f"{label!r} ({light.type.lower()})")
+            continue
+        color = np.array(_rgb(light.color), np.float64)
+        if light.use_temperature:
+            color = color * np.array(_rgb(light.temperature_color), np.float64)
+        strength = color * float(light.energy) * 2.0 ** float(light.exposure)
+        m = np.array(inst.matrix_world, np.float64)
+        # a sun shines along its local -Z: the direction toward it is the +Z axis
+        suns.append(Sun(direction=m[:3, 2], strength=strength, angle=float(light.angle),
+                        visible_to_camera=bool(obj.visible_camera),
+                        normalized=bool(getattr(light, "normalize", True)), name=label))
+        ignored = [name for name in ("diffuse", "glossy") if not getattr(obj, "visible_" + name)]
+        if not light.use_shadow:
+            ignored.append("shadow (Cast Shadow off)")
+        if ignored:
+            log(f"sun {label!r}: ray visibility ({', '.join(ignored)} off) is ignored")
+        if light.use_nodes and not _plain_light_tree(light.node_tree):
+            log(f"sun {label!r}: its node tree is ignored (colour and strength are used)")
+    if others:
+        shown = ", ".join(others[:5]) + (f" and {len(others) - 5} more" if len(others) > 5 else "")
+        log(f"lamps {shown} are not rendered: Tessera renders only World and sun light")
+    return suns
+
+
+def _plain_light_tree(tree) -> bool:
+    """A lamp node tree that changes nothing: none, or a white Emission of strength 1
+    into the output (what enabling nodes on a lamp makes)."""
+    if tree is None:
+        return True
+    for node in tree.nodes:
+        if node.type == "OUTPUT_LIGHT":
+            continue
+        if node.type != "EMISSION" or node.mute:
+            return False
+        color, strength = node.inputs["Color"], node.inputs["Strength"]
+        if (_follow(color) is not None or _follow(strength) is not None
+                or tuple(color.default_value[:3]) != (1.0, 1.0, 1.0)
+                or strength.default_value != 1.0):
+            return False
+    return True
+
+
 # --------------------------------------------------------------------------- materials
 
 class _MaterialTable:
@@ -384,6 +453,16 @@ def _surface_node(tree):
     return src[0], None
 
 
+def _report_unused_outputs(tree, owner: str, sockets: tuple, log) -> None:
+    """Warn about what feeds an output's Volume or Displacement: Tessera renders surfaces only."""
+    out = tree.get_output_node("CYCLES")
+    if out is None:
+        return
+    used = [name for name in sockets if name in out.inputs and _follow(out.inputs[name]) is not None]
+    if used:
+        log(f"{owner}: {' and '.join(used)} output ignored (Tessera renders surfaces only)")
+
+
 def _inputs(mat_name: str, node, names: list[str], log) -> dict:
     """Default values of the named inputs; linked ones are reported (textures not supported)."""
     values, linked = {}, []
@@ -412,6 +491,7 @@ def _material_row(mat, log) -> dict:
     if tree is None or len(tree.nodes) == 0:
         return dict(name=name, kind=DIFFUSE, base_color=_rgb(mat.diffuse_color),
                     roughness=0.5, metallic=0.0, ior=1.5)
+    _report_unused_outputs(tree, f"material {name!r}", ("Volume", "Displacement"), log)
     node, problem = _surface_node(tree)
     if node is None:
         log(f"material {name!r} {problem}: rendered black as in Cycles")
@@ -535,6 +615,7 @@ def _export_world(scene_eval, log) -> World:
     tree = world.node_tree
     if tree is None or len(tree.nodes) == 0:
         return World(color=np.array(_rgb(world.color), np.float32), name=name)
+    _report_unused_outputs(tree, f"world {name!r}", ("Volume",), log)
     node, problem = _surface_node(tree)
     if node is None:
         log(f"world {name!r} {problem}: black")

@@ -452,17 +452,25 @@ def sample_prepared(lo: _Lobes, u) -> BsdfSample:
         pick_delta = ~pick_diffuse & lo.singular & lo.spec_on
 
         t, b = frame_from_normal(lo.n)
-        # cosine-weighted hemisphere about n
-        r = np.sqrt(u1)
-        phi = 2.0 * np.pi * u2
-        l_diffuse = to_world(_vec3(r * np.cos(phi), r * np.sin(phi),
-                                   np.sqrt(np.maximum(1.0 - u1, 0.0))), t, b, lo.n)
-        # GGX: reflect the view about a visible normal; singular lobes about n itself
-        alpha = np.sqrt(lo.alpha2)
-        h_local = sample_ggx_vndf(to_local(lo.v, t, b, lo.n), alpha, u1, u2)
-        h = np.where(lo.singular[..., None], lo.n, to_world(h_local, t, b, lo.n))
-        l_spec = reflect(lo.v, h)
-        l = safe_normalize(np.where(pick_diffuse[..., None], l_diffuse, l_spec))
+        # whole-batch skips: a batch of metals picks no diffuse direction, a batch of
+        # Lambert surfaces no GGX one
+        any_diffuse = bool(pick_diffuse.any())
+        any_spec = not (any_diffuse and pick_diffuse.all())
+        if any_diffuse:     # cosine-weighted hemisphere about n
+            r = np.sqrt(u1)
+            phi = 2.0 * np.pi * u2
+            l_diffuse = to_world(_vec3(r * np.cos(phi), r * np.sin(phi),
+                                       np.sqrt(np.maximum(1.0 - u1, 0.0))), t, b, lo.n)
+        if any_spec:        # GGX: reflect the view about a visible normal; singular lobes about n
+            alpha = np.sqrt(lo.alpha2)
+            h_local = sample_ggx_vndf(to_local(lo.v, t, b, lo.n), alpha, u1, u2)
+            h = np.where(lo.singular[..., None], lo.n, to_world(h_local, t, b, lo.n))
+            l_spec = reflect(lo.v, h)
+        if any_diffuse and any_spec:
+            l = np.where(pick_diffuse[..., None], l_diffuse, l_spec)
+        else:
+            l = l_diffuse if any_diffuse else l_spec
+        l = safe_normalize(l)
 
         value, pdf = _eval_pdf(lo, l)
         cos_l = dot(lo.n, l)

@@ -18,6 +18,7 @@ from .frames import any3, dot3, norm3, weighted_corners
 from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
+from .sun import Sky
 from .tracing import surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
@@ -41,6 +42,8 @@ class CameraSampleShader:
     def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None):
         self.scene, self.settings = scene, settings
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
+        # the radiance along escaping rays: the World and the suns' cones
+        self.sky = Sky(environment, scene.suns)
         self._chunk = None if region_plan is None else max(
             _MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
         self.params_table = brdf.SurfaceParams.from_materials(
@@ -64,7 +67,7 @@ class CameraSampleShader:
         normal = np.zeros((m, 3))
         miss = ~hits.hit
         if not self.settings.transparent_background:
-            value[miss] = self.environment.radiance(dirs[miss])
+            value[miss] = self.sky.camera_radiance(dirs[miss])
         shadow_rays = 0
         h = np.nonzero(hits.hit)[0]
         if h.size:
@@ -90,15 +93,21 @@ class CameraSampleShader:
                 u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
                 origin = np.repeat(position[part], k, axis=0)
                 normal_g = np.repeat(ng[part], k, axis=0)
-                for wi, contrib in estimate(self.strategy, points, self.environment, u_dir):
+                for wi, contrib in estimate(self.strategy, points, self.sky, u_dir):
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3), contrib.reshape(-1, 3))
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)
+                    shadow_rays += int(np.count_nonzero(any3(contrib)))
+                for sun in self.sky.delta_suns:
+                    # no direction sampler hits a delta light: its term, exactly, once
+                    wi = np.broadcast_to(sun.direction, (len(points), 1, 3))
+                    contrib = points.eval_pdf(wi)[0][:, 0] * sun.strength
+                    total[part] += self._visible(position[part], ng[part], wi[:, 0], contrib)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
             if self.has_delta:
                 wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
-                contrib = np.where(mask[:, None], throughput * self.environment.radiance(wi), 0.0)
+                contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
             value[h] = total

@@ -98,7 +98,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
 
     with log.stage("strategy") as stage:
         strategy = make_strategy(name, environment, st, region_plan=region_plan,
-                                 visibility=visibility)
+                                 visibility=visibility, suns=scene.suns)
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions
@@ -106,7 +106,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
             stage.built = f"strategy auto: regions ({stage.built.split(': ', 1)[1]}) or mis, by a pilot"
     if st.strategy == "auto" and name == "regions":
         strategy = _pilot_choice(scene, st, tracer, environment, region_plan,
-                                 [strategy, make_strategy("mis", environment, st)], log,
+                                 [strategy, make_strategy("mis", environment, st, suns=scene.suns)], log,
                                  should_stop)
         if strategy.name != "regions":
             # the render shades without region tables: no chunking for them, and the

@@ -12,6 +12,8 @@ from typing import Optional
 
 import numpy as np
 
+from .sun import clean_suns
+
 # Material kinds. Values are stored in arrays, so they are small ints, not an Enum.
 DIFFUSE = 0     # Diffuse BSDF (Lambert)
 GLOSSY = 1      # Glossy BSDF, GGX, no Fresnel
@@ -128,6 +130,7 @@ class Scene:
     object_names: list = dataclasses.field(default_factory=list)  # for messages
     object_ids: Optional[np.ndarray] = None  # (T,) int32 into object_names, if known
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
+    suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
 
     @property
     def triangle_count(self) -> int:
@@ -240,6 +243,7 @@ class Scene:
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
         self.world = clean_world(self.world, warn)
+        self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera
         if not np.isfinite(np.asarray(cam.matrix_world, np.float64)).all():
             raise SceneError("camera matrix is not finite")

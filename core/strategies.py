@@ -22,7 +22,9 @@ import numpy as np
 from . import brdf
 from .pixel_sampler import PixelTechnique
 from .region_sampler import RegionTechnique
+from .frames import frame_from_normal, safe_normalize, to_world
 from .shading import DirectionSamples, ShadingPoints
+from .sun import in_cone
 
 STRATEGIES = ("regions", "env", "brdf", "mis", "pixel")
 DIMS_PER_TECHNIQUE = 4
@@ -65,6 +67,50 @@ class BsdfTechnique:
 
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
         return points.eval_pdf(wi)[1]
+
+
+class SunTechnique:
+    """Uniform sampling of the suns' cones (core/sun.py), each sun picked with probability
+    proportional to its power."""
+    name = "sun"
+
+    def __init__(self, suns: list):
+        if not suns or any(s.is_delta for s in suns):
+            raise ValueError("SunTechnique needs suns of non-zero angle")
+        self.suns = suns
+        power = np.array([max(s.power, 0.0) for s in suns])
+        if not power.sum() > 0:
+            power = np.ones(len(suns))
+        self.choice = power / power.sum()
+        self._cdf = np.cumsum(self.choice)
+        self._cdf[-1] = 1.0
+        self._axes = np.array([s.direction for s in suns])                     # (m, 3)
+        self._one_minus_cos = np.array([s.one_minus_cos for s in suns])        # (m,)
+        self._density = 1.0 / (2.0 * np.pi * self._one_minus_cos)             # cone pdf
+
+    def prepare(self, points: ShadingPoints) -> None:
+        pass
+
+    def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        u = np.asarray(u, np.float64)
+        k = np.minimum(np.searchsorted(self._cdf, u[..., 2], side="right"), len(self.suns) - 1)
+        omc = self._one_minus_cos[k]
+        # uniform in the cone: 1 - cos t uniform in [0, 1 - cos θ]
+        one_minus_z = u[..., 0] * omc
+        z = 1.0 - one_minus_z
+        r = np.sqrt(np.maximum(one_minus_z * (2.0 - one_minus_z), 0.0))
+        phi = 2.0 * np.pi * u[..., 1]
+        axis = self._axes[k]
+        t, b = frame_from_normal(axis)
+        local = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=-1)
+        wi = safe_normalize(to_world(local, t, b, axis))
+        return DirectionSamples(wi, self.pdf(points, wi))
+
+    def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        out = np.zeros(np.shape(wi)[:-1])
+        for sun, p, density in zip(self.suns, self.choice, self._density):
+            out = out + np.where(in_cone(wi, sun), p * density, 0.0)
+        return out
 
 
 class Mixture:
@@ -125,11 +171,20 @@ class Strategy:
 
 
 def make_strategy(name: str, environment, settings, region_plan=None,
-                  visibility=None) -> Strategy:
+                  visibility=None, suns=()) -> Strategy:
     """Build the named strategy for a scene's Environment. `settings` (core.settings'
     RenderSettings) supplies the heuristic and the samplers' sizes; `regions` needs the
     scene's RegionPlan (core.region_plan) and takes an optional TriangleVisibility
-    (core.visibility_cache) for its weights."""
+    (core.visibility_cache) for its weights. Suns of non-zero angle (core.sun) add a
+    technique sampling their cones to any strategy."""
+    strategy = _strategy_named(name, environment, settings, region_plan, visibility)
+    cones = [s for s in suns if not s.is_delta]
+    if cones:
+        strategy.techniques.append(SunTechnique(cones))
+    return strategy
+
+
+def _strategy_named(name: str, environment, settings, region_plan, visibility) -> Strategy:
     heuristic = settings.mis_heuristic
     if name == "regions":
         if region_plan is None:

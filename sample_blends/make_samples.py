@@ -1,9 +1,10 @@
-"""Build the sample scenes: small .blend files lit only by one of Blender's bundled HDRIs.
+"""Build the sample scenes: small .blend files lit by one of Blender's bundled HDRIs.
 
     python sample_blends/make_samples.py [OUTDIR] [--scenes NAME ...]
         (default: this directory, every scene)
 
-The first four (diffuse, glossy, occlusion, principled) are 320x240 test scenes; the
+The first five (diffuse, glossy, occlusion, principled, sun_lamp) are 320x240 test
+scenes (sun_lamp adds a sun lamp to its HDRI); the
 benchmark scenes (metal_sun, window_room, character, clutter) are 640x480, with 10k-200k
 triangles, for what users light with HDRIs (benchmarks/equal_time.py).
 
@@ -295,6 +296,31 @@ def principled(outdir):
     return save(outdir, "principled")
 
 
+def sun_lamp(outdir):
+    """A sun lamp (0.53 degrees, the real sun's size) over a dim HDRI: what an artist adds
+    for a key light and crisp shadows."""
+    scene = new_file("sun_lamp")
+    hdri_world(scene, "forest", strength=0.4)
+    uv_sphere("Sphere", material("SphereGlossy", "principled",
+                                 **{"Base Color": rgba(0.75, 0.3, 0.15)}, Roughness=0.3,
+                                 Metallic=0.0, IOR=1.45),
+              subdivide=1, radius=0.8, location=(-1.0, 0.2, 0.8))
+    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
+                         material("SuzanneDiffuse", "diffuse", Color=rgba(0.6, 0.6, 0.65)),
+                         smooth=True, subdivide=2, size=1.4, location=(1.1, 0.0, 0.8))
+    monkey.rotation_euler = (math.radians(-15), 0, math.radians(-25))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
+    light = bpy.data.lights.new("Sun", "SUN")
+    light.energy = 3.0
+    light.angle = math.radians(0.53)
+    light.color = (1.0, 0.93, 0.82)
+    sun = bpy.data.objects.new("Sun", light)
+    link(sun)
+    sun.rotation_euler = (math.radians(50), 0, math.radians(-40))
+    camera(scene, (0.0, -6.5, 2.4), (0, 0, 0.7))
+    return save(outdir, "sun_lamp")
+
+
 # --------------------------------------------------------------------------- benchmark scenes
 
 BENCH_RESOLUTION = (640, 480)
@@ -469,7 +495,7 @@ def clutter(outdir):
     return save_clean(outdir, "clutter")
 
 
-SCENES = (diffuse, glossy, occlusion, principled)
+SCENES = (diffuse, glossy, occlusion, principled, sun_lamp)
 BENCHMARK_SCENES = (metal_sun, window_room, character, clutter)
 
 

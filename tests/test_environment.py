@@ -170,12 +170,16 @@ def test_lookup_is_plain_bilinear_bit_for_bit(patches, monkeypatch):
         v = np.concatenate([np.tile([0.0, 1e-9, 0.5 / H, 1 - 1e-9, 1.0], edges.size),
                             rng.random(4000), rng.uniform(-2, 3, 500)])
         x, y = u * W - 0.5, v * H - 0.5
-        tx, ty = (x - np.floor(x))[:, None], (y - np.floor(y))[:, None]
+        # the blend is float32, as the texels (the weights rounded to float32 first)
+        tx = (x - np.floor(x)).astype(np.float32)[:, None]
+        ty = (y - np.floor(y)).astype(np.float32)[:, None]
         ix, iy = np.mod(np.floor(x).astype(np.int64), W), np.mod(np.floor(y).astype(np.int64), H)
         r0, r1 = H - 1 - iy, H - 1 - np.mod(iy + 1, H)
         nix = np.mod(ix + 1, W)
-        want = ((1 - ty) * ((1 - tx) * img[r0, ix] + tx * img[r0, nix])
-                + ty * ((1 - tx) * img[r1, ix] + tx * img[r1, nix]))
+        one = np.float32(1)
+        want = ((one - ty) * ((one - tx) * img[r0, ix] + tx * img[r0, nix])
+                + ty * ((one - tx) * img[r1, ix] + tx * img[r1, nix]))
+        assert want.dtype == np.float32
         np.testing.assert_array_equal(env.lookup(u, v), want)
         np.testing.assert_array_equal(env.lookup(u.reshape(-1, 5), v.reshape(-1, 5)),
                                       want.reshape(-1, 5, 3))

@@ -360,6 +360,72 @@ def test_linked_input_and_ignored_principled_features_warn():
     assert scene.materials.kind[0] == PRINCIPLED
 
 
+# --------------------------------------------------------------------------- lights
+
+def add_light(name, kind, **props):
+    light = bpy.data.lights.new(name, kind)
+    for key, value in props.items():
+        setattr(light, key, value)
+    obj = bpy.data.objects.new(name, light)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def test_sun_lamp_is_exported_with_cycles_strength_and_direction():
+    add_camera()
+    cube()
+    sun = add_light("Key", "SUN", energy=4.0, color=(1.0, 0.5, 0.25), exposure=1.0,
+                    angle=math.radians(2.0))
+    sun.rotation_euler = (math.radians(30), 0.0, math.radians(60))
+    bpy.context.view_layer.update()
+    scene = export()
+    assert len(scene.suns) == 1
+    s = scene.suns[0]
+    # the sun shines along its local -Z: toward it is +Z, rotated
+    toward = np.array(sun.matrix_world.to_3x3() @ mathutils.Vector((0, 0, 1)))
+    np.testing.assert_allclose(s.direction, toward / np.linalg.norm(toward), atol=1e-6)
+    np.testing.assert_allclose(s.strength, np.array([1.0, 0.5, 0.25]) * 4.0 * 2.0, rtol=1e-6)
+    assert s.angle == pytest.approx(math.radians(2.0))
+    assert s.name == "Key" and not s.visible_to_camera and s.normalized
+    assert not any("lamp" in w for w in scene.warnings)
+
+
+def test_other_lamps_are_named_in_one_warning_and_a_temperature_sun_is_tinted():
+    add_camera()
+    cube()
+    add_light("Bulb", "POINT", energy=100.0)
+    add_light("Panel", "AREA", energy=50.0)
+    warm = add_light("Warm", "SUN", energy=1.0, use_temperature=True, temperature=3000.0)
+    with pytest.warns(ExportWarning, match=r"lamps .*'Bulb' \(point\).*'Panel' \(area\)"):
+        scene = export()
+    assert len([w for w in scene.warnings if "not rendered" in w]) == 1
+    s, = scene.suns
+    np.testing.assert_allclose(s.strength, np.array(warm.data.temperature_color)[:3], rtol=1e-6)
+    assert s.strength[0] > s.strength[2]           # 3000 K is orange
+
+
+def test_volume_displacement_world_volume_and_light_linking_warn():
+    add_camera()
+    mat, _ = bsdf_material("Foggy", "ShaderNodeBsdfDiffuse")
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    out = mat.node_tree.get_output_node("CYCLES")
+    links.new(nodes.new("ShaderNodeVolumePrincipled").outputs[0], out.inputs["Volume"])
+    links.new(nodes.new("ShaderNodeDisplacement").outputs[0], out.inputs["Displacement"])
+    obj = cube()
+    obj.data.materials.append(mat)
+    obj.light_linking.receiver_collection = bpy.data.collections.new("lit")
+    world, bg, env = env_world(bpy.data.images.load(hdri("forest")))
+    wout = world.node_tree.get_output_node("CYCLES")
+    world.node_tree.links.new(world.node_tree.nodes.new("ShaderNodeVolumeScatter").outputs[0],
+                              wout.inputs["Volume"])
+    with pytest.warns(ExportWarning):
+        scene = export()
+    text = "\n".join(scene.warnings)
+    assert "material 'Foggy': Volume and Displacement output ignored" in text
+    assert "world 'Env': Volume output ignored" in text
+    assert "object 'Cube': light linking is ignored" in text
+
+
 # --------------------------------------------------------------------------- camera
 
 def test_camera_parameters():
@@ -501,7 +567,7 @@ def test_8bit_srgb_image_is_linearised(tmp_path):
 
 # --------------------------------------------------------------------------- samples
 
-@pytest.mark.parametrize("name", ["diffuse", "glossy", "occlusion", "principled"])
+@pytest.mark.parametrize("name", ["diffuse", "glossy", "occlusion", "principled", "sun_lamp"])
 def test_sample_blends(name):
     path = os.path.join(SAMPLES, name + ".blend")
     assert os.path.getsize(path) < 4 * 1024 * 1024
@@ -525,6 +591,9 @@ def test_sample_blends(name):
         assert sum("PropsInstance" in n for n in scene.object_names) == 4
     if name == "glossy":
         assert GLOSSY in scene.materials.kind
+    assert len(scene.suns) == (name == "sun_lamp")
+    if name == "sun_lamp":
+        assert scene.suns[0].angle == pytest.approx(math.radians(0.53))
     if name == "principled":
         assert set(scene.materials.kind) == {PRINCIPLED}
         np.testing.assert_allclose(scene.materials.ior, 1.45, rtol=1e-6)
