@@ -19,7 +19,9 @@ import numpy as np
 
 from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
                           World, default_material)
+from ..core.color import srgb_to_linear
 from ..core.sun import Sun
+from ..core.texture import ImageTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
            "ExportWarning"]
@@ -58,7 +60,8 @@ def export_scene(depsgraph) -> Scene:
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log)
     materials = _MaterialTable(log)
-    positions, normals, material_ids, object_ids, names = _export_geometry(depsgraph, materials, log)
+    positions, normals, material_ids, object_ids, names, uvs = _export_geometry(
+        depsgraph, materials, log)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
     suns = _export_lights(depsgraph, log)
@@ -68,7 +71,10 @@ def export_scene(depsgraph) -> Scene:
         material_ids=_concat(material_ids, (0,), np.int32),
         object_ids=_concat(object_ids, (0,), np.int32),
         materials=Materials.from_list(materials.rows),
-        camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns)
+        camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns,
+        # UVs only matter to textured materials: 24 bytes a triangle otherwise wasted
+        uvs=_concat(uvs, (0, 3, 2), np.float32) if materials.textures else None,
+        textures=materials.textures)
     return scene.validate()
 
 
@@ -200,19 +206,20 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group.slots.append(slot_key)
         group.labels.append(label)
 
-    positions, normals, material_ids, object_ids, names = [], [], [], [], []
+    positions, normals, material_ids, object_ids, names, uvs = [], [], [], [], [], []
     for group in groups.values():
         if group.fallback and group.source in meshed:
             continue
-        for pos, nrm, ids, labels in group.transformed(slots, materials, log):
+        for pos, nrm, ids, labels, uv in group.transformed(slots, materials, log):
             positions.append(pos)
             normals.append(nrm)
+            uvs.append(uv)
             material_ids.append(ids)
             # a chunk holds its instances one after another, the same triangle count each
             object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
                                         pos.shape[0] // len(labels)))
             names.extend(labels)
-    return positions, normals, material_ids, object_ids, names
+    return positions, normals, material_ids, object_ids, names, uvs
 
 
 class _Group:
@@ -225,7 +232,7 @@ class _Group:
         self.matrices, self.slots, self.labels = [], [], []
 
     def transformed(self, slots: dict, materials: "_MaterialTable", log):
-        local_pos, local_nrm, slot_index = self.geometry
+        local_pos, local_nrm, slot_index, local_uv = self.geometry
         t_count = local_pos.shape[0]
         if t_count == 0:
             return
@@ -262,9 +269,14 @@ class _Group:
                 pos[mirror] = pos[mirror][:, :, [0, 2, 1]]
                 nrm[mirror] = nrm[mirror][:, :, [0, 2, 1]]
             ids = np.stack([tables[self.slots[i]] for i in sel])[:, slot_index]
+            uv = np.broadcast_to(local_uv, (len(sel),) + local_uv.shape)
+            if mirror.any():
+                uv = uv.copy()
+                uv[mirror] = uv[mirror][:, :, [0, 2, 1]]
             yield (pos.reshape(-1, 3, 3).astype(np.float32),
                    nrm.reshape(-1, 3, 3).astype(np.float32),
-                   ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel])
+                   ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
+                   uv.reshape(-1, 3, 2).astype(np.float32))
 
 
 def _hidden_for_render(inst, parent) -> bool:
@@ -312,7 +324,7 @@ def _local_geometry(obj):
 
 
 def _empty_geometry():
-    return np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32)
+    return np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32), np.zeros((0, 3, 2))
 
 
 def _mesh_arrays(mesh):
@@ -333,7 +345,14 @@ def _mesh_arrays(mesh):
     mesh.corner_normals.foreach_get("vector", cn)
     pos = co.reshape(-1, 3)[verts].reshape(n, 3, 3).astype(np.float64)
     nrm = cn.reshape(-1, 3)[loops].reshape(n, 3, 3).astype(np.float64)
-    return pos, nrm, slots
+    # the UV map Cycles renders with (no map: UV (0, 0), as Cycles reads a missing one)
+    layer = next((uv for uv in mesh.uv_layers if uv.active_render), None)
+    uv = np.zeros((n, 3, 2), np.float32)
+    if layer is not None and len(layer.uv) == len(mesh.loops):
+        flat = np.empty(2 * len(mesh.loops), np.float32)
+        layer.uv.foreach_get("vector", flat)
+        uv = flat.reshape(-1, 2)[loops].reshape(n, 3, 2)
+    return pos, nrm, slots, uv
 
 
 def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
@@ -413,6 +432,22 @@ class _MaterialTable:
         self.log = log
         self.rows: list[dict] = []
         self._index: dict = {}
+        self.textures: list = []            # core.texture.ImageTexture, shared by rows
+        self._texture_index: dict = {}
+        self._images: dict = {}             # image -> its pixels, read once per export
+
+    def image_data(self, image, owner: str):
+        key = image.name_full
+        if key not in self._images:
+            self._images[key] = _image_data(image, owner, self.log)
+        return self._images[key]
+
+    def texture_id(self, key, make) -> int:
+        """Index of the texture `key` (made by make() on first use)."""
+        if key not in self._texture_index:
+            self._texture_index[key] = len(self.textures)
+            self.textures.append(make())
+        return self._texture_index[key]
 
     def id_of(self, mat, holdout: bool = False) -> int:
         if holdout:
@@ -420,7 +455,7 @@ class _MaterialTable:
         elif mat is None:
             key, make = None, default_material
         else:
-            key, make = ("mat", mat.name_full), lambda: _material_row(mat, self.log)
+            key, make = ("mat", mat.name_full), lambda: _material_row(mat, self.log, self)
         if key not in self._index:
             self._index[key] = len(self.rows)
             self.rows.append(make())
@@ -463,29 +498,99 @@ def _report_unused_outputs(tree, owner: str, sockets: tuple, log) -> None:
         log(f"{owner}: {' and '.join(used)} output ignored (Tessera renders surfaces only)")
 
 
-def _inputs(mat_name: str, node, names: list[str], log) -> dict:
-    """Default values of the named inputs; linked ones are reported (textures not supported)."""
+def _inputs(mat_name: str, node, names: list[str], log, textured=()) -> dict:
+    """Default values of the named inputs; linked ones are reported (only the `textured`
+    ones, fed by an image texture Tessera reads, are not)."""
     values, linked = {}, []
     for name in names:
         sock = node.inputs.get(name)
         if sock is None:
             continue
-        if _follow(sock) is not None:
+        if _follow(sock) is not None and name not in textured:
             linked.append(name)
         v = sock.default_value
         values[name] = tuple(float(x) for x in v) if hasattr(v, "__len__") else float(v)
     if linked:
         log(f"material {mat_name!r}: node {node.name!r} ({node.type}) has linked "
-            f"input(s) {', '.join(linked)}; textures are not supported yet, using the "
-            "socket default value(s)")
+            f"input(s) {', '.join(linked)}; only an Image Texture on the colour is "
+            "supported, using the socket default value(s)")
     return values
+
+
+def _color_texture(mat_name: str, sock, table: "_MaterialTable", log) -> int:
+    """Index of the Image Texture feeding a colour input (through reroutes), or -1 when
+    nothing does or what does is not one Tessera reads (then _inputs warns)."""
+    src = _follow(sock)
+    if src is None:
+        return -1
+    node, out = src
+    if node.type != "TEX_IMAGE" or node.mute or node.image is None:
+        return -1
+    owner = f"material {mat_name!r}"
+    if out.name != "Color":
+        log(f"{owner}: Image Texture {node.name!r} output {out.name!r} used as its colour")
+    if node.projection != "FLAT":
+        log(f"{owner}: Image Texture {node.name!r} {node.projection} projection is read as FLAT")
+    interpolation = node.interpolation
+    if interpolation not in ("Linear", "Closest"):
+        log(f"{owner}: Image Texture {node.name!r} {interpolation} interpolation is read as Linear")
+        interpolation = "Linear"
+    rotation, scale, location = _uv_mapping(owner, node, log)
+    image = node.image
+    key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
+           location.tobytes())
+
+    def make():
+        pixels, srgb = table.image_data(image, owner)
+        return ImageTexture(pixels, interpolation=interpolation, extension=node.extension,
+                            rotation=rotation, scale=scale, location=location,
+                            srgb_encoded=srgb, name=image.name)
+    return table.texture_id(key, make)
+
+
+def _uv_mapping(owner: str, tex, log):
+    """Rotation, scale and location (POINT form) of the texture's Vector: the render UV
+    map, optionally through a Mapping node."""
+    eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
+    src = _follow(tex.inputs["Vector"])
+    if src is None:
+        return eye, ones, zeros
+    node, sock = src
+    mapping = None
+    if node.type == "MAPPING" and not node.mute:
+        mapping, src = node, _follow(node.inputs["Vector"])
+        node, sock = src if src is not None else (None, None)
+    if node is None:
+        log(f"{owner}: Mapping {mapping.name!r} has no Vector input; reading the UV map")
+    elif node.type == "UVMAP":
+        if node.uv_map:
+            log(f"{owner}: UV Map node {node.name!r} ({node.uv_map!r}): the active render "
+                "UV map is used")
+    elif not (node.type == "TEX_COORD" and sock.name == "UV"):
+        log(f"{owner}: {node.type} {sock.name} coordinates for {tex.name!r} are not "
+            "supported; reading the UV map")
+    if mapping is None:
+        return eye, ones, zeros
+    if mapping.vector_type != "POINT":
+        log(f"{owner}: Mapping {mapping.name!r} of type {mapping.vector_type} is read as POINT")
+    v = {}
+    for key in ("Location", "Rotation", "Scale"):
+        s = mapping.inputs.get(key)
+        if s is None:
+            continue
+        if _follow(s) is not None:
+            log(f"{owner}: linked {key} of Mapping {mapping.name!r} is not supported; "
+                "using its value")
+        v[key] = np.array(s.default_value, np.float64)
+    rot = np.array(mathutils.Euler(v.get("Rotation", zeros)).to_matrix(), np.float64)
+    return rot, v.get("Scale", ones), v.get("Location", zeros)
 
 
 def _rgb(v) -> tuple:
     return tuple(float(x) for x in v[:3])
 
 
-def _material_row(mat, log) -> dict:
+def _material_row(mat, log, table: "_MaterialTable") -> dict:
     name = mat.name
     tree = mat.node_tree
     if tree is None or len(tree.nodes) == 0:
@@ -507,22 +612,25 @@ def _material_row(mat, log) -> dict:
         return dict(default_material(name))
 
     common = ["Normal"]
+    color_name = "Base Color" if kind == "BSDF_PRINCIPLED" else "Color"
+    texture = _color_texture(name, node.inputs[color_name], table, log)
+    textured = (color_name,) if texture >= 0 else ()
     if kind == "BSDF_DIFFUSE":
-        v = _inputs(name, node, ["Color", "Roughness"] + common, log)
+        v = _inputs(name, node, ["Color", "Roughness"] + common, log, textured)
         if v.get("Roughness", 0.0) > 0.0:
             log(f"material {name!r}: Diffuse BSDF roughness (Oren-Nayar) is ignored: Lambert")
         return dict(name=name, kind=DIFFUSE, base_color=_rgb(v["Color"]),
-                    roughness=0.5, metallic=0.0, ior=1.5)
+                    roughness=0.5, metallic=0.0, ior=1.5, base_color_texture=texture)
 
     if kind == "BSDF_GLOSSY":
-        v = _inputs(name, node, ["Color", "Roughness", "Anisotropy"] + common, log)
+        v = _inputs(name, node, ["Color", "Roughness", "Anisotropy"] + common, log, textured)
         if v.get("Anisotropy", 0.0) != 0.0:
             log(f"material {name!r}: Glossy BSDF anisotropy is ignored (isotropic GGX)")
         if node.distribution != "GGX":
             log(f"material {name!r}: Glossy BSDF distribution {node.distribution} is "
                 "rendered as GGX")
         return dict(name=name, kind=GLOSSY, base_color=_rgb(v["Color"]),
-                    roughness=v["Roughness"], metallic=0.0, ior=1.5)
+                    roughness=v["Roughness"], metallic=0.0, ior=1.5, base_color_texture=texture)
 
     features = {  # input: (ignored when it differs from this default, label)
         "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
@@ -533,7 +641,7 @@ def _material_row(mat, log) -> dict:
         "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
         "Diffuse Roughness": (0.0, "diffuse roughness"),
     }
-    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR"] + common, log)
+    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR"] + common, log, textured)
     ignored = []
     for sock_name, (default, label) in features.items():
         sock = node.inputs.get(sock_name)
@@ -554,7 +662,8 @@ def _material_row(mat, log) -> dict:
         log(f"material {name!r}: Principled BSDF distribution {node.distribution} is "
             "rendered as GGX")
     return dict(name=name, kind=PRINCIPLED, base_color=_rgb(v["Base Color"]),
-                roughness=v["Roughness"], metallic=v["Metallic"], ior=v["IOR"])
+                roughness=v["Roughness"], metallic=v["Metallic"], ior=v["IOR"],
+                base_color_texture=texture)
 
 
 # --------------------------------------------------------------------------- camera
@@ -653,7 +762,7 @@ def _export_world(scene_eval, log) -> World:
     if image is None:
         raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} has no image")
     rotation, scale, location = _mapping(name, tex, log)
-    return World(color=constant, image=_image_pixels(image, name, log), strength=strength,
+    return World(color=constant, image=_image_pixels(image, f"world {name!r}", log), strength=strength,
                  rotation=rotation, mapping_scale=scale, mapping_location=location, name=name)
 
 
@@ -723,21 +832,25 @@ def _image_path(image) -> str:
         if image.filepath else "<no path>"
 
 
-def _srgb_to_linear(x: np.ndarray) -> np.ndarray:
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(np.float32)
-
-
-def _image_pixels(image, world_name: str, log) -> np.ndarray:
+def _image_pixels(image, owner: str, log) -> np.ndarray:
     """(H, W, 3) float32 linear RGB, row 0 at the top."""
+    rgb, srgb = _image_data(image, owner, log)
+    return srgb_to_linear(rgb) if srgb else rgb
+
+
+def _image_data(image, owner: str, log) -> tuple[np.ndarray, bool]:
+    """(H, W, 3) float32 RGB, row 0 at the top, and whether it is still sRGB-encoded (an
+    8-bit image in an sRGB colour space: Cycles interpolates such texels before decoding
+    them); otherwise linear."""
     w, h = image.size  # reading the size loads the image
     if w * h == 0:
         image.reload()
         w, h = image.size
     if w * h == 0 or not image.has_data:
-        raise SceneError(f"world {world_name!r}: image {image.name!r} could not be loaded "
+        raise SceneError(f"{owner}: image {image.name!r} could not be loaded "
                          f"(file missing or unreadable: {_image_path(image)})")
     if image.source not in ("FILE", "GENERATED"):
-        log(f"world {world_name!r}: image {image.name!r} source {image.source}: only its "
+        log(f"{owner}: image {image.name!r} source {image.source}: only its "
             "current frame/tile is used")
     n = len(image.pixels)
     channels = n // (w * h)
@@ -754,7 +867,7 @@ def _image_pixels(image, world_name: str, log) -> np.ndarray:
     # come back as stored (value / 255), still in the image's colour space.
     if not image.is_float and not cs.is_data and cs.name not in ("Linear Rec.709", "scene_linear"):
         if cs.name != "sRGB":
-            log(f"world {world_name!r}: 8-bit image {image.name!r} in colour space "
+            log(f"{owner}: 8-bit image {image.name!r} in colour space "
                 f"{cs.name!r} is decoded as sRGB")
-        rgb = _srgb_to_linear(rgb)
-    return np.ascontiguousarray(rgb, dtype=np.float32)
+        return np.ascontiguousarray(rgb, dtype=np.float32), True
+    return np.ascontiguousarray(rgb, dtype=np.float32), False

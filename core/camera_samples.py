@@ -19,6 +19,7 @@ from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .sun import Sky
+from .texture import textured_base_color
 from .tracing import surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
@@ -80,7 +81,10 @@ class CameraSampleShader:
             # a back face is shaded as its front, both normals turned toward the ray
             ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
             wo = -dirs[h]
-            params = self.params_table.take(sc.material_ids[tri]).expand()
+            params = self.params_table.take(sc.material_ids[tri])
+            if sc.textures:
+                params.base_color = textured_base_color(sc, tri, surface.bary, params.base_color)
+            params = params.expand()
             total = np.zeros((h.size, 3))
             k = self.settings.light_samples
             dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)

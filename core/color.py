@@ -17,3 +17,10 @@ def linear_to_srgb(x: np.ndarray) -> np.ndarray:
     """The 'Standard' view transform: sRGB OETF on clipped linear values."""
     x = np.clip(np.nan_to_num(x, nan=0.0), 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1 / 2.4) - 0.055)
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    """The sRGB EOTF (encoded values in [0, 1] -> linear), float32."""
+    x = np.asarray(x, np.float32)
+    return np.where(x <= 0.04045, x / np.float32(12.92),
+                    ((x + np.float32(0.055)) / np.float32(1.055)) ** np.float32(2.4)).astype(np.float32)

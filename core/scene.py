@@ -41,10 +41,17 @@ class Materials:
     roughness: np.ndarray   # (K,) float32 in [0, 1] (Blender's roughness, alpha = r^2)
     metallic: np.ndarray    # (K,) float32 in [0, 1]
     ior: np.ndarray         # (K,) float32 >= 1
+    # (K,) int32: index into Scene.textures of an image on the base colour, or -1
+    base_color_texture: Optional[np.ndarray] = None
+
+    def __post_init__(self):
+        if self.base_color_texture is None:
+            self.base_color_texture = np.full(len(self.names), -1, np.int32)
 
     @staticmethod
     def from_list(rows: list[dict]) -> "Materials":
-        """Build from dicts with keys name, kind, base_color, roughness, metallic, ior."""
+        """Build from dicts with keys name, kind, base_color, roughness, metallic, ior and
+        optionally base_color_texture."""
         if not rows:
             rows = [default_material()]
         return Materials(
@@ -55,6 +62,7 @@ class Materials:
             roughness=np.array([r.get("roughness", 0.5) for r in rows], np.float32),
             metallic=np.array([r.get("metallic", 0.0) for r in rows], np.float32),
             ior=np.array([r.get("ior", 1.5) for r in rows], np.float32),
+            base_color_texture=np.array([r.get("base_color_texture", -1) for r in rows], np.int32),
         )
 
     def __len__(self) -> int:
@@ -131,6 +139,8 @@ class Scene:
     object_ids: Optional[np.ndarray] = None  # (T,) int32 into object_names, if known
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
     suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
+    uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
+    textures: list = dataclasses.field(default_factory=list)     # core.texture.ImageTexture
 
     @property
     def triangle_count(self) -> int:
@@ -168,6 +178,11 @@ class Scene:
         mids = np.asarray(self.material_ids, np.int32).reshape(-1)
         if mids.shape[0] != pos.shape[0]:
             raise SceneError(f"material_ids has {mids.shape[0]} entries for {pos.shape[0]} triangles")
+        uvs = self.uvs
+        if uvs is not None:
+            uvs = np.asarray(uvs, np.float32)
+            if uvs.shape != (pos.shape[0], 3, 2):
+                raise SceneError(f"uvs must have shape ({pos.shape[0]}, 3, 2), got {uvs.shape}")
         oids = self.object_ids
         if oids is not None:
             oids = np.asarray(oids, np.int32).reshape(-1)
@@ -207,6 +222,8 @@ class Scene:
         pos, nrm, mids, face_n, area2 = pos[keep], nrm[keep], mids[keep], face_n[keep], area2[keep]
         if oids is not None:
             oids = oids[keep]
+        if uvs is not None:
+            uvs = np.nan_to_num(uvs[keep], nan=0.0, posinf=0.0, neginf=0.0)
         face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
 
         nlen = np.linalg.norm(nrm, axis=2)
@@ -236,12 +253,18 @@ class Scene:
             setattr(mats, field, clean)
         bc = np.clip(np.nan_to_num(mats.base_color, nan=0.0, posinf=1.0), 0.0, None)
         mats.base_color = bc.astype(np.float32)
+        tex = np.asarray(mats.base_color_texture, np.int32)
+        bad_tex = (tex < -1) | (tex >= len(self.textures))
+        if bad_tex.any():
+            raise SceneError(f"material {mats.names[int(np.argmax(bad_tex))]!r} refers to a "
+                             "texture the scene does not have")
         unknown = ~np.isin(mats.kind, list(KIND_NAMES))
         if unknown.any():
             raise SceneError(f"material {mats.names[int(np.argmax(unknown))]!r} has an unknown kind")
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
+        self.uvs = uvs
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera
@@ -257,7 +280,7 @@ class Scene:
 def material_row(mats: Materials, i: int) -> dict:
     return dict(name=mats.names[i], kind=int(mats.kind[i]), base_color=tuple(mats.base_color[i]),
                 roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
-                ior=float(mats.ior[i]))
+                ior=float(mats.ior[i]), base_color_texture=int(mats.base_color_texture[i]))
 
 
 def clean_world(world: World, warn) -> World:

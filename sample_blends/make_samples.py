@@ -3,8 +3,8 @@
     python sample_blends/make_samples.py [OUTDIR] [--scenes NAME ...]
         (default: this directory, every scene)
 
-The first five (diffuse, glossy, occlusion, principled, sun_lamp) are 320x240 test
-scenes (sun_lamp adds a sun lamp to its HDRI); the
+The first six (diffuse, glossy, occlusion, principled, sun_lamp, textured) are 320x240
+test scenes (sun_lamp adds a sun lamp to its HDRI; textured has an image texture); the
 benchmark scenes (metal_sun, window_room, character, clutter) are 640x480, with 10k-200k
 triangles, for what users light with HDRIs (benchmarks/equal_time.py).
 
@@ -321,6 +321,41 @@ def sun_lamp(outdir):
     return save(outdir, "sun_lamp")
 
 
+def textured(outdir):
+    """Blender's colour-grid image (generated) on the base colour of a Suzanne and
+    a cube, through their UV maps (the cube's through a Mapping node that tiles it)."""
+    scene = new_file("textured")
+    hdri_world(scene, "courtyard")
+    grid = bpy.data.images.new("ColorGrid", 512, 512)
+    grid.generated_type = "COLOR_GRID"     # Blender regenerates it on load: nothing to pack
+
+    def textured_material(name, kind, tile=None, **inputs):
+        mat = material(name, kind, **inputs)
+        nodes, links = mat.node_tree.nodes, mat.node_tree.links
+        bsdf = next(n for n in nodes if n.type.startswith("BSDF"))
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image, tex.location = grid, (-600, 0)
+        links.new(tex.outputs["Color"], bsdf.inputs["Color" if kind == "diffuse" else "Base Color"])
+        if tile is not None:
+            coords, mapping = nodes.new("ShaderNodeTexCoord"), nodes.new("ShaderNodeMapping")
+            mapping.inputs["Scale"].default_value = (tile, tile, 1.0)
+            links.new(coords.outputs["UV"], mapping.inputs["Vector"])
+            links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+        return mat
+    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
+                         textured_material("GridPrincipled", "principled", Roughness=0.4,
+                                           Metallic=0.0, IOR=1.45),
+                         smooth=True, subdivide=1, size=1.6, location=(-1.0, 0.0, 0.9))
+    monkey.rotation_euler = (math.radians(-10), 0, math.radians(20))
+    box = mesh_object("Box", bpy.ops.mesh.primitive_cube_add,
+                      textured_material("GridDiffuse", "diffuse", tile=2.0), size=1.2,
+                      location=(1.2, 0.3, 0.6))
+    box.rotation_euler = (0, 0, math.radians(30))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
+    camera(scene, (0.0, -6.0, 2.4), (0, 0, 0.7))
+    return save(outdir, "textured")
+
+
 # --------------------------------------------------------------------------- benchmark scenes
 
 BENCH_RESOLUTION = (640, 480)
@@ -495,7 +530,7 @@ def clutter(outdir):
     return save_clean(outdir, "clutter")
 
 
-SCENES = (diffuse, glossy, occlusion, principled, sun_lamp)
+SCENES = (diffuse, glossy, occlusion, principled, sun_lamp, textured)
 BENCHMARK_SCENES = (metal_sun, window_room, character, clutter)
 
 

@@ -1,0 +1,133 @@
+"""Image textures on material inputs, looked up as Cycles' Image Texture node does.
+
+An `ImageTexture` is linear float32 pixels (row 0 at the top, as OpenImageIO and the
+exporter store them) read at UV coordinates (v = 0 at the bottom), after an optional
+Mapping node in POINT form: (u, v, 0) -> R (uv * scale) + location. Cycles' conventions:
+
+- Linear: bilinear between texel centres, x = u W - 0.5 (the environment's lookup);
+- Closest: the texel floor(u W), floor(v H);
+- extension Repeat (wrap), Extend (clamp to the edge texels), Clip (taps outside the
+  image are black), Mirror (reflect at the edges);
+- an 8-bit sRGB image is blended in its encoding and decoded after.
+
+Lookups are vectorised over the shading points and return (n, 3) float32.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .color import srgb_to_linear
+
+INTERPOLATIONS = ("Linear", "Closest")
+EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
+
+
+@dataclasses.dataclass
+class ImageTexture:
+    pixels: np.ndarray                      # (H, W, 3) float32 linear RGB, row 0 at the top
+    interpolation: str = "Linear"
+    extension: str = "REPEAT"
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    # pixels are sRGB-encoded (an 8-bit sRGB image): Cycles blends such texels first and
+    # decodes the result, which is darker than blending decoded texels
+    srgb_encoded: bool = False
+    name: str = "texture"
+
+    def __post_init__(self):
+        px = np.asarray(self.pixels, np.float32)
+        if px.ndim != 3 or px.shape[2] != 3 or px.shape[0] < 1 or px.shape[1] < 1:
+            raise ValueError(f"texture {self.name!r}: pixels must be (H, W, 3), got {px.shape}")
+        if self.interpolation not in INTERPOLATIONS:
+            raise ValueError(f"texture {self.name!r}: interpolation {self.interpolation!r}")
+        if self.extension not in EXTENSIONS:
+            raise ValueError(f"texture {self.name!r}: extension {self.extension!r}")
+        # textures of one image share its pixels: no copy here
+        self.pixels = px
+        self._flat = px.reshape(-1, 3)
+        self._mapped = not (np.allclose(self.rotation, np.eye(3)) and np.allclose(self.scale, 1)
+                            and np.allclose(self.location, 0))
+
+    @property
+    def height(self) -> int:
+        return self.pixels.shape[0]
+
+    @property
+    def width(self) -> int:
+        return self.pixels.shape[1]
+
+    def lookup(self, uv: np.ndarray) -> np.ndarray:
+        """(n, 2) UV coordinates -> (n, 3) float32 linear RGB."""
+        uv = np.asarray(uv, np.float64).reshape(-1, 2)
+        u, v = uv[:, 0], uv[:, 1]
+        if self._mapped:
+            p = np.stack([u, v, np.zeros_like(u)], axis=-1) * self.scale
+            p = p @ np.asarray(self.rotation, np.float64).T + self.location
+            u, v = p[:, 0], p[:, 1]
+        bad = ~(np.isfinite(u) & np.isfinite(v))
+        u, v = np.where(bad, 0.0, u), np.where(bad, 0.0, v)
+        H, W = self.height, self.width
+        if self.interpolation == "Closest":
+            out = self._texels(np.floor(u * W), np.floor(v * H))
+        else:
+            x, y = u * W - 0.5, v * H - 0.5
+            x0, y0 = np.floor(x), np.floor(y)
+            tx = (x - x0).astype(np.float32)[:, None]
+            ty = (y - y0).astype(np.float32)[:, None]
+            c00, c01 = self._texels(x0, y0), self._texels(x0 + 1, y0)
+            c10, c11 = self._texels(x0, y0 + 1), self._texels(x0 + 1, y0 + 1)
+            one = np.float32(1)
+            out = (one - ty) * ((one - tx) * c00 + tx * c01) + ty * ((one - tx) * c10 + tx * c11)
+        if self.srgb_encoded:
+            out = srgb_to_linear(out)
+        return np.where(bad[:, None], np.float32(0), out).astype(np.float32, copy=False)
+
+    def _texels(self, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:
+        """Texels at integer (float) coordinates under the extension (Clip: black taps
+        outside the image, so a bilinear read fades to black over its last half texel)."""
+        H, W = self.height, self.width
+        ix = ix.astype(np.int64)
+        iy = iy.astype(np.int64)
+        inside = (ix >= 0) & (ix < W) & (iy >= 0) & (iy < H)
+        if self.extension == "REPEAT":
+            ix, iy = np.mod(ix, W), np.mod(iy, H)
+        elif self.extension == "MIRROR":
+            ix, iy = _mirror(ix, W), _mirror(iy, H)
+        else:                       # EXTEND; CLIP reads in range, then blacks out
+            ix, iy = np.clip(ix, 0, W - 1), np.clip(iy, 0, H - 1)
+        out = self._flat.take((H - 1 - iy) * W + ix, axis=0)    # Cycles counts rows from the bottom
+        if self.extension == "CLIP":
+            out = np.where(inside[:, None], out, np.float32(0))
+        return out
+
+
+def _mirror(i: np.ndarray, n: int) -> np.ndarray:
+    """Reflect integer texel indices at both edges (period 2n)."""
+    m = np.mod(i, 2 * n)
+    return np.where(m < n, m, 2 * n - 1 - m)
+
+
+def textured_base_color(scene, triangles: np.ndarray, bary: np.ndarray,
+                        base_color: np.ndarray) -> np.ndarray:
+    """The base colour (n, 3) of shading points on `triangles` (n,) at barycentric `bary`
+    (n, 3): the material's constant, or its texture at the interpolated UV (UV (0, 0)
+    when the mesh has no UV map, as in Cycles)."""
+    tex_of = np.asarray(scene.materials.base_color_texture)[scene.material_ids[triangles]]
+    textured = tex_of >= 0
+    if not textured.any():
+        return base_color
+    out = np.array(base_color, np.float64, copy=True)
+    for t in np.unique(tex_of[textured]):
+        sel = np.flatnonzero(tex_of == t)
+        if scene.uvs is None:
+            uv = np.zeros((sel.size, 2))
+        else:
+            corners = scene.uvs.take(triangles[sel], axis=0).astype(np.float64)   # (m, 3, 2)
+            w = bary.take(sel, axis=0)
+            uv = (w[:, 0:1] * corners[:, 0] + w[:, 1:2] * corners[:, 1]
+                  + w[:, 2:3] * corners[:, 2])
+        out[sel] = scene.textures[int(t)].lookup(uv)
+    return out

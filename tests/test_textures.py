@@ -1,0 +1,133 @@
+"""Image textures on the base colour: the lookup's conventions, and textured planes
+rendered by Tessera and by Cycles (a white uniform world makes a diffuse plane's radiance
+its albedo, so the image is the texture as each renderer reads it)."""
+import math
+
+import numpy as np
+import pytest
+
+from tessera.core.texture import ImageTexture
+
+
+def test_closest_and_linear_follow_cycles_texel_conventions():
+    px = np.arange(2 * 4 * 3, dtype=np.float32).reshape(2, 4, 3)      # row 0 at the top
+    closest = ImageTexture(px, interpolation="Closest")
+    # v = 0 is the bottom row; texel (ix, iy) = floor(u W), floor(v H)
+    np.testing.assert_array_equal(closest.lookup([[0.1, 0.1]])[0], px[1, 0])
+    np.testing.assert_array_equal(closest.lookup([[0.9, 0.9]])[0], px[0, 3])
+    linear = ImageTexture(px)
+    # at a texel centre the bilinear read is that texel
+    np.testing.assert_allclose(linear.lookup([[0.375, 0.75]])[0], px[0, 1], rtol=1e-6)
+    # half-way between two texel centres of one row: their mean
+    np.testing.assert_allclose(linear.lookup([[0.25, 0.25]])[0], 0.5 * (px[1, 0] + px[1, 1]),
+                               rtol=1e-6)
+
+
+@pytest.mark.parametrize("extension", ["REPEAT", "EXTEND", "CLIP", "MIRROR"])
+def test_extensions_outside_the_unit_square(extension):
+    px = np.random.default_rng(1).random((3, 5, 3)).astype(np.float32)
+    tex = ImageTexture(px, interpolation="Closest", extension=extension)
+    u = np.array([[1.1, 0.5], [-0.1, 0.5]])
+    got = tex.lookup(u)
+    row = px[1]
+    want = {"REPEAT": [row[0], row[4]], "EXTEND": [row[4], row[0]],
+            "CLIP": [np.zeros(3), np.zeros(3)], "MIRROR": [row[4], row[0]]}[extension]
+    np.testing.assert_allclose(got, want, rtol=1e-6)
+
+
+def test_mapping_and_bad_coordinates():
+    px = np.random.default_rng(2).random((4, 4, 3)).astype(np.float32)
+    plain = ImageTexture(px)
+    mapped = ImageTexture(px, scale=np.array([2.0, 2.0, 1.0]), location=np.array([0.1, 0.0, 0]))
+    uv = np.random.default_rng(3).random((100, 2))
+    np.testing.assert_allclose(mapped.lookup(uv), plain.lookup(uv * 2 + [0.1, 0.0]), rtol=1e-6)
+    out = plain.lookup([[np.nan, 0.5], [np.inf, 0.2]])
+    assert np.isfinite(out).all() and not out.any()
+    with pytest.raises(ValueError, match="interpolation"):
+        ImageTexture(px, interpolation="Smart")
+
+
+# --------------------------------------------------------------------------- against Cycles
+
+bpy = pytest.importorskip("bpy")
+
+
+def textured_plane_blend(tmp_path, interpolation, extension, image_kind, shader):
+    import OpenImageIO as oiio
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    rng = np.random.default_rng(7)
+    values = rng.random((12, 16, 3)).astype(np.float32)
+    if image_kind == "exr":
+        path = str(tmp_path / "tex.exr")
+        pixels, fmt = values * 0.9, "float"
+    else:
+        path = str(tmp_path / "tex.png")
+        pixels, fmt = np.round(values * 255).astype(np.uint8), "uint8"
+    out = oiio.ImageOutput.create(path)
+    out.open(path, oiio.ImageSpec(16, 12, 3, fmt))
+    out.write_image(pixels)
+    out.close()
+    image = bpy.data.images.load(path)
+    if image_kind == "png-noncolor":
+        image.colorspace_settings.name = "Non-Color"
+    bpy.ops.mesh.primitive_plane_add(size=2.0)
+    plane = bpy.context.active_object
+    mat = bpy.data.materials.new("Tex")
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    nodes.clear()
+    out_node = nodes.new("ShaderNodeOutputMaterial")
+    bsdf = nodes.new({"diffuse": "ShaderNodeBsdfDiffuse",
+                      "principled": "ShaderNodeBsdfPrincipled"}[shader])
+    if shader == "principled":
+        bsdf.distribution = "GGX"
+        bsdf.inputs["Roughness"].default_value = 0.6
+    links.new(bsdf.outputs[0], out_node.inputs["Surface"])
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image, tex.interpolation, tex.extension = image, interpolation, extension
+    links.new(tex.outputs["Color"], bsdf.inputs["Color" if shader == "diffuse" else "Base Color"])
+    coords, mapping = nodes.new("ShaderNodeTexCoord"), nodes.new("ShaderNodeMapping")
+    mapping.inputs["Scale"].default_value = (1.6, 1.3, 1.0)
+    mapping.inputs["Location"].default_value = (-0.3, -0.15, 0.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, math.radians(10))
+    links.new(coords.outputs["UV"], mapping.inputs["Vector"])
+    links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
+    plane.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.data.type, cam.data.ortho_scale = "ORTHO", 2.0
+    cam.location = (0.0, 0.0, 3.0)
+    scene.camera = cam
+    scene.render.resolution_x = scene.render.resolution_y = 64
+    world = bpy.data.worlds.new("white")
+    world.node_tree.nodes["Background"].inputs["Color"].default_value = (1, 1, 1, 1)
+    scene.world = world
+    blend = str(tmp_path / "textured.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    return blend
+
+
+CASES = [("Linear", "REPEAT", "png-srgb", "diffuse"),
+         ("Closest", "EXTEND", "png-srgb", "diffuse"),
+         ("Linear", "CLIP", "exr", "diffuse"),
+         ("Closest", "MIRROR", "png-noncolor", "diffuse"),
+         ("Linear", "REPEAT", "png-srgb", "principled")]
+
+
+@pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
+def test_textured_plane_agrees_with_cycles(tmp_path, case):
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = textured_plane_blend(tmp_path, *case)
+    scene = export.export_file(path)
+    assert len(scene.textures) == 1 and scene.uvs is not None
+    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=128)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
