@@ -12,6 +12,7 @@ import os
 import sys
 import warnings
 
+from ..core import __version__
 from ..core.settings import SETTINGS, RenderSettings
 
 
@@ -60,6 +61,8 @@ def build_parser() -> argparse.ArgumentParser:
         "Tessera: direct lighting from the World HDRI, by product importance sampling."),
         epilog="Every setting defaults to what the .blend's Tessera render settings say; "
         "an option given here overrides it.")
+    p.add_argument("--version", action="version",
+                   version=f"tessera {__version__} (Python {sys.version.split()[0]})")
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a .blend file to an image",
                        description="Render the active scene of a .blend. OUT.exr is linear "

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 
+from . import __version__
 from .build_log import BuildLog
 
 
@@ -54,7 +55,8 @@ class RenderStats:
                 f"render {self.time['render']:.2f} s, est. relMSE {self.est_relmse:.3e}")
 
     def to_json(self) -> dict:
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out = {"version": __version__}
+        out.update({f.name: getattr(self, f.name) for f in dataclasses.fields(self)})
         out["resolution"] = list(self.resolution)
         out["build"] = self.build.to_json()
         out["built"], out["skipped"] = self.built, self.skipped

@@ -20,7 +20,7 @@ BUILD_SCRIPT = REPO / "tools" / "build_extension.py"
 MODULE = "bl_ext.user_default.tessera"   # the module Blender gives the installed extension
 MARK = "TESSERA_PROBE_JSON:"             # the stdout line of a probe's results
 # what the zip holds besides the wheels: these files and every module of these packages
-SHIPPED_FILES = ("__init__.py", "blender_manifest.toml", "README.md")
+SHIPPED_FILES = ("__init__.py", "blender_manifest.toml", "README.md", "LICENSE")
 SHIPPED_PACKAGES = ("addon", "core", "operators")
 
 
@@ -265,6 +265,29 @@ def test_manifest_bundles_embreex_and_scipy_for_each_platform(manifest, build_to
 
 
 # ---- the zip ----------------------------------------------------------------------------
+
+def test_versions_license_and_blender_range_agree(manifest):
+    with open(REPO / "pyproject.toml", "rb") as fh:
+        project = tomllib.load(fh)["project"]
+    from tessera.core import __version__
+    assert manifest["version"] == project["version"] == __version__
+    # the manifest's licence is the LICENSE file's
+    assert manifest["license"] == ["SPDX:GPL-3.0-or-later"]
+    text = (REPO / "LICENSE").read_text()
+    assert "GNU GENERAL PUBLIC LICENSE" in text and "Version 3, 29 June 2007" in text
+    # every wheel is for CPython 3.11, the Python of Blender 4.2 to 5.0: the range must
+    # end before a Blender with another Python
+    assert {w.split("-")[2] for w in _wheel_members(manifest)} == {"cp311"}
+    assert manifest["blender_version_min"] == "4.2.0"
+    assert manifest["blender_version_max"] == "5.1.0"
+
+
+def test_cli_version():
+    out = subprocess.run([sys.executable, "-m", "tessera.addon.cli", "--version"],
+                         capture_output=True, text=True, timeout=120)
+    from tessera.core import __version__
+    assert out.returncode == 0 and out.stdout.startswith(f"tessera {__version__} "), out
+
 
 def test_zip_passes_blender_validate(built_zip, build_tool):
     tool, tags = build_tool.blender_tools()
