@@ -19,8 +19,9 @@ import numpy as np
 
 from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
                           World, default_material)
-from ..core.color import srgb_to_linear
+from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
+from ..core import shader_graph
 from ..core.texture import ImageTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
@@ -517,18 +518,128 @@ def _inputs(mat_name: str, node, names: list[str], log, textured=()) -> dict:
     return values
 
 
-def _color_texture(mat_name: str, sock, table: "_MaterialTable", log) -> int:
-    """Index of the Image Texture feeding a colour input (through reroutes), or -1 when
-    nothing does or what does is not one Tessera reads (then _inputs warns)."""
+class _Unsupported(Exception):
+    """A node Tessera cannot evaluate feeds an input: the input keeps its default value."""
+
+
+# BSDF input -> the graph it feeds, per shader
+_GRAPH_INPUTS = {
+    "BSDF_PRINCIPLED": {"Base Color": "base_color", "Roughness": "roughness",
+                        "Metallic": "metallic"},
+    "BSDF_DIFFUSE": {"Color": "base_color"},
+    "BSDF_GLOSSY": {"Color": "base_color", "Roughness": "roughness"},
+}
+
+
+def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[dict, dict]:
+    """({graph input: node graph} of the BSDF's linked inputs that vary over the surface,
+    {socket name: constant value} of those whose graph is constant). A link Tessera
+    cannot evaluate is left out (then _inputs warns that its default is used)."""
+    graphs, constants = {}, {}
+    for sock_name, key in _GRAPH_INPUTS[node.type].items():
+        sock = node.inputs.get(sock_name)
+        if sock is None or _follow(sock) is None:
+            continue
+        try:
+            graph = _socket_graph(mat_name, sock, table, log)
+        except _Unsupported as e:
+            log(f"material {mat_name!r}: {sock_name} of {node.name!r}: {e}; using the "
+                "socket default value")
+            constants[sock_name] = None
+            continue
+        if shader_graph.texture_indices(graph):
+            graphs[key] = graph
+        else:           # no image behind it: fold it to its value
+            ctx = shader_graph.Context(np.zeros((1, 2)), [])
+            value = graph.evaluate(ctx)[0]
+            constants[sock_name] = tuple(float(x) for x in np.atleast_1d(value))
+    return graphs, constants
+
+
+def _socket_graph(mat_name: str, sock, table, log):
+    """The graph of what feeds an input socket (its default value when unlinked)."""
     src = _follow(sock)
     if src is None:
-        return -1
+        v = sock.default_value
+        return shader_graph.Constant(tuple(float(x) for x in v[:3]) if hasattr(v, "__len__")
+                                     else (float(v),))
     node, out = src
-    if node.type != "TEX_IMAGE" or node.mute or node.image is None:
-        return -1
+    if node.mute:
+        raise _Unsupported(f"muted node {node.name!r}")
+
+    def inp(key):
+        """An input of `node` by identifier or name."""
+        for s in node.inputs:
+            if s.identifier == key:
+                return _socket_graph(mat_name, s, table, log)
+        return _socket_graph(mat_name, node.inputs[key], table, log)
+    t = node.type
+    if t == "TEX_IMAGE":
+        if out.name != "Color":
+            raise _Unsupported(f"Image Texture {node.name!r} output {out.name!r}")
+        if node.image is None:
+            raise _Unsupported(f"Image Texture {node.name!r} has no image")
+        return shader_graph.Image(_image_texture(mat_name, node, table, log))
+    if t == "RGB":
+        return shader_graph.Constant(tuple(float(x) for x in out.default_value[:3]))
+    if t == "VALUE":
+        return shader_graph.Constant((float(out.default_value),))
+    if t in ("MIX", "MIX_RGB"):
+        legacy = t == "MIX_RGB"
+        if not legacy and node.data_type not in ("RGBA", "FLOAT"):
+            raise _Unsupported(f"Mix {node.name!r} of type {node.data_type}")
+        if legacy or node.data_type == "RGBA":
+            if node.blend_type not in shader_graph.MIX_BLENDS:
+                raise _Unsupported(f"Mix {node.name!r} blend {node.blend_type}")
+            if legacy:
+                return shader_graph.Mix(node.blend_type, inp("Fac"), inp("Color1"),
+                                        inp("Color2"), True, bool(node.use_clamp))
+            return shader_graph.Mix(node.blend_type, inp("Factor_Float"), inp("A_Color"),
+                                    inp("B_Color"), bool(node.clamp_factor),
+                                    bool(node.clamp_result))
+        return shader_graph.MixValue(inp("Factor_Float"), inp("A_Float"), inp("B_Float"),
+                                     bool(node.clamp_factor))
+    if t == "INVERT":
+        return shader_graph.Invert(inp("Fac"), inp("Color"))
+    if t == "GAMMA":
+        return shader_graph.Gamma(inp("Color"), inp("Gamma"))
+    if t == "BRIGHTCONTRAST":
+        return shader_graph.BrightContrast(inp("Color"), inp("Bright"), inp("Contrast"))
+    if t == "MATH":
+        if node.operation not in shader_graph.MATH_OPS:
+            raise _Unsupported(f"Math {node.name!r} operation {node.operation}")
+        a, b, c = (_socket_graph(mat_name, node.inputs[k], table, log) for k in range(3))
+        return shader_graph.Math(node.operation, a, b, c, bool(node.use_clamp))
+    if t == "MAP_RANGE":
+        if node.data_type != "FLOAT" or node.interpolation_type != "LINEAR":
+            raise _Unsupported(f"Map Range {node.name!r} ({node.data_type}, "
+                               f"{node.interpolation_type})")
+        ends = []
+        for key in ("From Min", "From Max", "To Min", "To Max"):
+            sock_in = next(x for x in node.inputs if x.name == key and x.type == "VALUE")
+            if _follow(sock_in) is not None:
+                raise _Unsupported(f"Map Range {node.name!r} with a linked {key}")
+            ends.append(float(sock_in.default_value))
+        value = next(x for x in node.inputs if x.name == "Value")
+        return shader_graph.MapRange(_socket_graph(mat_name, value, table, log), *ends,
+                                     clamp=bool(node.clamp))
+    if t == "VALTORGB":
+        if out.name != "Color":
+            raise _Unsupported(f"Color Ramp {node.name!r} output {out.name!r}")
+        ramp = node.color_ramp
+        # Cycles bakes the ramp into this many entries (RAMP_TABLE_SIZE) and reads them
+        positions = np.linspace(0.0, 1.0, 256)
+        table_rgb = np.array([ramp.evaluate(float(x))[:3] for x in positions], np.float64)
+        return shader_graph.ColorRamp(inp("Fac"), table_rgb,
+                                      interpolate=ramp.interpolation != "CONSTANT")
+    if t == "RGBTOBW":
+        return shader_graph.ToValue(inp("Color"))
+    raise _Unsupported(f"{t} node {node.name!r} is not supported")
+
+
+def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
+    """Index in the scene's textures of an Image Texture node (its image read once)."""
     owner = f"material {mat_name!r}"
-    if out.name != "Color":
-        log(f"{owner}: Image Texture {node.name!r} output {out.name!r} used as its colour")
     if node.projection != "FLAT":
         log(f"{owner}: Image Texture {node.name!r} {node.projection} projection is read as FLAT")
     interpolation = node.interpolation
@@ -612,25 +723,27 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         return dict(default_material(name))
 
     common = ["Normal"]
-    color_name = "Base Color" if kind == "BSDF_PRINCIPLED" else "Color"
-    texture = _color_texture(name, node.inputs[color_name], table, log)
-    textured = (color_name,) if texture >= 0 else ()
+    graphs, folded = _input_graphs(name, node, table, log)
+    # inputs with a graph, or whose link was judged (folded or warned), are not warned again
+    textured = tuple(folded) + tuple(k for k, g in _GRAPH_INPUTS[kind].items() if g in graphs)
     if kind == "BSDF_DIFFUSE":
         v = _inputs(name, node, ["Color", "Roughness"] + common, log, textured)
+        v.update({k: x for k, x in folded.items() if x is not None})
         if v.get("Roughness", 0.0) > 0.0:
             log(f"material {name!r}: Diffuse BSDF roughness (Oren-Nayar) is ignored: Lambert")
-        return dict(name=name, kind=DIFFUSE, base_color=_rgb(v["Color"]),
-                    roughness=0.5, metallic=0.0, ior=1.5, base_color_texture=texture)
+        return dict(name=name, kind=DIFFUSE, base_color=_rgb(_as_rgb(v["Color"])),
+                    roughness=0.5, metallic=0.0, ior=1.5, graphs=graphs)
 
     if kind == "BSDF_GLOSSY":
         v = _inputs(name, node, ["Color", "Roughness", "Anisotropy"] + common, log, textured)
+        v.update({k: x for k, x in folded.items() if x is not None})
         if v.get("Anisotropy", 0.0) != 0.0:
             log(f"material {name!r}: Glossy BSDF anisotropy is ignored (isotropic GGX)")
         if node.distribution != "GGX":
             log(f"material {name!r}: Glossy BSDF distribution {node.distribution} is "
                 "rendered as GGX")
-        return dict(name=name, kind=GLOSSY, base_color=_rgb(v["Color"]),
-                    roughness=v["Roughness"], metallic=0.0, ior=1.5, base_color_texture=texture)
+        return dict(name=name, kind=GLOSSY, base_color=_rgb(_as_rgb(v["Color"])),
+                    roughness=_as_value(v["Roughness"]), metallic=0.0, ior=1.5, graphs=graphs)
 
     features = {  # input: (ignored when it differs from this default, label)
         "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
@@ -642,6 +755,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         "Diffuse Roughness": (0.0, "diffuse roughness"),
     }
     v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR"] + common, log, textured)
+    v.update({k: x for k, x in folded.items() if x is not None})
     ignored = []
     for sock_name, (default, label) in features.items():
         sock = node.inputs.get(sock_name)
@@ -661,9 +775,21 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
     if node.distribution != "GGX":
         log(f"material {name!r}: Principled BSDF distribution {node.distribution} is "
             "rendered as GGX")
-    return dict(name=name, kind=PRINCIPLED, base_color=_rgb(v["Base Color"]),
-                roughness=v["Roughness"], metallic=v["Metallic"], ior=v["IOR"],
-                base_color_texture=texture)
+    return dict(name=name, kind=PRINCIPLED, base_color=_rgb(_as_rgb(v["Base Color"])),
+                roughness=_as_value(v["Roughness"]), metallic=_as_value(v["Metallic"]),
+                ior=v["IOR"], graphs=graphs)
+
+
+def _as_rgb(v) -> tuple:
+    """A socket value or folded graph value as RGB (a value is grey)."""
+    v = tuple(v) if hasattr(v, "__len__") else (v,)
+    return v[:3] if len(v) >= 3 else (v[0],) * 3
+
+
+def _as_value(v) -> float:
+    """A socket value or folded graph value as one number (a colour's luminance)."""
+    v = tuple(v) if hasattr(v, "__len__") else (v,)
+    return float(v[0]) if len(v) < 3 else float(np.dot(v[:3], LUMINANCE))
 
 
 # --------------------------------------------------------------------------- camera

@@ -36,9 +36,8 @@ def parse_args():
 
 
 def untextured(scene):
-    """The same scene with every material's texture replaced by its constant colour."""
-    mats = dataclasses.replace(scene.materials,
-                               base_color_texture=scene.materials.base_color_texture * 0 - 1)
+    """The same scene with every material's textures replaced by its constant values."""
+    mats = dataclasses.replace(scene.materials, graphs=[{} for _ in scene.materials.graphs])
     return dataclasses.replace(scene, materials=mats, textures=[], uvs=None)
 
 

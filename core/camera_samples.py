@@ -19,7 +19,7 @@ from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .sun import Sky
-from .texture import textured_base_color
+from .shader_graph import MaterialInputs
 from .tracing import surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
@@ -49,7 +49,10 @@ class CameraSampleShader:
             _MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))
-        self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table)))
+        self.material_inputs = MaterialInputs(scene.materials.graphs, scene.textures)
+        # a roughness texture may reach 0 (a mirror) wherever it likes
+        self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table))) or any(
+            "roughness" in g for g in scene.materials.graphs)
 
     def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None):
         """Radiance, albedo, normal and coverage (1 = hit a surface) of one camera sample
@@ -82,8 +85,9 @@ class CameraSampleShader:
             ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
             wo = -dirs[h]
             params = self.params_table.take(sc.material_ids[tri])
-            if sc.textures:
-                params.base_color = textured_base_color(sc, tri, surface.bary, params.base_color)
+            if self.material_inputs.any:        # textures and the nodes after them
+                self.material_inputs.apply(params, sc.material_ids[tri], tri, surface.bary,
+                                           sc.uvs)
             params = params.expand()
             total = np.zeros((h.size, 3))
             k = self.settings.light_samples

@@ -89,7 +89,8 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     region_plan = visibility = None
     if name == "regions":
         region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
-                                        st.regions, st.map_res, disk, log, should_stop)
+                                        st.regions, st.map_res, disk, log, should_stop,
+                                        textures=scene.textures)
         precompute["bytes"] = region_plan.nbytes
         check_cancel(should_stop)
         visibility = _visibility(tracer, scene, environment, st, region_plan, disk, log,

@@ -19,19 +19,39 @@ from .convolution_maps import ConvolutionMap, LobeSpec, build_convolution_map, m
 from .build_log import BuildLog
 from .precompute_cache import PrecomputeCache, content_key, environment_fingerprint
 from .scene import GLOSSY, Materials
+from .shader_graph import MaterialInputs
 from .tessellation import Tessellation, build_tessellation
 
 MAX_GLOSSY_LEVELS = 8
 # glossy levels closer than this factor in alpha share one map
 LEVEL_MERGE_RATIO = 1.1
+# a roughness texture adds the levels at these quantiles of its values
+TEXTURE_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
-def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: float):
-    """(needs a diffuse map, sorted alpha levels) for the materials the triangles use."""
+def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: float,
+                 textures: list = ()):
+    """(needs a diffuse map, sorted alpha levels) for the materials the triangles use
+    (and the roughness their textures hold)."""
     used = np.unique(np.asarray(material_ids, np.int64))
     if used.size == 0:
         return False, np.zeros(0)
     p = brdf.SurfaceParams.from_materials(materials, used)
+    # a roughness texture: the levels its values spread over (five quantiles of the
+    # texture over its UV square), as extra rows of the same material
+    inputs = MaterialInputs(materials.graphs, textures)
+    extra = []
+    for i, m in enumerate(used):
+        values = inputs.roughness_samples(int(m))
+        if values.size:
+            extra += [(i, r) for r in np.unique(np.quantile(values, TEXTURE_QUANTILES))]
+    if extra:
+        rows = np.array([i for i, _ in extra])
+        q = brdf.SurfaceParams(kind=p.kind[rows], base_color=p.base_color[rows],
+                               roughness=np.array([r for _, r in extra], np.float32),
+                               metallic=p.metallic[rows], ior=p.ior[rows])
+        p = brdf.SurfaceParams(*(np.concatenate([getattr(p, f), getattr(q, f)])
+                                 for f in ("kind", "base_color", "roughness", "metallic", "ior")))
     kind = np.asarray(p.kind)
     metallic = np.nan_to_num(np.asarray(p.metallic, np.float64))
     diffuse = bool(np.any((kind != GLOSSY) & (metallic < 1.0 - brdf.WEIGHT_CUTOFF)))
@@ -79,13 +99,15 @@ class RegionPlan:
 
 def build_region_plan(environment, materials: Materials, material_ids: np.ndarray,
                       regions: int, map_res: int, cache: PrecomputeCache,
-                      log: BuildLog | None = None, should_stop=None) -> RegionPlan:
-    """The plan, its stages (tessellation, convolution maps) recorded in `log`.
+                      log: BuildLog | None = None, should_stop=None,
+                      textures: list = ()) -> RegionPlan:
+    """The plan, its stages (tessellation, convolution maps) recorded in `log`;
+    `textures` are the scene's, which roughness graphs read.
     `should_stop` is asked as the maps are computed (RenderCancelled: nothing is cached
     of the map being built)."""
     log = log if log is not None else BuildLog()
     alpha_min = minimum_alpha(map_res)
-    need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min)
+    need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min, textures)
     env_key = environment_fingerprint(environment)
 
     tess_key = content_key("tessellation", environment=env_key, regions=int(regions),

@@ -12,6 +12,7 @@ from typing import Optional
 
 import numpy as np
 
+from .shader_graph import texture_indices
 from .sun import clean_suns
 
 # Material kinds. Values are stored in arrays, so they are small ints, not an Enum.
@@ -41,17 +42,18 @@ class Materials:
     roughness: np.ndarray   # (K,) float32 in [0, 1] (Blender's roughness, alpha = r^2)
     metallic: np.ndarray    # (K,) float32 in [0, 1]
     ior: np.ndarray         # (K,) float32 >= 1
-    # (K,) int32: index into Scene.textures of an image on the base colour, or -1
-    base_color_texture: Optional[np.ndarray] = None
+    # per material, {input: core.shader_graph node} for the inputs that vary over the
+    # surface (base_color, roughness, metallic); {} for a constant material
+    graphs: Optional[list] = None
 
     def __post_init__(self):
-        if self.base_color_texture is None:
-            self.base_color_texture = np.full(len(self.names), -1, np.int32)
+        if self.graphs is None:
+            self.graphs = [{} for _ in self.names]
 
     @staticmethod
     def from_list(rows: list[dict]) -> "Materials":
         """Build from dicts with keys name, kind, base_color, roughness, metallic, ior and
-        optionally base_color_texture."""
+        optionally graphs."""
         if not rows:
             rows = [default_material()]
         return Materials(
@@ -62,7 +64,7 @@ class Materials:
             roughness=np.array([r.get("roughness", 0.5) for r in rows], np.float32),
             metallic=np.array([r.get("metallic", 0.0) for r in rows], np.float32),
             ior=np.array([r.get("ior", 1.5) for r in rows], np.float32),
-            base_color_texture=np.array([r.get("base_color_texture", -1) for r in rows], np.int32),
+            graphs=[dict(r.get("graphs", {})) for r in rows],
         )
 
     def __len__(self) -> int:
@@ -253,11 +255,11 @@ class Scene:
             setattr(mats, field, clean)
         bc = np.clip(np.nan_to_num(mats.base_color, nan=0.0, posinf=1.0), 0.0, None)
         mats.base_color = bc.astype(np.float32)
-        tex = np.asarray(mats.base_color_texture, np.int32)
-        bad_tex = (tex < -1) | (tex >= len(self.textures))
-        if bad_tex.any():
-            raise SceneError(f"material {mats.names[int(np.argmax(bad_tex))]!r} refers to a "
-                             "texture the scene does not have")
+        for name, graphs in zip(mats.names, mats.graphs):
+            for node in graphs.values():
+                if any(not 0 <= t < len(self.textures) for t in texture_indices(node)):
+                    raise SceneError(f"material {name!r} refers to a texture the scene "
+                                     "does not have")
         unknown = ~np.isin(mats.kind, list(KIND_NAMES))
         if unknown.any():
             raise SceneError(f"material {mats.names[int(np.argmax(unknown))]!r} has an unknown kind")
@@ -280,7 +282,7 @@ class Scene:
 def material_row(mats: Materials, i: int) -> dict:
     return dict(name=mats.names[i], kind=int(mats.kind[i]), base_color=tuple(mats.base_color[i]),
                 roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
-                ior=float(mats.ior[i]), base_color_texture=int(mats.base_color_texture[i]))
+                ior=float(mats.ior[i]), graphs=dict(mats.graphs[i]))
 
 
 def clean_world(world: World, warn) -> World:

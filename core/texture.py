@@ -109,25 +109,3 @@ def _mirror(i: np.ndarray, n: int) -> np.ndarray:
     m = np.mod(i, 2 * n)
     return np.where(m < n, m, 2 * n - 1 - m)
 
-
-def textured_base_color(scene, triangles: np.ndarray, bary: np.ndarray,
-                        base_color: np.ndarray) -> np.ndarray:
-    """The base colour (n, 3) of shading points on `triangles` (n,) at barycentric `bary`
-    (n, 3): the material's constant, or its texture at the interpolated UV (UV (0, 0)
-    when the mesh has no UV map, as in Cycles)."""
-    tex_of = np.asarray(scene.materials.base_color_texture)[scene.material_ids[triangles]]
-    textured = tex_of >= 0
-    if not textured.any():
-        return base_color
-    out = np.array(base_color, np.float64, copy=True)
-    for t in np.unique(tex_of[textured]):
-        sel = np.flatnonzero(tex_of == t)
-        if scene.uvs is None:
-            uv = np.zeros((sel.size, 2))
-        else:
-            corners = scene.uvs.take(triangles[sel], axis=0).astype(np.float64)   # (m, 3, 2)
-            w = bary.take(sel, axis=0)
-            uv = (w[:, 0:1] * corners[:, 0] + w[:, 1:2] * corners[:, 1]
-                  + w[:, 2:3] * corners[:, 2])
-        out[sel] = scene.textures[int(t)].lookup(uv)
-    return out

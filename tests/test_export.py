@@ -599,7 +599,8 @@ def test_sample_blends(name):
         # one image under two mappings: two textures, the pixels read once and shared
         a, b = scene.textures
         assert a.pixels.shape == (512, 512, 3) and a.pixels is b.pixels
-        assert sorted(scene.materials.base_color_texture[scene.materials.base_color_texture >= 0]) == [0, 1]
+        used = sorted(g["base_color"].texture for g in scene.materials.graphs if g)
+        assert used == [0, 1]
         assert scene.uvs is not None and np.ptp(scene.uvs) > 0.5
     if name == "sun_lamp":
         assert scene.suns[0].angle == pytest.approx(math.radians(0.53))

@@ -131,3 +131,110 @@ def test_textured_plane_agrees_with_cycles(tmp_path, case):
     a, b = block_means(ours), block_means(cycles)
     rel = np.abs(a - b) / np.maximum(b, 0.02)
     assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+
+
+# --------------------------------------------------------------------------- node chains
+
+def _chain_mix(nodes, links, tex, bsdf):
+    mix = nodes.new("ShaderNodeMix")
+    mix.data_type, mix.blend_type = "RGBA", "MULTIPLY"
+    mix.inputs["Factor"].default_value = 0.7
+    b = next(s for s in mix.inputs if s.identifier == "B_Color")
+    b.default_value = (0.9, 0.5, 0.3, 1.0)
+    links.new(tex.outputs["Color"], next(s for s in mix.inputs if s.identifier == "A_Color"))
+    links.new(next(s for s in mix.outputs if s.identifier == "Result_Color"), bsdf.inputs["Base Color"])
+
+
+def _chain_adjust(nodes, links, tex, bsdf):
+    inv, gam, bc = (nodes.new(t) for t in ("ShaderNodeInvert", "ShaderNodeGamma",
+                                           "ShaderNodeBrightContrast"))
+    inv.inputs["Fac"].default_value = 0.6
+    gam.inputs["Gamma"].default_value = 1.8
+    bc.inputs["Bright"].default_value, bc.inputs["Contrast"].default_value = 0.1, 0.3
+    links.new(tex.outputs["Color"], inv.inputs["Color"])
+    links.new(inv.outputs["Color"], gam.inputs["Color"])
+    links.new(gam.outputs["Color"], bc.inputs["Color"])
+    links.new(bc.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _chain_ramp(nodes, links, tex, bsdf):
+    bw, ramp = nodes.new("ShaderNodeRGBToBW"), nodes.new("ShaderNodeValToRGB")
+    els = ramp.color_ramp.elements
+    els[0].position, els[0].color = 0.2, (0.1, 0.2, 0.8, 1)
+    els[1].position, els[1].color = 0.8, (0.9, 0.7, 0.1, 1)
+    mid = els.new(0.5)
+    mid.color = (0.8, 0.1, 0.1, 1)
+    links.new(tex.outputs["Color"], bw.inputs["Color"])
+    links.new(bw.outputs["Val"], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _chain_roughness(nodes, links, tex, bsdf):
+    # a roughness map (non-colour data) remapped to 0.2-0.8 on a white metal
+    tex.image.colorspace_settings.name = "Non-Color"
+    bsdf.inputs["Base Color"].default_value = (0.95, 0.95, 0.95, 1)
+    bsdf.inputs["Metallic"].default_value = 1.0
+    mr = nodes.new("ShaderNodeMapRange")
+    mr.inputs["To Min"].default_value, mr.inputs["To Max"].default_value = 0.2, 0.8
+    links.new(tex.outputs["Color"], mr.inputs["Value"])
+    links.new(mr.outputs["Result"], bsdf.inputs["Roughness"])
+
+
+def _chain_metallic(nodes, links, tex, bsdf):
+    # a metallic mask: texels above 0.45 are gold metal, the others red plastic
+    bsdf.inputs["Base Color"].default_value = (0.9, 0.6, 0.3, 1)
+    bsdf.inputs["Roughness"].default_value = 0.4
+    math_node = nodes.new("ShaderNodeMath")
+    math_node.operation = "GREATER_THAN"
+    math_node.inputs[1].default_value = 0.45
+    links.new(tex.outputs["Color"], math_node.inputs[0])
+    links.new(math_node.outputs[0], bsdf.inputs["Metallic"])
+
+
+CHAINS = {"mix-multiply": _chain_mix, "invert-gamma-contrast": _chain_adjust,
+          "bw-color-ramp": _chain_ramp, "roughness-map": _chain_roughness,
+          "metallic-mask": _chain_metallic}
+
+
+def chain_blend(tmp_path, chain):
+    """textured_plane_blend's plane with a Principled BSDF, the texture reaching it through
+    `chain`; lit by a studio HDRI so that roughness and metal show."""
+    import os
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "principled")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    tex = next(n for n in nodes if n.type == "TEX_IMAGE")
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(tex.outputs["Color"].links):
+        links.remove(link)
+    CHAINS[chain](nodes, links, tex, bsdf)
+    world = bpy.context.scene.world
+    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    env.image = bpy.data.images.load(os.path.join(folder, "studio.exr"))
+    world.node_tree.links.new(env.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    cam = bpy.context.scene.camera
+    cam.location, cam.rotation_euler = (0.0, -1.2, 2.6), (math.radians(25), 0, 0)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+@pytest.mark.parametrize("chain", list(CHAINS))
+def test_node_chains_on_material_inputs_agree_with_cycles(tmp_path, chain):
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = chain_blend(tmp_path, chain)
+    scene = export.export_file(path)
+    assert scene.materials.graphs[0], "the chain was not read as a graph"
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=512)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    assert rel.mean() < 0.02, rel.mean()

@@ -1,0 +1,307 @@
+"""Material inputs that vary over a surface: small node graphs evaluated per shading point.
+
+The exporter turns what feeds a BSDF's Base Color, Roughness or Metallic (an Image
+Texture, and the colour and maths nodes artists put between it and the shader) into a
+tree of these nodes; `evaluate` runs it over a batch of points, vectorised, with Cycles'
+formulas (kernel/svm). A colour is (n, 3), a value (n,); a colour read as a value is its
+luminance (Cycles' rgb_to_gray, Rec.709 scene linear), a value read as a colour is grey.
+
+`MaterialInputs.apply` writes the results into the per-point SurfaceParams.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .color import luminance
+
+INPUTS = ("base_color", "roughness", "metallic")
+MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
+              "DARKEN", "LIGHTEN", "OVERLAY")
+MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "POWER", "MINIMUM", "MAXIMUM",
+            "ABSOLUTE", "LESS_THAN", "GREATER_THAN", "MULTIPLY_ADD", "SQRT", "ONE_MINUS")
+
+
+def as_color(x: np.ndarray) -> np.ndarray:
+    return x if x.ndim == 2 else np.repeat(x[:, None], 3, axis=1)
+
+
+def as_value(x: np.ndarray) -> np.ndarray:
+    return x if x.ndim == 1 else luminance(x.astype(np.float64))
+
+
+@dataclasses.dataclass
+class Context:
+    uv: np.ndarray                  # (n, 2) float64, the render UV map at the points
+    textures: list                  # the scene's core.texture.ImageTexture
+
+    @property
+    def n(self) -> int:
+        return self.uv.shape[0]
+
+
+@dataclasses.dataclass
+class Constant:
+    value: tuple                    # 1 value or an RGB triple
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        v = np.asarray(self.value, np.float64).reshape(-1)
+        return np.full(ctx.n, v[0]) if v.size == 1 else np.tile(v[:3], (ctx.n, 1))
+
+
+@dataclasses.dataclass
+class Image:
+    texture: int                    # index into the scene's textures
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        return ctx.textures[self.texture].lookup(ctx.uv).astype(np.float64)
+
+
+@dataclasses.dataclass
+class Mix:
+    """Mix (colour) and the legacy MixRGB: svm_mix_* of Cycles' color_util.h."""
+    blend: str
+    factor: object
+    a: object
+    b: object
+    clamp_factor: bool = True
+    clamp_result: bool = False
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        t = as_value(self.factor.evaluate(ctx))
+        if self.clamp_factor:
+            t = np.clip(t, 0.0, 1.0)
+        t = t[:, None]
+        a, b = as_color(self.a.evaluate(ctx)), as_color(self.b.evaluate(ctx))
+        m = self.blend
+        if m == "MIX":
+            out = a + t * (b - a)
+        elif m == "ADD":
+            out = a + t * b
+        elif m == "MULTIPLY":
+            out = a * (1.0 - t + t * b)
+        elif m == "SUBTRACT":
+            out = a - t * b
+        elif m == "SCREEN":
+            out = 1.0 - (1.0 - t + t * (1.0 - b)) * (1.0 - a)
+        elif m == "DIVIDE":
+            safe = np.where(b != 0.0, b, 1.0)
+            out = np.where(b != 0.0, (1.0 - t) * a + t * a / safe, a)
+        elif m == "DIFFERENCE":
+            out = a + t * (np.abs(a - b) - a)
+        elif m == "DARKEN":
+            out = a + t * (np.minimum(a, b) - a)
+        elif m == "LIGHTEN":
+            out = a + t * (np.maximum(a, b) - a)
+        elif m == "OVERLAY":
+            low = a * (1.0 - t + 2.0 * t * b)
+            high = 1.0 - (1.0 - t + 2.0 * t * (1.0 - b)) * (1.0 - a)
+            out = np.where(a < 0.5, low, high)
+        else:
+            raise ValueError(f"mix blend {m!r}")
+        return np.clip(out, 0.0, 1.0) if self.clamp_result else out
+
+
+@dataclasses.dataclass
+class MixValue:
+    """Mix of data type Float: a + t (b - a)."""
+    factor: object
+    a: object
+    b: object
+    clamp_factor: bool = True
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        t = as_value(self.factor.evaluate(ctx))
+        if self.clamp_factor:
+            t = np.clip(t, 0.0, 1.0)
+        a, b = as_value(self.a.evaluate(ctx)), as_value(self.b.evaluate(ctx))
+        return a + t * (b - a)
+
+
+@dataclasses.dataclass
+class Invert:
+    factor: object
+    color: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        t = np.clip(as_value(self.factor.evaluate(ctx)), 0.0, 1.0)[:, None]
+        c = as_color(self.color.evaluate(ctx))
+        return c + t * ((1.0 - c) - c)
+
+
+@dataclasses.dataclass
+class Gamma:
+    color: object
+    gamma: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        c = as_color(self.color.evaluate(ctx))
+        g = as_value(self.gamma.evaluate(ctx))[:, None]
+        with np.errstate(all="ignore"):
+            p = np.power(np.where(c > 0.0, c, 1.0), g)
+        return np.where(c > 0.0, p, c)
+
+
+@dataclasses.dataclass
+class BrightContrast:
+    color: object
+    bright: object
+    contrast: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        c = as_color(self.color.evaluate(ctx))
+        bright = as_value(self.bright.evaluate(ctx))[:, None]
+        contrast = as_value(self.contrast.evaluate(ctx))[:, None]
+        return np.maximum((1.0 + contrast) * c + (bright - 0.5 * contrast), 0.0)
+
+
+@dataclasses.dataclass
+class Math:
+    op: str
+    a: object
+    b: object
+    c: object = None                # MULTIPLY_ADD's addend
+    clamp: bool = False
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        a, b = as_value(self.a.evaluate(ctx)), as_value(self.b.evaluate(ctx))
+        op = self.op
+        with np.errstate(all="ignore"):
+            if op == "ADD":
+                out = a + b
+            elif op == "SUBTRACT":
+                out = a - b
+            elif op == "MULTIPLY":
+                out = a * b
+            elif op == "DIVIDE":                     # Cycles' safe_divide
+                out = np.where(b != 0.0, a / np.where(b != 0.0, b, 1.0), 0.0)
+            elif op == "POWER":                      # Cycles' safe_powf
+                neg_ok = (a >= 0.0) | (b == np.round(b))
+                out = np.where(neg_ok, np.power(np.abs(a), b)
+                               * np.where((a < 0) & (np.mod(b, 2) == 1), -1.0, 1.0), 0.0)
+            elif op == "MINIMUM":
+                out = np.minimum(a, b)
+            elif op == "MAXIMUM":
+                out = np.maximum(a, b)
+            elif op == "ABSOLUTE":
+                out = np.abs(a)
+            elif op == "LESS_THAN":
+                out = (a < b).astype(np.float64)
+            elif op == "GREATER_THAN":
+                out = (a > b).astype(np.float64)
+            elif op == "MULTIPLY_ADD":
+                out = a * b + as_value(self.c.evaluate(ctx))
+            elif op == "SQRT":                       # safe_sqrtf
+                out = np.where(a > 0.0, np.sqrt(np.maximum(a, 0.0)), 0.0)
+            elif op == "ONE_MINUS":
+                out = 1.0 - a
+            else:
+                raise ValueError(f"math operation {op!r}")
+        out = np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+        return np.clip(out, 0.0, 1.0) if self.clamp else out
+
+
+@dataclasses.dataclass
+class MapRange:
+    """Map Range, Float, Linear."""
+    value: object
+    from_min: float
+    from_max: float
+    to_min: float
+    to_max: float
+    clamp: bool = True
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        v = as_value(self.value.evaluate(ctx))
+        span = self.from_max - self.from_min
+        if span == 0.0:
+            return np.zeros(ctx.n)
+        out = self.to_min + (v - self.from_min) / span * (self.to_max - self.to_min)
+        if self.clamp:
+            lo, hi = sorted((self.to_min, self.to_max))
+            out = np.clip(out, lo, hi)
+        return out
+
+
+@dataclasses.dataclass
+class ColorRamp:
+    """A colour ramp as Cycles reads it: a table of the ramp at `table.shape[0]` evenly
+    spaced positions (Blender evaluates it), read linearly (or by nearest entry for the
+    Constant interpolation) at the factor clamped to [0, 1]."""
+    factor: object
+    table: np.ndarray               # (k, 3) RGB
+    interpolate: bool = True
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        f = np.clip(np.nan_to_num(as_value(self.factor.evaluate(ctx))), 0.0, 1.0)
+        k = self.table.shape[0]
+        x = f * (k - 1)
+        if not self.interpolate:
+            return self.table[np.clip(np.floor(x + 0.5).astype(np.int64), 0, k - 1)]
+        i = np.clip(np.floor(x).astype(np.int64), 0, k - 1)
+        j = np.minimum(i + 1, k - 1)
+        t = (x - i)[:, None]
+        return (1.0 - t) * self.table[i] + t * self.table[j]
+
+
+@dataclasses.dataclass
+class ToValue:
+    """A colour read as a value (RGB to BW, or a colour socket into a value one)."""
+    color: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        return as_value(self.color.evaluate(ctx))
+
+
+def texture_indices(node) -> list:
+    """The scene textures a graph reads."""
+    if isinstance(node, Image):
+        return [node.texture]
+    return [t for v in vars(node).values() if dataclasses.is_dataclass(v)
+            for t in texture_indices(v)]
+
+
+class MaterialInputs:
+    """Per material, the graphs of its varying inputs ({} for a constant material)."""
+
+    def __init__(self, graphs: list, textures: list):
+        self.graphs, self.textures = graphs, textures
+
+    @property
+    def any(self) -> bool:
+        return any(self.graphs)
+
+    def apply(self, params, material_of: np.ndarray, triangles: np.ndarray, bary: np.ndarray,
+              uvs) -> None:
+        """Overwrite params' base_color / roughness / metallic (arrays over the points) where
+        the points' materials (material_of, (n,)) have graphs. UV (0, 0) without a UV map."""
+        for mat in np.unique(material_of):
+            graphs = self.graphs[int(mat)] if int(mat) < len(self.graphs) else None
+            if not graphs:
+                continue
+            sel = np.flatnonzero(material_of == mat)
+            if uvs is None:
+                uv = np.zeros((sel.size, 2))
+            else:
+                corners = uvs.take(triangles[sel], axis=0).astype(np.float64)   # (m, 3, 2)
+                w = bary.take(sel, axis=0)
+                uv = w[:, 0:1] * corners[:, 0] + w[:, 1:2] * corners[:, 1] + w[:, 2:3] * corners[:, 2]
+            ctx = Context(uv, self.textures)
+            for name, node in graphs.items():
+                value = node.evaluate(ctx)
+                if name == "base_color":
+                    params.base_color[sel] = np.maximum(np.nan_to_num(as_color(value)), 0.0)
+                else:
+                    getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
+
+    def roughness_samples(self, mat: int, count: int = 64) -> np.ndarray:
+        """The material's roughness over a count x count grid of UVs in [0, 1]² (what its
+        texture holds), for the region plan's levels; empty without a roughness graph."""
+        graphs = self.graphs[mat] if mat < len(self.graphs) else None
+        if not graphs or "roughness" not in graphs:
+            return np.zeros(0)
+        g = (np.arange(count) + 0.5) / count
+        uv = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
+        return np.clip(np.nan_to_num(as_value(graphs["roughness"].evaluate(Context(uv, self.textures)))),
+                       0.0, 1.0)
