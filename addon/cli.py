@@ -66,10 +66,19 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
     r = sub.add_parser("render", help="render a .blend file to an image",
                        description="Render the active scene of a .blend. OUT.exr is linear "
-                       "float RGBA; OUT.png is 8-bit sRGB (Blender's 'Standard' view "
-                       "transform, values clipped to [0, 1]).")
+                       "float RGBA; OUT.png is 8-bit through the scene's colour management "
+                       "(view transform, look, exposure, gamma).")
     r.add_argument("blend", help="the .blend file")
-    r.add_argument("-o", "--output", required=True, help="OUT.exr or OUT.png")
+    r.add_argument("-o", "--output", required=True,
+                   help="OUT.exr (linear) or OUT.png (through the scene's colour management); "
+                   "'//' is the .blend's folder, '#' the frame number (#### pads to 4 digits)")
+    f = r.add_argument_group("frames (as blender -b)")
+    f.add_argument("-f", "--frame", type=int, help="render this frame (default: the current one)")
+    f.add_argument("-a", "--animation", action="store_true",
+                   help="render the scene's frame range (or -s to -e)")
+    f.add_argument("-s", "--frame-start", type=int, metavar="N", help="first frame of -a")
+    f.add_argument("-e", "--frame-end", type=int, metavar="N", help="last frame of -a")
+    f.add_argument("-j", "--frame-jump", type=int, metavar="N", help="frame step of -a")
     add_setting_options(r)
     g = r.add_mutually_exclusive_group()
     g.add_argument("--resolution", type=_resolution, metavar="WxH",
@@ -136,31 +145,64 @@ def run_render(args) -> int:
         if not 1 <= args.percentage <= 1000:
             raise SceneError("percentage must be between 1 and 1000")
         overrides["resolution_percentage"] = args.percentage
-    from ..core.image_io import check_writable, write_image
-    # found now, not after a long render
-    check_writable(args.output)
-    if args.stats_json:
-        check_writable(args.stats_json, "stats")
+    from ..core.image_io import check_writable
+    from .output import frame_path, write_frame
     t = time.perf_counter()
     blend_scene = export.open_file(args.blend)
+    frames = _frames(args, blend_scene)
+    several = len(frames) > 1
+    # a '#' in a path names the frame rendered, the current one too
+    named = [blend_scene.frame_current if f is None else f for f in frames]
+    outputs = [frame_path(args.output, f, args.blend, several) for f in named]
+    stats = [frame_path(args.stats_json, f, args.blend, several) if args.stats_json else None
+             for f in named]
+    for path in outputs:        # found now, not after a long render
+        check_writable(path)
+    for path in filter(None, stats):
+        check_writable(path, "stats")
     settings = settings_from_args(args, properties.blend_render_settings(blend_scene))
-    scene = export.export_open_file()
-    export_seconds = time.perf_counter() - t
-    bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended (time limit)
-    try:
-        result = pipeline.render_scene(scene, settings, camera_overrides=overrides,
-                                       export_seconds=export_seconds, progress=bar)
-    finally:
-        bar.close()
-    write_image(args.output, result.rgba)
-    if args.stats_json:
-        with open(args.stats_json, "w") as f:
-            json.dump(result.stats.to_json(), f, indent=2)
-    if not args.quiet:
-        for line in result.stats.build.lines():
-            print(f"  {line}", file=sys.stderr)
-        print(f"{args.output}: {result.stats.summary()}", file=sys.stderr)
+    for frame, output, stats_path in zip(frames, outputs, stats):
+        if frame is not None:
+            blend_scene.frame_set(frame)
+            t = time.perf_counter()
+        scene = export.export_open_file()
+        export_seconds = time.perf_counter() - t
+        bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended
+        try:
+            result = pipeline.render_scene(scene, settings, camera_overrides=overrides,
+                                           export_seconds=export_seconds, progress=bar)
+        finally:
+            bar.close()
+        write_frame(output, result.rgba, blend_scene)
+        if stats_path:
+            data = result.stats.to_json()
+            data["frame"] = blend_scene.frame_current
+            with open(stats_path, "w") as fh:
+                json.dump(data, fh, indent=2)
+        if not args.quiet:
+            for line in result.stats.build.lines():
+                print(f"  {line}", file=sys.stderr)
+            print(f"{output}: {result.stats.summary()}", file=sys.stderr)
     return 0
+
+
+def _frames(args, blend_scene) -> list:
+    """The frames to render: [None] for the current one (as the file was saved)."""
+    from ..core.scene import SceneError
+    if args.animation:
+        start = blend_scene.frame_start if args.frame_start is None else args.frame_start
+        end = blend_scene.frame_end if args.frame_end is None else args.frame_end
+        step = blend_scene.frame_step if args.frame_jump is None else args.frame_jump
+        if step < 1:
+            raise SceneError(f"frame step {step}: must be at least 1")
+        if end < start:
+            raise SceneError(f"frame range {start}..{end} is empty")
+        if args.frame is not None:
+            raise SceneError("-f and -a are exclusive: one frame, or the range")
+        return list(range(start, end + 1, step))
+    if any(x is not None for x in (args.frame_start, args.frame_end, args.frame_jump)):
+        raise SceneError("-s, -e and -j set the range of -a: add -a")
+    return [None] if args.frame is None else [args.frame]
 
 
 def main(argv=None) -> int:

@@ -1,0 +1,66 @@
+"""Where and how `tessera render` writes a frame, as `blender -b` would.
+
+- Paths: `//` is the .blend's folder; a run of `#` is the frame number padded to that
+  many digits; a path without `#` is used as it is for one frame, and for several gets
+  four digits before its extension (`out.png` -> `out0001.png`).
+- Colour: an EXR is scene-linear RGBA (as Blender writes it); a PNG goes through the
+  scene's colour management (view transform, look, exposure, gamma, display), by
+  Blender's own OpenColorIO: the file F12's Save As would write.
+"""
+from __future__ import annotations
+
+import os
+import re
+
+import numpy as np
+
+_HASHES = re.compile(r"#+")
+
+
+def frame_path(pattern: str, frame: int, blend_path: str, several: bool) -> str:
+    """The output path of `frame`, one of `several` or the only one."""
+    path = pattern
+    if path.startswith("//"):
+        path = os.path.join(os.path.dirname(os.path.abspath(blend_path)), path[2:])
+    folder, name = os.path.split(path)
+    if _HASHES.search(name):
+        name = _HASHES.sub(lambda m: f"{frame:0{len(m.group(0))}d}", name)
+    elif several:
+        stem, ext = os.path.splitext(name)
+        name = f"{stem}{frame:04d}{ext}"
+    return os.path.join(folder, name)
+
+
+def write_frame(path: str, rgba: np.ndarray, scene) -> None:
+    """Write a render: EXR linear (core.image_io), PNG through `scene`'s view transform."""
+    from ..core.image_io import write_image
+    if os.path.splitext(path)[1].lower() != ".png" or scene is None:
+        write_image(path, rgba)
+        return
+    _write_png_through_view(path, rgba, scene)
+
+
+def _write_png_through_view(path: str, rgba: np.ndarray, scene) -> None:
+    import bpy
+    h, w = rgba.shape[:2]
+    image = bpy.data.images.new("tessera-output", w, h, alpha=True, float_buffer=True)
+    fmt = scene.render.image_settings
+    saved = (fmt.file_format, fmt.color_mode, fmt.color_depth)
+    tmp = path + ".tmp.png"
+    try:
+        # Blender's float buffers are premultiplied, rows bottom first
+        image.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).reshape(-1))
+        fmt.file_format, fmt.color_mode, fmt.color_depth = "PNG", "RGBA", "8"
+        try:
+            image.save_render(tmp, scene=scene)
+        except RuntimeError as exc:
+            raise OSError(f"cannot write {path!r}: {str(exc).strip() or 'write failed'}") from None
+        try:
+            os.replace(tmp, path)
+        except OSError as exc:
+            raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
+    finally:
+        fmt.file_format, fmt.color_mode, fmt.color_depth = saved
+        bpy.data.images.remove(image)
+        if os.path.exists(tmp):
+            os.remove(tmp)
