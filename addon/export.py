@@ -61,7 +61,7 @@ def export_scene(depsgraph) -> Scene:
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log)
     materials = _MaterialTable(log)
-    positions, normals, material_ids, object_ids, names, uvs = _export_geometry(
+    positions, normals, material_ids, object_ids, names, uvs, tangents = _export_geometry(
         depsgraph, materials, log)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
@@ -75,6 +75,9 @@ def export_scene(depsgraph) -> Scene:
         camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns,
         # UVs only matter to textured materials: 24 bytes a triangle otherwise wasted
         uvs=_concat(uvs, (0, 3, 2), np.float32) if materials.textures else None,
+        tangents=(_concat(tangents, (0, 3, 4), np.float32)
+                  if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
+                  else None),
         textures=materials.textures)
     return scene.validate()
 
@@ -199,7 +202,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         key = _geometry_key(obj)
         group = groups.get(key)
         if group is None:
-            group = groups[key] = _Group(_local_geometry(obj), obj.original.as_pointer(),
+            group = groups[key] = _Group(_local_geometry(obj, log), obj.original.as_pointer(),
                                          fallback=obj.type != "MESH")
         if obj.type == "MESH" and obj.original.type != "MESH":
             meshed.add(obj.original.as_pointer())
@@ -207,20 +210,22 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group.slots.append(slot_key)
         group.labels.append(label)
 
-    positions, normals, material_ids, object_ids, names, uvs = [], [], [], [], [], []
+    positions, normals, material_ids, object_ids, names, uvs, tangents = [], [], [], [], [], [], []
     for group in groups.values():
         if group.fallback and group.source in meshed:
             continue
-        for pos, nrm, ids, labels, uv in group.transformed(slots, materials, log):
+        for pos, nrm, ids, labels, uv, tan in group.transformed(slots, materials, log):
             positions.append(pos)
             normals.append(nrm)
             uvs.append(uv)
+            # triangles without tangents get zero ones (no normal map reads them)
+            tangents.append(np.zeros(pos.shape[:2] + (4,), np.float32) if tan is None else tan)
             material_ids.append(ids)
             # a chunk holds its instances one after another, the same triangle count each
             object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
                                         pos.shape[0] // len(labels)))
             names.extend(labels)
-    return positions, normals, material_ids, object_ids, names, uvs
+    return positions, normals, material_ids, object_ids, names, uvs, tangents
 
 
 class _Group:
@@ -233,7 +238,7 @@ class _Group:
         self.matrices, self.slots, self.labels = [], [], []
 
     def transformed(self, slots: dict, materials: "_MaterialTable", log):
-        local_pos, local_nrm, slot_index, local_uv = self.geometry
+        local_pos, local_nrm, slot_index, local_uv, local_tan = self.geometry
         t_count = local_pos.shape[0]
         if t_count == 0:
             return
@@ -274,10 +279,23 @@ class _Group:
             if mirror.any():
                 uv = uv.copy()
                 uv[mirror] = uv[mirror][:, :, [0, 2, 1]]
+            tan = None
+            if local_tan is not None:
+                # tangents are directions (M t); a mirror flips the bitangent's handedness
+                tan = np.empty((len(sel),) + local_tan.shape)
+                # unit length, as in object space where Cycles applies the map (exact for
+                # rotations and uniform scales)
+                t_world = np.einsum("nij,tcj->ntci", m3, local_tan[..., :3])
+                tan[..., :3] = t_world / np.maximum(
+                    np.linalg.norm(t_world, axis=-1, keepdims=True), 1e-30)
+                tan[..., 3] = local_tan[None, ..., 3] * np.where(mirror, -1.0, 1.0)[:, None, None]
+                if mirror.any():
+                    tan[mirror] = tan[mirror][:, :, [0, 2, 1]]
             yield (pos.reshape(-1, 3, 3).astype(np.float32),
                    nrm.reshape(-1, 3, 3).astype(np.float32),
                    ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
-                   uv.reshape(-1, 3, 2).astype(np.float32))
+                   uv.reshape(-1, 3, 2).astype(np.float32),
+                   None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32))
 
 
 def _hidden_for_render(inst, parent) -> bool:
@@ -313,22 +331,33 @@ def _geometry_key(obj):
     return "obj", obj.as_pointer(), obj.data.as_pointer() if obj.data is not None else 0
 
 
-def _local_geometry(obj):
+def _local_geometry(obj, log):
     """(T,3,3) float64 positions and normals in object space, (T,) slot indices."""
     if obj.type == "MESH":
-        return _mesh_arrays(obj.data)
+        return _mesh_arrays(obj.data, _needs_tangents(obj), obj.name, log)
     mesh = obj.to_mesh()
     try:
-        return _mesh_arrays(mesh) if mesh is not None else _empty_geometry()
+        return (_mesh_arrays(mesh, _needs_tangents(obj), obj.name, log) if mesh is not None
+                else _empty_geometry())
     finally:
         obj.to_mesh_clear()
 
 
 def _empty_geometry():
-    return np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32), np.zeros((0, 3, 2))
+    return (np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32), np.zeros((0, 3, 2)),
+            None)
 
 
-def _mesh_arrays(mesh):
+def _needs_tangents(obj) -> bool:
+    """A material of the object has a Normal Map node (which reads the UV map's tangents)."""
+    for slot in obj.material_slots:
+        tree = slot.material.node_tree if slot.material is not None else None
+        if tree is not None and any(n.type == "NORMAL_MAP" for n in tree.nodes):
+            return True
+    return False
+
+
+def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None):
     tris = mesh.loop_triangles
     n = len(tris)
     if n == 0:
@@ -353,7 +382,21 @@ def _mesh_arrays(mesh):
         flat = np.empty(2 * len(mesh.loops), np.float32)
         layer.uv.foreach_get("vector", flat)
         uv = flat.reshape(-1, 2)[loops].reshape(n, 3, 2)
-    return pos, nrm, slots, uv
+    tan = None
+    if tangents and layer is not None:
+        # MikkTSpace tangents of the render UV map, per corner, with the bitangent's sign
+        try:
+            mesh.calc_tangents(uvmap=layer.name)
+        except RuntimeError as exc:         # n-gons: Blender computes tangents for tris/quads
+            log(f"object {name!r}: no tangents for its normal map ({str(exc).strip()}): "
+                "the normal map is ignored")
+        else:
+            t = np.empty(3 * len(mesh.loops), np.float32)
+            mesh.loops.foreach_get("tangent", t)
+            sign = np.empty(len(mesh.loops), np.float32)
+            mesh.loops.foreach_get("bitangent_sign", sign)
+            tan = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
+    return pos, nrm, slots, uv, tan
 
 
 def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
@@ -525,9 +568,9 @@ class _Unsupported(Exception):
 # BSDF input -> the graph it feeds, per shader
 _GRAPH_INPUTS = {
     "BSDF_PRINCIPLED": {"Base Color": "base_color", "Roughness": "roughness",
-                        "Metallic": "metallic"},
-    "BSDF_DIFFUSE": {"Color": "base_color"},
-    "BSDF_GLOSSY": {"Color": "base_color", "Roughness": "roughness"},
+                        "Metallic": "metallic", "Normal": "normal"},
+    "BSDF_DIFFUSE": {"Color": "base_color", "Normal": "normal"},
+    "BSDF_GLOSSY": {"Color": "base_color", "Roughness": "roughness", "Normal": "normal"},
 }
 
 
@@ -549,6 +592,14 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
             continue
         if shader_graph.texture_indices(graph):
             graphs[key] = graph
+        elif key == "normal":
+            # a normal map of one colour: flat (0.5, 0.5, 1) changes nothing; another tilts
+            # every normal alike, which Tessera does not do
+            flat = isinstance(graph.color, shader_graph.Constant) and np.allclose(
+                graph.color.value, (0.5, 0.5, 1.0))
+            if not flat:
+                log(f"material {mat_name!r}: a Normal Map of one colour is ignored")
+            constants[sock_name] = None
         else:           # no image behind it: fold it to its value
             ctx = shader_graph.Context(np.zeros((1, 2)), [])
             value = graph.evaluate(ctx)[0]
@@ -634,6 +685,16 @@ def _socket_graph(mat_name: str, sock, table, log):
                                       interpolate=ramp.interpolation != "CONSTANT")
     if t == "RGBTOBW":
         return shader_graph.ToValue(inp("Color"))
+    if t == "NORMAL_MAP":
+        if node.space != "TANGENT":
+            raise _Unsupported(f"Normal Map {node.name!r} in {node.space} space")
+        if node.uv_map:
+            log(f"material {mat_name!r}: Normal Map {node.name!r} ({node.uv_map!r}): the "
+                "active render UV map's tangents are used")
+        strength = node.inputs["Strength"]
+        if _follow(strength) is not None:
+            raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
+        return shader_graph.NormalMap(inp("Color"), float(strength.default_value))
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
 
 

@@ -315,6 +315,9 @@ class _Lobes:
     spec_on: np.ndarray     # (...,) bool, GGX may contribute for this view
     p_diffuse: np.ndarray   # (...,) lobe-selection probabilities
     p_spec: np.ndarray
+    # (..., 3) the smooth normal n was bent from by a normal map, or None: the diffuse
+    # lobe then takes Cycles' bump shadowing term
+    unbent: np.ndarray | None = None
 
     def fresnel(self, cos_vh: np.ndarray) -> np.ndarray:
         f = self.f_const + np.zeros(np.shape(cos_vh) + (1,))
@@ -385,7 +388,8 @@ def _eval_pdf(lo: _Lobes, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     cos_l = dot(lo.n, l)
     light_up = cos_l > 0.0
     lambert = np.where(light_up & lo.diffuse_on, cos_l * _INV_PI, 0.0)
-    value = lo.diffuse * lambert[..., None]
+    shadowing = 1.0 if lo.unbent is None else bump_shadowing(lo.unbent, lo.n, l, True)
+    value = lo.diffuse * (lambert * shadowing)[..., None]
     pdf = lo.p_diffuse * lambert
 
     spec_ok = lo.spec_on & ~lo.singular & light_up
@@ -397,7 +401,8 @@ def _eval_pdf(lo: _Lobes, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     lam_v = ggx_lambda(lo.alpha2, cos_v)
     lam_l = ggx_lambda(lo.alpha2, cos_l)
     common = np.where(spec_ok, d / (4.0 * cos_v), 0.0)
-    value = value + lo.fresnel(dot(lo.v, h)) * (common / (1.0 + lam_v + lam_l))[..., None]
+    lit = common if lo.unbent is None else common * bump_shadowing(lo.unbent, lo.n, l, False)
+    value = value + lo.fresnel(dot(lo.v, h)) * (lit / (1.0 + lam_v + lam_l))[..., None]
     pdf = pdf + lo.p_spec * common / (1.0 + lam_v)
     return value, pdf
 
@@ -423,11 +428,36 @@ def bsdf_eval_pdf(p: SurfaceParams, n, wo, wi) -> tuple[np.ndarray, np.ndarray]:
     return eval_pdf_prepared(prepare(p, n, wo), wi)
 
 
-def prepare(p: SurfaceParams, n, wo) -> _Lobes:
+def prepare(p: SurfaceParams, n, wo, unbent=None) -> _Lobes:
     """The per-view part of every BSDF query (lobe weights, Fresnel mode, albedo tables),
-    computed once per shading point and reused for all of its directions."""
+    computed once per shading point and reused for all of its directions. `unbent`: the
+    smooth normals a normal map bent n from (None: not bent)."""
     with np.errstate(all="ignore"):
-        return _lobes(p, n, wo)
+        lo = _lobes(p, n, wo)
+    if unbent is not None:
+        lo.unbent = safe_normalize(unbent)
+    return lo
+
+
+def bump_shadowing(smooth: np.ndarray, bent: np.ndarray, l: np.ndarray,
+                   diffuse: bool) -> np.ndarray:
+    """Cycles' bump_shadowing_term for a normal bent from the smooth one: no light from
+    the far side of the smooth surface, and for diffuse lobes a GGX shadowing of the
+    bend (Conty Estevez et al., "A Microfacet-Based Shadowing Function to Solve the Bump
+    Terminator Problem")."""
+    cos_si, cos_sn, cos_ni = dot(smooth, l), dot(smooth, bent), dot(bent, l)
+    through = cos_si * cos_sn * cos_ni < 0.0
+    if not diffuse:
+        return np.where(through, 0.0, 1.0)
+    cos_i, cos_d = np.abs(cos_si), np.abs(cos_sn)
+    with np.errstate(all="ignore"):
+        tan2_d = np.maximum(1.0 / (cos_d * cos_d) - 1.0, 0.0)
+        alpha2 = np.clip(0.125 * tan2_d, 0.0, 1.0)
+        tan2_i = np.maximum(1.0 / (cos_i * cos_i) - 1.0, 0.0)
+        g = 2.0 / (1.0 + np.sqrt(1.0 + alpha2 * tan2_i))
+    g = np.where((cos_d >= 1.0) | (cos_i >= 1.0), 1.0, np.where(cos_i < 1e-6, 0.0, g))
+    return np.where(through, 0.0, g)
+
 
 
 def eval_pdf_prepared(lo: _Lobes, wi) -> tuple[np.ndarray, np.ndarray]:

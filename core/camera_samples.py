@@ -85,9 +85,10 @@ class CameraSampleShader:
             ns = np.where(length > 1e-12, ns / np.maximum(length, 1e-300) * surface.flip, ng)
             wo = -dirs[h]
             params = self.params_table.take(sc.material_ids[tri])
+            smooth = ns
             if self.material_inputs.any:        # textures and the nodes after them
-                self.material_inputs.apply(params, sc.material_ids[tri], tri, surface.bary,
-                                           sc.uvs)
+                ns = self.material_inputs.apply(params, sc.material_ids[tri], tri, surface.bary,
+                                                sc, ns, ng, wo)
             params = params.expand()
             total = np.zeros((h.size, 3))
             k = self.settings.light_samples
@@ -95,7 +96,8 @@ class CameraSampleShader:
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             for part in self._chunks(pixel_ids[h], aligned=share):
                 points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
-                                       params.take(part), h[part])
+                                       params.take(part), h[part],
+                                       unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
                 u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)

@@ -110,3 +110,24 @@ def to_local(v: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.n
 def to_world(v_local: np.ndarray, t: np.ndarray, b: np.ndarray, n: np.ndarray) -> np.ndarray:
     """Coordinates in the frame (t, b, n) -> world vector."""
     return v_local[..., 0:1] * t + v_local[..., 1:2] * b + v_local[..., 2:3] * n
+
+
+def valid_specular_normal(ng: np.ndarray, wi: np.ndarray, n: np.ndarray) -> np.ndarray:
+    """Cycles' ensure_valid_specular_reflection: n raised toward ng just enough that the
+    mirror reflection of the view wi (unit, on ng's side) leaves the surface."""
+    with np.errstate(all="ignore"):
+        iz = dot(wi, ng)
+        r = 2.0 * dot(n, wi)[..., None] * n - wi
+        threshold = np.minimum(0.9 * iz, 0.01)
+        fine = dot(ng, r) >= threshold
+        x = safe_normalize(n - dot(n, ng)[..., None] * ng)
+        x = np.where((np.abs(x).sum(-1) > 0)[..., None], x, n)
+        ix = dot(wi, x)
+        a = ix * ix + iz * iz
+        b = 2.0 * (a + iz * threshold)
+        c = (threshold + iz) ** 2
+        root = np.sqrt(np.maximum(b * b - 4.0 * a * c, 0.0))
+        nz2 = np.where(ix < 0, 0.25 * (b + root), 0.25 * (b - root)) / np.where(a > 0, a, 1.0)
+        nx, nz = np.sqrt(np.maximum(1.0 - nz2, 0.0)), np.sqrt(np.maximum(nz2, 0.0))
+        raised = nx[..., None] * x + nz[..., None] * ng
+    return np.where((fine | ~np.isfinite(nz2))[..., None], n, raised)

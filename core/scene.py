@@ -142,6 +142,8 @@ class Scene:
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
     suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
     uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
+    # (T, 3, 4) float32 per corner: the UV map's tangent (world space) and bitangent sign
+    tangents: Optional[np.ndarray] = None
     textures: list = dataclasses.field(default_factory=list)     # core.texture.ImageTexture
 
     @property
@@ -185,6 +187,11 @@ class Scene:
             uvs = np.asarray(uvs, np.float32)
             if uvs.shape != (pos.shape[0], 3, 2):
                 raise SceneError(f"uvs must have shape ({pos.shape[0]}, 3, 2), got {uvs.shape}")
+        tangents = self.tangents
+        if tangents is not None:
+            tangents = np.asarray(tangents, np.float32)
+            if tangents.shape != (pos.shape[0], 3, 4):
+                raise SceneError(f"tangents must have shape ({pos.shape[0]}, 3, 4), got {tangents.shape}")
         oids = self.object_ids
         if oids is not None:
             oids = np.asarray(oids, np.int32).reshape(-1)
@@ -226,6 +233,8 @@ class Scene:
             oids = oids[keep]
         if uvs is not None:
             uvs = np.nan_to_num(uvs[keep], nan=0.0, posinf=0.0, neginf=0.0)
+        if tangents is not None:
+            tangents = np.nan_to_num(tangents[keep], nan=0.0, posinf=0.0, neginf=0.0)
         face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
 
         nlen = np.linalg.norm(nrm, axis=2)
@@ -266,7 +275,7 @@ class Scene:
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
-        self.uvs = uvs
+        self.uvs, self.tangents = uvs, tangents
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera

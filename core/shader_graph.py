@@ -15,8 +15,9 @@ import dataclasses
 import numpy as np
 
 from .color import luminance
+from .frames import valid_specular_normal
 
-INPUTS = ("base_color", "roughness", "metallic")
+INPUTS = ("base_color", "roughness", "metallic", "normal")
 MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
               "DARKEN", "LIGHTEN", "OVERLAY")
 MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "POWER", "MINIMUM", "MAXIMUM",
@@ -35,6 +36,11 @@ def as_value(x: np.ndarray) -> np.ndarray:
 class Context:
     uv: np.ndarray                  # (n, 2) float64, the render UV map at the points
     textures: list                  # the scene's core.texture.ImageTexture
+    # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
+    tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
+    sign: np.ndarray | None = None          # (n,) the bitangent's sign
+    normal: np.ndarray | None = None        # (n, 3) the smooth normal
+    shading_normal: np.ndarray | None = None  # (n, 3) unit, toward the viewer
 
     @property
     def n(self) -> int:
@@ -254,6 +260,38 @@ class ToValue:
         return as_value(self.color.evaluate(ctx))
 
 
+@dataclasses.dataclass
+class NormalMap:
+    """Normal Map (tangent space), Cycles' svm_node_normal_map: the colour's 2c - 1, its
+    x and y scaled by Strength (z toward 1 below strength 1), in the (tangent,
+    sign * normal x tangent, normal) frame."""
+    color: object
+    strength: float = 1.0
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
+        s = max(float(self.strength), 0.0)
+        c = np.stack([c[:, 0] * s, c[:, 1] * s, 1.0 + (c[:, 2] - 1.0) * min(s, 1.0)], axis=-1)
+        t, n = ctx.tangent, ctx.normal
+        b = ctx.sign[:, None] * np.cross(n, t)
+        normal = _unit(c[:, 0:1] * t + c[:, 1:2] * b + c[:, 2:3] * n, ctx.shading_normal)
+        # the points' shading normals face the viewer: a back face's map faces it too
+        flip = np.where((n * ctx.shading_normal).sum(-1) < 0, -1.0, 1.0)[:, None]
+        return normal * flip
+
+
+def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
+    length = np.sqrt((v * v).sum(-1, keepdims=True))
+    ok = np.isfinite(length) & (length > 1e-12)
+    return np.where(ok, v / np.where(ok, length, 1.0), fallback)
+
+
+def _interpolated(w: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation: w (m, 3), corners (m, 3, k) -> (m, k) float64."""
+    c = corners.astype(np.float64)
+    return w[:, 0:1] * c[:, 0] + w[:, 1:2] * c[:, 1] + w[:, 2:3] * c[:, 2]
+
+
 def texture_indices(node) -> list:
     """The scene textures a graph reads."""
     if isinstance(node, Image):
@@ -273,27 +311,45 @@ class MaterialInputs:
         return any(self.graphs)
 
     def apply(self, params, material_of: np.ndarray, triangles: np.ndarray, bary: np.ndarray,
-              uvs) -> None:
+              scene, ns: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """Overwrite params' base_color / roughness / metallic (arrays over the points) where
-        the points' materials (material_of, (n,)) have graphs. UV (0, 0) without a UV map."""
+        the points' materials (material_of, (n,)) have graphs; return the shading normals
+        (n, 3), bent where a normal map says (and, for a specular lobe, raised so that the
+        view's reflection leaves the surface, as Cycles' Bump Map Correction does; a
+        Principled diffuse lobe then shares that normal). UV (0, 0) without a UV map."""
+        out_ns = ns
         for mat in np.unique(material_of):
             graphs = self.graphs[int(mat)] if int(mat) < len(self.graphs) else None
             if not graphs:
                 continue
             sel = np.flatnonzero(material_of == mat)
-            if uvs is None:
-                uv = np.zeros((sel.size, 2))
-            else:
-                corners = uvs.take(triangles[sel], axis=0).astype(np.float64)   # (m, 3, 2)
-                w = bary.take(sel, axis=0)
-                uv = w[:, 0:1] * corners[:, 0] + w[:, 1:2] * corners[:, 1] + w[:, 2:3] * corners[:, 2]
+            w, tri = bary.take(sel, axis=0), triangles[sel]
+            uv = (np.zeros((sel.size, 2)) if scene.uvs is None
+                  else _interpolated(w, scene.uvs.take(tri, axis=0)))
             ctx = Context(uv, self.textures)
             for name, node in graphs.items():
+                if name == "normal":
+                    continue
                 value = node.evaluate(ctx)
                 if name == "base_color":
                     params.base_color[sel] = np.maximum(np.nan_to_num(as_color(value)), 0.0)
                 else:
                     getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
+            if "normal" in graphs and scene.tangents is not None:
+                tangents = scene.tangents.take(tri, axis=0)
+                ctx.tangent = _interpolated(w, tangents[..., :3])
+                ctx.sign = np.where(_interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
+                ctx.normal = _interpolated(w, scene.normals.take(tri, axis=0))
+                ctx.shading_normal = ns[sel]
+                bent = graphs["normal"].evaluate(ctx)
+                specular = np.asarray(params.take(sel).has_specular)
+                if specular.any():
+                    raised = valid_specular_normal(ng[sel], wo[sel], bent)
+                    bent = np.where(specular[:, None], raised, bent)
+                if out_ns is ns:
+                    out_ns = np.array(ns)
+                out_ns[sel] = bent
+        return out_ns
 
     def roughness_samples(self, mat: int, count: int = 64) -> np.ndarray:
         """The material's roughness over a count x count grid of UVs in [0, 1]² (what its

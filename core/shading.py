@@ -25,6 +25,8 @@ class ShadingPoints:
     # (n,) for each point, the point of the batch whose per-point tables (the regions'
     # weights) it samples with, e.g. the first sample of its pixel; None: its own
     table_of: np.ndarray | None = None
+    # (n, 3) the smooth normals before a normal map bent ns, or None (not bent)
+    unbent: np.ndarray | None = None
 
     def __len__(self) -> int:
         return self.position.shape[0]
@@ -32,13 +34,16 @@ class ShadingPoints:
     def subset(self, index: np.ndarray) -> "ShadingPoints":
         """The points `index` (int array) as a batch of their own."""
         return ShadingPoints(self.position[index], self.ng[index], self.ns[index],
-                             self.wo[index], self.params.take(index), self.pixel_index[index])
+                             self.wo[index], self.params.take(index), self.pixel_index[index],
+                             unbent=None if self.unbent is None else self.unbent[index])
 
     @property
     def bsdf(self):
         """The prepared BSDF of every point, shaped to broadcast over a sample axis."""
         if self._bsdf is None:
-            self._bsdf = brdf.prepare(self.params, self.ns[:, None, :], self.wo[:, None, :])
+            unbent = None if self.unbent is None else self.unbent[:, None, :]
+            self._bsdf = brdf.prepare(self.params, self.ns[:, None, :], self.wo[:, None, :],
+                                      unbent)
         return self._bsdf
 
     def eval_pdf(self, wi: np.ndarray):

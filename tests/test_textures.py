@@ -238,3 +238,79 @@ def test_node_chains_on_material_inputs_agree_with_cycles(tmp_path, chain):
     rel = np.abs(a - b) / np.maximum(b, 0.02)
     assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
     assert rel.mean() < 0.02, rel.mean()
+
+
+# --------------------------------------------------------------------------- normal maps
+
+def normal_map_blend(tmp_path, strength, shader):
+    """A rotated, scaled plane whose normal map (tangent space, Non-Color EXR) holds the
+    normals of ridges running along U, under the studio HDRI."""
+    import os
+    import OpenImageIO as oiio
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "exr", shader)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    x = (np.arange(64) + 0.5) / 64
+    slope = 0.8 * np.cos(2 * np.pi * 3 * x)                   # height' along V, 3 ridges
+    n = np.stack(np.broadcast_arrays(0.0, -slope[:, None] + 0 * x[None, :], 1.0), axis=-1)
+    n = n / np.linalg.norm(n, axis=-1, keepdims=True)
+    pixels = (0.5 * n + 0.5)[::-1].astype(np.float32)          # rows top first, V up
+    img_path = str(tmp_path / "normal.exr")
+    out = oiio.ImageOutput.create(img_path)
+    out.open(img_path, oiio.ImageSpec(64, 64, 3, "float"))
+    out.write_image(np.ascontiguousarray(pixels))
+    out.close()
+    image = bpy.data.images.load(img_path)
+    image.colorspace_settings.name = "Non-Color"
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    bsdf = next(n for n in nodes if n.type.startswith("BSDF"))
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = image
+    nmap = nodes.new("ShaderNodeNormalMap")
+    nmap.inputs["Strength"].default_value = strength
+    links.new(tex.outputs["Color"], nmap.inputs["Color"])
+    links.new(nmap.outputs["Normal"], bsdf.inputs["Normal"])
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler = (0.0, 0.0, math.radians(30))
+    plane.scale = (1.5, 1.5, 1.5)
+    world = bpy.context.scene.world
+    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    env.image = bpy.data.images.load(os.path.join(folder, "studio.exr"))
+    world.node_tree.links.new(env.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    cam = bpy.context.scene.camera
+    cam.location, cam.rotation_euler = (0.0, -1.2, 2.6), (math.radians(25), 0, 0)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+@pytest.mark.parametrize("strength, shader", [(1.0, "principled"), (0.6, "diffuse")])
+def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader):
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = normal_map_blend(tmp_path, strength, shader)
+    scene = export.export_file(path)
+    assert "normal" in scene.materials.graphs[0] and scene.tangents is not None
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    flat = dataclasses_replace_graphs(scene)
+    plain = render_scene(flat, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=512)[0][..., :3]
+    a, b, c = block_means(ours), block_means(cycles), block_means(plain)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.02, rel.mean()
+    # and the map matters: without it the image is measurably different
+    assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
+
+
+def dataclasses_replace_graphs(scene):
+    import copy
+    flat = copy.copy(scene)
+    flat.materials = copy.copy(scene.materials)
+    flat.materials.graphs = [{k: v for k, v in g.items() if k != "normal"}
+                             for g in scene.materials.graphs]
+    return flat
