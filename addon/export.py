@@ -775,6 +775,8 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         return dict(name=name, kind=DIFFUSE, base_color=(0.0, 0.0, 0.0),
                     roughness=0.5, metallic=0.0, ior=1.5)
     kind = node.type  # bl_idname is unreliable: Glossy BSDF is ShaderNodeBsdfAnisotropic
+    if kind == "EMISSION" and not node.mute:
+        return _emission_row(name, node, log)
     if node.mute or kind not in ("BSDF_DIFFUSE", "BSDF_GLOSSY", "BSDF_PRINCIPLED"):
         what = f"muted {kind}" if node.mute else kind
         if kind == "GROUP" and node.node_tree is not None:
@@ -809,7 +811,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
     features = {  # input: (ignored when it differs from this default, label)
         "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
         "Coat Weight": (0.0, "coat"), "Sheen Weight": (0.0, "sheen"),
-        "Emission Strength": (0.0, "emission"), "Alpha": (1.0, "alpha"),
+        "Alpha": (1.0, "alpha"),
         "Anisotropic": (0.0, "anisotropy"), "Thin Film Thickness": (0.0, "thin film"),
         "Specular IOR Level": (0.5, "specular IOR level"),
         "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
@@ -826,9 +828,6 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         value = tuple(value) if hasattr(value, "__len__") else value
         differs = (_follow(sock) is not None
                    or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
-        if sock_name == "Emission Strength" and differs and _follow(sock) is None:
-            emission = node.inputs["Emission Color"]
-            differs = _follow(emission) is not None or max(emission.default_value[:3]) > 0.0
         if differs:
             ignored.append(label)
     if ignored:
@@ -838,7 +837,29 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
             "rendered as GGX")
     return dict(name=name, kind=PRINCIPLED, base_color=_rgb(_as_rgb(v["Base Color"])),
                 roughness=_as_value(v["Roughness"]), metallic=_as_value(v["Metallic"]),
-                ior=v["IOR"], graphs=graphs)
+                ior=v["IOR"], graphs=graphs,
+                emission=_emission(name, node, "Emission Color", "Emission Strength", log))
+
+
+def _emission(mat_name: str, node, color_name: str, strength_name: str, log) -> tuple:
+    """Colour x Strength of a node's emission (linked sockets: their defaults, warned);
+    emission is seen by the camera and reflects nothing, but lights nothing either."""
+    color, strength = node.inputs[color_name], node.inputs[strength_name]
+    linked = [s.name for s in (color, strength) if _follow(s) is not None]
+    if linked:
+        log(f"material {mat_name!r}: linked emission {', '.join(linked)} of {node.name!r}: "
+            "using the socket default value")
+    value = tuple(float(c) * float(strength.default_value) for c in color.default_value[:3])
+    if max(value) > 0.0:
+        log(f"material {mat_name!r} emits light: the camera sees it, but it lights "
+            "nothing (Tessera renders only World and sun light)")
+    return value
+
+
+def _emission_row(mat_name: str, node, log) -> dict:
+    """An Emission shader: a black surface that the camera sees glowing."""
+    return dict(name=mat_name, kind=DIFFUSE, base_color=(0.0, 0.0, 0.0), roughness=0.5,
+                metallic=0.0, ior=1.5, emission=_emission(mat_name, node, "Color", "Strength", log))
 
 
 def _as_rgb(v) -> tuple:

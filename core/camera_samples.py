@@ -50,6 +50,7 @@ class CameraSampleShader:
         self.params_table = brdf.SurfaceParams.from_materials(
             scene.materials, np.arange(len(scene.materials)))
         self.material_inputs = MaterialInputs(scene.materials.graphs, scene.textures)
+        self.has_emission = bool(np.any(scene.materials.emission > 0))
         # a roughness texture may reach 0 (a mirror) wherever it likes
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table))) or any(
             "roughness" in g for g in scene.materials.graphs)
@@ -120,6 +121,9 @@ class CameraSampleShader:
                 contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
+            # emission is seen along camera rays (from either side, as Cycles' Emission)
+            if self.has_emission:
+                total += sc.materials.emission[sc.material_ids[tri]]
             value[h] = total
             normal[h] = ns
         # non-finite values never reach the image (a guard; each stage already avoids them)

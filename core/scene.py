@@ -45,10 +45,14 @@ class Materials:
     # per material, {input: core.shader_graph node} for the inputs that vary over the
     # surface (base_color, roughness, metallic); {} for a constant material
     graphs: Optional[list] = None
+    # (K, 3) float32 emitted radiance (colour x strength), seen by camera rays only
+    emission: Optional[np.ndarray] = None
 
     def __post_init__(self):
         if self.graphs is None:
             self.graphs = [{} for _ in self.names]
+        if self.emission is None:
+            self.emission = np.zeros((len(self.names), 3), np.float32)
 
     @staticmethod
     def from_list(rows: list[dict]) -> "Materials":
@@ -65,6 +69,8 @@ class Materials:
             metallic=np.array([r.get("metallic", 0.0) for r in rows], np.float32),
             ior=np.array([r.get("ior", 1.5) for r in rows], np.float32),
             graphs=[dict(r.get("graphs", {})) for r in rows],
+            emission=np.array([r.get("emission", (0.0, 0.0, 0.0)) for r in rows],
+                              np.float32).reshape(-1, 3),
         )
 
     def __len__(self) -> int:
@@ -264,6 +270,8 @@ class Scene:
             setattr(mats, field, clean)
         bc = np.clip(np.nan_to_num(mats.base_color, nan=0.0, posinf=1.0), 0.0, None)
         mats.base_color = bc.astype(np.float32)
+        em = np.asarray(mats.emission, np.float32).reshape(-1, 3)
+        mats.emission = np.clip(np.nan_to_num(em, nan=0.0, posinf=0.0), 0.0, None)
         for name, graphs in zip(mats.names, mats.graphs):
             for node in graphs.values():
                 if any(not 0 <= t < len(self.textures) for t in texture_indices(node)):
@@ -291,7 +299,8 @@ class Scene:
 def material_row(mats: Materials, i: int) -> dict:
     return dict(name=mats.names[i], kind=int(mats.kind[i]), base_color=tuple(mats.base_color[i]),
                 roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
-                ior=float(mats.ior[i]), graphs=dict(mats.graphs[i]))
+                ior=float(mats.ior[i]), graphs=dict(mats.graphs[i]),
+                emission=tuple(float(x) for x in mats.emission[i]))
 
 
 def clean_world(world: World, warn) -> World:

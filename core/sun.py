@@ -20,7 +20,7 @@ import dataclasses
 import numpy as np
 
 from .color import luminance
-from .frames import dot3, frame_from_normal, safe_normalize, to_world
+from .frames import dot3, safe_normalize
 
 
 @dataclasses.dataclass

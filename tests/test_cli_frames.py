@@ -1,7 +1,6 @@
 """`tessera render` with farm habits: frames and ranges, '#' and '//' paths, and PNGs
 through the scene's colour management (against what Blender itself writes)."""
 import math
-import os
 import subprocess
 import sys
 

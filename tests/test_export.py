@@ -333,10 +333,10 @@ def test_material_parameters_slots_and_dedup():
 
 def test_unsupported_node_warns_once_and_is_grey():
     add_camera()
-    mat, _ = bsdf_material("Glow", "ShaderNodeEmission", Color=(1, 0, 0, 1), Strength=5.0)
+    mat, _ = bsdf_material("Glow", "ShaderNodeBsdfToon")
     for i in range(2):
         cube(f"C{i}", location=(3 * i, 0, 0)).data.materials.append(mat)
-    with pytest.warns(ExportWarning, match=r"'Glow'.*EMISSION"):
+    with pytest.warns(ExportWarning, match=r"'Glow'.*BSDF_TOON"):
         scene = export()
     assert len([w for w in scene.warnings if "Glow" in w]) == 1
     assert scene.materials.names == ["Glow"]
@@ -358,6 +358,31 @@ def test_linked_input_and_ignored_principled_features_warn():
     assert any("'Textured'" in m and "coat" in m for m in messages)
     np.testing.assert_allclose(scene.materials.base_color[0], (0.1, 0.5, 0.9), rtol=1e-6)
     assert scene.materials.kind[0] == PRINCIPLED
+
+
+def test_emission_is_exported_and_seen_by_the_camera_as_cycles_sees_it(tmp_path):
+    # an Emission cube and a Principled one with emission, in front of a black world:
+    # every pixel is emission only, so Tessera and Cycles must agree closely
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    add_camera(location=(1.5, -8, 0))
+    glow, _ = bsdf_material("Glow", "ShaderNodeEmission", Color=(1, 0.5, 0.2, 1), Strength=3.0)
+    warm, _ = bsdf_material("Warm", "ShaderNodeBsdfPrincipled", distribution="GGX",
+                            **{"Emission Color": (0.2, 0.4, 1.0, 1), "Emission Strength": 2.0,
+                               "Base Color": (0, 0, 0, 1), "Roughness": 1.0, "IOR": 1.0})
+    cube("A").data.materials.append(glow)
+    cube("B", location=(3, 0, 0)).data.materials.append(warm)
+    bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 64, 48
+    with pytest.warns(ExportWarning, match="lights nothing"):
+        scene = export()
+    np.testing.assert_allclose(scene.materials.emission, [[3, 1.5, 0.6], [0.4, 0.8, 2.0]], rtol=1e-6)
+    ours = render_scene(scene, RenderSettings(samples=8, strategy="mis")).rgba[..., :3]
+    cycles = render_cycles(samples=32)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    assert np.abs(a - b).max() < 0.01 * max(b.max(), 1.0), np.abs(a - b).max()
+    assert b.max() > 1.0                       # the glow is in the frame
 
 
 # --------------------------------------------------------------------------- lights

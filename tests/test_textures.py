@@ -196,19 +196,9 @@ CHAINS = {"mix-multiply": _chain_mix, "invert-gamma-contrast": _chain_adjust,
           "metallic-mask": _chain_metallic}
 
 
-def chain_blend(tmp_path, chain):
-    """textured_plane_blend's plane with a Principled BSDF, the texture reaching it through
-    `chain`; lit by a studio HDRI so that roughness and metal show."""
+def studio_lit(path):
+    """Light the open file by the studio HDRI, view the plane at an angle, save to path."""
     import os
-    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "principled")
-    bpy.ops.wm.open_mainfile(filepath=path)
-    tree = bpy.data.materials["Tex"].node_tree
-    nodes, links = tree.nodes, tree.links
-    tex = next(n for n in nodes if n.type == "TEX_IMAGE")
-    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
-    for link in list(tex.outputs["Color"].links):
-        links.remove(link)
-    CHAINS[chain](nodes, links, tex, bsdf)
     world = bpy.context.scene.world
     env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
     folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
@@ -218,6 +208,21 @@ def chain_blend(tmp_path, chain):
     cam.location, cam.rotation_euler = (0.0, -1.2, 2.6), (math.radians(25), 0, 0)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     return path
+
+
+def chain_blend(tmp_path, chain):
+    """textured_plane_blend's plane with a Principled BSDF, the texture reaching it through
+    `chain`; lit by a studio HDRI so that roughness and metal show."""
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "principled")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    tex = next(n for n in nodes if n.type == "TEX_IMAGE")
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    for link in list(tex.outputs["Color"].links):
+        links.remove(link)
+    CHAINS[chain](nodes, links, tex, bsdf)
+    return studio_lit(path)
 
 
 @pytest.mark.parametrize("chain", list(CHAINS))
@@ -245,7 +250,6 @@ def test_node_chains_on_material_inputs_agree_with_cycles(tmp_path, chain):
 def normal_map_blend(tmp_path, strength, shader):
     """A rotated, scaled plane whose normal map (tangent space, Non-Color EXR) holds the
     normals of ridges running along U, under the studio HDRI."""
-    import os
     import OpenImageIO as oiio
     path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "exr", shader)
     bpy.ops.wm.open_mainfile(filepath=path)
@@ -273,15 +277,7 @@ def normal_map_blend(tmp_path, strength, shader):
     plane = bpy.data.objects["Plane"]
     plane.rotation_euler = (0.0, 0.0, math.radians(30))
     plane.scale = (1.5, 1.5, 1.5)
-    world = bpy.context.scene.world
-    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
-    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
-    env.image = bpy.data.images.load(os.path.join(folder, "studio.exr"))
-    world.node_tree.links.new(env.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
-    cam = bpy.context.scene.camera
-    cam.location, cam.rotation_euler = (0.0, -1.2, 2.6), (math.radians(25), 0, 0)
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    return path
+    return studio_lit(path)
 
 
 @pytest.mark.parametrize("strength, shader", [(1.0, "principled"), (0.6, "diffuse")])
