@@ -568,7 +568,7 @@ class _Unsupported(Exception):
 # BSDF input -> the graph it feeds, per shader
 _GRAPH_INPUTS = {
     "BSDF_PRINCIPLED": {"Base Color": "base_color", "Roughness": "roughness",
-                        "Metallic": "metallic", "Normal": "normal"},
+                        "Metallic": "metallic", "Normal": "normal", "Alpha": "alpha"},
     "BSDF_DIFFUSE": {"Color": "base_color", "Normal": "normal"},
     "BSDF_GLOSSY": {"Color": "base_color", "Roughness": "roughness", "Normal": "normal"},
 }
@@ -626,11 +626,11 @@ def _socket_graph(mat_name: str, sock, table, log):
         return _socket_graph(mat_name, node.inputs[key], table, log)
     t = node.type
     if t == "TEX_IMAGE":
-        if out.name != "Color":
+        if out.name not in ("Color", "Alpha"):
             raise _Unsupported(f"Image Texture {node.name!r} output {out.name!r}")
         if node.image is None:
             raise _Unsupported(f"Image Texture {node.name!r} has no image")
-        return shader_graph.Image(_image_texture(mat_name, node, table, log))
+        return shader_graph.Image(_image_texture(mat_name, node, table, log), out.name)
     if t == "RGB":
         return shader_graph.Constant(tuple(float(x) for x in out.default_value[:3]))
     if t == "VALUE":
@@ -811,13 +811,13 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
     features = {  # input: (ignored when it differs from this default, label)
         "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
         "Coat Weight": (0.0, "coat"), "Sheen Weight": (0.0, "sheen"),
-        "Alpha": (1.0, "alpha"),
         "Anisotropic": (0.0, "anisotropy"), "Thin Film Thickness": (0.0, "thin film"),
         "Specular IOR Level": (0.5, "specular IOR level"),
         "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
         "Diffuse Roughness": (0.0, "diffuse roughness"),
     }
-    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR"] + common, log, textured)
+    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR", "Alpha"] + common,
+                log, textured)
     v.update({k: x for k, x in folded.items() if x is not None})
     ignored = []
     for sock_name, (default, label) in features.items():
@@ -837,7 +837,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
             "rendered as GGX")
     return dict(name=name, kind=PRINCIPLED, base_color=_rgb(_as_rgb(v["Base Color"])),
                 roughness=_as_value(v["Roughness"]), metallic=_as_value(v["Metallic"]),
-                ior=v["IOR"], graphs=graphs,
+                ior=v["IOR"], graphs=graphs, alpha=_as_value(v.get("Alpha", 1.0)),
                 emission=_emission(name, node, "Emission Color", "Emission Strength", log))
 
 
@@ -1043,13 +1043,14 @@ def _image_path(image) -> str:
 def _image_pixels(image, owner: str, log) -> np.ndarray:
     """(H, W, 3) float32 linear RGB, row 0 at the top."""
     rgb, srgb = _image_data(image, owner, log)
+    rgb = np.ascontiguousarray(rgb[..., :3])
     return srgb_to_linear(rgb) if srgb else rgb
 
 
 def _image_data(image, owner: str, log) -> tuple[np.ndarray, bool]:
-    """(H, W, 3) float32 RGB, row 0 at the top, and whether it is still sRGB-encoded (an
-    8-bit image in an sRGB colour space: Cycles interpolates such texels before decoding
-    them); otherwise linear."""
+    """(H, W, 3) float32 RGB, row 0 at the top (RGBA when the image has an alpha below
+    1 somewhere), and whether the colour is still sRGB-encoded (an 8-bit image in an sRGB
+    colour space: Cycles interpolates such texels before decoding them); else linear."""
     w, h = image.size  # reading the size loads the image
     if w * h == 0:
         image.reload()
@@ -1070,6 +1071,8 @@ def _image_data(image, owner: str, log) -> tuple[np.ndarray, bool]:
         rgb = px[..., :3]
     else:
         rgb = np.repeat(px[..., :1], 3, axis=2)
+    if channels == 4 and (px[..., 3] < 1.0).any():   # an alpha worth keeping (cut-outs)
+        rgb = px
     cs = image.colorspace_settings
     # Float buffers are converted to scene linear when Blender loads them; byte buffers
     # come back as stored (value / 255), still in the image's colour space.

@@ -19,6 +19,7 @@ from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .sun import Sky
+from .cutouts import Cutouts
 from .shader_graph import MaterialInputs
 from .tracing import surface_at
 
@@ -51,6 +52,8 @@ class CameraSampleShader:
             scene.materials, np.arange(len(scene.materials)))
         self.material_inputs = MaterialInputs(scene.materials.graphs, scene.textures)
         self.has_emission = bool(np.any(scene.materials.emission > 0))
+        cutouts = Cutouts(scene)
+        self.cutouts = cutouts if cutouts.any else None
         # a roughness texture may reach 0 (a mirror) wherever it likes
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table))) or any(
             "roughness" in g for g in scene.materials.graphs)
@@ -66,7 +69,11 @@ class CameraSampleShader:
         jitter = numbers.draw(None, rng.Dimensions.PIXEL, 2)
         origins, dirs = generate_rays(cam, (pixel_ids % cam.width).astype(np.float64),
                                       (pixel_ids // cam.width).astype(np.float64), jitter)
-        hits = self.tracer.intersect(origins, dirs, clip_lengths(cam, dirs))
+        if self.cutouts is None:
+            hits = self.tracer.intersect(origins, dirs, clip_lengths(cam, dirs))
+        else:       # through the cut-out parts of alpha surfaces
+            hits, origins = self.cutouts.intersect(self.tracer, origins, dirs,
+                                                   clip_lengths(cam, dirs))
         value = np.zeros((m, 3))
         albedo = np.zeros((m, 3))
         normal = np.zeros((m, 3))
@@ -154,5 +161,6 @@ class CameraSampleShader:
             position, ng, wi = (a.take(active, axis=0) for a in (position, ng, wi))
         side = np.where(dot3(ng, wi) >= 0, 1.0, -1.0)[:, None]
         origin = self.tracer.spawn_origins(position, ng * side)
-        lit[active] = ~self.tracer.occluded(origin, wi)
+        lit[active] = ~(self.tracer.occluded(origin, wi) if self.cutouts is None
+                        else self.cutouts.occluded(self.tracer, origin, wi))
         return np.where(lit[:, None], contrib, 0.0)

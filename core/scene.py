@@ -47,12 +47,16 @@ class Materials:
     graphs: Optional[list] = None
     # (K, 3) float32 emitted radiance (colour x strength), seen by camera rays only
     emission: Optional[np.ndarray] = None
+    # (K,) float32 Alpha in [0, 1] (rays pass a surface with probability 1 - alpha)
+    alpha: Optional[np.ndarray] = None
 
     def __post_init__(self):
         if self.graphs is None:
             self.graphs = [{} for _ in self.names]
         if self.emission is None:
             self.emission = np.zeros((len(self.names), 3), np.float32)
+        if self.alpha is None:
+            self.alpha = np.ones(len(self.names), np.float32)
 
     @staticmethod
     def from_list(rows: list[dict]) -> "Materials":
@@ -71,6 +75,7 @@ class Materials:
             graphs=[dict(r.get("graphs", {})) for r in rows],
             emission=np.array([r.get("emission", (0.0, 0.0, 0.0)) for r in rows],
                               np.float32).reshape(-1, 3),
+            alpha=np.array([r.get("alpha", 1.0) for r in rows], np.float32),
         )
 
     def __len__(self) -> int:
@@ -272,6 +277,8 @@ class Scene:
         mats.base_color = bc.astype(np.float32)
         em = np.asarray(mats.emission, np.float32).reshape(-1, 3)
         mats.emission = np.clip(np.nan_to_num(em, nan=0.0, posinf=0.0), 0.0, None)
+        mats.alpha = np.clip(np.nan_to_num(np.asarray(mats.alpha, np.float32).reshape(-1),
+                                           nan=1.0), 0.0, 1.0).astype(np.float32)
         for name, graphs in zip(mats.names, mats.graphs):
             for node in graphs.values():
                 if any(not 0 <= t < len(self.textures) for t in texture_indices(node)):
@@ -300,7 +307,8 @@ def material_row(mats: Materials, i: int) -> dict:
     return dict(name=mats.names[i], kind=int(mats.kind[i]), base_color=tuple(mats.base_color[i]),
                 roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
                 ior=float(mats.ior[i]), graphs=dict(mats.graphs[i]),
-                emission=tuple(float(x) for x in mats.emission[i]))
+                emission=tuple(float(x) for x in mats.emission[i]),
+                alpha=float(mats.alpha[i]))
 
 
 def clean_world(world: World, warn) -> World:

@@ -59,9 +59,13 @@ class Constant:
 @dataclasses.dataclass
 class Image:
     texture: int                    # index into the scene's textures
+    output: str = "Color"           # or "Alpha"
 
     def evaluate(self, ctx: Context) -> np.ndarray:
-        return ctx.textures[self.texture].lookup(ctx.uv).astype(np.float64)
+        tex = ctx.textures[self.texture]
+        if self.output == "Alpha":
+            return tex.lookup_alpha(ctx.uv).astype(np.float64)
+        return tex.lookup(ctx.uv).astype(np.float64)
 
 
 @dataclasses.dataclass
@@ -328,7 +332,7 @@ class MaterialInputs:
                   else _interpolated(w, scene.uvs.take(tri, axis=0)))
             ctx = Context(uv, self.textures)
             for name, node in graphs.items():
-                if name == "normal":
+                if name in ("normal", "alpha"):     # alpha: core/cutouts.py
                     continue
                 value = node.evaluate(ctx)
                 if name == "base_color":

@@ -26,7 +26,7 @@ EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 
 @dataclasses.dataclass
 class ImageTexture:
-    pixels: np.ndarray                      # (H, W, 3) float32 linear RGB, row 0 at the top
+    pixels: np.ndarray      # (H, W, 3) float32 linear RGB (or 4: RGBA), row 0 at the top
     interpolation: str = "Linear"
     extension: str = "REPEAT"
     rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
@@ -39,15 +39,15 @@ class ImageTexture:
 
     def __post_init__(self):
         px = np.asarray(self.pixels, np.float32)
-        if px.ndim != 3 or px.shape[2] != 3 or px.shape[0] < 1 or px.shape[1] < 1:
-            raise ValueError(f"texture {self.name!r}: pixels must be (H, W, 3), got {px.shape}")
+        if px.ndim != 3 or px.shape[2] not in (3, 4) or px.shape[0] < 1 or px.shape[1] < 1:
+            raise ValueError(f"texture {self.name!r}: pixels must be (H, W, 3 or 4), got {px.shape}")
         if self.interpolation not in INTERPOLATIONS:
             raise ValueError(f"texture {self.name!r}: interpolation {self.interpolation!r}")
         if self.extension not in EXTENSIONS:
             raise ValueError(f"texture {self.name!r}: extension {self.extension!r}")
         # textures of one image share its pixels: no copy here
         self.pixels = px
-        self._flat = px.reshape(-1, 3)
+        self._flat = px.reshape(-1, px.shape[2])
         self._mapped = not (np.allclose(self.rotation, np.eye(3)) and np.allclose(self.scale, 1)
                             and np.allclose(self.location, 0))
 
@@ -59,8 +59,22 @@ class ImageTexture:
     def width(self) -> int:
         return self.pixels.shape[1]
 
+    @property
+    def has_alpha(self) -> bool:
+        return self.pixels.shape[2] == 4
+
     def lookup(self, uv: np.ndarray) -> np.ndarray:
         """(n, 2) UV coordinates -> (n, 3) float32 linear RGB."""
+        return self.lookup_rgba(uv)[:, :3]
+
+    def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
+        """(n,) float32 alpha (1 for an image without one)."""
+        if not self.has_alpha:
+            return np.ones(np.asarray(uv).reshape(-1, 2).shape[0], np.float32)
+        return self.lookup_rgba(uv)[:, 3]
+
+    def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
+        """(n, 2) UV -> (n, C) float32: RGB linear (decoded after the blend), and alpha."""
         uv = np.asarray(uv, np.float64).reshape(-1, 2)
         u, v = uv[:, 0], uv[:, 1]
         if self._mapped:
@@ -82,7 +96,7 @@ class ImageTexture:
             one = np.float32(1)
             out = (one - ty) * ((one - tx) * c00 + tx * c01) + ty * ((one - tx) * c10 + tx * c11)
         if self.srgb_encoded:
-            out = srgb_to_linear(out)
+            out = np.concatenate([srgb_to_linear(out[:, :3]), out[:, 3:]], axis=1)
         return np.where(bad[:, None], np.float32(0), out).astype(np.float32, copy=False)
 
     def _texels(self, ix: np.ndarray, iy: np.ndarray) -> np.ndarray:

@@ -310,3 +310,86 @@ def dataclasses_replace_graphs(scene):
     flat.materials.graphs = [{k: v for k, v in g.items() if k != "normal"}
                              for g in scene.materials.graphs]
     return flat
+
+
+# --------------------------------------------------------------------------- alpha
+
+def cutout_blend(tmp_path, kind):
+    """A leaf-like cut-out (an RGBA texture's alpha, crisp) or a constant half alpha on a
+    plane held over a grey floor under the studio HDRI, camera looking down through it."""
+    import OpenImageIO as oiio
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    bpy.ops.mesh.primitive_plane_add(size=4.0)
+    floor = bpy.context.active_object
+    floor_mat = bpy.data.materials.new("Floor")
+    floor_mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1)
+    floor_mat.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    floor.data.materials.append(floor_mat)
+    bpy.ops.mesh.primitive_plane_add(size=2.0, location=(0.0, 0.0, 0.6))
+    leaf = bpy.context.active_object
+    mat = bpy.data.materials.new("Leaf")
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = nodes["Principled BSDF"]
+    bsdf.distribution = "GGX"
+    bsdf.inputs["Base Color"].default_value = (0.2, 0.6, 0.1, 1)
+    if kind == "texture":
+        yy, xx = np.mgrid[0:32, 0:32]
+        alpha = (((xx // 4) + (yy // 4)) % 2).astype(np.float32)          # a checker of holes
+        rgba = np.zeros((32, 32, 4), np.uint8)
+        rgba[..., 0], rgba[..., 1], rgba[..., 2] = 40, 160, 30
+        rgba[..., 3] = (alpha * 255).astype(np.uint8)
+        path = str(tmp_path / "leaf.png")
+        out = oiio.ImageOutput.create(path)
+        out.open(path, oiio.ImageSpec(32, 32, 4, "uint8"))
+        out.write_image(rgba)
+        out.close()
+        tex = nodes.new("ShaderNodeTexImage")
+        tex.image, tex.interpolation = bpy.data.images.load(path), "Closest"
+        links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+        links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
+    else:
+        bsdf.inputs["Alpha"].default_value = 0.5
+    leaf.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = (0.0, -2.2, 3.0), (math.radians(35), 0, 0)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    world = bpy.data.worlds.new("w")
+    scene.world = world
+    blend = str(tmp_path / "cutout.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    return studio_lit(blend)
+
+
+@pytest.mark.parametrize("kind", ["texture", "constant"])
+def test_alpha_cutouts_and_their_shadows_agree_with_cycles(tmp_path, kind):
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = cutout_blend(tmp_path, kind)
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Leaf'" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    opaque = dataclasses_opaque(scene)
+    solid = render_scene(opaque, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=512, transparent_bounces=8)[0][..., :3]
+    a, b, c = block_means(ours), block_means(cycles), block_means(solid)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.02, rel.mean()
+    # the alpha matters: the same scene made opaque is far off
+    assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
+
+
+def dataclasses_opaque(scene):
+    import copy
+    flat = copy.copy(scene)
+    flat.materials = copy.copy(scene.materials)
+    flat.materials.alpha = np.ones_like(scene.materials.alpha)
+    flat.materials.graphs = [{k: v for k, v in g.items() if k != "alpha"}
+                             for g in scene.materials.graphs]
+    return flat

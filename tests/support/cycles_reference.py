@@ -18,7 +18,7 @@ import numpy as np
 
 
 def configure_cycles(scene, samples: int, seed: int = 0, threads: int = 0,
-                     time_limit: float = 0.0) -> None:
+                     time_limit: float = 0.0, transparent_bounces: int = 0) -> None:
     scene.render.engine = "CYCLES"
     c = scene.cycles
     c.device = "CPU"
@@ -31,6 +31,8 @@ def configure_cycles(scene, samples: int, seed: int = 0, threads: int = 0,
     for attr in ("max_bounces", "diffuse_bounces", "glossy_bounces", "transmission_bounces",
                  "volume_bounces", "transparent_max_bounces"):
         setattr(c, attr, 0)
+    # surfaces with alpha: Tessera crosses up to core.cutouts.MAX_CROSSINGS of them
+    c.transparent_max_bounces = int(transparent_bounces)
     c.sample_clamp_direct = 0.0
     c.sample_clamp_indirect = 0.0
     c.pixel_filter_type = "BOX"
@@ -58,7 +60,8 @@ def configure_exr_output(scene, path: str, resolution: tuple[int, int] | None = 
 
 
 def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0,
-                  time_limit: float = 0.0, resolution: tuple[int, int] | None = None):
+                  time_limit: float = 0.0, resolution: tuple[int, int] | None = None,
+                  transparent_bounces: int = 0):
     """Render `scene` (default: the context scene) with Cycles.
 
     Returns (rgba float32 (H, W, 4) with row 0 at the top, wall seconds of the render call).
@@ -66,7 +69,7 @@ def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0
     import bpy
     import OpenImageIO as oiio
     scene = scene or bpy.context.scene
-    configure_cycles(scene, samples, seed, threads, time_limit)
+    configure_cycles(scene, samples, seed, threads, time_limit, transparent_bounces)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "cycles.exr")
         configure_exr_output(scene, path, resolution)
