@@ -15,7 +15,6 @@ import numpy as np
 
 from .rng import mix64
 from .shader_graph import Context, as_value
-from .tracing import Hits
 
 MAX_CROSSINGS = 8
 
