@@ -22,6 +22,7 @@ from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene,
 from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
+from . import world_bake
 from ..core.texture import ImageTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
@@ -933,39 +934,22 @@ def _export_world(scene_eval, log) -> World:
     if tree is None or len(tree.nodes) == 0:
         return World(color=np.array(_rgb(world.color), np.float32), name=name)
     _report_unused_outputs(tree, f"world {name!r}", ("Volume",), log)
+    if world_bake.needs_bake(tree):
+        # not a plain Environment Texture: Cycles renders it to a map (cached)
+        return World(color=np.zeros(3, np.float32), image=world_bake.bake_world(world, log),
+                     strength=1.0, name=name)
+    # what is left is Background (or Emission) <- [Environment Texture <- [Mapping]]
     node, problem = _surface_node(tree)
     if node is None:
         log(f"world {name!r} {problem}: black")
         return World(color=np.zeros(3, np.float32), name=name)
-    if node.mute or node.type not in ("BACKGROUND", "EMISSION"):
-        color = node.inputs.get("Color")
-        log(f"world {name!r}: node {node.name!r} of type {node.type} is not supported; "
-            "using a constant " + ("colour (its Color default)" if color is not None else "black"))
-        rgb = _rgb(color.default_value) if color is not None and hasattr(
-            color, "default_value") else (0.0, 0.0, 0.0)
-        return World(color=np.array(rgb, np.float32), name=name)
-
-    strength_sock = node.inputs["Strength"]
-    if _follow(strength_sock) is not None:
-        log(f"world {name!r}: linked Strength of {node.name!r} is not supported; "
-            "using its default value")
-    strength = float(strength_sock.default_value)
+    strength = float(node.inputs["Strength"].default_value)
     color_sock = node.inputs["Color"]
     constant = np.array(_rgb(color_sock.default_value), np.float32)
     src = _follow(color_sock)
     if src is None:
         return World(color=constant, strength=strength, name=name)
-    tex, out_sock = src
-    if tex.type != "TEX_ENVIRONMENT" or tex.mute:
-        log(f"world {name!r}: {tex.type} node {tex.name!r} feeding the background "
-            "colour is not supported; using the Background's constant colour "
-            f"{tuple(round(float(c), 4) for c in constant)}")
-        return World(color=constant, strength=strength, name=name)
-    if tex.projection != "EQUIRECTANGULAR":
-        raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} uses "
-                         f"{tex.projection} projection; only EQUIRECTANGULAR is supported")
-    if out_sock.name != "Color":
-        log(f"world {name!r}: {tex.name!r} output {out_sock.name!r} used as colour")
+    tex = src[0]
     image = tex.image
     if image is None:
         raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} has no image")

@@ -559,20 +559,20 @@ def test_world_constant_none_and_unsupported(tmp_path):
     np.testing.assert_allclose(w.color, (0.2, 0.3, 0.4), rtol=1e-6)
     assert w.strength == pytest.approx(1.5) and w.is_constant
 
+    # a tree Tessera cannot read directly is baked by Cycles (tests/test_world_bake.py)
     sky = world.node_tree.nodes.new("ShaderNodeTexSky")
     world.node_tree.links.new(sky.outputs["Color"], bg.inputs["Color"])
-    with pytest.warns(ExportWarning, match="TEX_SKY"):
-        w = export().world
-    assert w.is_constant
-    np.testing.assert_allclose(w.color, (0.2, 0.3, 0.4), rtol=1e-6)
+    w = export().world
+    assert not w.is_constant and w.image.shape == (512, 1024, 3) and w.strength == 1.0
+    assert w.image.max() > 0
 
 
-def test_mirror_ball_is_an_error():
+def test_mirror_ball_is_baked():
     add_camera()
     _, _, env = env_world(bpy.data.images.load(hdri("studio")))
     env.projection = "MIRROR_BALL"
-    with pytest.raises(SceneError, match="MIRROR_BALL"):
-        export()
+    w = export().world
+    assert w.image is not None and w.image.shape[1] == 2 * w.image.shape[0]
 
 
 def test_8bit_srgb_image_is_linearised(tmp_path):

@@ -1,0 +1,209 @@
+"""Any World node tree, as Cycles shades it: baked to an equirectangular map.
+
+Tessera reads a plain Background <- Environment Texture (<- Mapping) world directly. Any
+other tree (a Sky Texture, gradients, mixes, procedural textures, colour nodes) is
+rendered by Cycles itself through an equirectangular panoramic camera at the origin, in
+a separate process (a render cannot start inside Blender's own render, and the baking
+scene must not disturb the user's file). Each pixel is the world's radiance averaged
+over the pixel (box filter), the texel Tessera's bilinear lookup then reads, in Cycles'
+own equirectangular layout. The map is cached with the rest of the precompute, keyed by
+a description of the node tree (every node's type, settings, input values, links, and
+its images' files or pixels).
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import subprocess
+import sys
+import tempfile
+
+import numpy as np
+
+BAKE_SAMPLES = 16
+DEFAULT_WIDTH = 1024
+MAX_WIDTH = 4096
+FORMAT_VERSION = 1
+# the panoramic camera's rotation (degrees) that puts Cycles' equirectangular image in the
+# layout of an Environment Texture (found by baking one and comparing; tested)
+CAMERA_ROTATION = (90.0, 0.0, 270.0)
+
+_SCRIPT = r"""
+import math, sys
+import bpy
+src, name, out, width, height, samples, rx, ry, rz = sys.argv[sys.argv.index("--") + 1:]
+bpy.ops.wm.read_factory_settings(use_empty=True)
+with bpy.data.libraries.load(src) as (data_from, data_to):
+    data_to.worlds = [name]
+scene = bpy.context.scene
+scene.world = data_to.worlds[0]
+cam = bpy.data.objects.new("bake", bpy.data.cameras.new("bake"))
+scene.collection.objects.link(cam)
+scene.camera = cam
+cam.data.type, cam.data.panorama_type = "PANO", "EQUIRECTANGULAR"
+cam.rotation_euler = tuple(math.radians(float(a)) for a in (rx, ry, rz))
+r, c = scene.render, scene.cycles
+r.engine, c.device, c.samples = "CYCLES", "CPU", int(samples)
+c.use_denoising = c.use_adaptive_sampling = False
+c.pixel_filter_type, c.filter_width = "BOX", 1.0
+c.seed = 0
+r.resolution_x, r.resolution_y, r.resolution_percentage = int(width), int(height), 100
+r.film_transparent = False
+r.image_settings.file_format, r.image_settings.color_depth = "OPEN_EXR", "32"
+r.filepath = out
+bpy.ops.render.render(write_still=True)
+"""
+
+
+def needs_bake(tree) -> bool:
+    """A world tree Tessera cannot read directly (see export._export_world)."""
+    from .export import _follow, _surface_node
+    node, _ = _surface_node(tree)
+    if node is None:
+        return False                        # black, as Cycles renders it
+    if node.mute or node.type not in ("BACKGROUND", "EMISSION"):
+        return True
+    if _follow(node.inputs["Strength"]) is not None:
+        return True
+    src = _follow(node.inputs["Color"])
+    if src is None:
+        return False
+    tex, out = src
+    if tex.type != "TEX_ENVIRONMENT" or tex.mute or out.name != "Color":
+        return True
+    if tex.projection != "EQUIRECTANGULAR":
+        return True
+    vec = _follow(tex.inputs["Vector"])
+    if vec is None:
+        return False
+    n, sock = vec
+    if n.type == "TEX_COORD":
+        return sock.name != "Generated"
+    if n.type != "MAPPING" or n.mute or any(_follow(n.inputs[k]) is not None
+                                            for k in ("Location", "Rotation", "Scale")
+                                            if k in n.inputs):
+        return True
+    inner = _follow(n.inputs["Vector"])
+    return inner is not None and not (inner[0].type == "TEX_COORD"
+                                      and inner[1].name == "Generated")
+
+
+def bake_world(world, log) -> np.ndarray:
+    """(H, W, 3) float32 linear radiance of `world`, row 0 at the top (Strength included)."""
+    from ..core.precompute_cache import PrecomputeCache, content_key
+    import bpy
+    width = _width(world.node_tree)
+    height = width // 2
+    if _uses_light_path(world.node_tree):
+        log(f"world {world.name!r}: its Light Path node is baked as camera rays see it; "
+            "the same map lights the scene")
+    key = content_key("world_bake", tree=describe(world.node_tree), width=width,
+                      samples=BAKE_SAMPLES, blender=bpy.app.version_string,
+                      format=FORMAT_VERSION)
+    cache = PrecomputeCache(None)
+
+    def build():
+        return {"image": _render(world, width, height)}
+
+    def parse(arrays):
+        img = np.asarray(arrays["image"], np.float32)
+        if img.shape != (height, width, 3) or not np.isfinite(img).all():
+            raise ValueError(f"baked world of shape {img.shape}")
+        return img
+    return cache.get_or_build("world_bake", key, build, parse)
+
+
+def _render(world, width: int, height: int) -> np.ndarray:
+    import bpy
+    import OpenImageIO as oiio
+    from ..core.scene import SceneError
+    with tempfile.TemporaryDirectory() as tmp:
+        src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
+        bpy.data.libraries.write(src, {world}, fake_user=True)
+        args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
+                *(str(a) for a in CAMERA_ROTATION)]
+        binary = bpy.app.binary_path
+        if binary and os.path.basename(binary).lower().startswith("blender"):
+            cmd = [binary, "-b", "--factory-startup", "--python-expr", _SCRIPT, "--", *args]
+        else:                               # the bpy module: a Python that imports bpy
+            cmd = [sys.executable, "-c", _SCRIPT, "--", *args]
+        done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
+        if done.returncode != 0 or not os.path.isfile(out):
+            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
+            raise SceneError(f"world {world.name!r}: baking it with Cycles failed ({tail[0]})")
+        buf = oiio.ImageBuf(out)
+        img = np.asarray(buf.get_pixels(oiio.FLOAT), np.float32)[..., :3]
+    return np.ascontiguousarray(np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0))
+
+
+def _width(tree) -> int:
+    """The map's width: the widest image the tree reads (its detail), else DEFAULT_WIDTH."""
+    widths = [n.image.size[0] for n in tree.nodes
+              if n.type in ("TEX_ENVIRONMENT", "TEX_IMAGE") and n.image is not None]
+    width = max(widths) if widths else DEFAULT_WIDTH
+    return int(min(MAX_WIDTH, max(64, width)) // 2 * 2)
+
+
+def _uses_light_path(tree) -> bool:
+    return any(n.type == "LIGHT_PATH" for n in tree.nodes)
+
+
+def describe(tree) -> str:
+    """Every node's type, settings and input values, the links, and the images' sources:
+    what the baked map depends on."""
+    parts = []
+    for node in sorted(tree.nodes, key=lambda n: n.name):
+        props = []
+        for prop in node.bl_rna.properties:
+            if prop.identifier in ("rna_type", "name", "label", "location", "width", "height",
+                                   "dimensions", "select", "show_options", "show_preview",
+                                   "show_texture", "hide", "parent", "color", "use_custom_color",
+                                   "location_absolute", "width_hidden", "bl_idname", "bl_label",
+                                   "bl_description", "bl_icon", "bl_static_type",
+                                   "bl_width_default", "bl_width_min", "bl_width_max",
+                                   "bl_height_default", "bl_height_min", "bl_height_max",
+                                   "internal_links", "inputs", "outputs", "type", "warning_propagation",
+                                   "color_tag"):
+                continue
+            try:
+                value = getattr(node, prop.identifier)
+            except AttributeError:
+                continue
+            props.append(f"{prop.identifier}={_value(value)}")
+        inputs = [f"{s.identifier}={_value(getattr(s, 'default_value', None))}" for s in node.inputs]
+        parts.append(f"{node.type}:{node.name}:{';'.join(props)}:{';'.join(inputs)}")
+        if node.type == "GROUP" and node.node_tree is not None:
+            parts.append("{" + describe(node.node_tree) + "}")
+    for link in tree.links:
+        parts.append(f"link:{link.from_node.name}.{link.from_socket.identifier}->"
+                     f"{link.to_node.name}.{link.to_socket.identifier}:{link.is_muted}")
+    return "\n".join(parts)
+
+
+def _value(v) -> str:
+    if v is None or isinstance(v, (bool, int, float, str)):
+        return repr(v)
+    if hasattr(v, "bl_rna") and v.__class__.__name__ == "Image":
+        return _image_source(v)
+    if hasattr(v, "elements"):              # a colour ramp
+        return repr([(e.position, tuple(e.color)) for e in v.elements]) + v.interpolation
+    if hasattr(v, "bl_rna"):
+        return getattr(v, "name", v.__class__.__name__)
+    try:
+        return repr(tuple(v))
+    except TypeError:
+        return repr(v)
+
+
+def _image_source(image) -> str:
+    """An image by its content's identity: packed bytes' hash, or the file's path, size
+    and modification time."""
+    if image.packed_file is not None:
+        return "packed:" + hashlib.sha256(bytes(image.packed_file.data)).hexdigest()
+    import bpy
+    path = bpy.path.abspath(image.filepath, library=image.library)
+    try:
+        st = os.stat(path)
+        return f"file:{os.path.normpath(path)}:{st.st_size}:{st.st_mtime_ns}"
+    except OSError:
+        return f"missing:{path}:{image.source}:{tuple(image.size)}"

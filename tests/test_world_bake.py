@@ -1,0 +1,124 @@
+"""Worlds that are not a plain Environment Texture, baked by Cycles into a map: its layout
+against the texture it bakes, a Sky Texture world against Cycles, and the cache."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from tessera.addon import export, world_bake  # noqa: E402
+from tessera.core.metrics import block_means  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def clean_blender():
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    yield
+
+
+def camera(location=(0, -6, 1.6), rotation=(math.radians(80), 0, 0)):
+    cam = bpy.data.objects.new("Cam", bpy.data.cameras.new("Cam"))
+    bpy.context.scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = location, rotation
+    bpy.context.scene.camera = cam
+    bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 64, 48
+    return cam
+
+
+def forest_world(mixed: bool):
+    """Background <- Environment Texture (forest); `mixed` puts a Mix with black at factor
+    0 between them, which changes nothing but makes the tree one Tessera must bake."""
+    world = bpy.data.worlds.new("Forest")
+    bpy.context.scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    tex = nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    tex.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
+    if mixed:
+        mix = nodes.new("ShaderNodeMix")
+        mix.data_type = "RGBA"
+        mix.inputs["Factor"].default_value = 0.0
+        links.new(tex.outputs["Color"], next(s for s in mix.inputs if s.identifier == "A_Color"))
+        links.new(next(s for s in mix.outputs if s.identifier == "Result_Color"),
+                  nodes["Background"].inputs["Color"])
+    else:
+        links.new(tex.outputs["Color"], nodes["Background"].inputs["Color"])
+    return world
+
+
+def test_which_worlds_are_baked():
+    camera()
+    assert not world_bake.needs_bake(forest_world(False).node_tree)
+    assert world_bake.needs_bake(forest_world(True).node_tree)
+    sky = bpy.data.worlds.new("Sky")
+    sky.node_tree.links.new(sky.node_tree.nodes.new("ShaderNodeTexSky").outputs["Color"],
+                            sky.node_tree.nodes["Background"].inputs["Color"])
+    assert world_bake.needs_bake(sky.node_tree)
+    plain = bpy.data.worlds.new("Plain")
+    assert not world_bake.needs_bake(plain.node_tree)
+
+
+def test_a_baked_environment_texture_is_the_texture_in_the_same_layout():
+    camera()
+    forest_world(False)
+    direct = export.export_scene(bpy.context.evaluated_depsgraph_get()).world.image
+    forest_world(True)
+    baked = export.export_scene(bpy.context.evaluated_depsgraph_get()).world
+    assert baked.image.shape == direct.shape and baked.strength == 1.0
+    a, b = block_means(baked.image), block_means(direct)
+    rel = np.abs(a - b) / np.maximum(b, 1e-3)
+    # pixel averages of the bilinear texture against its texels: 8x8 blocks agree
+    assert np.median(rel) < 0.01 and rel.mean() < 0.03, (np.median(rel), rel.mean())
+    # and a layout error (a flip, a turn, a one-texel shift) would not
+    assert np.abs(block_means(np.roll(baked.image, 8, axis=1)) - b).mean() > 3 * np.abs(a - b).mean()
+
+
+def test_the_bake_is_cached(monkeypatch):
+    camera()
+    forest_world(True)
+    first = export.export_scene(bpy.context.evaluated_depsgraph_get()).world.image
+
+    def no_render(*args):
+        raise AssertionError("baked again")
+    monkeypatch.setattr(world_bake, "_render", no_render)
+    again = export.export_scene(bpy.context.evaluated_depsgraph_get()).world.image
+    np.testing.assert_array_equal(first, again)
+    # a changed tree is baked anew
+    bpy.context.scene.world.node_tree.nodes["Background"].inputs["Strength"].default_value = 2.0
+    with pytest.raises(AssertionError, match="baked again"):
+        export.export_scene(bpy.context.evaluated_depsgraph_get())
+
+
+def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    camera()
+    bpy.ops.mesh.primitive_plane_add(size=20)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(0, 0, 1.0))
+    bpy.ops.object.shade_smooth()
+    mat = bpy.data.materials.new("Grey")
+    mat.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    for obj in bpy.data.objects:
+        if obj.type == "MESH":
+            obj.data.materials.append(mat)
+    world = bpy.data.worlds.new("Sky")
+    bpy.context.scene.world = world
+    sky = world.node_tree.nodes.new("ShaderNodeTexSky")
+    sky.sun_elevation, sky.sun_rotation = math.radians(25), math.radians(200)
+    sky.sun_disc = False                     # a 0.5-degree disc is left to a later issue
+    world.node_tree.links.new(sky.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.3
+    path = str(tmp_path / "sky.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert scene.world.image is not None and not [w for w in scene.warnings if "Sky" in w]
+    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=256)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    assert rel.mean() < 0.02, rel.mean()
