@@ -686,6 +686,9 @@ def _socket_graph(mat_name: str, sock, table, log):
                                       interpolate=ramp.interpolation != "CONSTANT")
     if t == "RGBTOBW":
         return shader_graph.ToValue(inp("Color"))
+    if t == "HUE_SAT":
+        return shader_graph.HueSaturationValue(inp("Hue"), inp("Saturation"), inp("Value"),
+                                               inp("Fac"), inp("Color"))
     if t == "NORMAL_MAP":
         if node.space != "TANGENT":
             raise _Unsupported(f"Normal Map {node.name!r} in {node.space} space")

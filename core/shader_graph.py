@@ -167,6 +167,51 @@ class BrightContrast:
 
 
 @dataclasses.dataclass
+class HueSaturationValue:
+    """Hue/Saturation/Value, Cycles' svm_node_hsv."""
+    hue: object
+    saturation: object
+    value: object
+    factor: object
+    color: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        c = as_color(self.color.evaluate(ctx))
+        h, s, v = _rgb_to_hsv(c)
+        h = np.mod(h + as_value(self.hue.evaluate(ctx)) + 0.5, 1.0)
+        s = np.clip(s * as_value(self.saturation.evaluate(ctx)), 0.0, 1.0)
+        v = v * as_value(self.value.evaluate(ctx))
+        t = as_value(self.factor.evaluate(ctx))[:, None]
+        out = t * _hsv_to_rgb(h, s, v) + (1.0 - t) * c
+        return np.maximum(out, 0.0)
+
+
+def _rgb_to_hsv(c: np.ndarray):
+    cmax, cmin = c.max(axis=1), c.min(axis=1)
+    delta = cmax - cmin
+    s = np.where(cmax != 0.0, delta / np.where(cmax != 0.0, cmax, 1.0), 0.0)
+    safe = np.where(delta != 0.0, delta, 1.0)
+    d = (cmax[:, None] - c) / safe[:, None]
+    h = np.where(c[:, 0] == cmax, d[:, 2] - d[:, 1],
+                 np.where(c[:, 1] == cmax, 2.0 + d[:, 0] - d[:, 2], 4.0 + d[:, 1] - d[:, 0]))
+    h = h / 6.0
+    h = np.where(h < 0.0, h + 1.0, h)
+    return np.where(s != 0.0, h, 0.0), s, cmax
+
+
+def _hsv_to_rgb(h: np.ndarray, s: np.ndarray, v: np.ndarray) -> np.ndarray:
+    h6 = np.where(h == 1.0, 0.0, h) * 6.0
+    i = np.floor(h6)
+    f = h6 - i
+    p, q, t = v * (1.0 - s), v * (1.0 - s * f), v * (1.0 - s * (1.0 - f))
+    choices = [np.stack(x, axis=-1) for x in ((v, t, p), (q, v, p), (p, v, t), (p, q, v),
+                                              (t, p, v), (v, p, q))]
+    k = np.clip(i, 0, 5).astype(np.int64)
+    rgb = np.choose(k[:, None], choices)
+    return np.where((s != 0.0)[:, None], rgb, np.stack([v, v, v], axis=-1))
+
+
+@dataclasses.dataclass
 class Math:
     op: str
     a: object

@@ -65,7 +65,7 @@ def _run_build(output_dir, *extra):
 def built_zip(tmp_path_factory, manifest):
     """The package, built once for the module (the first build downloads the wheels)."""
     out = tmp_path_factory.mktemp("extension-dist")
-    _run_build(out)
+    _run_build(out, "--all-platforms")
     path = out / f"{manifest['id']}-{manifest['version']}.zip"
     assert path.is_file(), sorted(p.name for p in out.iterdir())
     return path
@@ -331,9 +331,11 @@ def test_zip_leaves_out_development_files(built_zip):
         assert not name.endswith((".blend1", ".zip")), name
 
 
-def test_split_platforms_builds_one_zip_per_platform(tmp_path, manifest, blender_ext):
-    _run_build(tmp_path, "--split-platforms")
+def test_the_default_build_is_one_zip_per_platform(tmp_path, manifest, blender_ext):
+    _run_build(tmp_path)
     stem = f"{manifest['id']}-{manifest['version']}"
+    assert sorted(p.name for p in tmp_path.glob("*.zip")) == sorted(
+        f"{stem}-{p.replace('-', '_')}.zip" for p in manifest["platforms"])
     for platform in manifest["platforms"]:
         path = tmp_path / f"{stem}-{platform.replace('-', '_')}.zip"
         with zipfile.ZipFile(path) as zf:

@@ -191,7 +191,16 @@ def _chain_metallic(nodes, links, tex, bsdf):
     links.new(math_node.outputs[0], bsdf.inputs["Metallic"])
 
 
+def _chain_hsv(nodes, links, tex, bsdf):
+    hsv = nodes.new("ShaderNodeHueSaturation")
+    hsv.inputs["Hue"].default_value, hsv.inputs["Saturation"].default_value = 0.65, 1.4
+    hsv.inputs["Value"].default_value, hsv.inputs["Fac"].default_value = 0.9, 0.8
+    links.new(tex.outputs["Color"], hsv.inputs["Color"])
+    links.new(hsv.outputs["Color"], bsdf.inputs["Base Color"])
+
+
 CHAINS = {"mix-multiply": _chain_mix, "invert-gamma-contrast": _chain_adjust,
+          "hue-saturation-value": _chain_hsv,
           "bw-color-ramp": _chain_ramp, "roughness-map": _chain_roughness,
           "metallic-mask": _chain_metallic}
 

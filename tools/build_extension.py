@@ -1,6 +1,6 @@
-"""Builds Tessera's Blender extension package: dist/tessera-<version>.zip.
+"""Builds Tessera's Blender extension packages: one zip per platform, dist/tessera-<version>-<platform>.zip.
 
-    python tools/build_extension.py [--split-platforms] [--output-dir DIR]
+    python tools/build_extension.py [--all-platforms] [--output-dir DIR]
 
 1. Every wheel that blender_manifest.toml lists (embreex and scipy, one of each for every
    platform) is downloaded into wheels/ when it is not there yet, with
@@ -11,8 +11,9 @@
    scripts/addons_core/bl_pkg/cli/) builds the package, with the tags list Blender's
    `blender --command extension build` checks against, and then validates every zip built.
 
---split-platforms makes one zip per platform of the manifest
-(tessera-<version>-linux_x64.zip, ...), each holding that platform's wheels only.
+By default one zip per platform of the manifest (tessera-<version>-linux_x64.zip, ...),
+each holding that platform's wheels only; --all-platforms makes one zip for all of them
+(tessera-<version>.zip, about four times the size).
 Exit status 0 on success, 1 on any failure (with the reason on stderr).
 """
 import argparse
@@ -275,8 +276,9 @@ def main(argv=None):
                     "(sha256-checked) into wheels/, build with Blender's blender_ext.py, validate.")
     parser.add_argument("--output-dir", default=str(REPO / "dist"),
                         help="folder of the zip(s) (default: dist/ of the repository)")
-    parser.add_argument("--split-platforms", action="store_true",
-                        help="one zip per platform of the manifest, each with that platform's wheels only")
+    parser.add_argument("--all-platforms", action="store_true",
+                        help="one zip with every platform's wheels (default: one zip per platform)")
+    parser.add_argument("--split-platforms", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--no-download", action="store_true",
                         help="fail rather than download a missing wheel")
     parser.add_argument("--blender-ext", metavar="PATH",
@@ -284,7 +286,7 @@ def main(argv=None):
     parser.add_argument("--verbose", action="store_true", help="show Blender's tool's output")
     args = parser.parse_args(argv)
     try:
-        build(args.output_dir, split_platforms=args.split_platforms, download=not args.no_download,
+        build(args.output_dir, split_platforms=not args.all_platforms, download=not args.no_download,
               blender_ext=args.blender_ext, verbose=args.verbose)
     except BuildError as ex:
         print(f"build_extension.py: error: {ex}", file=sys.stderr)
