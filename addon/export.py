@@ -116,18 +116,26 @@ def open_file(path: str, for_render: bool = True):
 
 
 @contextlib.contextmanager
-def _blender_stdout_silenced():
+def _blender_stdout_silenced(fds=(1,)):
     """Blender logs 'Read blend: ...' straight to file descriptor 1; a headless render's
     stdout should carry only what Tessera says. Errors still reach us as exceptions."""
     sys.stdout.flush()
-    saved = os.dup(1)
+    sys.stderr.flush()
+    saved = [os.dup(fd) for fd in fds]
     try:
         with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 1)
+            for fd in fds:
+                os.dup2(null.fileno(), fd)
             yield
     finally:
-        os.dup2(saved, 1)
-        os.close(saved)
+        for fd, copy in zip(fds, saved):
+            os.dup2(copy, fd)
+            os.close(copy)
+
+
+def _blender_output_silenced():
+    """Both of Blender's log streams (1 and 2) silenced."""
+    return _blender_stdout_silenced((1, 2))
 
 
 def _use_render_settings(scene, view_layer) -> None:

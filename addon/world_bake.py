@@ -119,7 +119,9 @@ def _render(world, width: int, height: int) -> np.ndarray:
     from ..core.scene import SceneError
     with tempfile.TemporaryDirectory() as tmp:
         src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
-        bpy.data.libraries.write(src, {world}, fake_user=True)
+        from .export import _blender_output_silenced
+        with _blender_output_silenced():    # Blender logs its partial write's internals
+            bpy.data.libraries.write(src, {world}, fake_user=True)
         args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
                 *(str(a) for a in CAMERA_ROTATION)]
         binary = bpy.app.binary_path

@@ -3,8 +3,10 @@
     python sample_blends/make_samples.py [OUTDIR] [--scenes NAME ...]
         (default: this directory, every scene)
 
-The first six (diffuse, glossy, occlusion, principled, sun_lamp, textured) are 320x240
-test scenes (sun_lamp adds a sun lamp to its HDRI; textured has an image texture); the
+The first eight (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world,
+leaf_cutout) are 320x240 test scenes (sun_lamp adds a sun lamp to its HDRI; textured has
+image textures on colour, roughness and normals; sky_world a Sky Texture world;
+leaf_cutout alpha cut-outs); the
 benchmark scenes (metal_sun, window_room, character, clutter) are 640x480, with 10k-200k
 triangles, for what users light with HDRIs (benchmarks/equal_time.py).
 
@@ -321,9 +323,20 @@ def sun_lamp(outdir):
     return save(outdir, "sun_lamp")
 
 
+def packed_image(name: str, pixels) -> bpy.types.Image:
+    """An RGBA float image from an (H, W, 4) array (row 0 at the bottom), packed."""
+    h, w = len(pixels), len(pixels[0])
+    img = bpy.data.images.new(name, w, h, alpha=True)
+    img.pixels.foreach_set([c for row in pixels for px in row for c in px])
+    img.pack()
+    return img
+
+
 def textured(outdir):
-    """Blender's colour-grid image (generated) on the base colour of a Suzanne and
-    a cube, through their UV maps (the cube's through a Mapping node that tiles it)."""
+    """Blender's colour-grid image (generated) on the base colour of a Suzanne and a
+    cube, through their UV maps (the cube's through a Mapping node that tiles it); the
+    Suzanne's roughness follows the grid's brightness (RGB to BW, Map Range), and the cube
+    has a packed tangent-space normal map of ridges."""
     scene = new_file("textured")
     hdri_world(scene, "courtyard")
     grid = bpy.data.images.new("ColorGrid", 512, 512)
@@ -342,18 +355,92 @@ def textured(outdir):
             links.new(coords.outputs["UV"], mapping.inputs["Vector"])
             links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
         return mat
-    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
-                         textured_material("GridPrincipled", "principled", Roughness=0.4,
-                                           Metallic=0.0, IOR=1.45),
+    suzanne_mat = textured_material("GridPrincipled", "principled", Roughness=0.4,
+                                    Metallic=0.0, IOR=1.45)
+    nodes, links = suzanne_mat.node_tree.nodes, suzanne_mat.node_tree.links
+    grid_node = next(n for n in nodes if n.type == "TEX_IMAGE")
+    bw, remap = nodes.new("ShaderNodeRGBToBW"), nodes.new("ShaderNodeMapRange")
+    remap.inputs["To Min"].default_value, remap.inputs["To Max"].default_value = 0.25, 0.7
+    links.new(grid_node.outputs["Color"], bw.inputs["Color"])
+    links.new(bw.outputs["Val"], remap.inputs["Value"])
+    links.new(remap.outputs["Result"], next(n for n in nodes if n.type.startswith("BSDF"))
+              .inputs["Roughness"])
+    monkey = mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add, suzanne_mat,
                          smooth=True, subdivide=1, size=1.6, location=(-1.0, 0.0, 0.9))
     monkey.rotation_euler = (math.radians(-10), 0, math.radians(20))
-    box = mesh_object("Box", bpy.ops.mesh.primitive_cube_add,
-                      textured_material("GridDiffuse", "diffuse", tile=2.0), size=1.2,
+    box_mat = textured_material("GridDiffuse", "diffuse", tile=2.0)
+    ridges = []
+    for y in range(64):                      # normals of 4 ridges along V, as colours
+        slope = 0.7 * math.cos(2 * math.pi * 4 * (y + 0.5) / 64)
+        n = 1.0 / math.sqrt(1.0 + slope * slope)
+        ridges.append([(0.5, 0.5 - 0.5 * slope * n, 0.5 + 0.5 * n, 1.0)] * 64)
+    normal_img = packed_image("Ridges", ridges)
+    normal_img.colorspace_settings.name = "Non-Color"
+    nodes, links = box_mat.node_tree.nodes, box_mat.node_tree.links
+    ntex, nmap = nodes.new("ShaderNodeTexImage"), nodes.new("ShaderNodeNormalMap")
+    ntex.image = normal_img
+    links.new(ntex.outputs["Color"], nmap.inputs["Color"])
+    links.new(nmap.outputs["Normal"], next(n for n in nodes if n.type.startswith("BSDF")).inputs["Normal"])
+    box = mesh_object("Box", bpy.ops.mesh.primitive_cube_add, box_mat, size=1.2,
                       location=(1.2, 0.3, 0.6))
     box.rotation_euler = (0, 0, math.radians(30))
     ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
     camera(scene, (0.0, -6.0, 2.4), (0, 0, 0.7))
     return save(outdir, "textured")
+
+
+def sky_world(outdir):
+    """A Sky Texture world (no HDRI: Tessera bakes it with Cycles) over a sphere and a
+    Suzanne on a ground."""
+    scene = new_file("sky_world")
+    world = bpy.data.worlds.new("Sky")
+    scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    sky = nodes.new("ShaderNodeTexSky")
+    sky.sun_elevation, sky.sun_rotation, sky.sun_disc = math.radians(30), math.radians(150), False
+    links.new(sky.outputs["Color"], nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = 0.3
+    uv_sphere("Sphere", material("SphereGlossy", "principled",
+                                 **{"Base Color": rgba(0.8, 0.8, 0.8)}, Roughness=0.3,
+                                 Metallic=0.0, IOR=1.45),
+              subdivide=1, radius=0.8, location=(-1.0, 0.2, 0.8))
+    mesh_object("Suzanne", bpy.ops.mesh.primitive_monkey_add,
+                material("SuzanneDiffuse", "diffuse", Color=rgba(0.7, 0.45, 0.3)),
+                smooth=True, subdivide=2, size=1.4, location=(1.1, 0.0, 0.8))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
+    camera(scene, (0.0, -6.5, 2.4), (0, 0, 0.7))
+    return save(outdir, "sky_world")
+
+
+def leaf_cutout(outdir):
+    """Leaves cut out of quads by a packed RGBA texture's alpha (Principled Alpha), over a
+    ground they shadow, under the forest HDRI."""
+    scene = new_file("leaf_cutout")
+    hdri_world(scene, "forest")
+    leaf = []
+    for y in range(64):
+        row = []
+        for x in range(64):
+            u, v = (x + 0.5) / 64 - 0.5, (y + 0.5) / 64 - 0.5
+            inside = (u / 0.46) ** 2 + (v / 0.22) ** 2 < 1.0 and abs(v) > 0.012
+            row.append((0.12 + 0.1 * (u + 0.5), 0.42, 0.07, 1.0 if inside else 0.0))
+        leaf.append(row)
+    image = packed_image("Leaf", leaf)
+    mat = material("Leaf", "principled", Roughness=0.5, Metallic=0.0, IOR=1.45)
+    nodes, links = mat.node_tree.nodes, mat.node_tree.links
+    bsdf = next(n for n in nodes if n.type.startswith("BSDF"))
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image, tex.interpolation = image, "Closest"
+    links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
+    links.new(tex.outputs["Alpha"], bsdf.inputs["Alpha"])
+    for i, (x, y, z, rz) in enumerate([(-0.8, 0.0, 0.9, 20), (0.2, 0.3, 1.2, -35),
+                                       (0.9, -0.2, 0.7, 70), (-0.1, -0.4, 0.5, 120)]):
+        quad = mesh_object(f"Leaf{i}", bpy.ops.mesh.primitive_plane_add, mat, size=1.2,
+                           location=(x, y, z))
+        quad.rotation_euler = (math.radians(15 * (i - 1.5)), 0, math.radians(rz))
+    ground(material("GroundDiffuse", "diffuse", Color=rgba(0.5, 0.5, 0.5)))
+    camera(scene, (0.0, -5.0, 3.0), (0, 0, 0.5))
+    return save(outdir, "leaf_cutout")
 
 
 # --------------------------------------------------------------------------- benchmark scenes
@@ -530,7 +617,7 @@ def clutter(outdir):
     return save_clean(outdir, "clutter")
 
 
-SCENES = (diffuse, glossy, occlusion, principled, sun_lamp, textured)
+SCENES = (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world, leaf_cutout)
 BENCHMARK_SCENES = (metal_sun, window_room, character, clutter)
 
 
