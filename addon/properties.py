@@ -85,11 +85,27 @@ def blend_render_settings(scene) -> RenderSettings:
 
 
 def register():
+    _use_extension_cache_dir()
     bpy.utils.register_class(TesseraSceneSettings)
     bpy.types.Scene.tessera = bpy.props.PointerProperty(
         type=TesseraSceneSettings, name="Tessera", description="Tessera render settings")
 
 
+def _use_extension_cache_dir() -> None:
+    """Inside Blender, the precompute cache defaults to the extension's user folder
+    (Blender removes it with the extension); outside one (the bpy module, the CLI) the
+    user cache folder stays the default."""
+    from ..core.precompute_cache import set_application_cache_dir
+    package = __package__.rsplit(".", 1)[0]
+    try:
+        folder = bpy.utils.extension_path_user(package, path="precompute_cache", create=True)
+    except (ValueError, RuntimeError, AttributeError):     # not installed as an extension
+        return
+    set_application_cache_dir(folder)
+
+
 def unregister():
+    from ..core.precompute_cache import set_application_cache_dir
+    set_application_cache_dir(None)
     del bpy.types.Scene.tessera
     bpy.utils.unregister_class(TesseraSceneSettings)

@@ -124,6 +124,7 @@ class TESSERA_PT_performance(_TesseraPanel, bpy.types.Panel):
         sub = col.column()
         sub.active = p.use_precompute_cache
         sub.prop(p, "precompute_cache_dir")
+        sub.prop(p, "precompute_cache_limit")
         layout.operator("tessera.clear_precompute_cache", icon="TRASH")
         layout.operator("tessera.render_to_image", icon="IMAGE_DATA")
 

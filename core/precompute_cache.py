@@ -51,11 +51,26 @@ class PrecomputeCacheWarning(RuntimeWarning):
     """The cache could not be used as asked (bad entry, unwritable directory)."""
 
 
+# the folder an embedding application names (Blender: the extension's user folder,
+# set at registration); None outside one
+_APPLICATION_DIR: Optional[pathlib.Path] = None
+DEFAULT_LIMIT_BYTES = 2 << 30       # 2 GiB
+
+
+def set_application_cache_dir(path) -> None:
+    """Make `path` the default folder (None: back to the user cache folder)."""
+    global _APPLICATION_DIR
+    _APPLICATION_DIR = None if path is None else pathlib.Path(path)
+
+
 def default_cache_dir() -> pathlib.Path:
-    """$TESSERA_CACHE_DIR, else $XDG_CACHE_HOME/tessera, else ~/.cache/tessera."""
+    """$TESSERA_CACHE_DIR, else the application's folder (inside Blender: the extension's
+    user folder), else $XDG_CACHE_HOME/tessera, else ~/.cache/tessera."""
     own = os.environ.get("TESSERA_CACHE_DIR")
     if own:
         return pathlib.Path(own).expanduser()
+    if _APPLICATION_DIR is not None:
+        return _APPLICATION_DIR
     xdg = os.environ.get("XDG_CACHE_HOME")
     # the XDG spec says a relative value is invalid and must be ignored
     if xdg and os.path.isabs(xdg):
@@ -203,10 +218,13 @@ class PrecomputeCache:
     "seconds"."""
 
     def __init__(self, directory: Union[pathlib.Path, str, None] = None,
-                 enabled: bool = True):
+                 enabled: bool = True, limit_bytes: Optional[int] = DEFAULT_LIMIT_BYTES):
         self.directory = (pathlib.Path(directory) if directory is not None
                           else default_cache_dir())
         self.enabled = bool(enabled)
+        # the folder's entries are kept under this many bytes, least recently used
+        # evicted first (None: no bound)
+        self.limit_bytes = limit_bytes
         self.stats: dict = {"calls": [], "hits": 0, "misses": 0, "seconds": 0.0}
         self._lock = threading.Lock()
         self._writable = True          # cleared (one warning) when the directory refuses writes
@@ -242,6 +260,10 @@ class PrecomputeCache:
                           "rebuilding it", PrecomputeCacheWarning, stacklevel=3)
             self._discard(path, before)
             return None, reason, 0
+        try:
+            os.utime(path)              # recently used: the last to be evicted
+        except OSError:
+            pass
         return arrays, None, before.st_size
 
     @staticmethod
@@ -313,6 +335,7 @@ class PrecomputeCache:
             size = os.path.getsize(tmp)
             os.replace(tmp, path)
             moved = True
+            self._evict(keep=path)
             return size
         except OSError as exc:          # disk full, a reader holding the file on Windows...
             self._warn_write(f"could not write {path} ({exc}); continuing without it")
@@ -323,6 +346,30 @@ class PrecomputeCache:
                     os.remove(tmp)
                 except OSError:
                     pass
+
+    def _evict(self, keep: pathlib.Path) -> None:
+        """Delete the least recently used entries (by modification time: a hit touches
+        its file) until the folder is within limit_bytes; never `keep`."""
+        if self.limit_bytes is None:
+            return
+        entries = []
+        for path in self.directory.glob("*.npz"):
+            try:
+                st = path.stat()
+            except OSError:
+                continue            # another process removed it
+            entries.append((st.st_mtime_ns, st.st_size, path))
+        total = sum(size for _, size, _ in entries)
+        for _, size, path in sorted(entries):
+            if total <= self.limit_bytes:
+                break
+            if path == keep:
+                continue
+            try:
+                path.unlink()
+                total -= size
+            except OSError:
+                pass
 
     @staticmethod
     def _payload(kind: str, key: str, arrays) -> dict:

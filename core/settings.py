@@ -201,6 +201,11 @@ SETTINGS: tuple[Setting, ...] = (
             cli="--precompute-cache-dir", blender="tessera.precompute_cache_dir",
             subtype="DIR_PATH", old_properties=("cache_directory",),
             old_options=("--cache-dir",)),
+    Setting("precompute_cache_limit", "float", 2.0, "Precompute Cache", "Cache Limit",
+            "Largest size of the cache folder; the least recently used entries go first. "
+            "0 means no limit", min=0.0, max=1e6, soft_max=64.0, unit="GiB",
+            cli="--precompute-cache-limit", blender="tessera.precompute_cache_limit",
+            zero_means="no limit"),
     # -- film ------------------------------------------------------------------------
     # camera rays that see the world give alpha 0 and no colour (premultiplied, as
     # Cycles), so the frame composites over a background

@@ -244,6 +244,7 @@ def install_run(built_zip, tmp_path_factory):
     work = tmp_path_factory.mktemp("probe")
     (work / "wheel_probe.py").write_text(textwrap.dedent(WHEEL_PROBE))
     env = dict(os.environ, BLENDER_USER_RESOURCES=str(user))
+    env.pop("TESSERA_CACHE_DIR", None)      # the installed extension picks its own folder
     data = _probe(INSTALL_PROBE, str(built_zip), str(work / "wheel_probe.py"),
                   str(REPO / "sample_blends" / "glossy.blend"), env=env, cwd=work)
     data["user"] = str(user)
@@ -418,6 +419,12 @@ def test_disabling_leaves_nothing_behind(install_run):
         "enabled": False, "engine_registered": False, "engine_settable": False,
         "scene_has_tessera": False, "compat_panels": [], "own_classes_registered": []}
     assert install_run["site_after"] in (None, [])   # Blender removes the wheels it installed
+
+
+def test_the_installed_extension_caches_in_its_user_folder(install_run):
+    # Blender's extension user folder (removed with the extension), not ~/.cache
+    entries = list(Path(install_run["user"]).glob("extensions/.user/*/tessera/precompute_cache/*.npz"))
+    assert entries, sorted(str(p) for p in Path(install_run["user"]).rglob("*precompute*"))
 
 
 def test_installed_engine_renders_a_farm_frame_equal_to_the_cli(install_run, tmp_path):

@@ -544,3 +544,37 @@ def test_default_cache_dir(monkeypatch, tmp_path):
     assert default_cache_dir() == tmp_path / "home" / ".cache" / "tessera"
     monkeypatch.delenv("XDG_CACHE_HOME")
     assert default_cache_dir() == tmp_path / "home" / ".cache" / "tessera"
+
+
+def test_the_folder_is_kept_under_its_limit_least_recently_used_first(tmp_path):
+    import os
+    import time
+    from tessera.core.precompute_cache import PrecomputeCache, content_key
+    arrays = {"a": np.zeros(25_000, np.float64)}               # about 200 kB an entry
+    keys = [content_key("probe", i=i) for i in range(5)]
+    cache = PrecomputeCache(tmp_path, limit_bytes=700_000)
+    for i, key in enumerate(keys[:3]):
+        cache.store("probe", key, arrays)
+        os.utime(cache.path_for("probe", key), ns=(i * 10**9, i * 10**9))   # older first
+    assert cache.load("probe", keys[0]) is not None        # a hit: now the most recent
+    time.sleep(0.01)
+    cache.store("probe", keys[3], arrays)                   # 4 x 200 kB > 700 kB: one goes
+    present = [cache.path_for("probe", k).exists() for k in keys[:4]]
+    assert present == [True, False, True, True], present    # keys[1] was the least recent
+    total = sum(p.stat().st_size for p in tmp_path.glob("*.npz"))
+    assert total <= 700_000
+    unbounded = PrecomputeCache(tmp_path, limit_bytes=None)
+    unbounded.store("probe", keys[4], arrays)
+    assert len(list(tmp_path.glob("*.npz"))) == 4
+
+
+def test_an_application_folder_is_the_default_unless_the_environment_names_one(tmp_path, monkeypatch):
+    from tessera.core import precompute_cache as pc
+    monkeypatch.delenv("TESSERA_CACHE_DIR", raising=False)
+    try:
+        pc.set_application_cache_dir(tmp_path / "ext")
+        assert pc.default_cache_dir() == tmp_path / "ext"
+        monkeypatch.setenv("TESSERA_CACHE_DIR", str(tmp_path / "env"))
+        assert pc.default_cache_dir() == tmp_path / "env"
+    finally:
+        pc.set_application_cache_dir(None)
