@@ -17,8 +17,9 @@ import bpy
 import mathutils
 import numpy as np
 
-from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, Camera, Materials, Scene, SceneError,
-                          World, default_material)
+from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_DEFAULT, RAY_HOLDOUT,
+                          RAY_SHADOW, Camera, Materials, Scene, SceneError, World,
+                          default_material)
 from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
@@ -62,8 +63,9 @@ def export_scene(depsgraph) -> Scene:
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log)
     materials = _MaterialTable(log)
-    positions, normals, material_ids, object_ids, names, uvs, tangents = _export_geometry(
+    positions, normals, material_ids, object_ids, names, uvs, tangents, flags = _export_geometry(
         depsgraph, materials, log)
+    flags = _concat(flags, (0,), np.uint8)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
     suns = _export_lights(depsgraph, log)
@@ -79,7 +81,9 @@ def export_scene(depsgraph) -> Scene:
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
                   if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
                   else None),
-        textures=materials.textures)
+        textures=materials.textures,
+        # every object seen by the camera, casting shadows, no holdout: nothing to store
+        ray_flags=None if (flags == RAY_DEFAULT).all() else flags)
     return scene.validate()
 
 
@@ -176,7 +180,7 @@ def _use_render_settings(scene, view_layer) -> None:
 def _export_geometry(depsgraph, materials: "_MaterialTable", log):
     # Instances are grouped by the geometry they share and transformed in one batch each.
     groups: dict = {}  # geometry key -> _Group
-    slots: dict = {}  # (object, data) pointers -> (materials per slot, holdout)
+    slots: dict = {}  # (object, data) pointers -> (materials per slot, holdout, ray flags)
     # Blender hands the evaluated mesh of a curve, text, surface or metaball over as a
     # MESH instance whose original is that object (this is what Cycles renders); the
     # object's own to_mesh() is only a fallback for when no such instance shows up.
@@ -206,8 +210,11 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         data_ptr = obj.data.as_pointer() if obj.data is not None else 0
         slot_key = (obj.as_pointer(), data_ptr)
         if slot_key not in slots:
+            flags = ((RAY_CAMERA if obj.visible_camera else 0)
+                     | (RAY_SHADOW if obj.visible_shadow else 0)
+                     | (RAY_HOLDOUT if obj.is_holdout else 0))
             slots[slot_key] = ([s.material.original if s.material else None
-                                for s in obj.material_slots], obj.is_holdout)
+                                for s in obj.material_slots], obj.is_holdout, flags)
         key = _geometry_key(obj)
         group = groups.get(key)
         if group is None:
@@ -219,12 +226,14 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group.slots.append(slot_key)
         group.labels.append(label)
 
-    positions, normals, material_ids, object_ids, names, uvs, tangents = [], [], [], [], [], [], []
+    positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags = (
+        [], [], [], [], [], [], [], [])
     for group in groups.values():
         if group.fallback and group.source in meshed:
             continue
-        for pos, nrm, ids, labels, uv, tan in group.transformed(slots, materials, log):
+        for pos, nrm, ids, labels, uv, tan, flags in group.transformed(slots, materials, log):
             positions.append(pos)
+            ray_flags.append(flags)
             normals.append(nrm)
             uvs.append(uv)
             # triangles without tangents get zero ones (no normal map reads them)
@@ -234,7 +243,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
             object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
                                         pos.shape[0] // len(labels)))
             names.extend(labels)
-    return positions, normals, material_ids, object_ids, names, uvs, tangents
+    return positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags
 
 
 class _Group:
@@ -264,7 +273,7 @@ class _Group:
         used = np.unique(slot_index)
         tables = {}
         for key in set(self.slots):
-            mats, holdout = slots[key]
+            mats, holdout, _ = slots[key]
             table = np.zeros(slot_count, np.int32)
             for i in used:
                 table[i] = materials.id_of(mats[i] if i < len(mats) else None, holdout)
@@ -304,7 +313,9 @@ class _Group:
                    nrm.reshape(-1, 3, 3).astype(np.float32),
                    ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
                    uv.reshape(-1, 3, 2).astype(np.float32),
-                   None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32))
+                   None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32),
+                   np.repeat(np.array([slots[self.slots[i]][2] for i in sel], np.uint8),
+                             t_count))
 
 
 def _hidden_for_render(inst, parent) -> bool:
@@ -319,14 +330,13 @@ def _hidden_for_render(inst, parent) -> bool:
 
 
 def _report_visibility(obj, label: str, log) -> None:
-    if obj.is_holdout:
-        log(f"object {label!r} is a holdout: not supported, rendered as black diffuse")
     if getattr(obj, "is_shadow_catcher", False):
         log(f"object {label!r} is a shadow catcher: not supported, rendered as a plain surface")
     linking = getattr(obj, "light_linking", None)
     if linking is not None and (linking.receiver_collection or linking.blocker_collection):
         log(f"object {label!r}: light linking is ignored (every light reaches every surface)")
-    off = [name for name in ("camera", "diffuse", "glossy", "shadow")
+    # camera and shadow visibility are honoured (Scene.ray_flags); these are not
+    off = [name for name in ("diffuse", "glossy")
            if not getattr(obj, "visible_" + name, True)]
     if off:
         log(f"object {label!r}: ray visibility ({', '.join(off)} off) is ignored")

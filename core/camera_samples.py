@@ -19,7 +19,8 @@ from .sample_pattern import SampleNumbers
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .sun import Sky
-from .cutouts import Cutouts
+from .cutouts import RAY_PATH, Cutouts
+from .scene import RAY_HOLDOUT, RAY_SHADOW
 from .shader_graph import MaterialInputs
 from .tracing import surface_at
 
@@ -59,8 +60,9 @@ class CameraSampleShader:
             "roughness" in g for g in scene.materials.graphs)
 
     def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None):
-        """Radiance, albedo, normal and coverage (1 = hit a surface) of one camera sample
-        per entry, and the camera and shadow ray counts. `seed`: the settings' unless given."""
+        """Radiance, albedo, normal and alpha (1: a surface, or the world unless the film
+        is transparent; 0: a holdout) of one camera sample per entry, and the camera and
+        shadow ray counts. `seed`: the settings' unless given."""
         sc, cam = self.scene, self.scene.camera
         m = pixel_ids.shape[0]
         numbers = SampleNumbers(self.settings.sample_pattern,
@@ -80,6 +82,12 @@ class CameraSampleShader:
         miss = ~hits.hit
         if not self.settings.transparent_background:
             value[miss] = self.sky.camera_radiance(dirs[miss])
+        holdout = np.zeros(m, bool)
+        if sc.ray_flags is not None:    # a holdout is a hole in the frame: no colour, alpha 0
+            holdout[hits.hit] = (sc.ray_flags[hits.prim[hits.hit]] & RAY_HOLDOUT) != 0
+        # the sample's alpha: with a transparent film the world is a hole too
+        opaque = hits.hit if self.settings.transparent_background else np.ones(m, bool)
+        coverage = (opaque & ~holdout).astype(np.float64)
         shadow_rays = 0
         h = np.nonzero(hits.hit)[0]
         if h.size:
@@ -111,8 +119,14 @@ class CameraSampleShader:
                 u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
                 origin = np.repeat(position[part], k, axis=0)
                 normal_g = np.repeat(ng[part], k, axis=0)
-                for wi, contrib in estimate(self.strategy, points, self.sky, u_dir):
-                    seen = self._visible(origin, normal_g, wi.reshape(-1, 3), contrib.reshape(-1, 3))
+                for tech, (wi, contrib) in zip(self.strategy.techniques,
+                                               estimate(self.strategy, points, self.sky, u_dir)):
+                    # a BSDF sample is Cycles' next path segment: it sees every object
+                    # (alpha aside), where a light sample's shadow ray skips those that
+                    # cast no shadow
+                    kind = RAY_PATH if tech.name == "brdf" else RAY_SHADOW
+                    seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
+                                         contrib.reshape(-1, 3), kind)
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 for sun in self.sky.delta_suns:
@@ -126,16 +140,17 @@ class CameraSampleShader:
                 wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
                 contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
-                total += self._visible(position, ng, wi, contrib)
+                total += self._visible(position, ng, wi, contrib, RAY_PATH)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
             # emission is seen along camera rays (from either side, as Cycles' Emission)
             if self.has_emission:
                 total += sc.materials.emission[sc.material_ids[tri]]
             value[h] = total
             normal[h] = ns
+        value[holdout] = 0.0
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
-        return value, albedo, normal, hits.hit.astype(np.float64), m, shadow_rays
+        return value, albedo, normal, coverage, m, shadow_rays
 
     def _chunks(self, pixel_of: np.ndarray, aligned: bool) -> list[slice]:
         """Slices of the hit points shaded together: at most about self._chunk points
@@ -151,7 +166,7 @@ class CameraSampleShader:
         bounds = [0] + cuts + [n]
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
-    def _visible(self, position, ng, wi, contrib):
+    def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW):
         """contrib where the shadow ray along wi escapes to the world, else 0."""
         lit = any3(contrib)
         active = np.flatnonzero(lit)
@@ -162,5 +177,5 @@ class CameraSampleShader:
         side = np.where(dot3(ng, wi) >= 0, 1.0, -1.0)[:, None]
         origin = self.tracer.spawn_origins(position, ng * side)
         lit[active] = ~(self.tracer.occluded(origin, wi) if self.cutouts is None
-                        else self.cutouts.occluded(self.tracer, origin, wi))
+                        else self.cutouts.occluded(self.tracer, origin, wi, kind))
         return np.where(lit[:, None], contrib, 0.0)

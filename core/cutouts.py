@@ -1,5 +1,7 @@
-"""Alpha: surfaces that rays pass through where a material's Alpha is below 1 (leaves cut
-out of a texture, a half-transparent veil), as Cycles treats Principled Alpha.
+"""Surfaces rays pass through: where a material's Alpha is below 1 (leaves cut out of a
+texture, a half-transparent veil), as Cycles treats Principled Alpha; and objects whose
+ray visibility hides them from camera rays or from shadow rays (Cycles' Visibility >
+Ray Visibility > Camera, Shadow).
 
 Cycles shades alpha as a mix of the BSDF (weight alpha) and a Transparent BSDF (weight
 1 - alpha): a camera ray continues straight through with the rest of its weight, and a
@@ -14,9 +16,13 @@ from __future__ import annotations
 import numpy as np
 
 from .rng import mix64
+from .scene import RAY_CAMERA, RAY_SHADOW
 from .shader_graph import Context, as_value
 
 MAX_CROSSINGS = 8
+# rays that continue a path (a BSDF sample, a mirror's reflection): every object stops
+# them, whatever its camera and shadow visibility (alpha aside)
+RAY_PATH = 0
 
 
 class Cutouts:
@@ -29,10 +35,29 @@ class Cutouts:
         self.graphs = [g.get("alpha") for g in mats.graphs]
         self._graphed = np.array([g is not None for g in self.graphs], bool)
         self.has_alpha = (self.alpha < 1.0) | self._graphed
+        flags = scene.ray_flags
+        self.flags = None if flags is None else np.asarray(flags, np.uint8)
 
     @property
     def any(self) -> bool:
-        return bool(self.has_alpha.any())
+        return bool(self.has_alpha.any()) or (
+            self.flags is not None and bool(((self.flags & (RAY_CAMERA | RAY_SHADOW))
+                                             != (RAY_CAMERA | RAY_SHADOW)).any()))
+
+    def _crossable(self, prim: np.ndarray, kind: int) -> np.ndarray:
+        """Hits a ray of `kind` (RAY_CAMERA or RAY_SHADOW) may pass."""
+        p = np.maximum(prim, 0)
+        out = self.has_alpha[self.scene.material_ids[p]]
+        if self.flags is not None and kind != RAY_PATH:
+            out = out | ((self.flags[p] & kind) == 0)
+        return out & (prim >= 0)
+
+    def _pass_probability(self, prim, u, v, kind: int) -> np.ndarray:
+        """1 - alpha, or 1 for an object the ray does not see."""
+        through = 1.0 - self.alpha_at(prim, u, v)
+        if self.flags is not None and kind != RAY_PATH:
+            through = np.where((self.flags[prim] & kind) == 0, 1.0, through)
+        return through
 
     def alpha_at(self, prim: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """(n,) alpha at hits on triangles `prim` with barycentrics (u, v) of corners 1, 2."""
@@ -51,18 +76,19 @@ class Cutouts:
             out[sel] = np.clip(np.nan_to_num(value), 0.0, 1.0)
         return out
 
-    def intersect(self, tracer, origins: np.ndarray, dirs: np.ndarray, tmax=None):
-        """Closest hits that stop the rays (Hits), and the origins they are measured
-        from (moved past the surfaces crossed)."""
+    def intersect(self, tracer, origins: np.ndarray, dirs: np.ndarray, tmax=None,
+                  kind: int = RAY_CAMERA):
+        """Closest hits that stop rays of `kind` (Hits), and the origins they are
+        measured from (moved past the surfaces crossed)."""
         origins = np.array(origins, np.float64)
         hits = tracer.intersect(origins, dirs, tmax)
         left = None if tmax is None else np.asarray(tmax, np.float64).copy()
-        todo = np.flatnonzero(hits.hit & self.has_alpha[self.scene.material_ids[np.maximum(hits.prim, 0)]])
+        todo = np.flatnonzero(self._crossable(hits.prim, kind))
         for depth in range(MAX_CROSSINGS):
             if todo.size == 0:
                 break
-            a = self.alpha_at(hits.prim[todo], hits.u[todo], hits.v[todo])
-            through = _uniform(origins[todo], dirs[todo], depth) >= a
+            p = self._pass_probability(hits.prim[todo], hits.u[todo], hits.v[todo], kind)
+            through = _uniform(origins[todo], dirs[todo], depth) < p
             todo = todo[through]
             if todo.size == 0:
                 break
@@ -76,17 +102,23 @@ class Cutouts:
             again = tracer.intersect(origins[todo], dirs[todo], sub)
             for name in ("prim", "t", "u", "v"):
                 getattr(hits, name)[todo] = getattr(again, name)
-            todo = todo[again.hit & self.has_alpha[self.scene.material_ids[np.maximum(again.prim, 0)]]]
+            todo = todo[self._crossable(again.prim, kind)]
+        if todo.size and self.flags is not None and kind != RAY_PATH:
+            # past MAX_CROSSINGS an alpha surface counts as opaque, but an object the ray
+            # does not see must never stop it
+            unseen = todo[(self.flags[hits.prim[todo]] & kind) == 0]
+            hits.prim[unseen] = -1
         return hits, origins
 
-    def occluded(self, tracer, origins: np.ndarray, dirs: np.ndarray) -> np.ndarray:
-        """True where the shadow ray is stopped (by an opaque surface, or by a cut-out
-        surface by choice, with probability alpha)."""
+    def occluded(self, tracer, origins: np.ndarray, dirs: np.ndarray,
+                 kind: int = RAY_SHADOW) -> np.ndarray:
+        """True where the ray is stopped: by an opaque surface its kind sees (RAY_SHADOW
+        or RAY_PATH), or by a cut-out surface by choice, with probability alpha."""
         blocked = tracer.occluded(origins, dirs)
         idx = np.flatnonzero(blocked)
         if idx.size == 0:
             return blocked
-        hits, _ = self.intersect(tracer, origins[idx], dirs[idx])
+        hits, _ = self.intersect(tracer, origins[idx], dirs[idx], kind=kind)
         blocked[idx] = hits.hit
         return blocked
 

@@ -50,10 +50,11 @@ class Film:
         return np.where(c > 1, self.m2 / np.maximum(c - 1, 1) / np.maximum(c, 1), 0.0)
 
     def rgba(self) -> np.ndarray:
-        """The image so far, (H, W, 4) float32 (alpha 1 unless the background is transparent)."""
+        """The image so far, (H, W, 4) float32; alpha is the mean of the samples' (0 where
+        the world shows through a transparent film, or a holdout)."""
         rgba = np.empty(self.mean.shape[:2] + (4,), np.float32)
         rgba[..., :3] = self.mean
-        rgba[..., 3] = self.coverage if self.transparent_background else 1.0
+        rgba[..., 3] = self.coverage     # each sample's alpha (core/camera_samples.py)
         return rgba
 
     def relmse(self) -> float:

@@ -21,6 +21,10 @@ GLOSSY = 1      # Glossy BSDF, GGX, no Fresnel
 PRINCIPLED = 2  # Principled BSDF approximation: diffuse + GGX specular + metallic
 KIND_NAMES = {DIFFUSE: "diffuse", GLOSSY: "glossy", PRINCIPLED: "principled"}
 
+# Scene.ray_flags bits: seen by camera rays, casts shadows, a holdout (a hole in the frame)
+RAY_CAMERA, RAY_SHADOW, RAY_HOLDOUT = 1, 2, 4
+RAY_DEFAULT = RAY_CAMERA | RAY_SHADOW
+
 # vertices at or beyond this are Blender's stand-in for infinity (FLT_MAX), or near it
 HUGE_COORDINATE = 1e30
 # a triangle whose doubled area is at most this share of its longest edge squared has
@@ -155,6 +159,8 @@ class Scene:
     uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
     # (T, 3, 4) float32 per corner: the UV map's tangent (world space) and bitangent sign
     tangents: Optional[np.ndarray] = None
+    # (T,) uint8 ray visibility of each triangle's object (RAY_* bits); None: all visible
+    ray_flags: Optional[np.ndarray] = None
     textures: list = dataclasses.field(default_factory=list)     # core.texture.ImageTexture
 
     @property
@@ -198,6 +204,11 @@ class Scene:
             uvs = np.asarray(uvs, np.float32)
             if uvs.shape != (pos.shape[0], 3, 2):
                 raise SceneError(f"uvs must have shape ({pos.shape[0]}, 3, 2), got {uvs.shape}")
+        flags = self.ray_flags
+        if flags is not None:
+            flags = np.asarray(flags, np.uint8).reshape(-1)
+            if flags.shape[0] != pos.shape[0]:
+                raise SceneError(f"ray_flags has {flags.shape[0]} entries for {pos.shape[0]} triangles")
         tangents = self.tangents
         if tangents is not None:
             tangents = np.asarray(tangents, np.float32)
@@ -246,6 +257,8 @@ class Scene:
             uvs = np.nan_to_num(uvs[keep], nan=0.0, posinf=0.0, neginf=0.0)
         if tangents is not None:
             tangents = np.nan_to_num(tangents[keep], nan=0.0, posinf=0.0, neginf=0.0)
+        if flags is not None:
+            flags = flags[keep]
         face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
 
         nlen = np.linalg.norm(nrm, axis=2)
@@ -290,7 +303,7 @@ class Scene:
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
-        self.uvs, self.tangents = uvs, tangents
+        self.uvs, self.tangents, self.ray_flags = uvs, tangents, flags
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera

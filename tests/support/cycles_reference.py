@@ -18,7 +18,8 @@ import numpy as np
 
 
 def configure_cycles(scene, samples: int, seed: int = 0, threads: int = 0,
-                     time_limit: float = 0.0, transparent_bounces: int = 0) -> None:
+                     time_limit: float = 0.0, transparent_bounces: int = 0,
+                     transparent_film: bool = False) -> None:
     scene.render.engine = "CYCLES"
     c = scene.cycles
     c.device = "CPU"
@@ -37,7 +38,7 @@ def configure_cycles(scene, samples: int, seed: int = 0, threads: int = 0,
     c.sample_clamp_indirect = 0.0
     c.pixel_filter_type = "BOX"
     c.filter_width = 1.0
-    scene.render.film_transparent = False
+    scene.render.film_transparent = bool(transparent_film)
     scene.render.threads_mode = "FIXED" if threads else "AUTO"
     if threads:
         scene.render.threads = int(threads)
@@ -61,7 +62,7 @@ def configure_exr_output(scene, path: str, resolution: tuple[int, int] | None = 
 
 def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0,
                   time_limit: float = 0.0, resolution: tuple[int, int] | None = None,
-                  transparent_bounces: int = 0):
+                  transparent_bounces: int = 0, transparent_film: bool = False):
     """Render `scene` (default: the context scene) with Cycles.
 
     Returns (rgba float32 (H, W, 4) with row 0 at the top, wall seconds of the render call).
@@ -69,7 +70,8 @@ def render_cycles(scene=None, samples: int = 64, seed: int = 0, threads: int = 0
     import bpy
     import OpenImageIO as oiio
     scene = scene or bpy.context.scene
-    configure_cycles(scene, samples, seed, threads, time_limit, transparent_bounces)
+    configure_cycles(scene, samples, seed, threads, time_limit, transparent_bounces,
+                     transparent_film)
     with tempfile.TemporaryDirectory() as tmp:
         path = os.path.join(tmp, "cycles.exr")
         configure_exr_output(scene, path, resolution)
