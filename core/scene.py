@@ -199,21 +199,10 @@ class Scene:
         mids = np.asarray(self.material_ids, np.int32).reshape(-1)
         if mids.shape[0] != pos.shape[0]:
             raise SceneError(f"material_ids has {mids.shape[0]} entries for {pos.shape[0]} triangles")
-        uvs = self.uvs
-        if uvs is not None:
-            uvs = np.asarray(uvs, np.float32)
-            if uvs.shape != (pos.shape[0], 3, 2):
-                raise SceneError(f"uvs must have shape ({pos.shape[0]}, 3, 2), got {uvs.shape}")
-        flags = self.ray_flags
-        if flags is not None:
-            flags = np.asarray(flags, np.uint8).reshape(-1)
-            if flags.shape[0] != pos.shape[0]:
-                raise SceneError(f"ray_flags has {flags.shape[0]} entries for {pos.shape[0]} triangles")
-        tangents = self.tangents
-        if tangents is not None:
-            tangents = np.asarray(tangents, np.float32)
-            if tangents.shape != (pos.shape[0], 3, 4):
-                raise SceneError(f"tangents must have shape ({pos.shape[0]}, 3, 4), got {tangents.shape}")
+        T = pos.shape[0]
+        uvs = _per_triangle(self.uvs, "uvs", (T, 3, 2), np.float32)
+        flags = _per_triangle(self.ray_flags, "ray_flags", (T,), np.uint8)
+        tangents = _per_triangle(self.tangents, "tangents", (T, 3, 4), np.float32)
         oids = self.object_ids
         if oids is not None:
             oids = np.asarray(oids, np.int32).reshape(-1)
@@ -314,6 +303,16 @@ class Scene:
         if cam.width < 1 or cam.height < 1:
             raise SceneError("resolution must be at least 1x1")
         return self
+
+
+def _per_triangle(value, name: str, shape: tuple, dtype) -> Optional[np.ndarray]:
+    """An optional per-triangle array as `dtype`, or SceneError when its shape is wrong."""
+    if value is None:
+        return None
+    a = np.asarray(value, dtype)
+    if a.shape != shape:
+        raise SceneError(f"{name} must have shape {shape}, got {a.shape}")
+    return a
 
 
 def material_row(mats: Materials, i: int) -> dict:

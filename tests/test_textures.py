@@ -301,7 +301,7 @@ def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader)
     assert "normal" in scene.materials.graphs[0] and scene.tangents is not None
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
     ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
-    flat = dataclasses_replace_graphs(scene)
+    flat = without_input(scene, "normal")
     plain = render_scene(flat, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles = render_cycles(samples=512)[0][..., :3]
@@ -312,13 +312,17 @@ def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader)
     assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
 
 
-def dataclasses_replace_graphs(scene):
+def without_input(scene, name):
+    """A shallow copy of the scene whose materials lose their `name` graph (and, for
+    alpha, their constant alpha too): the render the input is meant to change."""
     import copy
-    flat = copy.copy(scene)
-    flat.materials = copy.copy(scene.materials)
-    flat.materials.graphs = [{k: v for k, v in g.items() if k != "normal"}
-                             for g in scene.materials.graphs]
-    return flat
+    out = copy.copy(scene)
+    out.materials = copy.copy(scene.materials)
+    out.materials.graphs = [{k: v for k, v in g.items() if k != name}
+                            for g in scene.materials.graphs]
+    if name == "alpha":
+        out.materials.alpha = np.ones_like(scene.materials.alpha)
+    return out
 
 
 # --------------------------------------------------------------------------- alpha
@@ -383,7 +387,7 @@ def test_alpha_cutouts_and_their_shadows_agree_with_cycles(tmp_path, kind):
     scene = export.export_file(path)
     assert not [w for w in scene.warnings if "'Leaf'" in w], scene.warnings
     ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
-    opaque = dataclasses_opaque(scene)
+    opaque = without_input(scene, "alpha")
     solid = render_scene(opaque, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles = render_cycles(samples=512, transparent_bounces=8)[0][..., :3]
@@ -392,13 +396,3 @@ def test_alpha_cutouts_and_their_shadows_agree_with_cycles(tmp_path, kind):
     assert rel.mean() < 0.02, rel.mean()
     # the alpha matters: the same scene made opaque is far off
     assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
-
-
-def dataclasses_opaque(scene):
-    import copy
-    flat = copy.copy(scene)
-    flat.materials = copy.copy(scene.materials)
-    flat.materials.alpha = np.ones_like(scene.materials.alpha)
-    flat.materials.graphs = [{k: v for k, v in g.items() if k != "alpha"}
-                             for g in scene.materials.graphs]
-    return flat
