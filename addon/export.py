@@ -8,9 +8,7 @@ Whatever Tessera cannot render is approximated and reported once in `scene.warni
 """
 from __future__ import annotations
 
-import contextlib
 import os
-import sys
 import warnings
 
 import bpy
@@ -24,6 +22,8 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from . import world_bake
+from .blender_output import blender_stdout_silenced
+from .node_links import follow, surface_node
 from ..core.texture import ImageTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
@@ -109,7 +109,7 @@ def open_file(path: str, for_render: bool = True):
     if not os.path.isfile(path):
         raise SceneError(f"no such .blend file: {path}")
     try:
-        with _blender_stdout_silenced():
+        with blender_stdout_silenced():
             bpy.ops.wm.open_mainfile(filepath=path)
     except RuntimeError as e:     # not a .blend, truncated, or from a newer Blender
         reason = str(e).strip().splitlines()[-1] if str(e).strip() else "unreadable"
@@ -117,29 +117,6 @@ def open_file(path: str, for_render: bool = True):
     if for_render:
         _use_render_settings(bpy.context.scene, bpy.context.view_layer)
     return bpy.context.scene
-
-
-@contextlib.contextmanager
-def _blender_stdout_silenced(fds=(1,)):
-    """Blender logs 'Read blend: ...' straight to file descriptor 1; a headless render's
-    stdout should carry only what Tessera says. Errors still reach us as exceptions."""
-    sys.stdout.flush()
-    sys.stderr.flush()
-    saved = [os.dup(fd) for fd in fds]
-    try:
-        with open(os.devnull, "w") as null:
-            for fd in fds:
-                os.dup2(null.fileno(), fd)
-            yield
-    finally:
-        for fd, copy in zip(fds, saved):
-            os.dup2(copy, fd)
-            os.close(copy)
-
-
-def _blender_output_silenced():
-    """Both of Blender's log streams (1 and 2) silenced."""
-    return _blender_stdout_silenced((1, 2))
 
 
 def _use_render_settings(scene, view_layer) -> None:
@@ -479,7 +456,7 @@ def _plain_light_tree(tree) -> bool:
         if node.type != "EMISSION" or node.mute:
             return False
         color, strength = node.inputs["Color"], node.inputs["Strength"]
-        if (_follow(color) is not None or _follow(strength) is not None
+        if (follow(color) is not None or follow(strength) is not None
                 or tuple(color.default_value[:3]) != (1.0, 1.0, 1.0)
                 or strength.default_value != 1.0):
             return False
@@ -525,38 +502,12 @@ class _MaterialTable:
         return self._index[key]
 
 
-def _follow(socket):
-    """(node, output socket) linked into an input socket, through reroutes; None if unlinked."""
-    seen = 0
-    while socket.is_linked and seen < 100:
-        link = socket.links[0]
-        if link.is_muted or not link.is_valid:
-            return None
-        node = link.from_node
-        if node.type == "REROUTE":
-            socket, seen = node.inputs[0], seen + 1
-            continue
-        return node, link.from_socket
-    return None
-
-
-def _surface_node(tree):
-    """The shader node feeding the active Cycles output's Surface, or (None, reason)."""
-    out = tree.get_output_node("CYCLES")
-    if out is None:
-        return None, "has no active output node for Cycles"
-    src = _follow(out.inputs["Surface"])
-    if src is None:
-        return None, "has nothing connected to its output's Surface"
-    return src[0], None
-
-
 def _report_unused_outputs(tree, owner: str, sockets: tuple, log) -> None:
     """Warn about what feeds an output's Volume or Displacement: Tessera renders surfaces only."""
     out = tree.get_output_node("CYCLES")
     if out is None:
         return
-    used = [name for name in sockets if name in out.inputs and _follow(out.inputs[name]) is not None]
+    used = [name for name in sockets if name in out.inputs and follow(out.inputs[name]) is not None]
     if used:
         log(f"{owner}: {' and '.join(used)} output ignored (Tessera renders surfaces only)")
 
@@ -569,7 +520,7 @@ def _inputs(mat_name: str, node, names: list[str], log, textured=()) -> dict:
         sock = node.inputs.get(name)
         if sock is None:
             continue
-        if _follow(sock) is not None and name not in textured:
+        if follow(sock) is not None and name not in textured:
             linked.append(name)
         v = sock.default_value
         values[name] = tuple(float(x) for x in v) if hasattr(v, "__len__") else float(v)
@@ -600,7 +551,7 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
     graphs, constants = {}, {}
     for sock_name, key in _GRAPH_INPUTS[node.type].items():
         sock = node.inputs.get(sock_name)
-        if sock is None or _follow(sock) is None:
+        if sock is None or follow(sock) is None:
             continue
         try:
             graph = _socket_graph(mat_name, sock, table, log)
@@ -628,7 +579,7 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
 
 def _socket_graph(mat_name: str, sock, table, log):
     """The graph of what feeds an input socket (its default value when unlinked)."""
-    src = _follow(sock)
+    src = follow(sock)
     if src is None:
         v = sock.default_value
         return shader_graph.Constant(tuple(float(x) for x in v[:3]) if hasattr(v, "__len__")
@@ -687,7 +638,7 @@ def _socket_graph(mat_name: str, sock, table, log):
         ends = []
         for key in ("From Min", "From Max", "To Min", "To Max"):
             sock_in = next(x for x in node.inputs if x.name == key and x.type == "VALUE")
-            if _follow(sock_in) is not None:
+            if follow(sock_in) is not None:
                 raise _Unsupported(f"Map Range {node.name!r} with a linked {key}")
             ends.append(float(sock_in.default_value))
         value = next(x for x in node.inputs if x.name == "Value")
@@ -714,7 +665,7 @@ def _socket_graph(mat_name: str, sock, table, log):
             log(f"material {mat_name!r}: Normal Map {node.name!r} ({node.uv_map!r}): the "
                 "active render UV map's tangents are used")
         strength = node.inputs["Strength"]
-        if _follow(strength) is not None:
+        if follow(strength) is not None:
             raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
         return shader_graph.NormalMap(inp("Color"), float(strength.default_value))
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
@@ -746,13 +697,13 @@ def _uv_mapping(owner: str, tex, log):
     """Rotation, scale and location (POINT form) of the texture's Vector: the render UV
     map, optionally through a Mapping node."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
-    src = _follow(tex.inputs["Vector"])
+    src = follow(tex.inputs["Vector"])
     if src is None:
         return eye, ones, zeros
     node, sock = src
     mapping = None
     if node.type == "MAPPING" and not node.mute:
-        mapping, src = node, _follow(node.inputs["Vector"])
+        mapping, src = node, follow(node.inputs["Vector"])
         node, sock = src if src is not None else (None, None)
     if node is None:
         log(f"{owner}: Mapping {mapping.name!r} has no Vector input; reading the UV map")
@@ -772,7 +723,7 @@ def _uv_mapping(owner: str, tex, log):
         s = mapping.inputs.get(key)
         if s is None:
             continue
-        if _follow(s) is not None:
+        if follow(s) is not None:
             log(f"{owner}: linked {key} of Mapping {mapping.name!r} is not supported; "
                 "using its value")
         v[key] = np.array(s.default_value, np.float64)
@@ -791,7 +742,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         return dict(name=name, kind=DIFFUSE, base_color=_rgb(mat.diffuse_color),
                     roughness=0.5, metallic=0.0, ior=1.5)
     _report_unused_outputs(tree, f"material {name!r}", ("Volume", "Displacement"), log)
-    node, problem = _surface_node(tree)
+    node, problem = surface_node(tree)
     if node is None:
         log(f"material {name!r} {problem}: rendered black as in Cycles")
         return dict(name=name, kind=DIFFUSE, base_color=(0.0, 0.0, 0.0),
@@ -848,7 +799,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
             continue
         value = sock.default_value
         value = tuple(value) if hasattr(value, "__len__") else value
-        differs = (_follow(sock) is not None
+        differs = (follow(sock) is not None
                    or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
         if differs:
             ignored.append(label)
@@ -867,7 +818,7 @@ def _emission(mat_name: str, node, color_name: str, strength_name: str, log) -> 
     """Colour x Strength of a node's emission (linked sockets: their defaults, warned);
     emission is seen by the camera and reflects nothing, but lights nothing either."""
     color, strength = node.inputs[color_name], node.inputs[strength_name]
-    linked = [s.name for s in (color, strength) if _follow(s) is not None]
+    linked = [s.name for s in (color, strength) if follow(s) is not None]
     if linked:
         log(f"material {mat_name!r}: linked emission {', '.join(linked)} of {node.name!r}: "
             "using the socket default value")
@@ -960,14 +911,14 @@ def _export_world(scene_eval, log) -> World:
         return World(color=np.zeros(3, np.float32), image=world_bake.bake_world(world, log),
                      strength=1.0, name=name)
     # what is left is Background (or Emission) <- [Environment Texture <- [Mapping]]
-    node, problem = _surface_node(tree)
+    node, problem = surface_node(tree)
     if node is None:
         log(f"world {name!r} {problem}: black")
         return World(color=np.zeros(3, np.float32), name=name)
     strength = float(node.inputs["Strength"].default_value)
     color_sock = node.inputs["Color"]
     constant = np.array(_rgb(color_sock.default_value), np.float32)
-    src = _follow(color_sock)
+    src = follow(color_sock)
     if src is None:
         return World(color=constant, strength=strength, name=name)
     tex = src[0]
@@ -983,7 +934,7 @@ def _mapping(world_name: str, tex, log):
     """Rotation (3x3), scale and location of an optional Mapping node before the texture,
     in the POINT form lookup = R (v * scale) + location."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
-    src = _follow(tex.inputs["Vector"])
+    src = follow(tex.inputs["Vector"])
     if src is None:
         return eye, ones, zeros  # unlinked: the ray direction (Generated)
     node, sock = src
@@ -999,14 +950,14 @@ def _mapping(world_name: str, tex, log):
         s = node.inputs.get(key)
         if s is None:
             continue  # VECTOR/NORMAL types have no Location input
-        if _follow(s) is not None:
+        if follow(s) is not None:
             log(f"world {world_name!r}: linked {key} of Mapping {node.name!r} is not "
                 "supported; using its default value")
         v[key] = np.array(s.default_value, np.float64)
     loc = v.get("Location", zeros)
     scale = v.get("Scale", ones)
     rot = np.array(mathutils.Euler(tuple(v.get("Rotation", zeros)), "XYZ").to_matrix(), np.float64)
-    vin = _follow(node.inputs["Vector"])
+    vin = follow(node.inputs["Vector"])
     if vin is None:
         log(f"world {world_name!r}: Mapping {node.name!r} has no input vector (Cycles would "
             "look up one constant direction); assuming Generated coordinates")

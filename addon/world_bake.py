@@ -20,6 +20,9 @@ import tempfile
 
 import numpy as np
 
+from .blender_output import blender_output_silenced
+from .node_links import follow, surface_node
+
 BAKE_SAMPLES = 16
 DEFAULT_WIDTH = 1024
 MAX_WIDTH = 4096
@@ -57,15 +60,14 @@ bpy.ops.render.render(write_still=True)
 
 def needs_bake(tree) -> bool:
     """A world tree Tessera cannot read directly (see export._export_world)."""
-    from .export import _follow, _surface_node
-    node, _ = _surface_node(tree)
+    node, _ = surface_node(tree)
     if node is None:
         return False                        # black, as Cycles renders it
     if node.mute or node.type not in ("BACKGROUND", "EMISSION"):
         return True
-    if _follow(node.inputs["Strength"]) is not None:
+    if follow(node.inputs["Strength"]) is not None:
         return True
-    src = _follow(node.inputs["Color"])
+    src = follow(node.inputs["Color"])
     if src is None:
         return False
     tex, out = src
@@ -73,17 +75,17 @@ def needs_bake(tree) -> bool:
         return True
     if tex.projection != "EQUIRECTANGULAR":
         return True
-    vec = _follow(tex.inputs["Vector"])
+    vec = follow(tex.inputs["Vector"])
     if vec is None:
         return False
     n, sock = vec
     if n.type == "TEX_COORD":
         return sock.name != "Generated"
-    if n.type != "MAPPING" or n.mute or any(_follow(n.inputs[k]) is not None
+    if n.type != "MAPPING" or n.mute or any(follow(n.inputs[k]) is not None
                                             for k in ("Location", "Rotation", "Scale")
                                             if k in n.inputs):
         return True
-    inner = _follow(n.inputs["Vector"])
+    inner = follow(n.inputs["Vector"])
     return inner is not None and not (inner[0].type == "TEX_COORD"
                                       and inner[1].name == "Generated")
 
@@ -119,8 +121,7 @@ def _render(world, width: int, height: int) -> np.ndarray:
     from ..core.scene import SceneError
     with tempfile.TemporaryDirectory() as tmp:
         src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
-        from .export import _blender_output_silenced
-        with _blender_output_silenced():    # Blender logs its partial write's internals
+        with blender_output_silenced():    # Blender logs its partial write's internals
             bpy.data.libraries.write(src, {world}, fake_user=True)
         args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
                 *(str(a) for a in CAMERA_ROTATION)]
