@@ -15,13 +15,13 @@ import numpy as np
 from . import brdf, rng
 from .camera import clip_lengths, generate_rays
 from .frames import any3, dot3, norm3, weighted_corners
+from .cutouts import RAY_PATH, Cutouts
 from .sample_pattern import SampleNumbers
+from .scene import RAY_HOLDOUT, RAY_SHADOW
+from .shader_graph import MaterialInputs
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate
 from .sun import Sky
-from .cutouts import RAY_PATH, Cutouts
-from .scene import RAY_HOLDOUT, RAY_SHADOW
-from .shader_graph import MaterialInputs
 from .tracing import surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
