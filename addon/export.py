@@ -526,8 +526,8 @@ def _inputs(mat_name: str, node, names: list[str], log, textured=()) -> dict:
         values[name] = tuple(float(x) for x in v) if hasattr(v, "__len__") else float(v)
     if linked:
         log(f"material {mat_name!r}: node {node.name!r} ({node.type}) has linked "
-            f"input(s) {', '.join(linked)}; only an Image Texture on the colour is "
-            "supported, using the socket default value(s)")
+            f"input(s) {', '.join(linked)}; Tessera reads no node graph there, using "
+            "the socket default value(s)")
     return values
 
 
