@@ -430,3 +430,41 @@ def test_no_camera_is_an_error_not_a_crash(tessera_registered):
     # our own export says it too, for a depsgraph handed over without one
     fake = _frame(_FakeEngine(40, 30))
     assert fake.errors and "no camera" in fake.errors[0] and not fake.ended
+
+
+MEMORY_PROBE = r"""
+import sys
+import bpy
+import tessera
+tessera.register()
+def rss():
+    for line in open("/proc/self/status"):
+        if line.startswith("VmRSS"):
+            return int(line.split()[1]) / 1024
+bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
+scene = bpy.context.scene
+scene.render.engine = "TESSERA"
+scene.tessera.samples = 1
+scene.render.resolution_percentage = 50
+sizes = []
+for _ in range(16):
+    bpy.ops.render.render()
+    sizes.append(rss())
+print("RSS", *sizes)
+"""
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
+def test_repeated_f12_renders_do_not_grow_memory(tmp_path):
+    # issue 12: each render's HDRI and tables used to stay until the cyclic collector ran
+    import subprocess
+    import sys
+    probe = tmp_path / "probe.py"
+    probe.write_text(MEMORY_PROBE)
+    blend = os.path.join(os.path.dirname(os.path.dirname(__file__)), "sample_blends", "glossy.blend")
+    done = subprocess.run([sys.executable, str(probe), blend], capture_output=True, text=True,
+                          timeout=600)
+    line = next(x for x in done.stdout.splitlines() if x.startswith("RSS"))
+    sizes = [float(x) for x in line.split()[1:]]
+    # after the first renders warm up, the last ones hold no more than a little extra
+    assert max(sizes[-4:]) < max(sizes[2:6]) + 40, sizes
