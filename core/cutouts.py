@@ -17,7 +17,7 @@ import numpy as np
 
 from .rng import mix64
 from .scene import RAY_CAMERA, RAY_SHADOW
-from .shader_graph import Context, as_value
+from .shader_graph import Context, as_value, interpolated
 
 MAX_CROSSINGS = 8
 # rays that continue a path (a BSDF sample, a mirror's reflection): every object stops
@@ -26,7 +26,8 @@ RAY_PATH = 0
 
 
 class Cutouts:
-    """The scene's materials with alpha, and ray queries that pass through them."""
+    """The scene's materials with alpha and its objects' ray visibility, and ray queries
+    that pass through what they may."""
 
     def __init__(self, scene):
         mats = scene.materials
@@ -70,8 +71,7 @@ class Cutouts:
                 uv = np.zeros((sel.size, 2))
             else:
                 w = np.stack([1.0 - u[sel] - v[sel], u[sel], v[sel]], axis=-1)
-                c = sc.uvs.take(prim[sel], axis=0).astype(np.float64)
-                uv = w[:, 0:1] * c[:, 0] + w[:, 1:2] * c[:, 1] + w[:, 2:3] * c[:, 2]
+                uv = interpolated(w, sc.uvs.take(prim[sel], axis=0))
             value = as_value(self.graphs[int(m)].evaluate(Context(uv, sc.textures)))
             out[sel] = np.clip(np.nan_to_num(value), 0.0, 1.0)
         return out

@@ -335,7 +335,7 @@ def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
     return np.where(ok, v / np.where(ok, length, 1.0), fallback)
 
 
-def _interpolated(w: np.ndarray, corners: np.ndarray) -> np.ndarray:
+def interpolated(w: np.ndarray, corners: np.ndarray) -> np.ndarray:
     """Barycentric interpolation: w (m, 3), corners (m, 3, k) -> (m, k) float64."""
     c = corners.astype(np.float64)
     return w[:, 0:1] * c[:, 0] + w[:, 1:2] * c[:, 1] + w[:, 2:3] * c[:, 2]
@@ -374,7 +374,7 @@ class MaterialInputs:
             sel = np.flatnonzero(material_of == mat)
             w, tri = bary.take(sel, axis=0), triangles[sel]
             uv = (np.zeros((sel.size, 2)) if scene.uvs is None
-                  else _interpolated(w, scene.uvs.take(tri, axis=0)))
+                  else interpolated(w, scene.uvs.take(tri, axis=0)))
             ctx = Context(uv, self.textures)
             for name, node in graphs.items():
                 if name in ("normal", "alpha"):     # alpha: core/cutouts.py
@@ -386,9 +386,9 @@ class MaterialInputs:
                     getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
             if "normal" in graphs and scene.tangents is not None:
                 tangents = scene.tangents.take(tri, axis=0)
-                ctx.tangent = _interpolated(w, tangents[..., :3])
-                ctx.sign = np.where(_interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
-                ctx.normal = _interpolated(w, scene.normals.take(tri, axis=0))
+                ctx.tangent = interpolated(w, tangents[..., :3])
+                ctx.sign = np.where(interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
+                ctx.normal = interpolated(w, scene.normals.take(tri, axis=0))
                 ctx.shading_normal = ns[sel]
                 bent = graphs["normal"].evaluate(ctx)
                 specular = np.asarray(params.take(sel).has_specular)
