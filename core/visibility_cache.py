@@ -25,10 +25,12 @@ import dataclasses
 import threading
 
 import numpy as np
-import scipy.sparse
-from scipy.spatial import cKDTree
 
 from . import spherical_triangle as sph
+
+# scipy (its k-d tree and sparse matrices) is imported where a cache is built or queried,
+# not when Tessera loads: the extension registers, and renders without a visibility
+# cache, even if the bundled scipy wheel cannot load on a machine
 
 MIN_RES, MAX_RES = 1, 64          # texels per side of a cache image
 UNKNOWN = 255                      # code of a texel that no ray went into
@@ -107,7 +109,9 @@ class VisibilityCache:
         self._decoded = None
         self._lock = threading.Lock()
 
-    def _kd_tree(self) -> cKDTree:
+    def _kd_tree(self):
+        """scipy.spatial.cKDTree over the points."""
+        from scipy.spatial import cKDTree
         with self._lock:      # built once, on first query, whichever tile thread asks
             if self._tree is None:
                 self._tree = cKDTree(self.position)
@@ -176,6 +180,7 @@ class VisibilityCache:
         total = w.sum(axis=1)
         covered = total > 0
         w = np.where(covered[:, None], w / np.where(covered, total, 1.0)[:, None], 0.0)
+        import scipy.sparse
         k = idx.shape[1]
         if k == 0:
             return scipy.sparse.csr_matrix((n, len(self)), dtype=np.float32), covered
@@ -259,5 +264,6 @@ def triangle_overlap(triangles: np.ndarray, res: int):
     dirs = sph.sample_uniform(a, b, c, np.tile(u, (T, 1)))
     texel = texel_index(dirs, res)
     rows = np.repeat(np.arange(T), S)
+    import scipy.sparse
     m = scipy.sparse.coo_matrix((np.full(T * S, 1.0 / S), (rows, texel)), shape=(T, res * res))
     return m.tocsr().astype(np.float32)       # duplicates summed

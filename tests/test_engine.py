@@ -468,3 +468,15 @@ def test_repeated_f12_renders_do_not_grow_memory(tmp_path):
     sizes = [float(x) for x in line.split()[1:]]
     # after the first renders warm up, the last ones hold no more than a little extra
     assert max(sizes[-4:]) < max(sizes[2:6]) + 40, sizes
+
+
+def test_registering_does_not_load_scipy():
+    # issue 15: a scipy wheel that fails to load must not break the whole extension; it is
+    # needed only where a visibility cache is built or queried
+    import subprocess
+    import sys
+    code = ("import sys, bpy, tessera; tessera.register(); "
+            "from tessera.addon import cli, engine, export; from tessera.core import plan; "
+            "print('SCIPY', any(m.split('.')[0] == 'scipy' for m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert "SCIPY False" in done.stdout, done.stdout + done.stderr
