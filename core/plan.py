@@ -154,6 +154,12 @@ def _visibility(tracer, scene, environment, st, region_plan: RegionPlan,
         if region_plan.diffuse is None and not region_plan.glossy:
             stage.skipped = "visibility cache: no lobe uses the region weights"
             return None
+        try:        # its k-d tree and sparse matrices; without them, regions without it
+            import scipy.sparse  # noqa: F401
+            import scipy.spatial  # noqa: F401
+        except ImportError as exc:
+            stage.skipped = f"visibility cache: scipy cannot be loaded ({exc})"
+            return None
         cache, report = build_visibility_cache(tracer, scene, environment,
                                                st.visibility_settings(), disk,
                                                threads=st.worker_threads())

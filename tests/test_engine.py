@@ -480,3 +480,26 @@ def test_registering_does_not_load_scipy():
             "print('SCIPY', any(m.split('.')[0] == 'scipy' for m in sys.modules))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert "SCIPY False" in done.stdout, done.stdout + done.stderr
+
+
+def test_a_render_without_scipy_skips_only_the_visibility_cache(tmp_path):
+    # a scipy that cannot load (a broken wheel) costs the visibility cache, not the render
+    import subprocess
+    import sys
+    blend = os.path.join(os.path.dirname(os.path.dirname(__file__)), "sample_blends",
+                         "occlusion.blend")
+    code = (
+        "import sys, builtins\n"
+        "real = builtins.__import__\n"
+        "def no_scipy(name, *a, **k):\n"
+        "    if name.split('.')[0] == 'scipy':\n"
+        "        raise ImportError('scipy blocked by the test')\n"
+        "    return real(name, *a, **k)\n"
+        "builtins.__import__ = no_scipy\n"
+        "from tessera.addon.cli import main\n"
+        f"sys.exit(main(['render', {blend!r}, '-o', {str(tmp_path / 'o.exr')!r}, "
+        "'--samples', '1', '--resolution', '32x24', '--strategy', 'regions', "
+        f"'--precompute-cache-dir', {str(tmp_path / 'c')!r}]))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert "scipy cannot be loaded" in done.stderr and (tmp_path / "o.exr").is_file()
