@@ -146,8 +146,12 @@ def tessera_and_cycles(path, strategy, samples=256):
     return ours, cycles
 
 
-@pytest.mark.parametrize("strategy", ["mis", "regions"])
-@pytest.mark.parametrize("angle", [3.0, 0.0], ids=["disk", "delta"])
+@pytest.mark.parametrize("angle, strategy", [
+    pytest.param(3.0, "mis", id="disk-mis"),
+    pytest.param(0.0, "regions", id="delta-regions"),
+    # the other two pairings repeat what these test: with --runslow (the run's time budget)
+    pytest.param(3.0, "regions", id="disk-regions", marks=pytest.mark.slow),
+    pytest.param(0.0, "mis", id="delta-mis", marks=pytest.mark.slow)])
 def test_sun_over_an_hdri_agrees_with_cycles(tmp_path, angle, strategy):
     from tessera.core.metrics import block_means
     ours, cycles = tessera_and_cycles(sun_blend(tmp_path, angle), strategy)
