@@ -157,7 +157,7 @@ def _use_render_settings(scene, view_layer) -> None:
 def _export_geometry(depsgraph, materials: "_MaterialTable", log):
     # Instances are grouped by the geometry they share and transformed in one batch each.
     groups: dict = {}  # geometry key -> _Group
-    slots: dict = {}  # (object, data) pointers -> (materials per slot, holdout, ray flags)
+    slots: dict = {}  # (object, data) pointers -> (materials per slot, ray flags)
     # Blender hands the evaluated mesh of a curve, text, surface or metaball over as a
     # MESH instance whose original is that object (this is what Cycles renders); the
     # object's own to_mesh() is only a fallback for when no such instance shows up.
@@ -191,7 +191,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
                      | (RAY_SHADOW if obj.visible_shadow else 0)
                      | (RAY_HOLDOUT if obj.is_holdout else 0))
             slots[slot_key] = ([s.material.original if s.material else None
-                                for s in obj.material_slots], obj.is_holdout, flags)
+                                for s in obj.material_slots], flags)
         key = _geometry_key(obj)
         group = groups.get(key)
         if group is None:
@@ -250,10 +250,11 @@ class _Group:
         used = np.unique(slot_index)
         tables = {}
         for key in set(self.slots):
-            mats, holdout, _ = slots[key]
+            mats, flags = slots[key]
             table = np.zeros(slot_count, np.int32)
             for i in used:
-                table[i] = materials.id_of(mats[i] if i < len(mats) else None, holdout)
+                table[i] = materials.id_of(mats[i] if i < len(mats) else None,
+                                           bool(flags & RAY_HOLDOUT))
             tables[key] = table
         step = max(1, self.CHUNK // t_count)
         for start in range(0, len(keep), step):
@@ -291,7 +292,7 @@ class _Group:
                    ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
                    uv.reshape(-1, 3, 2).astype(np.float32),
                    None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32),
-                   np.repeat(np.array([slots[self.slots[i]][2] for i in sel], np.uint8),
+                   np.repeat(np.array([slots[self.slots[i]][1] for i in sel], np.uint8),
                              t_count))
 
 
@@ -932,40 +933,25 @@ def _export_world(scene_eval, log) -> World:
 
 def _mapping(world_name: str, tex, log):
     """Rotation (3x3), scale and location of an optional Mapping node before the texture,
-    in the POINT form lookup = R (v * scale) + location."""
+    in the POINT form lookup = R (v * scale) + location. Anything else feeding the
+    Vector (other coordinates, linked Mapping inputs) made world_bake.needs_bake bake the
+    world instead."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
     src = follow(tex.inputs["Vector"])
-    if src is None:
-        return eye, ones, zeros  # unlinked: the ray direction (Generated)
-    node, sock = src
-    if node.type == "TEX_COORD":
-        _check_coords(world_name, node, sock, log)
-        return eye, ones, zeros
-    if node.type != "MAPPING" or node.mute:
-        log(f"world {world_name!r}: {node.type} node {node.name!r} feeding the "
-            "environment's Vector is not supported; using the ray direction")
-        return eye, ones, zeros
+    if src is None or src[0].type == "TEX_COORD":
+        return eye, ones, zeros  # the ray direction (Generated)
+    node = src[0]
     v = {}
     for key in ("Location", "Rotation", "Scale"):
         s = node.inputs.get(key)
-        if s is None:
-            continue  # VECTOR/NORMAL types have no Location input
-        if follow(s) is not None:
-            log(f"world {world_name!r}: linked {key} of Mapping {node.name!r} is not "
-                "supported; using its default value")
-        v[key] = np.array(s.default_value, np.float64)
+        if s is not None:       # VECTOR/NORMAL types have no Location input
+            v[key] = np.array(s.default_value, np.float64)
     loc = v.get("Location", zeros)
     scale = v.get("Scale", ones)
     rot = np.array(mathutils.Euler(tuple(v.get("Rotation", zeros)), "XYZ").to_matrix(), np.float64)
-    vin = follow(node.inputs["Vector"])
-    if vin is None:
+    if follow(node.inputs["Vector"]) is None:
         log(f"world {world_name!r}: Mapping {node.name!r} has no input vector (Cycles would "
             "look up one constant direction); assuming Generated coordinates")
-    elif vin[0].type == "TEX_COORD":
-        _check_coords(world_name, vin[0], vin[1], log)
-    else:
-        log(f"world {world_name!r}: {vin[0].type} node {vin[0].name!r} feeding Mapping "
-            f"{node.name!r} is not supported; assuming Generated coordinates")
     kind = node.vector_type
     if kind == "POINT":
         return rot, scale, loc
@@ -981,12 +967,6 @@ def _mapping(world_name: str, tex, log):
             "scale is approximated with its mean scale")
     s = float(np.mean(scale)) or 1e-30
     return rot.T, np.full(3, 1.0 / s), -(rot.T @ loc) / s
-
-
-def _check_coords(world_name: str, node, sock, log) -> None:
-    if sock.name != "Generated":
-        log(f"world {world_name!r}: Texture Coordinate output {sock.name!r} is not "
-            "supported; using Generated (the ray direction)")
 
 
 def _image_path(image) -> str:

@@ -34,7 +34,7 @@ def frame_path(pattern: str, frame: int, blend_path: str, several: bool) -> str:
 def write_frame(path: str, rgba: np.ndarray, scene) -> None:
     """Write a render: EXR linear (core.image_io), PNG through `scene`'s view transform."""
     from ..core.image_io import write_image
-    if os.path.splitext(path)[1].lower() != ".png" or scene is None:
+    if os.path.splitext(path)[1].lower() != ".png":
         write_image(path, rgba)
         return
     _write_png_through_view(path, rgba, scene)

@@ -117,7 +117,7 @@ def bake_world(world, log) -> np.ndarray:
 
 def _render(world, width: int, height: int) -> np.ndarray:
     import bpy
-    import OpenImageIO as oiio
+    from ..core.image_io import read_image
     from ..core.scene import SceneError
     with tempfile.TemporaryDirectory() as tmp:
         src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
@@ -134,8 +134,7 @@ def _render(world, width: int, height: int) -> np.ndarray:
         if done.returncode != 0 or not os.path.isfile(out):
             tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
             raise SceneError(f"world {world.name!r}: baking it with Cycles failed ({tail[0]})")
-        buf = oiio.ImageBuf(out)
-        img = np.asarray(buf.get_pixels(oiio.FLOAT), np.float32)[..., :3]
+        img = read_image(out)[..., :3]
     return np.ascontiguousarray(np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0))
 
 

@@ -121,10 +121,7 @@ class CameraSampleShader:
                 normal_g = np.repeat(ng[part], k, axis=0)
                 for tech, (wi, contrib) in zip(self.strategy.techniques,
                                                estimate(self.strategy, points, self.sky, u_dir)):
-                    # a BSDF sample is Cycles' next path segment: it sees every object
-                    # (alpha aside), where a light sample's shadow ray skips those that
-                    # cast no shadow
-                    kind = RAY_PATH if tech.name == "brdf" else RAY_SHADOW
+                    kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)

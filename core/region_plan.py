@@ -46,12 +46,10 @@ def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: floa
         if values.size:
             extra += [(i, r) for r in np.unique(np.quantile(values, TEXTURE_QUANTILES))]
     if extra:
-        rows = np.array([i for i, _ in extra])
-        q = brdf.SurfaceParams(kind=p.kind[rows], base_color=p.base_color[rows],
-                               roughness=np.array([r for _, r in extra], np.float32),
-                               metallic=p.metallic[rows], ior=p.ior[rows])
-        p = brdf.SurfaceParams(*(np.concatenate([getattr(p, f), getattr(q, f)])
-                                 for f in ("kind", "base_color", "roughness", "metallic", "ior")))
+        q = p.take(np.array([i for i, _ in extra]))
+        q.roughness = np.array([r for _, r in extra], np.float32)
+        p = brdf.SurfaceParams(*(np.concatenate([a, b]) for a, b in
+                                 zip(dataclasses.astuple(p), dataclasses.astuple(q))))
     kind = np.asarray(p.kind)
     metallic = np.nan_to_num(np.asarray(p.metallic, np.float64))
     diffuse = bool(np.any((kind != GLOSSY) & (metallic < 1.0 - brdf.WEIGHT_CUTOFF)))

@@ -17,7 +17,6 @@ import numpy as np
 from .color import luminance
 from .frames import valid_specular_normal
 
-INPUTS = ("base_color", "roughness", "metallic", "normal")
 MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
               "DARKEN", "LIGHTEN", "OVERLAY")
 MATH_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "POWER", "MINIMUM", "MAXIMUM",

@@ -52,6 +52,9 @@ class BsdfTechnique:
     """BSDF importance sampling. Delta picks carry no density and are dropped (pdf 0):
     the integrator adds delta lobes exactly."""
     name = "brdf"
+    # its directions are Cycles' next path segment, not a light's shadow ray: objects
+    # that cast no shadow still stop them (core/cutouts.py)
+    continues_path = True
 
     def prepare(self, points: ShadingPoints) -> None:
         pass
