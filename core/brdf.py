@@ -61,6 +61,7 @@ from typing import Optional
 
 import numpy as np
 
+from . import brdf_compiled, jit
 from .frames import dot, frame_from_normal, reflect, safe_normalize, to_local, to_world
 from .scene import DIFFUSE, GLOSSY, PRINCIPLED
 
@@ -70,8 +71,8 @@ WEIGHT_CUTOFF = 1e-5          # Cycles CLOSURE_WEIGHT_CUTOFF (metallic closure t
 # normals at silhouettes); microfacet lobes never do.
 DIFFUSE_ACCEPTS_BACKFACING_VIEW = True
 
-_INV_PI = 1.0 / np.pi
-_COS_FLOOR = 1e-12            # keeps 1/cos finite; directions this grazing carry ~nothing
+_INV_PI = brdf_compiled.INV_PI
+_COS_FLOOR = brdf_compiled.COS_FLOOR
 
 
 @dataclasses.dataclass
@@ -462,9 +463,53 @@ def bump_shadowing(smooth: np.ndarray, bent: np.ndarray, l: np.ndarray,
 
 def eval_pdf_prepared(lo: _Lobes, wi) -> tuple[np.ndarray, np.ndarray]:
     """bsdf_eval and bsdf_pdf for a prepared view."""
+    compiled = _eval_pdf_compiled(lo, wi)
+    if compiled is not None:
+        return compiled
     with np.errstate(all="ignore"):
         value, pdf = _eval_pdf(lo, safe_normalize(wi, fallback=(0.0, 0.0, 0.0)))
     return _clean(value), _clean(pdf)
+
+
+# --- the same evaluation as one compiled loop (core/jit.py) -------------------------
+
+_LOBE_SCALARS = ("cos_v", "alpha2", "singular", "w_diel", "ior", "w_metal", "diffuse_on",
+                 "spec_on", "p_diffuse", "p_spec")
+_LOBE_COLORS = ("n", "v", "diffuse", "f_const", "f0_metal", "unbent")
+
+
+def _flat_lobes(lo: _Lobes, points: int):
+    """The lobes of (points, 1) views as contiguous (points,) and (points, 3) arrays in
+    brdf_compiled's order, made once per _Lobes; None when they are not shaped so."""
+    flat = getattr(lo, "_flat", None)
+    if flat is not None and flat[0] == points:
+        return flat[1]
+    try:
+        scalars = [np.ascontiguousarray(np.broadcast_to(getattr(lo, k), (points, 1))
+                                        .reshape(points), np.float64) for k in _LOBE_SCALARS]
+        colors = [np.ascontiguousarray(np.broadcast_to(
+            lo.n if k == "unbent" and lo.unbent is None else getattr(lo, k), (points, 1, 3))
+            .reshape(points, 3), np.float64) for k in _LOBE_COLORS]
+    except ValueError:          # not broadcastable to one view per point
+        return None
+    arrays = (*scalars, *colors, lo.unbent is not None)
+    lo._flat = (points, arrays)
+    return arrays
+
+
+def _eval_pdf_compiled(lo: _Lobes, wi):
+    """eval_pdf_prepared compiled, for directions (P, K, 3) of (P, 1) views;
+    None where it does not apply (no numba, other shapes)."""
+    if not jit.enabled or np.ndim(wi) != 3:
+        return None
+    wi = np.ascontiguousarray(wi, np.float64)
+    lobes = _flat_lobes(lo, wi.shape[0])
+    if lobes is None:
+        return None
+    value = np.empty(wi.shape)
+    pdf = np.empty(wi.shape[:2])
+    brdf_compiled.eval_pdf_kernel(*lobes, wi, value, pdf)
+    return value, pdf
 
 
 def bsdf_sample(p: SurfaceParams, n, wo, u) -> BsdfSample:
@@ -474,6 +519,16 @@ def bsdf_sample(p: SurfaceParams, n, wo, u) -> BsdfSample:
 
 def sample_prepared(lo: _Lobes, u) -> BsdfSample:
     """bsdf_sample for a prepared view."""
+    if jit.enabled and np.ndim(u) == 3:
+        u = np.ascontiguousarray(u, np.float64)
+        lobes = _flat_lobes(lo, u.shape[0])
+        if lobes is not None:
+            shape = u.shape[:2]
+            s = BsdfSample(wi=np.empty(shape + (3,)), weight=np.empty(shape + (3,)),
+                           pdf=np.empty(shape), delta=np.empty(shape, bool),
+                           valid=np.empty(shape, bool))
+            brdf_compiled.sample_kernel(*lobes, u, s.wi, s.weight, s.pdf, s.delta, s.valid)
+            return s
     with np.errstate(all="ignore"):
         u = np.asarray(u, np.float64)
         u0, u1, u2 = u[..., 0], u[..., 1], u[..., 2]

@@ -28,7 +28,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import frames
+from . import environment_compiled, frames, jit
 from .color import luminance
 from .interval_index import IntervalIndex, locate_in_order
 from .scene import World
@@ -147,6 +147,13 @@ class Environment:
         if self.image is None:
             c = (self.color * self.strength).astype(np.float32)
             return np.broadcast_to(c, shape + (3,)).copy()
+        if jit.enabled:
+            out = np.empty(shape + (3,), np.float32)
+            environment_compiled.radiance_kernel(
+                np.ascontiguousarray(dirs.reshape(-1, 3), np.float64), self._matrix,
+                self.location, self._identity, self.image, np.float32(self.strength),
+                out.reshape(-1, 3))
+            return out
         m = self.to_map(dirs.reshape(-1, 3))
         u, v = direction_to_equirect(m)
         return (self.lookup(u, v) * np.float32(self.strength)).reshape(shape + (3,))
@@ -372,12 +379,14 @@ class EnvironmentSampler:
         self.cdf = np.concatenate([[0.0], np.cumsum(mass.reshape(-1), dtype=np.float64)])
         self.total = float(self.cdf[-1])
         Ws = self.shape[1]
-        self.row_cdf = self.cdf[::Ws]               # (Hs+1,) marginal, slices of cdf
+        self.row_cdf = np.ascontiguousarray(self.cdf[::Ws])     # (Hs+1,) marginal
         self._dz = z[:-1] - z[1:]                   # cell solid angle = dz[i] * dphi[j]
         self._dphi = np.diff(phi_u) * 2 * np.pi
         self._row_of_cdf = IntervalIndex(self.row_cdf)
         self._row_of_z = IntervalIndex(-z)          # increasing
         self._column_of_u = IntervalIndex(phi_u)
+        # the map -> world rotation as the kernels take it (identity when there is none)
+        self._rotation = np.eye(3) if self._q is None else np.ascontiguousarray(self._q)
 
     def cell_solid_angle(self, i, j) -> np.ndarray:
         return self._dz[i] * self._dphi[j]
@@ -435,6 +444,12 @@ class EnvironmentSampler:
         if self.uniform:
             wi = _uniform_sphere(u)
             return wi.reshape(shape + (3,)), np.full(shape, 1.0 / FOUR_PI)
+        if jit.enabled:
+            wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
+            environment_compiled.sample_kernel(
+                np.ascontiguousarray(u), self.cdf, self.row_cdf, self.total, self.z_edges,
+                self.u_edges, self._dz, self._dphi, self._rotation, self._q is not None, wi, pdf)
+            return wi.reshape(shape + (3,)), pdf.reshape(shape)
         Hs, Ws = self.shape
         cdf, rc = self.cdf, self.row_cdf
         # row from the marginal
@@ -472,6 +487,12 @@ class EnvironmentSampler:
         zero vectors give 0."""
         wi = np.asarray(wi, np.float64)
         shape = wi.shape[:-1]
+        if jit.enabled and not self.uniform:
+            pdf = np.empty(int(np.prod(shape)))
+            environment_compiled.pdf_kernel(
+                np.ascontiguousarray(wi.reshape(-1, 3)), self.cdf, self.total, self.z_edges,
+                self.u_edges, self._dz, self._dphi, self._rotation, self._q is not None, pdf)
+            return pdf.reshape(shape)
         d = self.to_own(wi.reshape(-1, 3))
         valid = frames.any3(np.abs(d) > 0)
         if self.uniform:

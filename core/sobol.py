@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import jit, sobol_compiled
 from .rng import mix64, stream_keys
 
 SET_SIZE = 4
@@ -90,6 +91,10 @@ def _reversed_tables(directions: list[int]) -> np.ndarray:
 
 
 _REVERSED_SOBOL = np.stack([_reversed_tables(d) for d in _DIRECTIONS])   # (4, 2, 65536), 2 MB
+# the same numbers from byte tables (4, 4, 256), 16 KB: in the compiled loop, where the
+# 2 MB tables' cache misses cost four times the rest of the pattern
+_REVERSED_SOBOL_BYTES = np.stack([_byte_tables([int(f"{d[31 - p]:032b}"[::-1], 2)
+                                                for p in range(32)]) for d in _DIRECTIONS])
 
 
 def _reversed_sobol(y: np.ndarray, dim: int) -> np.ndarray:
@@ -149,6 +154,17 @@ def pattern(keys: np.ndarray, sample_idx: np.ndarray, first_dim: int, count: int
     (n, K) for K points of each pixel's sequence (its light samples): the result is then
     (n, K, count), each pixel's seeds hashed once for all K."""
     index = np.asarray(sample_idx, np.uint64).astype(np.uint32)
+    if jit.enabled and index.ndim in (1, 2):
+        keys = np.ascontiguousarray(keys, np.uint64)
+        out = np.empty(index.shape + (count,))
+        sobol_compiled.pattern_kernel(
+            keys, np.ascontiguousarray(index.reshape(index.shape[0], -1)), first_dim, count,
+            SET_SIZE, _REVERSED_SOBOL_BYTES, out.reshape(index.shape[0], -1, count))
+        return out
+    return _pattern_numpy(keys, index, first_dim, count)
+
+
+def _pattern_numpy(keys: np.ndarray, index: np.ndarray, first_dim: int, count: int) -> np.ndarray:
     out = np.empty(index.shape + (count,))
     per_pixel = (slice(None),) + (None,) * (index.ndim - 1)     # seeds broadcast over K
     # owen_scramble(sobol(owen_scramble(index, shuffle)), seed) with the reversals that
@@ -165,3 +181,4 @@ def pattern(keys: np.ndarray, sample_idx: np.ndarray, first_dim: int, count: int
                                              value_seeds[component]))
             out[..., d - first_dim] = x.astype(np.float64) * _TO_UNIT
     return out
+

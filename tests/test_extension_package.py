@@ -85,15 +85,15 @@ def _probe(script, *args, env=None, cwd):
     return data
 
 
-# A fresh interpreter that imports embreex and scipy with the extension's site-packages first
-# on sys.path, and uses them: a ray query and a k-d tree / sparse product.
+# A fresh interpreter that imports embreex, numba and scipy with the extension's site-packages
+# first on sys.path, and uses them: a ray query, a compiled loop, a k-d tree / sparse product.
 WHEEL_PROBE = r'''
 import json, os, sys
 MARK = "TESSERA_PROBE_JSON:"
 site = sys.argv[1]
 sys.path.insert(0, site)
 import numpy as np
-import embreex, scipy
+import embreex, numba, scipy
 from embreex import rtcore_scene
 from embreex.mesh_construction import TriangleMesh
 import scipy.sparse
@@ -107,6 +107,7 @@ dirs = np.array([[0, 0, -1], [0, 0, -1]], np.float32)
 hit = scene.run(origins, dirs, output=1)
 dist, nearest = cKDTree(verts.astype(np.float64)).query([0.9, 0.1, 0.0])
 row_sums = scipy.sparse.csr_matrix(np.eye(3) * 2.0) @ np.ones(3)
+compiled_sum = numba.njit(lambda a: a.sum() * 2)(np.arange(4.0))
 native = []
 if os.path.exists("/proc/self/maps"):
     with open("/proc/self/maps") as fh:
@@ -114,6 +115,8 @@ if os.path.exists("/proc/self/maps"):
 print("\n" + MARK + json.dumps({
     "embreex_file": embreex.__file__, "scipy_file": scipy.__file__,
     "scipy_version": scipy.__version__,
+    "numba_file": numba.__file__, "numba_version": numba.__version__,
+    "compiled_sum": float(compiled_sum),
     "prim": hit["primID"].tolist(), "tfar": float(hit["tfar"][0]),
     "nearest": int(nearest), "row_sums": row_sums.tolist(), "native_embree": native,
 }), flush=True)
@@ -253,14 +256,14 @@ def install_run(built_zip, tmp_path_factory):
 
 # ---- the manifest -----------------------------------------------------------------------
 
-def test_manifest_bundles_embreex_and_scipy_for_each_platform(manifest, build_tool, blender_ext):
+def test_manifest_bundles_its_wheels_for_each_platform(manifest, build_tool, blender_ext):
     assert set(manifest["permissions"]) == {"files"}
     wheels = [Path(w).name for w in manifest["wheels"]]
     assert all(w in build_tool.PINNED_SHA256 for w in wheels)   # every one sha256-pinned
     for platform in manifest["platforms"]:
         names = sorted(w.split("-")[0] for w in wheels
                        if blender_ext.blender_platform_compatible_with_wheel_platform_from_filepath(platform, w))
-        assert names == ["embreex", "scipy"], platform
+        assert names == ["embreex", "llvmlite", "numba", "scipy"], platform
     assert blender_ext.python_versions_from_wheels(wheels) == {(3, 11)}
     assert not any(w.lower().startswith(("numpy", "openimageio")) for w in wheels)  # Blender's own
 
@@ -342,7 +345,8 @@ def test_the_default_build_is_one_zip_per_platform(tmp_path, manifest, blender_e
         with zipfile.ZipFile(path) as zf:
             wheels = [n for n in zf.namelist() if n.startswith("wheels/")]
             generated = tomllib.loads(zf.read("blender_manifest.toml").decode())["build"]["generated"]
-        assert sorted(Path(w).name.split("-")[0] for w in wheels) == ["embreex", "scipy"], platform
+        assert sorted(Path(w).name.split("-")[0] for w in wheels) == [
+            "embreex", "llvmlite", "numba", "scipy"], platform
         assert all(blender_ext.blender_platform_compatible_with_wheel_platform_from_filepath(platform, w)
                    for w in wheels)
         assert generated["platforms"] == [platform]
@@ -398,13 +402,16 @@ def test_install_registers_the_engine_and_its_settings(install_run):
 def test_bundled_wheels_install_into_the_extension_site_packages(install_run):
     site = Path(install_run["site_packages"])
     assert site.is_relative_to(install_run["user"])
-    for package in ("embreex", "scipy", "embreex-4.4.0.post1.dist-info", "scipy-1.15.3.dist-info"):
+    for package in ("embreex", "numba", "llvmlite", "scipy", "embreex-4.4.0.post1.dist-info",
+                    "numba-0.61.2.dist-info", "llvmlite-0.44.0.dist-info", "scipy-1.15.3.dist-info"):
         assert package in install_run["site_before"], install_run["site_before"]
     probe = install_run["wheel_probe"]
     assert "failed" not in probe, probe
     assert Path(probe["embreex_file"]).is_relative_to(site)
     assert Path(probe["scipy_file"]).is_relative_to(site)
     assert probe["scipy_version"] == "1.15.3"
+    assert Path(probe["numba_file"]).is_relative_to(site)
+    assert probe["numba_version"] == "0.61.2" and probe["compiled_sum"] == 12.0
     if Path("/proc/self/maps").exists():     # Linux: the Embree library loaded is the bundled one
         assert probe["native_embree"] and all(Path(lib).is_relative_to(site) for lib in probe["native_embree"])
     assert probe["prim"] == [0, -1]          # the ray through the triangle hits it, the other misses

@@ -2,8 +2,8 @@
 
     python tools/build_extension.py [--all-platforms] [--output-dir DIR]
 
-1. Every wheel that blender_manifest.toml lists (embreex and scipy, one of each for every
-   platform) is downloaded into wheels/ when it is not there yet, with
+1. Every wheel that blender_manifest.toml lists (embreex, numba, llvmlite and scipy, one
+   of each for every platform) is downloaded into wheels/ when it is not there yet, with
    `pip download --no-deps --only-binary=:all:` for that wheel's own platform tag and
    CPython 3.11, and its sha256 is checked against the hash pinned below: the same
    manifest always gives the same package.
@@ -43,6 +43,22 @@ PINNED_SHA256 = {
         "85d9b232805e95be845ee5d77ddea4e6b21c992b7e60fa7bdf4f578b84797a15",
     "embreex-4.4.0.post1-cp311-cp311-macosx_13_0_arm64.whl":
         "3ed370224566681071f245bbc5104feebee1354097679ab69cb3a70c94633cb3",
+    "numba-0.61.2-cp311-cp311-manylinux2014_x86_64.manylinux_2_17_x86_64.whl":
+        "3945615cd73c2c7eba2a85ccc9c1730c21cd3958bfcf5a44302abae0fb07bb60",
+    "numba-0.61.2-cp311-cp311-win_amd64.whl":
+        "76bcec9f46259cedf888041b9886e257ae101c6268261b19fda8cfbc52bec9d1",
+    "numba-0.61.2-cp311-cp311-macosx_10_14_x86_64.whl":
+        "efd3db391df53aaa5cfbee189b6c910a5b471488749fd6606c3f33fc984c2ae2",
+    "numba-0.61.2-cp311-cp311-macosx_11_0_arm64.whl":
+        "49c980e4171948ffebf6b9a2520ea81feed113c1f4890747ba7f59e74be84b1b",
+    "llvmlite-0.44.0-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl":
+        "c5d22c3bfc842668168a786af4205ec8e3ad29fb1bc03fd11fd48460d0df64c1",
+    "llvmlite-0.44.0-cp311-cp311-win_amd64.whl":
+        "d8489634d43c20cd0ad71330dde1d5bc7b9966937a263ff1ec1cebb90dc50955",
+    "llvmlite-0.44.0-cp311-cp311-macosx_10_14_x86_64.whl":
+        "eed7d5f29136bda63b6d7804c279e2b72e08c952b7c5df61f45db408e0ee52f3",
+    "llvmlite-0.44.0-cp311-cp311-macosx_11_0_arm64.whl":
+        "ace564d9fa44bb91eb6e6d8e7754977783c68e90a471ea7ce913bff30bd62427",
     "scipy-1.15.3-cp311-cp311-manylinux_2_17_x86_64.manylinux2014_x86_64.whl":
         "39cb9c62e471b1bb3750066ecc3a3f3052b37751c7c3dfd0fd7e48900ed52982",
     "scipy-1.15.3-cp311-cp311-win_amd64.whl":

@@ -1,0 +1,152 @@
+"""The compiled kernels (core/jit.py) against their NumPy twins, which stay the reference
+and the fallback: the same numbers, to rounding, on inputs that reach every branch
+(mixed materials, mirrors, normal maps, rotated and offset world mappings, degenerate
+and extreme vectors). Without numba the kernels run as plain Python, slower and the same.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tessera.core import brdf, jit, sobol
+from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED
+
+from test_environment import ROT, env_of, sun_map
+
+
+@pytest.fixture
+def both(monkeypatch):
+    """Call f with the kernels on, then off: (compiled result, NumPy result)."""
+    def run(f):
+        monkeypatch.setattr(jit, "enabled", True)
+        on = f()
+        monkeypatch.setattr(jit, "enabled", False)
+        off = f()
+        monkeypatch.setattr(jit, "enabled", True)
+        return on, off
+    return run
+
+
+# -- Sobol' pattern: bit for bit ---------------------------------------------------------
+@pytest.mark.parametrize("first_dim,count", [(0, 2), (1, 6), (4, 8), (3, 13)])
+def test_sobol_pattern_is_bit_identical(both, first_dim, count):
+    rng = np.random.default_rng(first_dim * 31 + count)
+    keys = sobol.pixel_keys(7, rng.integers(0, 10 ** 6, 2000))
+    for shape in [(2000,), (2000, 3)]:
+        index = rng.integers(0, 2 ** 32, shape, dtype=np.uint64)
+        on, off = both(lambda: sobol.pattern(keys, index, first_dim, count))
+        assert on.shape == off.shape == shape + (count,)
+        assert np.array_equal(on, off)
+
+
+# -- BSDF --------------------------------------------------------------------------------
+def _views(n: int, seed: int, bent: bool):
+    rng = np.random.default_rng(seed)
+    kind = rng.choice([DIFFUSE, GLOSSY, PRINCIPLED], n)
+    rough = rng.random(n) * rng.choice([0.0, 1.0, 1.0, 1.0], n)    # a quarter mirrors
+    rough[:20] = [0.0, 1e-3, 3.7e-3, 3.8e-3, 1.0] * 4              # about the singular threshold
+    params = brdf.SurfaceParams(kind=kind, base_color=rng.random((n, 3)) * 1.2, roughness=rough,
+                                metallic=rng.random(n) * rng.choice([0.0, 1.0], n),
+                                ior=1.0 + rng.random(n) * rng.choice([0.0, 1.0, 1.0], n)).expand()
+    ns = rng.normal(size=(n, 1, 3))
+    ns /= np.linalg.norm(ns, axis=-1, keepdims=True)
+    wo = rng.normal(size=(n, 1, 3))
+    wo[:n // 2] = np.where((wo[:n // 2] * ns[:n // 2]).sum(-1, keepdims=True) < 0,
+                           -wo[:n // 2], wo[:n // 2])         # half the views may be below n
+    unbent = ns + 0.4 * rng.normal(size=(n, 1, 3)) if bent else None
+    return params, ns, wo, unbent, rng
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_bsdf_eval_pdf_matches_numpy(both, bent):
+    params, ns, wo, unbent, rng = _views(3000, 1, bent)
+    wi = rng.normal(size=(3000, 4, 3))
+    wi[0, 0] = 0.0
+    wi[1, 0] = [1e-320, 0.0, 0.0]
+    wi[2, 0] = [1e300, 1e300, -1e300]
+    wi[3, 0] = [np.nan, 0.0, 1.0]
+    (f1, p1), (f0, p0) = both(lambda: brdf.eval_pdf_prepared(brdf.prepare(params, ns, wo, unbent), wi))
+    assert np.isfinite(f1).all() and np.isfinite(p1).all()
+    assert (p0 > 0).sum() > 3000 and (f0 > 0).sum() > 3000      # the lobes are exercised
+    np.testing.assert_allclose(f1, f0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p1, p0, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_bsdf_sample_matches_numpy(both, bent):
+    params, ns, wo, unbent, rng = _views(3000, 2, bent)
+    u = rng.random((3000, 3, 3))
+    s1, s0 = both(lambda: brdf.sample_prepared(brdf.prepare(params, ns, wo, unbent), u))
+    assert np.array_equal(s1.valid, s0.valid) and np.array_equal(s1.delta, s0.delta)
+    assert s0.delta.sum() > 100 and s0.valid.sum() > 4000
+    np.testing.assert_allclose(s1.wi, s0.wi, atol=1e-12)
+    # near-mirror GGX densities reach 1e9, where the last bits of the half vector matter
+    np.testing.assert_allclose(s1.pdf, s0.pdf, rtol=1e-5, atol=1e-12)
+    np.testing.assert_allclose(s1.weight, s0.weight, rtol=1e-9, atol=1e-12)
+
+
+def test_bsdf_other_shapes_use_numpy(both):
+    """Views that are not one per point (broadcast scalars, no sample axis) give the same
+    answer on either path: the compiled one is only taken where it applies."""
+    p = brdf.SurfaceParams(kind=np.int64(PRINCIPLED), base_color=np.array([0.8, 0.5, 0.2]),
+                           roughness=np.float64(0.3), metallic=np.float64(0.5), ior=np.float64(1.45))
+    n = np.array([0.0, 0.0, 1.0])
+    wo = np.array([0.3, 0.0, 1.0])
+    wi = np.random.default_rng(3).normal(size=(50, 3)) + [0, 0, 1]
+    on, off = both(lambda: brdf.bsdf_eval_pdf(p, n, wo, wi))
+    np.testing.assert_allclose(on[0], off[0], rtol=1e-12)
+
+
+# -- environment ---------------------------------------------------------------------------
+ENVIRONMENTS = {
+    "identity": lambda img: env_of(img, strength=2.0),
+    "rotated": lambda img: env_of(img, rotation=ROT),
+    "location": lambda img: env_of(img, scale=(1, 0.5, 2), location=(0.5, 0, 0.2)),
+}
+
+
+def _directions(seed: int, n: int = 4000) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    d = rng.normal(size=(n, 3))
+    d[:8] = [[0, 0, 0], [0, 0, 1], [0, 0, -1], [-1, -0.0, 0], [1e-320, 0, 0],
+             [1e308, 1e308, 1e308], [5e-324, -5e-324, 5e-324], [np.inf, 0, 0]]
+    return d
+
+
+@pytest.mark.parametrize("mapping", sorted(ENVIRONMENTS))
+def test_environment_radiance_matches_numpy(both, mapping):
+    env = ENVIRONMENTS[mapping](sun_map())
+    d = _directions(4)
+    on, off = both(lambda: env.radiance(d.reshape(-1, 2, 3)))
+    assert on.dtype == np.float32 and on.shape == (2000, 2, 3)
+    np.testing.assert_allclose(on, off, rtol=1e-6, atol=0)
+
+
+@pytest.mark.parametrize("mapping", sorted(ENVIRONMENTS))
+def test_environment_sampler_matches_numpy(both, mapping):
+    env = ENVIRONMENTS[mapping](sun_map())
+    sampler = env.sampler
+    u = np.random.default_rng(5).random((4000, 2))
+    u[:4] = [[0, 0], [1, 1], [np.nan, 0.5], [0.5, 1 - 1e-17]]
+    (wi1, pdf1), (wi0, pdf0) = both(lambda: sampler.sample(u))
+    np.testing.assert_allclose(wi1, wi0, atol=1e-12)
+    np.testing.assert_allclose(pdf1, pdf0, rtol=1e-12)
+    d = np.concatenate([_directions(6), wi0])
+    on, off = both(lambda: sampler.pdf(d))
+    np.testing.assert_allclose(on, off, rtol=1e-12)
+    # zero and infinite vectors have no direction (density 0); every other one has some
+    assert on[0] == on[7] == 0.0 and (np.delete(on, [0, 7]) > 0).all() and np.isfinite(on).all()
+    # the density of the sampler's own draws is the one its pdf gives back
+    np.testing.assert_allclose(sampler.pdf(wi1), pdf1, rtol=1e-6)
+
+
+# -- the switch ----------------------------------------------------------------------------
+def test_tessera_jit_0_turns_the_kernels_off():
+    code = "from tessera.core import jit; print(jit.enabled, jit.UNAVAILABLE)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         env=dict(os.environ, TESSERA_JIT="0")).stdout
+    assert out.startswith("False") and "TESSERA_JIT" in out
