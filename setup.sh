@@ -16,3 +16,5 @@ fi
 [ -x .venv/bin/python ] || "$py" -m venv .venv
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e '.[test]'
+# compile and cache the shading kernels now (about 10 s), so that the first render has them
+.venv/bin/python core/jit_warmup.py tessera.core >/dev/null

@@ -15,6 +15,7 @@ import time
 import bpy
 import numpy as np
 
+from ..core import jit
 from ..core.cancel import RenderCancelled
 from ..core.scene import SceneError
 from . import pipeline
@@ -201,6 +202,10 @@ def _clock(seconds: float) -> str:
 
 def register():
     bpy.utils.register_class(TesseraRenderEngine)
+    # the first F12 should find the shading kernels compiled: start that now, in a
+    # process of its own, if this machine has not cached them yet (core/jit.py)
+    if not jit.compiled():
+        jit.start_background_compile()
 
 
 def unregister():

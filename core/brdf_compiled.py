@@ -61,7 +61,7 @@ def _k_finite_or_zero(x):
     return x if np.isfinite(x) else 0.0
 
 
-@jit.kernel(inline=True)
+@jit.kernel
 def _k_fresnel(i, cos_vh, f_const, w_diel, ior, w_metal, f0_metal):
     """_Lobes.fresnel of point i."""
     fr, fg, fb = f_const[i, 0], f_const[i, 1], f_const[i, 2]
@@ -93,7 +93,7 @@ def _k_unit_up(x, y, z):
     return unit(x, y, z, 0.0, 0.0, 1.0)
 
 
-@jit.kernel(inline=True)
+@jit.kernel
 def _k_eval_one(i, lx, ly, lz, cos_v, alpha2, singular, w_diel, ior, w_metal, diffuse_on,
                 spec_on, p_diffuse, p_spec, n, v, diffuse, f_const, f0_metal, unbent, bent):
     """_eval_pdf of point i for one unit direction l: (r, g, b, pdf), not yet cleaned."""

@@ -1,4 +1,4 @@
-"""Compiled inner loops: numba's `njit`, when numba can be loaded, and the switch that
+"""Compiled inner loops: numba's `njit` when numba can be loaded, and the switch that
 says whether the NumPy code or the compiled kernels run.
 
 Why a JIT at all: after the NumPy-level speed-ups, a camera sample still cost 4-5 µs of
@@ -6,19 +6,26 @@ CPU in `mis`, of which Embree took under 10 %; the rest was dozens of whole-arra
 (benchmarks/README.md, "Compiled kernels"). A kernel does each point's work in one pass,
 in registers, and releases Python's lock, so that two render threads run side by side.
 
-Every kernel has a NumPy twin, which stays the reference (the tests compare the two) and
-the fallback: `TESSERA_JIT=0` in the environment, or a numba that cannot be imported,
-renders with NumPy alone, as fast as before the kernels. Compiled code is cached on disk
-beside the modules (numba's `cache=True`), so a process compiles a kernel only once per
-machine and version.
+Every kernel has a NumPy twin, which stays the reference (tests/test_compiled.py holds
+the two together) and the fallback. Compiling the kernels takes several seconds, once
+per machine and version: numba caches them on disk beside the modules (`cache=True`). A
+render never waits for that. Until a cache is complete (its marker file is written), a
+process renders with NumPy and has the kernels compiled by a separate, low-priority
+process (core/jit_warmup.py); a later render, in this process or another, then uses
+them. `TESSERA_JIT=0` in the environment turns the kernels off.
 """
 from __future__ import annotations
 
+import hashlib
 import os
+import subprocess
+import sys
+import threading
+import time
 
 try:
     if os.environ.get("TESSERA_JIT", "1").strip().lower() in ("0", "off", "false", "no"):
-        raise ImportError("turned off by TESSERA_JIT")
+        raise ImportError("turned off by TESSERA_JIT=0")
     import numba as _numba
 except Exception as exc:     # a broken wheel must not break rendering
     _numba = None
@@ -26,16 +33,26 @@ except Exception as exc:     # a broken wheel must not break rendering
 else:
     UNAVAILABLE = ""
 
-enabled = _numba is not None
+HERE = os.path.dirname(os.path.abspath(__file__))
+# the modules whose kernels the marker vouches for (any change to them recompiles)
+KERNEL_MODULES = ("jit.py", "jit_warmup.py", "frames_compiled.py", "brdf_compiled.py",
+                  "environment_compiled.py", "sobol_compiled.py")
+WARMUP_STALE_SECONDS = 600      # a warm-up lock older than this is from a process that died
+
+# whether the wrappers call the kernels; True only once the compiled code is cached (or
+# while core/jit_warmup.py compiles it, or a test compares the two paths)
+enabled = False
+_spawned = False
+_lock = threading.Lock()
 
 
 def kernel(function=None, *, inline: bool = False):
     """Compile `function` (no Python objects inside, only arrays and numbers), without
     Python's lock, cached on disk; NumPy's rules for division by zero (inf and NaN, no
-    exceptions). `inline`: a helper that is pasted into its callers (a call that passes
-    a dozen arrays costs more than the arithmetic). Without numba the function is
-    returned unchanged: it is then only ever called by the tests that compare it with
-    its NumPy twin."""
+    exceptions). `inline`: a small helper pasted into its callers by numba (LLVM does not
+    inline across numba functions, and a call costs more than a few multiplications).
+    Without numba the function is returned unchanged, as plain Python: only the tests
+    that compare it with its NumPy twin ever call it then."""
     if function is None:
         return lambda f: kernel(f, inline=inline)
     if _numba is None:
@@ -43,3 +60,87 @@ def kernel(function=None, *, inline: bool = False):
     return _numba.njit(cache=True, nogil=True, error_model="numpy",
                        inline="always" if inline else "never")(function)
 
+
+def cache_folder() -> str:
+    """Where numba caches the kernels (NUMBA_CACHE_DIR, else __pycache__ beside them),
+    and so where the marker goes."""
+    return os.environ.get("NUMBA_CACHE_DIR") or os.path.join(HERE, "__pycache__")
+
+
+def marker_path() -> str:
+    digest = hashlib.sha256(getattr(_numba, "__version__", "").encode())
+    for name in KERNEL_MODULES:
+        with open(os.path.join(HERE, name), "rb") as fh:
+            digest.update(fh.read())
+    return os.path.join(cache_folder(), f"tessera-kernels-{digest.hexdigest()[:16]}.ready")
+
+
+def compiled() -> bool:
+    """Whether every kernel is compiled and cached (its marker is there)."""
+    return _numba is not None and os.path.exists(marker_path())
+
+
+def status() -> str:
+    """One line for the build log: whether this process shades with the kernels."""
+    if _numba is None:
+        return f"compiled kernels unavailable ({UNAVAILABLE}): shading with NumPy"
+    if enabled:
+        return "compiled kernels (numba, cached)"
+    return ("compiled kernels not cached yet: shading with NumPy while a background "
+            "process compiles them for the next render")
+
+
+def prepare_render() -> bool:
+    """Called before a render: turn the kernels on if their compiled code is cached,
+    else start compiling it in the background (once per process) and render with NumPy.
+    Returns whether the kernels are on."""
+    global enabled
+    if _numba is not None and not enabled:
+        if compiled():
+            enabled = True
+        else:
+            start_background_compile()
+    return enabled
+
+
+def start_background_compile() -> bool:
+    """Start core/jit_warmup.py in a separate low-priority process, unless one is at work
+    (its lock file is fresh) or this process started one already. True if started."""
+    global _spawned
+    with _lock:
+        if _numba is None or _spawned:
+            return False
+        folder = cache_folder()
+        lock = marker_path() + ".lock"
+        try:
+            os.makedirs(folder, exist_ok=True)
+            if os.path.exists(lock) and time.time() - os.path.getmtime(lock) < WARMUP_STALE_SECONDS:
+                return False
+            with open(lock, "w") as fh:
+                fh.write(str(os.getpid()))
+        except OSError:         # no writable cache folder: numba could not cache either
+            return False
+        _spawned = True
+        paths = [p for p in sys.path if p and os.path.isdir(p)]
+        kwargs = {}
+        if os.name == "nt":
+            kwargs["creationflags"] = (subprocess.CREATE_NO_WINDOW
+                                       | subprocess.BELOW_NORMAL_PRIORITY_CLASS)
+        else:
+            kwargs["start_new_session"] = True
+        try:
+            subprocess.Popen([sys.executable, os.path.join(HERE, "jit_warmup.py"),
+                              __name__.rpartition(".")[0], lock, *paths],
+                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL, **kwargs)
+        except OSError:
+            _remove(lock)
+            return False
+        return True
+
+
+def _remove(path: str) -> None:
+    try:
+        os.remove(path)
+    except OSError:
+        pass

@@ -1,6 +1,7 @@
 """What a scene needs before its first sample, decided and built in one place.
 
-`plan_render(scene, settings)` builds, in order: the Embree BVH, the environment's
+`plan_render(scene, settings)` builds, in order: the compiled shading kernels (or
+starts compiling them, core/jit.py), the Embree BVH, the environment's
 lookup and sampling tables, the strategy's choice (the settings' one, unless the scene
 makes its precomputation pointless), the region plan (tessellation and the convolution
 maps of the lobes in use), the visibility cache (unless the probe finds too little
@@ -14,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Optional
 
-from . import strategy_choice
+from . import jit, strategy_choice
 from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
@@ -72,6 +73,11 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                            limit_bytes=int(limit * (1 << 30)) if limit > 0 else None)
     precompute: dict = {"cache_dir": str(disk.directory) if st.use_precompute_cache else None}
 
+    with log.stage("kernels") as stage:
+        if jit.prepare_render():
+            stage.built = jit.status()
+        else:
+            stage.skipped = jit.status()
     with log.stage("bvh") as stage:
         tracer = Tracer(scene.positions, scene.extent())
         stage.built = f"Embree BVH over {scene.triangle_count} triangles"

@@ -8,6 +8,18 @@ sys.path.insert(0, os.path.dirname(__file__))
 
 
 @pytest.fixture(autouse=True, scope="session")
+def _compiled_kernels():
+    """Every test shades with the compiled kernels (core/jit.py), compiled here once if
+    the cache lacks them (about 10 s), so that no render's path depends on whether a
+    background compile had finished; tests/test_compiled.py compares them with NumPy."""
+    from tessera.core import jit, jit_warmup
+    if not jit.UNAVAILABLE and not jit.compiled():
+        jit_warmup.compile_all()
+    jit.enabled = jit.compiled()
+    yield
+
+
+@pytest.fixture(autouse=True, scope="session")
 def _private_precompute_cache(tmp_path_factory):
     """Renders in tests cache their precomputation in a folder of the session, never in
     the user's cache."""

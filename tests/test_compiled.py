@@ -8,6 +8,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -150,3 +151,30 @@ def test_tessera_jit_0_turns_the_kernels_off():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          env=dict(os.environ, TESSERA_JIT="0")).stdout
     assert out.startswith("False") and "TESSERA_JIT" in out
+
+
+def test_a_render_never_waits_for_the_compiler(tmp_path):
+    """On a machine without cached kernels, the first render shades with NumPy at once
+    and a background process compiles them; once its marker is written, the next process
+    shades with the kernels, loaded from the cache."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    env.pop("TESSERA_JIT", None)
+    code = ("import time; t = time.perf_counter(); from tessera.core import jit; "
+            "on = jit.prepare_render(); print(on, round(time.perf_counter() - t, 2)); "
+            "print(jit.marker_path())")
+    first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                           check=True, env=env).stdout.split()
+    assert first[0] == "False" and float(first[1]) < 5.0     # no compiling in the caller
+    marker = first[2]
+    assert os.path.dirname(marker) == str(tmp_path / "numba")
+    deadline = time.monotonic() + 240
+    while not os.path.exists(marker) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert os.path.exists(marker), "the background compile wrote no marker"
+    assert not os.path.exists(marker + ".lock")
+    second = subprocess.run([sys.executable, "-c", code + "; from tessera.core import brdf, jit_warmup; "
+                             "t = time.perf_counter(); jit_warmup.compile_all(); "
+                             "print(round(time.perf_counter() - t, 2))"],
+                            capture_output=True, text=True, check=True, env=env).stdout.split()
+    assert second[0] == "True"
+    assert float(second[3]) < 3.0       # every kernel read back, none compiled again

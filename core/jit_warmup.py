@@ -1,0 +1,99 @@
+"""Compile and cache every kernel of core/jit.py, then write the marker that lets renders
+use them. Run in a process of its own, at low priority, by jit.start_background_compile
+(a render never waits for it), and by setup.sh:
+
+    python core/jit_warmup.py [PACKAGE [LOCK_FILE [SYS_PATH_ENTRY ...]]]
+
+PACKAGE is the name the caller imported core/ by (tessera.core; inside Blender e.g.
+bl_ext.user_default.tessera.core): numba's cached code names its module, so it must be
+compiled under the name that will load it.
+
+Each kernel is reached through the same wrapper a render calls, on a few points, so that
+numba compiles (and caches) exactly the argument types a render passes.
+"""
+from __future__ import annotations
+
+import importlib
+import importlib.machinery
+import importlib.util
+import os
+import sys
+
+
+def compile_all() -> str:
+    """Compile every kernel in this process and write the marker; returns its path."""
+    import numpy as np
+
+    from . import brdf, jit, sobol
+    from .environment import Environment
+    from .scene import DIFFUSE, GLOSSY, PRINCIPLED, World
+
+    if jit.UNAVAILABLE:
+        raise RuntimeError(f"numba cannot be used: {jit.UNAVAILABLE}")
+    saved, jit.enabled = jit.enabled, True
+    try:
+        rng = np.random.default_rng(0)
+        n, k = 6, 2
+        params = brdf.SurfaceParams(kind=np.array([DIFFUSE, GLOSSY, PRINCIPLED] * 2),
+                                    base_color=rng.random((n, 3)), roughness=rng.random(n),
+                                    metallic=rng.random(n), ior=np.full(n, 1.5)).expand()
+        normals = np.tile([[0.0, 0.0, 1.0]], (n, 1))[:, None, :]
+        for unbent in (None, normals + 0.1):
+            lobes = brdf.prepare(params, normals, normals, unbent)
+            brdf.eval_pdf_prepared(lobes, rng.normal(size=(n, k, 3)))
+            brdf.sample_prepared(lobes, rng.random((n, k, 3)))
+        env = Environment(World(color=np.zeros(3, np.float32),
+                                image=rng.random((8, 16, 3)).astype(np.float32), strength=1.0))
+        env.radiance(rng.normal(size=(n, 3)))
+        wi, _ = env.sampler.sample(rng.random((n, 2)))
+        env.sampler.pdf(wi)
+        keys = sobol.pixel_keys(1, np.arange(n))
+        sobol.pattern(keys, np.arange(n), 0, 4)
+    finally:
+        jit.enabled = saved
+    marker = jit.marker_path()
+    os.makedirs(os.path.dirname(marker), exist_ok=True)
+    with open(marker + ".tmp", "w") as fh:
+        fh.write("compiled\n")
+    os.replace(marker + ".tmp", marker)
+    return marker
+
+
+def _main(argv: list[str]) -> int:
+    name = argv[0] if argv else "tessera.core"
+    lock = argv[1] if len(argv) > 1 else None
+    sys.path[:0] = [p for p in argv[2:] if p not in sys.path]   # the caller's packages
+    if hasattr(os, "nice"):
+        os.nice(10)        # the render that started it has the cores first
+    try:
+        _import_core_as(name)
+        print(importlib.import_module(f"{name}.jit_warmup").compile_all())
+        return 0
+    finally:
+        if lock:
+            try:
+                os.remove(lock)
+            except OSError:
+                pass
+
+
+def _import_core_as(name: str) -> None:
+    """Import this folder as the package `name`, its parents as empty packages (core/
+    imports nothing outside itself; the parents' own code, e.g. Blender's, is not run)."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    parts = name.split(".")
+    for i in range(1, len(parts)):
+        parent = ".".join(parts[:i])
+        if parent not in sys.modules:
+            module = importlib.util.module_from_spec(
+                importlib.machinery.ModuleSpec(parent, None, is_package=True))
+            module.__path__ = []
+            sys.modules[parent] = module
+    spec = importlib.util.spec_from_file_location(name, os.path.join(here, "__init__.py"),
+                                                  submodule_search_locations=[here])
+    package = importlib.util.module_from_spec(spec)
+    sys.modules[name] = package
+    spec.loader.exec_module(package)
+
+if __name__ == "__main__":
+    sys.exit(_main(sys.argv[1:]))
