@@ -23,10 +23,27 @@ import sys
 import threading
 import time
 
+
+
+def _import_numba():
+    """numba, imported with scipy hidden unless something loaded it already: numba
+    imports scipy only to check its version, and registering the extension must not load
+    scipy (a bad scipy wheel must not break it; core/plan.py imports it where it is used)."""
+    hide = "scipy" not in sys.modules
+    if hide:
+        sys.modules["scipy"] = None          # `import scipy` then raises ImportError
+    try:
+        import numba
+    finally:
+        if hide and sys.modules.get("scipy", 0) is None:
+            del sys.modules["scipy"]
+    return numba
+
+
 try:
     if os.environ.get("TESSERA_JIT", "1").strip().lower() in ("0", "off", "false", "no"):
         raise ImportError("turned off by TESSERA_JIT=0")
-    import numba as _numba
+    _numba = _import_numba()
 except Exception as exc:     # a broken wheel must not break rendering
     _numba = None
     UNAVAILABLE = f"{type(exc).__name__}: {exc}"
@@ -36,7 +53,8 @@ else:
 HERE = os.path.dirname(os.path.abspath(__file__))
 # the modules whose kernels the marker vouches for (any change to them recompiles)
 KERNEL_MODULES = ("jit.py", "jit_warmup.py", "frames_compiled.py", "brdf_compiled.py",
-                  "environment_compiled.py", "sobol_compiled.py")
+                  "environment_compiled.py", "sobol_compiled.py", "tessellation_compiled.py",
+                  "region_sampler_compiled.py")
 WARMUP_STALE_SECONDS = 600      # a warm-up lock older than this is from a process that died
 
 # whether the wrappers call the kernels; True only once the compiled code is cached (or

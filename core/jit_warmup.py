@@ -49,6 +49,7 @@ def compile_all() -> str:
         env.sampler.pdf(wi)
         keys = sobol.pixel_keys(1, np.arange(n))
         sobol.pattern(keys, np.arange(n), 0, 4)
+        _regions(env, params, normals[:, 0], rng)
     finally:
         jit.enabled = saved
     marker = jit.marker_path()
@@ -57,6 +58,28 @@ def compile_all() -> str:
         fh.write("compiled\n")
     os.replace(marker + ".tmp", marker)
     return marker
+
+
+def _regions(env, params, normals, rng) -> None:
+    """The region sampler's kernels (table, sampling, density, point location)."""
+    import numpy as np
+
+    from .precompute_cache import PrecomputeCache
+    from .region_plan import build_region_plan
+    from .region_sampler import RegionTechnique
+    from .scene import GLOSSY, Materials
+    from .shading import ShadingPoints
+
+    n = len(normals)
+    materials = Materials.from_list([dict(kind=GLOSSY, roughness=0.5)])
+    plan = build_region_plan(env, materials, np.zeros(1, np.int64), 16, 8,
+                             PrecomputeCache(enabled=False))
+    points = ShadingPoints(np.zeros((n, 3)), normals, normals, normals, params, np.arange(n))
+    for split in (True, False):
+        technique = RegionTechnique(plan, horizon_split=split)
+        technique.prepare(points)
+        samples = technique.sample(points, rng.random((n, 2, 2)))
+        technique.pdf(points, samples.wi)
 
 
 def _main(argv: list[str]) -> int:

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import jit, region_sampler_compiled
 from . import spherical_triangle as sph
 from .convolution_maps import ConvolutionMap
 from .frames import any3, dot, finite3, max3, min3, reflect
@@ -92,6 +93,9 @@ class RegionTechnique:
         self.tess = tess
         # vertex heights are computed once per unique vertex, then gathered per corner
         self._corner = [np.ascontiguousarray(tess.tri_vertices[:, i]) for i in range(3)]
+        self._omega32 = tess.solid_angles.astype(np.float32)
+        self._vertices = np.ascontiguousarray(tess.vertices, np.float64)
+        self._solid_angles = np.ascontiguousarray(tess.solid_angles, np.float64)
         # Arvo's map of whole (uncut) triangles from per-triangle tables
         self._triangles = sph.TriangleSampler(tess.triangles)
         # M < 8 groups octahedron faces: weights are shared per region (claim 6)
@@ -225,6 +229,8 @@ class RegionTechnique:
 
     def _table(self, points: ShadingPoints):
         """(cdf (n, T) float64, active (n,)) of the points' own weights."""
+        if jit.enabled and not self._grouped:
+            return self._table_compiled(points)
         omega = self.tess.solid_angles.astype(np.float32)
         fraction = self._visible_fraction(self.normals(points))
         p_diffuse, p_spec, mirror = self.lobe_shares(points)
@@ -270,6 +276,25 @@ class RegionTechnique:
         cdf[:, -1] = 1.0
         return cdf, (p_diffuse > 0) | (p_spec > 0)
 
+    def _table_compiled(self, points: ShadingPoints):
+        """_table by region_sampler_compiled.table_kernel (for ungrouped tessellations)."""
+        p_diffuse, p_spec, mirror = self.lobe_shares(points)
+        w_diffuse, w_glossy = self.lobe_weights(points, p_diffuse, p_spec, mirror)
+        visibility = (None if self.visibility is None
+                      else self.visibility.factors(points.position, points.ng))
+        n, T = len(points), self.tess.triangles.shape[0]
+        unused = np.zeros((1, 1), np.float32)
+
+        def table(x):
+            return unused if x is None else np.ascontiguousarray(x, np.float32)
+        cdf = np.empty((n, T))
+        region_sampler_compiled.table_kernel(
+            self._vertices, *self._corner, np.ascontiguousarray(self.normals(points)),
+            self._omega32, table(w_diffuse), w_diffuse is not None, table(w_glossy),
+            w_glossy is not None, table(visibility), visibility is not None,
+            self.horizon_split, WEIGHT_FLOOR, cdf)
+        return cdf, (p_diffuse > 0) | (p_spec > 0)
+
     def triangle_probabilities(self, points: ShadingPoints) -> np.ndarray:
         """(n, T) probability of each triangle for the prepared points."""
         table = points.scratch[self]
@@ -289,6 +314,8 @@ class RegionTechnique:
     # -- sampling -----------------------------------------------------------------------
 
     def sample(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        if jit.enabled and u.ndim == 3:
+            return self._sample_compiled(points, u)
         table = points.scratch[self]
         tess = self.tess
         n, k = u.shape[0], u.shape[1]
@@ -338,7 +365,68 @@ class RegionTechnique:
         ok = (pdf > 0) & finite3(wi)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
 
+    def _kernel_geometry(self, points: ShadingPoints) -> tuple:
+        table = points.scratch[self]
+        return (np.ascontiguousarray(table["rows"], np.int64), table["cdf"],
+                np.ascontiguousarray(table["active"], np.bool_),
+                np.ascontiguousarray(self.normals(points)), self._vertices, *self._corner,
+                self._solid_angles, self.horizon_split)
+
+    def _sample_compiled(self, points: ShadingPoints, u: np.ndarray) -> DirectionSamples:
+        """sample() by region_sampler_compiled.sample_kernel; the samples in triangles the
+        horizon cuts are clipped here, as sample() does."""
+        n, k = u.shape[:2]
+        wi, pdf, u0, prob = np.empty((n, k, 3)), np.empty((n, k)), np.empty((n, k)), np.empty((n, k))
+        tri, cut = np.empty((n, k), np.int64), np.empty((n, k), np.bool_)
+        ts = self._triangles
+        region_sampler_compiled.sample_kernel(
+            np.ascontiguousarray(u, np.float64), *self._kernel_geometry(points), ts.a, ts.b,
+            ts.c, ts.alpha, ts.area, ts.tan_half_ab, ts.tan_half_ac, ts.orth_ca, ts.flat,
+            wi, pdf, tri, u0, prob, cut)
+        if cut.any():
+            idx = np.nonzero(cut)
+            rows = points.scratch[self]["rows"][idx[0]]
+            v = self.tess.triangles[tri[idx]]
+            normal = self.normals(points)[idx[0]]
+            pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal)
+            # one of the (up to) two pieces by area, u0 reused once more inside its choice
+            first = areas[:, 0] / np.where(total > 0, total, 1.0)
+            x = u0[idx]
+            second = x >= first
+            x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
+                         x / np.where(first > 0, first, 1.0))
+            x = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
+            piece = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
+            w = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
+                                   np.stack([x, u[..., 1][idx]], axis=-1))
+            p = self._density(prob[idx], total) * points.scratch[self]["active"][rows]
+            ok = (p > 0) & finite3(w)
+            wi[idx] = np.where(ok[:, None], w, 0.0)
+            pdf[idx] = np.where(ok, p, 0.0)
+        return DirectionSamples(wi, pdf)
+
+    def _pdf_compiled(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        """pdf() by region_sampler_compiled.pdf_kernel; directions in triangles the horizon
+        cuts get their clipped area here, as pdf() does."""
+        wi = np.ascontiguousarray(wi, np.float64)
+        n, k = wi.shape[:2]
+        pdf, cut = np.empty((n, k)), np.empty((n, k), np.bool_)
+        region_sampler_compiled.pdf_kernel(wi, *self._kernel_geometry(points),
+                                           *self.tess._tree, pdf, cut)
+        if cut.any():
+            idx = np.nonzero(cut)
+            tri = self.tess.locate(wi[idx])
+            rows = points.scratch[self]["rows"][idx[0]]
+            prob = self.probability(points.scratch[self]["cdf"], rows, tri)
+            v = self.tess.triangles[tri]
+            area = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2],
+                                          self.normals(points)[idx[0]])[2]
+            pdf[idx] = self._density(prob, area)
+        return pdf
+
     def pdf(self, points: ShadingPoints, wi: np.ndarray) -> np.ndarray:
+        if jit.enabled and wi.ndim == 3:
+            return self._pdf_compiled(points, wi)
         table = points.scratch[self]
         n = wi.shape[0]
         rows = table["rows"].reshape((-1,) + (1,) * (wi.ndim - 2))

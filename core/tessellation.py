@@ -31,7 +31,7 @@ import operator
 
 import numpy as np
 
-from . import spherical_triangle
+from . import jit, spherical_triangle, tessellation_compiled
 from .color import luminance
 
 MAX_REGIONS = 16384
@@ -96,6 +96,9 @@ class Tessellation:
                                         for k in range(3))
         self._first = np.ascontiguousarray(node_children[:, 0])
         self._second = np.ascontiguousarray(node_children[:, 1])
+        # the tree as the compiled kernels take it (core/tessellation_compiled.py)
+        self._tree = (self._first.astype(np.int64), self._second.astype(np.int64), self._nx,
+                      self._ny, self._nz, np.ascontiguousarray(node_triangle, np.int64))
 
     def locate(self, dirs) -> np.ndarray:
         """(..., 3) directions (any length) -> (...) int64 index of the triangle holding each.
@@ -104,6 +107,10 @@ class Tessellation:
         d = np.asarray(dirs, np.float64)
         shape = d.shape[:-1]
         d = d.reshape(-1, 3)
+        if jit.enabled:
+            out = np.empty(d.shape[0], np.int64)
+            tessellation_compiled.locate_kernel(np.ascontiguousarray(d), *self._tree, out)
+            return out.reshape(shape)
         node = _octant(d)
         first, second = self._first, self._second
         nx, ny, nz = self._nx, self._ny, self._nz

@@ -178,3 +178,71 @@ def test_a_render_never_waits_for_the_compiler(tmp_path):
                             capture_output=True, text=True, check=True, env=env).stdout.split()
     assert second[0] == "True"
     assert float(second[3]) < 3.0       # every kernel read back, none compiled again
+
+
+# -- region tables -------------------------------------------------------------------------
+class _Shadows:
+    """A visibility cache's factors: fixed random ones per point and triangle."""
+    def __init__(self, T):
+        self.T = T
+
+    def factors(self, position, ng):
+        rng = np.random.default_rng(len(position))
+        return (0.05 + 0.95 * rng.random((len(position), self.T))).astype(np.float32)
+
+
+@pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
+@pytest.mark.parametrize("shadows", [False, True], ids=["open", "shadowed"])
+def test_region_table_matches_numpy(both, split, shadows):
+    from test_region_sampler import mixed_plan, mixed_points
+    from tessera.core.region_sampler import RegionTechnique
+    plan = mixed_plan()
+    visibility = _Shadows(plan.tessellation.triangles.shape[0]) if shadows else None
+    tech = RegionTechnique(plan, horizon_split=split, visibility=visibility)
+    points = mixed_points(count=300, seed=11)
+    (cdf1, active1), (cdf0, active0) = both(lambda: tech._table(points))
+    assert np.array_equal(active1, active0) and active0.sum() > 100
+    assert (np.diff(cdf1, axis=1) >= 0).all() and (cdf1[:, -1] == 1.0).all()
+    # the sums' order differs (pairwise in NumPy): the same table to float32 rounding
+    np.testing.assert_allclose(cdf1, cdf0, rtol=2e-6, atol=1e-9)
+    p1, p0 = np.diff(cdf1, axis=1), np.diff(cdf0, axis=1)
+    big = p0 > 1e-4
+    np.testing.assert_allclose(p1[big], p0[big], rtol=1e-3)
+
+
+def test_tessellation_locate_matches_numpy(both):
+    from test_region_sampler import mixed_plan
+    tess = mixed_plan().tessellation
+    d = np.concatenate([_directions(8, 20000), tess.triangles.mean(axis=1),
+                        tess.vertices, [[np.nan, 1.0, 0.0], [-0.0, -0.0, -0.0]]])
+    on, off = both(lambda: tess.locate(d.reshape(2, -1, 3) if len(d) % 2 == 0 else d))
+    assert np.array_equal(on, off)
+    # a triangle's centroid lies in that triangle
+    centroid = tess.locate(tess.triangles.mean(axis=1))
+    assert np.array_equal(centroid, np.arange(tess.triangles.shape[0]))
+
+
+@pytest.mark.parametrize("split", [True, False], ids=["split", "whole"])
+def test_region_sample_and_pdf_match_numpy(both, split):
+    from test_region_sampler import mixed_plan, mixed_points
+    from tessera.core.region_sampler import RegionTechnique
+    tech = RegionTechnique(mixed_plan(), horizon_split=split)
+    points = mixed_points(count=400, seed=12)
+    rng = np.random.default_rng(13)
+    u = rng.random((400, 3, 2))
+    directions = rng.normal(size=(400, 3, 3))
+    directions[0, 0] = 0.0
+    directions[1, 0] = [np.inf, 0.0, 0.0]
+
+    def run():
+        tech.prepare(points)
+        s = tech.sample(points, u)
+        return s.wi, s.pdf, tech.pdf(points, s.wi), tech.pdf(points, directions)
+    (wi1, p1, back1, d1), (wi0, p0, back0, d0) = both(run)
+    assert (p0 > 0).sum() > 600 and (d0 > 0).sum() > 500
+    np.testing.assert_allclose(wi1, wi0, atol=1e-12)
+    np.testing.assert_allclose(p1, p0, rtol=1e-9)
+    np.testing.assert_allclose(back1, back0, rtol=1e-9)
+    np.testing.assert_allclose(d1, d0, rtol=1e-9)
+    # the density of the draws is the density pdf() gives them back
+    np.testing.assert_allclose(back1[p1 > 0], p1[p1 > 0], rtol=1e-6)
