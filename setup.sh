@@ -17,4 +17,4 @@ fi
 .venv/bin/python -m pip install --quiet --upgrade pip
 .venv/bin/python -m pip install --quiet -e '.[test]'
 # compile and cache the shading kernels now (about 10 s), so that the first render has them
-.venv/bin/python core/jit_warmup.py tessera.core >/dev/null
+.venv/bin/tessera compile-kernels >/dev/null

@@ -10,6 +10,7 @@ import dataclasses
 import json
 import os
 import sys
+import time
 import warnings
 
 from ..core import __version__
@@ -64,6 +65,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version",
                    version=f"tessera {__version__} (Python {sys.version.split()[0]})")
     sub = p.add_subparsers(dest="command", required=True)
+    sub.add_parser("compile-kernels", help="compile and cache the shading kernels now",
+                   description="Compile Tessera's shading kernels (numba) and cache them on "
+                   "disk, as the first render otherwise has a background process do while "
+                   "it shades with NumPy. For a render farm's machines, once after installing.")
     r = sub.add_parser("render", help="render a .blend file to an image",
                        description="Render the active scene of a .blend. OUT.exr is linear "
                        "float RGBA; OUT.png is 8-bit through the scene's colour management "
@@ -205,6 +210,19 @@ def _frames(args, blend_scene) -> list:
     return [None] if args.frame is None else [args.frame]
 
 
+def compile_kernels() -> int:
+    from ..core import jit, jit_warmup
+    if jit.UNAVAILABLE:
+        print(f"tessera: error: the compiled kernels cannot be used ({jit.UNAVAILABLE})",
+              file=sys.stderr)
+        return 1
+    t0 = time.perf_counter()
+    marker = jit_warmup.compile_all()
+    print(f"tessera: shading kernels compiled and cached in {time.perf_counter() - t0:.1f} s "
+          f"({os.path.dirname(marker)})")
+    return 0
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -213,6 +231,8 @@ def main(argv=None) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("always")
             warnings.showwarning = lambda msg, *a, **k: print(f"tessera: warning: {msg}", file=sys.stderr)
+            if args.command == "compile-kernels":
+                return compile_kernels()
             return run_render(args)
     except (SceneError, ValueError, OSError) as e:
         print(f"tessera: error: {e}", file=sys.stderr)

@@ -331,6 +331,8 @@ class _Lobes:
 
 
 def _lobes(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
+    if jit.enabled and np.ndim(n) == 3 and np.shape(n)[1] == 1:
+        return _lobes_compiled(p, n, wo)
     n = safe_normalize(n)
     v = safe_normalize(wo, fallback=(0.0, 0.0, 0.0))     # a zero view kills every lobe
     cos_v = dot(n, v)
@@ -382,6 +384,32 @@ def _lobes(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
                   diffuse=diffuse, f_const=f_const, w_diel=w_diel, ior=ior, w_metal=w_metal,
                   f0_metal=f0_metal, spec_albedo=spec_albedo, diffuse_on=diffuse_on,
                   spec_on=spec_on, p_diffuse=p_diffuse, p_spec=p_spec)
+
+
+def _lobes_compiled(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
+    """_lobes by brdf_compiled.lobes_kernel, for (P, 1) views."""
+    P = n.shape[0]
+
+    def per_point(x, dtype, width=None):
+        shape = (P, 1) if width is None else (P, 1, width)
+        return np.ascontiguousarray(np.broadcast_to(x, shape).reshape(
+            (P,) if width is None else (P, width)), dtype)
+    scalars = {k: np.empty(P, bool if k in ("singular", "diffuse_on", "spec_on") else np.float64)
+               for k in _LOBE_SCALARS}
+    colors = {k: np.empty((P, 3)) for k in _LOBE_COLORS if k != "unbent"}
+    spec_albedo = np.empty((P, 3))
+    t_ior, t_schlick = albedo_tables()
+    brdf_compiled.lobes_kernel(
+        per_point(p.kind, np.int64), per_point(p.base_color, np.float64, 3),
+        per_point(p.roughness, np.float64), per_point(p.metallic, np.float64),
+        per_point(p.ior, np.float64), per_point(n, np.float64, 3), per_point(wo, np.float64, 3),
+        t_ior, t_schlick, DIFFUSE, GLOSSY, PRINCIPLED, WEIGHT_CUTOFF, ROUGHNESS_SQ_THRESH,
+        *scalars.values(), *colors.values(), spec_albedo)
+    lo = _Lobes(**{k: x[:, None] for k, x in (scalars | colors).items()},
+                spec_albedo=spec_albedo[:, None])
+    lo._flat = (P, (*(scalars[k] for k in _LOBE_SCALARS),
+                    *(colors["n"] if k == "unbent" else colors[k] for k in _LOBE_COLORS), False))
+    return lo
 
 
 def _eval_pdf(lo: _Lobes, l: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -437,6 +465,7 @@ def prepare(p: SurfaceParams, n, wo, unbent=None) -> _Lobes:
         lo = _lobes(p, n, wo)
     if unbent is not None:
         lo.unbent = safe_normalize(unbent)
+        lo._flat = None             # the kernels' copy must hold the smooth normals too
     return lo
 
 

@@ -208,3 +208,92 @@ def sample_kernel(cos_v, alpha2, singular, w_diel, ior, w_metal, diffuse_on, spe
             pdf[i, k] = p if ok and not pick_delta else 0.0
             delta[i, k] = pick_delta and ok
             valid[i, k] = ok
+
+
+_BIG = 1.7976931348623157e308     # np.nan_to_num's stand-in for an infinity
+
+
+@jit.kernel(inline=True)
+def _finite(x, nan):
+    """np.nan_to_num(x, nan=nan)."""
+    if np.isnan(x):
+        return nan
+    if x == np.inf:
+        return _BIG
+    if x == -np.inf:
+        return -_BIG
+    return x
+
+
+@jit.kernel(inline=True)
+def _lut_axis(x, size):
+    x = min(max(_finite(x, 0.0), 0.0), 1.0) * (size - 1)
+    i0 = min(int(x), size - 1)
+    return i0, min(i0 + 1, size - 1), x - i0
+
+
+@jit.kernel(inline=True)
+def _lut_read(table, x, y, z):
+    """brdf.lut_read for one point."""
+    nz, ny, nx = table.shape
+    x0, x1, tx = _lut_axis(x, nx)
+    y0, y1, ty = _lut_axis(y, ny)
+    z0, z1, tz = _lut_axis(z, nz)
+    lo = ((table[z0, y0, x0] * (1 - tx) + table[z0, y0, x1] * tx) * (1 - ty)
+          + (table[z0, y1, x0] * (1 - tx) + table[z0, y1, x1] * tx) * ty)
+    hi = ((table[z1, y0, x0] * (1 - tx) + table[z1, y0, x1] * tx) * (1 - ty)
+          + (table[z1, y1, x0] * (1 - tx) + table[z1, y1, x1] * tx) * ty)
+    return lo * (1 - tz) + hi * tz
+
+
+@jit.kernel
+def lobes_kernel(kind, base_color, roughness, metallic, ior_in, normal, view, t_ior,
+                 t_schlick, diffuse_kind, glossy_kind, principled_kind, weight_cutoff,
+                 singular_threshold, cos_v, alpha2, singular, w_diel, ior, w_metal, diffuse_on,
+                 spec_on, p_diffuse, p_spec, n, v, diffuse, f_const, f0_metal, spec_albedo):
+    """brdf._lobes for P views, into the flat lobe arrays (brdf._flat_lobes' order) and
+    spec_albedo (P, 3)."""
+    for i in range(kind.shape[0]):
+        n[i, 0], n[i, 1], n[i, 2] = _k_unit_up(normal[i, 0], normal[i, 1], normal[i, 2])
+        v[i, 0], v[i, 1], v[i, 2] = _k_unit(view[i, 0], view[i, 1], view[i, 2])
+        cos_v[i] = n[i, 0] * v[i, 0] + n[i, 1] * v[i, 1] + n[i, 2] * v[i, 2]
+        k = kind[i]
+        rough = min(max(_finite(roughness[i], 0.0), 0.0), 1.0)
+        metal = min(max(_finite(metallic[i], 0.0), 0.0), 1.0)
+        eta = max(_finite(ior_in[i], 1.5), 1.0)
+        ior[i] = eta
+        a2 = (rough * rough) ** 2
+        alpha2[i] = a2
+        is_g, is_p = k == glossy_kind, k == principled_kind
+        has_specular = is_g or (is_p and (metal > weight_cutoff or eta != 1.0))
+        singular[i] = a2 <= singular_threshold
+        metal_on = is_p and metal > weight_cutoff
+        w_metal[i] = metal if metal_on else 0.0
+        rest = 1.0 - metal if metal_on else 1.0
+        w_diel[i] = rest if is_p and eta != 1.0 else 0.0
+        mu = min(max(cos_v[i], 0.0), 1.0)
+        f0_d = ((eta - 1.0) / (eta + 1.0)) ** 2
+        e_diel = f0_d + (1.0 - f0_d) * _lut_read(t_ior, rough, mu, np.sqrt((eta - 1.0) / (eta + 1.0)))
+        s_metal = _lut_read(t_schlick, rough, mu, 0.0)
+        layer = 1.0 - e_diel if w_diel[i] > 0.0 else 1.0
+        for c in range(3):
+            base = max(_finite(base_color[i, c], 0.0), 0.0)
+            f0_metal[i, c] = min(base, 1.0)
+            f_const[i, c] = base if is_g else 0.0
+            e_metal = f0_metal[i, c] + (1.0 - f0_metal[i, c]) * s_metal
+            spec_albedo[i, c] = f_const[i, c] + w_diel[i] * e_diel + w_metal[i] * e_metal
+            if k == diffuse_kind:
+                diffuse[i, c] = base
+            elif is_p:
+                diffuse[i, c] = base * (rest * layer)
+            else:
+                diffuse[i, c] = 0.0
+        # Cycles' Lambert accepts a view below n (brdf.DIFFUSE_ACCEPTS_BACKFACING_VIEW)
+        diffuse_on[i] = k != glossy_kind and (v[i, 0] ** 2 + v[i, 1] ** 2 + v[i, 2] ** 2) > 0.5
+        spec_on[i] = cos_v[i] > 0.0 and has_specular
+        a_d = (diffuse[i, 0] + diffuse[i, 1] + diffuse[i, 2]) / 3.0 if diffuse_on[i] else 0.0
+        a_s = (spec_albedo[i, 0] + spec_albedo[i, 1] + spec_albedo[i, 2]) / 3.0 if spec_on[i] else 0.0
+        total = a_d + a_s
+        share = a_d / total if total > 0.0 else (0.0 if spec_on[i] else 1.0)
+        p_diffuse[i] = share if diffuse_on[i] else 0.0
+        p_spec[i] = 1.0 - p_diffuse[i] if spec_on[i] else 0.0

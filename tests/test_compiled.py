@@ -246,3 +246,34 @@ def test_region_sample_and_pdf_match_numpy(both, split):
     np.testing.assert_allclose(d1, d0, rtol=1e-9)
     # the density of the draws is the density pdf() gives them back
     np.testing.assert_allclose(back1[p1 > 0], p1[p1 > 0], rtol=1e-6)
+
+
+@pytest.mark.parametrize("bent", [False, True])
+def test_bsdf_lobes_match_numpy(both, bent):
+    params, ns, wo, unbent, _ = _views(3000, 3, bent)
+    params.roughness[:4, 0] = [np.nan, np.inf, -1.0, 2.0]
+    params.base_color[4:8, 0] = [[np.nan, 1, 1], [np.inf, 0, 0], [-1, 2, 0.5], [0, 0, 0]]
+    params.ior[8:12, 0] = [np.nan, 0.5, 1.0, np.inf]
+    params.metallic[12:14, 0] = [np.nan, 1e-6]
+    ns[14] = 0.0
+    wo[15] = 0.0
+    on, off = both(lambda: brdf.prepare(params, ns, wo, unbent))
+    for field in ("n", "v", "cos_v", "alpha2", "singular", "diffuse", "f_const", "w_diel", "ior",
+                  "w_metal", "f0_metal", "spec_albedo", "diffuse_on", "spec_on", "p_diffuse",
+                  "p_spec"):
+        a, b = np.broadcast_arrays(getattr(on, field), getattr(off, field))
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=field)
+    assert off.singular.sum() > 300 and off.spec_on.sum() > 1000 and (off.w_diel > 0).sum() > 300
+    # and what is evaluated from them
+    wi = np.random.default_rng(4).normal(size=(3000, 2, 3))
+    f1, p1 = brdf.eval_pdf_prepared(on, wi)
+    f0, p0 = brdf.eval_pdf_prepared(off, wi)
+    np.testing.assert_allclose(f1, f0, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(p1, p0, rtol=1e-9, atol=1e-12)
+
+
+def test_cli_compiles_the_kernels():
+    from tessera.addon import cli
+    from tessera.core import jit
+    assert cli.main(["compile-kernels"]) == 0
+    assert jit.compiled()
