@@ -23,15 +23,14 @@ from .scheduler import pass_samples
 PILOT_PIXELS = 1024          # pixels on the pilot's grid, spread over the frame
 PILOT_SAMPLES = 8            # camera samples per pilot pixel
 PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the render's seed
-# Time per camera sample relative to mis, measured 2026-12-18 by benchmarks/shading_cost.py
-# on the four benchmark scenes at 320x240, 1 thread, 16 spp with and without pixel tables
-# (2.1-3.0x without, 1.4-2.1x with): regions = a per-sample part (1.1-1.9, mean 1.5) + the
-# per-table part, the O(M) weights and visibility factors (0.7-1.6 at M = 256, mean 1.15)
-# times the tables built per camera sample; both x 1.18 for 2 threads, where the regions'
-# second thread adds less than mis's (benchmarks/equal_time.py, window_room and metal_sun
-# at 8-32 spp: 2.2-2.45x, against 1.9-2.0x at 1 thread)
-REGIONS_FIXED_COST = 1.8
-REGIONS_COST_PER_256_TRIANGLES = 1.35
+# Time per camera sample relative to mis, at 2 threads, measured 2026-12-21 with the
+# compiled kernels by benchmarks/shading_cost.py on the four benchmark scenes at 320x240,
+# 16 spp, with and without pixel tables (1.7-2.1x with, 2.2-2.9x without): regions = a
+# per-sample part (1.5-1.7, mean 1.6) + the per-table part, the O(M) weights and
+# visibility factors (0.6-1.25 at M = 256, mean 0.9) times the tables built per camera
+# sample (benchmarks/README.md, "Compiled kernels")
+REGIONS_FIXED_COST = 1.6
+REGIONS_COST_PER_256_TRIANGLES = 0.9
 
 
 def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.0) -> float:
