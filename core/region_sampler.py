@@ -76,6 +76,21 @@ def _level_weights(alphas: np.ndarray, alpha: np.ndarray):
     return lo, hi, t
 
 
+def _sample_clipped(v: np.ndarray, normal: np.ndarray, u0: np.ndarray, u1: np.ndarray):
+    """(directions, visible areas) of samples in triangles v (n, 3, 3) that the horizons
+    `normal` (n, 3) cut: one of the (up to) two clipped pieces by area, u0 reused once more,
+    renormalised inside its choice."""
+    pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal)
+    first = areas[:, 0] / np.where(total > 0, total, 1.0)
+    second = u0 >= first
+    x = np.where(second, (u0 - first) / np.where(second, 1.0 - first, 1.0),
+                 u0 / np.where(first > 0, first, 1.0))
+    x = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
+    piece = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
+    return sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
+                              np.stack([x, u1], axis=-1)), total
+
+
 class RegionTechnique:
     """Samples directions from the per-point region weights; exact pdf for any direction."""
     name = "regions"
@@ -347,20 +362,8 @@ class RegionTechnique:
             wi = np.empty((n, k, 3))
             whole = np.nonzero(~is_cut)
             wi[whole] = self._triangles.sample(tri[whole], u0[whole], u1[whole])
-            # a triangle the horizon cuts is clipped: pick one of the (up to) two pieces
-            # by area, and reuse u0 once more, renormalised inside its choice
-            v = tess.triangles[tri[cut]]
-            pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal[cut])
-            first = areas[:, 0] / np.where(total > 0, total, 1.0)
-            x = u0[cut]
-            second = x >= first
-            x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
-                         x / np.where(first > 0, first, 1.0))
-            x = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
-            piece = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
-            area[cut] = total
-            wi[cut] = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
-                                         np.stack([x, u1[cut]], axis=-1))
+            wi[cut], area[cut] = _sample_clipped(tess.triangles[tri[cut]], normal[cut],
+                                                 u0[cut], u1[cut])
         pdf = self._density(prob, area) * table["active"][rows]
         ok = (pdf > 0) & finite3(wi)
         return DirectionSamples(np.where(ok[..., None], wi, 0.0), np.where(ok, pdf, 0.0))
@@ -386,19 +389,8 @@ class RegionTechnique:
         if cut.any():
             idx = np.nonzero(cut)
             rows = points.scratch[self]["rows"][idx[0]]
-            v = self.tess.triangles[tri[idx]]
-            normal = self.normals(points)[idx[0]]
-            pieces, areas, total = sph.clip_to_hemisphere(v[:, 0], v[:, 1], v[:, 2], normal)
-            # one of the (up to) two pieces by area, u0 reused once more inside its choice
-            first = areas[:, 0] / np.where(total > 0, total, 1.0)
-            x = u0[idx]
-            second = x >= first
-            x = np.where(second, (x - first) / np.where(second, 1.0 - first, 1.0),
-                         x / np.where(first > 0, first, 1.0))
-            x = np.clip(x, 0.0, np.nextafter(1.0, 0.0))
-            piece = np.where(second[:, None, None], pieces[:, 1], pieces[:, 0])
-            w = sph.sample_uniform(piece[:, 0], piece[:, 1], piece[:, 2],
-                                   np.stack([x, u[..., 1][idx]], axis=-1))
+            w, total = _sample_clipped(self.tess.triangles[tri[idx]], self.normals(points)[idx[0]],
+                                       u0[idx], u[..., 1][idx])
             p = self._density(prob[idx], total) * points.scratch[self]["active"][rows]
             ok = (p > 0) & finite3(w)
             wi[idx] = np.where(ok[:, None], w, 0.0)
