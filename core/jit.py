@@ -61,6 +61,7 @@ WARMUP_STALE_SECONDS = 600      # a warm-up lock older than this is from a proce
 # while core/jit_warmup.py compiles it, or a test compares the two paths)
 enabled = False
 _spawned = False
+_blocked = ""                   # why no background compile could start, if one could not
 _lock = threading.Lock()
 
 
@@ -104,6 +105,8 @@ def status() -> str:
         return f"compiled kernels unavailable ({UNAVAILABLE}): shading with NumPy"
     if enabled:
         return "compiled kernels (numba, cached)"
+    if _blocked:
+        return f"compiled kernels not cached, and cannot be ({_blocked}): shading with NumPy"
     return ("compiled kernels not cached yet: shading with NumPy while a background "
             "process compiles them for the next render")
 
@@ -124,7 +127,7 @@ def prepare_render() -> bool:
 def start_background_compile() -> bool:
     """Start core/jit_warmup.py in a separate low-priority process, unless one is at work
     (its lock file is fresh) or this process started one already. True if started."""
-    global _spawned
+    global _spawned, _blocked
     with _lock:
         if _numba is None or _spawned:
             return False
@@ -136,10 +139,17 @@ def start_background_compile() -> bool:
                 return False
             with open(lock, "w") as fh:
                 fh.write(str(os.getpid()))
-        except OSError:         # no writable cache folder: numba could not cache either
+        except OSError as exc:  # no writable cache folder: numba could not cache either
+            _blocked = f"{folder} is not writable: {exc.strerror}; set NUMBA_CACHE_DIR"
             return False
         _spawned = True
-        paths = [p for p in sys.path if p and os.path.isdir(p)]
+        script = os.path.join(HERE, "jit_warmup.py")
+        args = [__name__.rpartition(".")[0], lock, *(p for p in sys.path if p and os.path.isdir(p))]
+        if os.path.basename(sys.executable).lower().startswith("blender"):
+            # a Blender whose sys.executable is itself: its Python runs the script
+            command = [sys.executable, "-b", "--factory-startup", "--python", script, "--", *args]
+        else:
+            command = [sys.executable, script, *args]
         kwargs = {}
         if os.name == "nt":
             kwargs["creationflags"] = (subprocess.CREATE_NO_WINDOW
@@ -147,12 +157,11 @@ def start_background_compile() -> bool:
         else:
             kwargs["start_new_session"] = True
         try:
-            subprocess.Popen([sys.executable, os.path.join(HERE, "jit_warmup.py"),
-                              __name__.rpartition(".")[0], lock, *paths],
-                             stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+            subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL, **kwargs)
-        except OSError:
+        except OSError as exc:
             _remove(lock)
+            _blocked = f"the compiler process could not start: {exc.strerror}"
             return False
         return True
 

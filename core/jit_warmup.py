@@ -119,4 +119,7 @@ def _import_core_as(name: str) -> None:
     spec.loader.exec_module(package)
 
 if __name__ == "__main__":
-    sys.exit(_main(sys.argv[1:]))
+    # inside a Blender binary (`blender -b --python jit_warmup.py -- ARGS`) the script's
+    # arguments follow "--"
+    args = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
+    sys.exit(_main(args))

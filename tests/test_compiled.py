@@ -277,3 +277,15 @@ def test_cli_compiles_the_kernels():
     from tessera.core import jit
     assert cli.main(["compile-kernels"]) == 0
     assert jit.compiled()
+
+
+def test_an_unwritable_kernel_cache_is_reported_and_numpy_renders(tmp_path):
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(blocker / "numba"))
+    env.pop("TESSERA_JIT", None)
+    code = "from tessera.core import jit; print(jit.prepare_render()); print(jit.status())"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, env=env).stdout.splitlines()
+    assert out[0] == "False"
+    assert "not writable" in out[1] and "NUMBA_CACHE_DIR" in out[1] and "NumPy" in out[1]
