@@ -137,6 +137,7 @@ class _Progress:
 def run_render(args) -> int:
     import time
     from ..core.scene import SceneError
+    from ..core import jit
     from . import export, pipeline, properties
     if not os.path.isfile(args.blend):
         raise SceneError(f"{args.blend!r} does not exist")
@@ -179,6 +180,7 @@ def run_render(args) -> int:
         finally:
             bar.close()
         write_frame(output, result.rgba, blend_scene)
+        jit.after_render()
         if stats_path:
             data = result.stats.to_json()
             data["frame"] = blend_scene.frame_current

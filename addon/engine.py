@@ -106,6 +106,7 @@ class _FrameRender:
             self.write(final.rgba, final.normal, final.albedo)
             engine.update_progress(1.0)
             self.report_done(final.stats)
+            jit.after_render()      # compiles the kernels, if not cached, for the next one
             for sink in _result_sinks:
                 sink.append((self.view_layer.name, final))
         except RenderCancelled:

@@ -10,9 +10,10 @@ Every kernel has a NumPy twin, which stays the reference (tests/test_compiled.py
 the two together) and the fallback. Compiling the kernels takes several seconds, once
 per machine and version: numba caches them on disk beside the modules (`cache=True`). A
 render never waits for that. Until a cache is complete (its marker file is written), a
-process renders with NumPy and has the kernels compiled by a separate, low-priority
-process (core/jit_warmup.py); a later render, in this process or another, then uses
-them. `TESSERA_JIT=0` in the environment turns the kernels off.
+process renders with NumPy, and when that render is done it has the kernels compiled
+by a separate, low-priority process (core/jit_warmup.py); a later render, in this
+process or another, then uses them. Registering the extension in Blender starts the
+compile too, so that the first F12 usually finds them ready. `TESSERA_JIT=0` in the environment turns the kernels off.
 """
 from __future__ import annotations
 
@@ -22,7 +23,6 @@ import subprocess
 import sys
 import threading
 import time
-
 
 
 def _import_numba():
@@ -107,21 +107,26 @@ def status() -> str:
         return "compiled kernels (numba, cached)"
     if _blocked:
         return f"compiled kernels not cached, and cannot be ({_blocked}): shading with NumPy"
-    return ("compiled kernels not cached yet: shading with NumPy while a background "
-            "process compiles them for the next render")
+    return ("compiled kernels not cached yet: shading with NumPy; a background process "
+            "compiles them after this render, for the next one")
 
 
 def prepare_render() -> bool:
-    """Called before a render: turn the kernels on if their compiled code is cached,
-    else start compiling it in the background (once per process) and render with NumPy.
-    Returns whether the kernels are on."""
+    """Called before a render: turn the kernels on if their compiled code is cached.
+    Returns whether they are on."""
     global enabled
-    if _numba is not None and not enabled:
-        if compiled():
-            enabled = True
-        else:
-            start_background_compile()
+    if _numba is not None and not enabled and compiled():
+        enabled = True
     return enabled
+
+
+def after_render() -> None:
+    """Called when a render has written its image: if the kernels are not cached yet,
+    start compiling them now, for the next render. Not before or during the render:
+    on two cores a compiler beside it slowed a first render by a third (benchmarks/
+    README.md, "Compiled kernels")."""
+    if _numba is not None and not enabled and not compiled():
+        start_background_compile()
 
 
 def start_background_compile() -> bool:

@@ -1,6 +1,6 @@
 """Compile and cache every kernel of core/jit.py, then write the marker that lets renders
 use them. Run in a process of its own, at low priority, by jit.start_background_compile
-(a render never waits for it), and by setup.sh:
+(after a render, which never waits for it), and by `tessera compile-kernels`:
 
     python core/jit_warmup.py [PACKAGE [LOCK_FILE [SYS_PATH_ENTRY ...]]]
 
@@ -86,8 +86,12 @@ def _main(argv: list[str]) -> int:
     name = argv[0] if argv else "tessera.core"
     lock = argv[1] if len(argv) > 1 else None
     sys.path[:0] = [p for p in argv[2:] if p not in sys.path]   # the caller's packages
-    if hasattr(os, "nice"):
-        os.nice(10)        # the render that started it has the cores first
+    # whatever else runs has the cores first: Linux's idle class, else the lowest nice
+    try:
+        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
+    except (AttributeError, OSError):
+        if hasattr(os, "nice"):
+            os.nice(19)
     try:
         _import_core_as(name)
         print(importlib.import_module(f"{name}.jit_warmup").compile_all())

@@ -154,14 +154,14 @@ def test_tessera_jit_0_turns_the_kernels_off():
 
 
 def test_a_render_never_waits_for_the_compiler(tmp_path):
-    """On a machine without cached kernels, the first render shades with NumPy at once
-    and a background process compiles them; once its marker is written, the next process
-    shades with the kernels, loaded from the cache."""
+    """On a machine without cached kernels, the first render shades with NumPy at once,
+    and once it is done a background process compiles them; once its marker is written,
+    the next process shades with the kernels, loaded from the cache."""
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
     env.pop("TESSERA_JIT", None)
     code = ("import time; t = time.perf_counter(); from tessera.core import jit; "
             "on = jit.prepare_render(); print(on, round(time.perf_counter() - t, 2)); "
-            "print(jit.marker_path())")
+            "print(jit.marker_path()); jit.after_render()")
     first = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                            check=True, env=env).stdout.split()
     assert first[0] == "False" and float(first[1]) < 5.0     # no compiling in the caller
@@ -284,7 +284,8 @@ def test_an_unwritable_kernel_cache_is_reported_and_numpy_renders(tmp_path):
     blocker.write_text("not a folder")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(blocker / "numba"))
     env.pop("TESSERA_JIT", None)
-    code = "from tessera.core import jit; print(jit.prepare_render()); print(jit.status())"
+    code = ("from tessera.core import jit; print(jit.prepare_render()); jit.after_render(); "
+            "print(jit.status())")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True, env=env).stdout.splitlines()
     assert out[0] == "False"
