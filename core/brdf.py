@@ -390,12 +390,11 @@ def _lobes_compiled(p: SurfaceParams, n: np.ndarray, wo: np.ndarray) -> _Lobes:
     """_lobes by brdf_compiled.lobes_kernel, for (P, 1) views."""
     P = n.shape[0]
 
-    def per_point(x, dtype, width=None):
+    def per_point(x, dtype, width=None):      # contiguous, writable: one kernel signature
         shape = (P, 1) if width is None else (P, 1, width)
-        return np.ascontiguousarray(np.broadcast_to(x, shape).reshape(
-            (P,) if width is None else (P, width)), dtype)
-    scalars = {k: np.empty(P, bool if k in ("singular", "diffuse_on", "spec_on") else np.float64)
-               for k in _LOBE_SCALARS}
+        return np.require(np.broadcast_to(x, shape).reshape(
+            (P,) if width is None else (P, width)), dtype, ("C", "W"))
+    scalars = {k: np.empty(P, bool if k in _LOBE_FLAGS else np.float64) for k in _LOBE_SCALARS}
     colors = {k: np.empty((P, 3)) for k in _LOBE_COLORS if k != "unbent"}
     spec_albedo = np.empty((P, 3))
     t_ior, t_schlick = albedo_tables()
@@ -505,6 +504,7 @@ def eval_pdf_prepared(lo: _Lobes, wi) -> tuple[np.ndarray, np.ndarray]:
 _LOBE_SCALARS = ("cos_v", "alpha2", "singular", "w_diel", "ior", "w_metal", "diffuse_on",
                  "spec_on", "p_diffuse", "p_spec")
 _LOBE_COLORS = ("n", "v", "diffuse", "f_const", "f0_metal", "unbent")
+_LOBE_FLAGS = ("singular", "diffuse_on", "spec_on")     # bool arrays (one kernel signature)
 
 
 def _flat_lobes(lo: _Lobes, points: int):
@@ -514,11 +514,14 @@ def _flat_lobes(lo: _Lobes, points: int):
     if flat is not None and flat[0] == points:
         return flat[1]
     try:
-        scalars = [np.ascontiguousarray(np.broadcast_to(getattr(lo, k), (points, 1))
-                                        .reshape(points), np.float64) for k in _LOBE_SCALARS]
-        colors = [np.ascontiguousarray(np.broadcast_to(
+        # contiguous and writable, as _lobes_compiled's own (numba compiles read-only
+        # arrays, such as broadcast views, as a signature of their own)
+        scalars = [np.require(np.broadcast_to(getattr(lo, k), (points, 1)).reshape(points),
+                              bool if k in _LOBE_FLAGS else np.float64, ("C", "W"))
+                   for k in _LOBE_SCALARS]
+        colors = [np.require(np.broadcast_to(
             lo.n if k == "unbent" and lo.unbent is None else getattr(lo, k), (points, 1, 3))
-            .reshape(points, 3), np.float64) for k in _LOBE_COLORS]
+            .reshape(points, 3), np.float64, ("C", "W")) for k in _LOBE_COLORS]
     except ValueError:          # not broadcastable to one view per point
         return None
     arrays = (*scalars, *colors, lo.unbent is not None)

@@ -290,3 +290,34 @@ def test_an_unwritable_kernel_cache_is_reported_and_numpy_renders(tmp_path):
                          check=True, env=env).stdout.splitlines()
     assert out[0] == "False"
     assert "not writable" in out[1] and "NUMBA_CACHE_DIR" in out[1] and "NumPy" in out[1]
+
+
+@pytest.mark.parametrize("strategy", ["mis", "regions"])
+def test_the_warm_up_compiles_what_renders_call(strategy):
+    """A render finds every kernel it calls compiled for its argument types: none is
+    compiled again mid-render (numba compiles a new signature for, e.g., a read-only
+    array), which would stall a render for seconds on a new machine."""
+    import dataclasses
+    from pathlib import Path
+    from tessera.addon import export
+    from tessera.core import (brdf_compiled, environment_compiled, jit_warmup,
+                              region_sampler_compiled, sobol_compiled, tessellation_compiled)
+    from tessera.core.integrator import Renderer
+    from tessera.core.plan import plan_render
+    from tessera.core.settings import RenderSettings
+    if jit.UNAVAILABLE:
+        pytest.skip(jit.UNAVAILABLE)
+    jit_warmup.compile_all()
+    kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
+                                       region_sampler_compiled, tessellation_compiled)
+               for n in dir(m) if n.endswith("_kernel")]
+    before = {k: len(k.signatures) for k in kernels}
+    blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
+    scene = export.export_file(str(blend))
+    scene.camera = dataclasses.replace(scene.camera, resolution_x=48, resolution_y=32,
+                                       resolution_percentage=100)
+    Renderer(plan_render(scene, RenderSettings(samples=2, strategy=strategy,
+                                               use_precompute_cache=False))).render()
+    grew = {f"{k.__module__}.{k.__name__}": k.signatures for k in kernels
+            if len(k.signatures) != before[k]}
+    assert not grew, grew
