@@ -30,6 +30,10 @@ from .tracing import surface_at
 # a second thread added 1.5x, at 2 M 1.8x (metal_sun)
 _REGION_TABLE_ENTRIES = 1 << 21
 _MIN_REGION_CHUNK = 1024
+# and so that points x light samples stays under this many directions per technique: at
+# 2 light samples a whole batch of today's largest (128 x 128 pixels x 8 samples), at 16
+# an eighth of it, so memory_budget's bytes per camera sample hold for any count
+_DIRECTIONS_PER_CHUNK = 1 << 18
 
 
 def _first_of_each_pixel(pixel_of: np.ndarray) -> np.ndarray:
@@ -107,10 +111,11 @@ class CameraSampleShader:
                                                 sc, ns, ng, wo)
             params = params.expand()
             total = np.zeros((h.size, 3))
-            k = self.settings.light_samples
+            k = self.strategy.light_samples
             dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
             share = self._chunk is not None and self.settings.use_pixel_region_tables
-            for part in self._chunks(pixel_ids[h], aligned=share):
+            step = max(1, _DIRECTIONS_PER_CHUNK // k)
+            for part in self._chunks(pixel_ids[h], min(step, self._chunk or step), share):
                 points = ShadingPoints(position[part], ng[part], ns[part], wo[part],
                                        params.take(part), h[part],
                                        unbent=None if ns is smooth else smooth[part])
@@ -149,12 +154,12 @@ class CameraSampleShader:
         value = np.where(np.isfinite(value), value, 0.0)
         return value, albedo, normal, coverage, m, shadow_rays
 
-    def _chunks(self, pixel_of: np.ndarray, aligned: bool) -> list[slice]:
-        """Slices of the hit points shaded together: at most about self._chunk points
-        (all of them without a region plan); `aligned` moves each cut to the next change of
-        pixel, so a pixel's samples share a chunk whatever the tile (pixel-major order)."""
+    @staticmethod
+    def _chunks(pixel_of: np.ndarray, step: int, aligned: bool) -> list[slice]:
+        """Slices of the hit points shaded together, of about `step` points; `aligned` moves
+        each cut to the next change of pixel, so a pixel's samples share a chunk whatever
+        the tile (pixel-major order)."""
         n = pixel_of.size
-        step = self._chunk or max(n, 1)
         cuts = list(range(step, n, step))
         if aligned and cuts:
             starts = np.flatnonzero(np.r_[True, pixel_of[1:] != pixel_of[:-1]])

@@ -117,7 +117,7 @@ class Renderer:
             rays_per_second=rays / elapsed if elapsed > 0 else 0.0,
             est_relmse=film.relmse(),
             mean_luminance=film.mean_luminance(),
-            light_samples=self.settings.light_samples,
+            light_samples=self.strategy.light_samples,
             build=log,
             precompute=dict(self.plan.precompute),
             warnings=list(self.scene.warnings),

@@ -6,7 +6,8 @@ lookup and sampling tables, the strategy's choice (the settings' one, unless the
 makes its precomputation pointless), the region plan (tessellation and the convolution
 maps of the lobes in use), the visibility cache (unless the probe finds too little
 occlusion) and the strategy itself; for `auto`, a seeded pilot then picks `regions` or
-`mis` (core/strategy_choice.py). Every stage goes into the plan's BuildLog: its time,
+`mis`, and with Light Samples at 0 (automatic) it picks their count too
+(core/strategy_choice.py). Every stage goes into the plan's BuildLog: its time,
 what it built or why it was skipped, and whether the precompute cache had it. The
 Renderer only consumes the plan.
 """
@@ -105,18 +106,27 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                                  precompute)
         check_cancel(should_stop)
 
+    auto = st.strategy == "auto" and name == "regions"
+    counts = strategy_choice.light_sample_choices(st.light_samples,
+                                                  cam.width * cam.height * st.samples)
     with log.stage("strategy") as stage:
         strategy = make_strategy(name, environment, st, region_plan=region_plan,
                                  visibility=visibility, suns=scene.suns)
+        strategy.light_samples = counts[0]
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions
-        if st.strategy == "auto" and name == "regions":
+        if auto:
             stage.built = f"strategy auto: regions ({stage.built.split(': ', 1)[1]}) or mis, by a pilot"
-    if st.strategy == "auto" and name == "regions":
-        strategy = _pilot_choice(scene, st, tracer, environment, region_plan,
-                                 [strategy, make_strategy("mis", environment, st, suns=scene.suns)], log,
-                                 should_stop)
+        if len(counts) == 1:
+            stage.built += (f"; {counts[0]} light samples" + (
+                " (a render this short is not worth a pilot for the count)"
+                if st.light_samples == 0 else ""))
+    if auto or len(counts) > 1:
+        candidates = [strategy] + ([make_strategy("mis", environment, st, suns=scene.suns)]
+                                   if auto else [])
+        strategy = _pilot_choice(scene, st, tracer, environment, region_plan, candidates,
+                                 counts, log, should_stop)
         if strategy.name != "regions":
             # the render shades without region tables: no chunking for them, and the
             # maps and the visibility cache need not stay in memory
@@ -127,26 +137,35 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                       precompute)
 
 
-def _pilot_choice(scene, st, tracer, environment, region_plan, strategies,
+def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, counts: tuple,
                   log: BuildLog, should_stop):
-    """The `auto` strategy's choice among `strategies` (core/strategy_choice.py)."""
-    triangles = region_plan.tessellation.triangles.shape[0]
+    """The pilot's choice among `strategies` and of the light samples per camera sample
+    among `counts` (core/strategy_choice.py)."""
+    triangles = 0 if region_plan is None else region_plan.tessellation.triangles.shape[0]
     tables = strategy_choice.tables_per_sample(st.samples, st.max_pass_samples,
                                                st.use_pixel_region_tables)
-    candidates = [strategy_choice.Candidate(s, strategy_choice.relative_cost(s.name, triangles,
-                                                                             tables))
-                  for s in strategies]
+
+    def cost_of(strategy):
+        return lambda k: strategy_choice.relative_cost(strategy.name, triangles, tables, k,
+                                                       len(strategy.techniques))
+    candidates = [strategy_choice.Candidate(s, cost_of(s)) for s in strategies]
     shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan)
 
-    def shade(strategy, pixel_ids, sample_idx):
+    def shade(strategy, light_samples, pixel_ids, sample_idx, seed):
         check_cancel(should_stop)
         shader.strategy = strategy
-        return shader.shade(pixel_ids, sample_idx, seed=strategy_choice.PILOT_SEED)[0]
+        strategy.light_samples = light_samples
+        return shader.shade(pixel_ids, sample_idx, seed=seed)[0]
     with log.stage("strategy_choice") as stage:
-        best, stage.built = strategy_choice.choose(candidates, shade, scene.camera.width,
-                                                   scene.camera.height)
-        stage.details = {c.strategy.name: {"relative_variance": c.variance,
-                                           "relative_cost": c.cost} for c in candidates}
+        best, why = strategy_choice.choose(candidates, shade, scene.camera.width,
+                                           scene.camera.height, light_samples=counts)
+        stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why
+        stage.details = {c.strategy.name: {"relative_variance": c.variance(c.light_samples),
+                                           "relative_cost": c.cost(c.light_samples),
+                                           "light_samples": c.light_samples,
+                                           "pilot_variances": list(c.variances)}
+                         for c in candidates}
+    best.strategy.light_samples = best.light_samples
     return best.strategy
 
 

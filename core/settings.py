@@ -152,9 +152,12 @@ SETTINGS: tuple[Setting, ...] = (
                    ("pixel", "Pixel Product",
                     "Per-point product on a coarse grid: slow, a correctness baseline", 4)),
             cli="--strategy", blender="tessera.strategy"),
-    Setting("light_samples", "int", 2, "Sampling", "Light Samples",
-            "Light directions per technique per camera sample; they share the point's setup",
-            min=1, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
+    Setting("light_samples", "int", 0, "Sampling", "Light Samples",
+            "Light directions per technique per camera sample; they share the point's "
+            "setup. 0: automatic, 1 to 16 as a short pilot expects the cleanest image in "
+            "the same time (the stats say which); a camera sample then costs more and is "
+            "cleaner, so fewer samples are needed",
+            min=0, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
     # -- regions ---------------------------------------------------------------------
     Setting("regions", "int", 256, "Regions", "Regions",
             "Spherical triangles the sphere of directions is cut into, finer where the "

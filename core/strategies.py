@@ -162,6 +162,8 @@ class Strategy:
     name: str
     techniques: list
     heuristic: str = "balance"   # or "power"
+    # directions each technique draws per camera sample (they share the point's setup)
+    light_samples: int = 2
 
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
@@ -181,6 +183,8 @@ def make_strategy(name: str, environment, settings, region_plan=None,
     (core.visibility_cache) for its weights. Suns of non-zero angle (core.sun) add a
     technique sampling their cones to any strategy."""
     strategy = _strategy_named(name, environment, settings, region_plan, visibility)
+    # 0 (automatic) is decided by the plan (core/strategy_choice.py)
+    strategy.light_samples = int(settings.light_samples) or 2
     cones = [s for s in suns if not s.is_delta]
     if cones:
         strategy.techniques.append(SunTechnique(cones))

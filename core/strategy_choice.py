@@ -1,15 +1,22 @@
-"""The `auto` strategy: whichever of `regions` and `mis` should give the cleaner image in
-the same time, decided per scene before the render.
+"""Choices made per scene before the render, by a short pilot: the `auto` strategy
+(whichever of `regions` and `mis` should give the cleaner image in the same time) and,
+when Light Samples is 0 (automatic), how many light samples each camera sample draws.
 
 Efficiency at equal time is 1 / (variance per sample x cost per sample). The variance
-is measured: a short pilot renders a sparse grid of pixels with each candidate, at the
-render's own seed, and takes each pixel's relative variance across its samples. The cost
-is a model, not a stopwatch, and the pilot has its own seed, so a scene and its settings
-always make the same choice whatever the render's seed (an animated seed must not make a
-farm's frames flicker between strategies): CPU time per camera sample relative to `mis`,
-measured on the sample scenes (benchmarks/README.md, "Cost per camera sample"). The region
-sampler's part grows with its M triangles. A tie
-goes to the cheaper strategy.
+is measured: a short pilot renders a sparse grid of pixels with each candidate, at
+PILOT_LIGHT_SAMPLES' two counts, twice with two seeds, and takes the relative variance of
+each pixel's mean from the two means' difference. The mean's, not one sample's: a pixel's
+samples are one stratified set (core/sample_pattern.py), so the spread of single samples
+overstates what the camera rays add to the mean (at 8 samples, on the sample scenes, it
+predicted 4 light samples best where 16 measured best). A pixel mean's variance is
+modelled as A + B / K for K light samples (A: what the camera rays vary, their pixel
+footprint; B: what the light samples vary), A and B fitted to the two pilots. The cost is a model, not a stopwatch, and the pilot has its
+own seed, so a scene and its settings always make the same choice whatever the render's
+seed (an animated seed must not make a farm's frames flicker between strategies): CPU time
+per camera sample relative to `mis` at 2 light samples, a per-camera-sample part plus a
+part per light sample, measured on the sample scenes (benchmarks/README.md, "Light
+samples per camera sample"). The region sampler's per-point table adds a part that grows
+with its M triangles. A tie goes to the cheaper candidate.
 """
 from __future__ import annotations
 
@@ -20,26 +27,52 @@ import numpy as np
 
 from .scheduler import pass_samples
 
-PILOT_PIXELS = 1024          # pixels on the pilot's grid, spread over the frame
-PILOT_SAMPLES = 8            # camera samples per pilot pixel
-PILOT_SEED = 0x5EED          # the pilot's own: the choice must not follow the render's seed
-# Time per camera sample relative to mis, at 2 threads, measured 2026-12-21 with the
-# compiled kernels by benchmarks/shading_cost.py on the four benchmark scenes at 320x240,
-# 16 spp, with and without pixel tables (1.7-2.1x with, 2.2-2.9x without): regions = a
-# per-sample part (1.5-1.7, mean 1.6) + the per-table part, the O(M) weights and
-# visibility factors (0.6-1.25 at M = 256, mean 0.9) times the tables built per camera
-# sample (benchmarks/README.md, "Compiled kernels")
-REGIONS_FIXED_COST = 1.6
+PILOT_PIXELS = 512           # pixels on the pilot's grid, spread over the frame
+PILOT_SAMPLES = 8            # camera samples per pilot pixel and seed
+# the pilot's own two: the choice must not follow the render's seed
+PILOT_SEEDS = (0x5EED, 0x5EED + 1)
+# the two light-sample counts each candidate's pilot renders with, and those a render may get
+PILOT_LIGHT_SAMPLES = (2, 8)
+LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
+# a render of fewer camera samples than this (about 20 pilots' worth: 320x240 at 4 spp)
+# is too short for the count's pilot to pay for itself: it gets DEFAULT_LIGHT_SAMPLES
+# (and `auto`'s pilot, if any, runs at that count alone). A time-limited render counts as
+# long.
+MIN_CAMERA_SAMPLES_TO_CHOOSE = 320 * 240 * 4
+DEFAULT_LIGHT_SAMPLES = 2
+# Time per camera sample relative to mis at 2 light samples, at 2 threads, measured
+# 2026-12-22 with the compiled kernels on the four benchmark scenes at 640x480, 8 spp, 1 to
+# 16 light samples (benchmarks/README.md, "Light samples per camera sample"): a part per
+# camera sample (camera ray, surface, lobes, numbers) plus a part per light sample and
+# technique (sampling, the other techniques' densities, radiance, one shadow ray), and for
+# the regions the O(M) per-point weights and visibility factors (0.6-1.25 at M = 256, mean
+# 0.9) times the tables built per camera sample
+CAMERA_SAMPLE_COST = 0.3
+REGIONS_CAMERA_SAMPLE_COST = 0.5
+LIGHT_SAMPLE_COST_PER_TECHNIQUE = 0.18
 REGIONS_COST_PER_256_TRIANGLES = 0.9
 
 
-def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.0) -> float:
-    """Modelled CPU time per camera sample of a strategy, in units of mis's; the regions'
-    per-point weights are built `tables_per_sample` times per camera sample."""
+def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.0,
+                  light_samples: int = 2, techniques: int = 2) -> float:
+    """Modelled CPU time per camera sample of a strategy with `techniques` techniques
+    drawing `light_samples` directions each, in units of mis's at 2 light samples; the
+    regions' per-point weights are built `tables_per_sample` times per camera sample."""
+    per_light_sample = LIGHT_SAMPLE_COST_PER_TECHNIQUE * techniques * light_samples
     if name != "regions":
-        return 1.0
-    return (REGIONS_FIXED_COST
+        return CAMERA_SAMPLE_COST + per_light_sample
+    return (REGIONS_CAMERA_SAMPLE_COST + per_light_sample
             + REGIONS_COST_PER_256_TRIANGLES * triangles / 256 * tables_per_sample)
+
+
+def variance_model(low: float, high: float, counts=PILOT_LIGHT_SAMPLES) -> tuple[float, float]:
+    """(A, B) of variance(K) = A + B / K through the pilots' variances at the two counts,
+    neither negative (a pilot's noise, or Sobol' points doing better than 1 / K, must not
+    predict a negative variance)."""
+    k_lo, k_hi = counts
+    b = max((low - high) / (1.0 / k_lo - 1.0 / k_hi), 0.0)
+    a = max(high - b / k_hi, 0.0)
+    return a, b
 
 
 def tables_per_sample(samples: int, max_pass_samples: int, shared: bool) -> float:
@@ -65,37 +98,67 @@ def pilot_pixels(width: int, height: int, count: int = PILOT_PIXELS) -> np.ndarr
     return (ys[:, None] * width + xs[None, :]).reshape(-1)
 
 
-def relative_variance(values: np.ndarray) -> float:
-    """Mean over pixels of the variance of one sample, relative to the pixel's mean
-    (values: (pixels, samples, 3)), with the same 0.01 floor as relMSE."""
-    mean = values.mean(axis=1)
-    var = values.var(axis=1, ddof=1)
-    return float(np.mean(var / (mean ** 2 + 1e-2)))
+def light_sample_choices(setting: int, camera_samples: int) -> tuple:
+    """The counts the pilot may choose from: the setting's own when it gives one (> 0),
+    else LIGHT_SAMPLE_CHOICES, or DEFAULT_LIGHT_SAMPLES alone for a short render
+    (camera_samples: the render's, 0 for a time-limited one)."""
+    if setting > 0:
+        return (int(setting),)
+    if 0 < camera_samples < MIN_CAMERA_SAMPLES_TO_CHOOSE:
+        return (DEFAULT_LIGHT_SAMPLES,)
+    return LIGHT_SAMPLE_CHOICES
+
+
+def relative_variance(first: np.ndarray, second: np.ndarray) -> float:
+    """Mean over pixels of the variance of a pixel's mean, relative to the mean, from two
+    independent renders' means (first, second: (pixels, samples, 3)), in units of one
+    sample's (times the samples), with the same 0.01 floor as relMSE."""
+    a, b = first.mean(axis=1), second.mean(axis=1)
+    mean = 0.5 * (a + b)
+    return float(np.mean(0.5 * (a - b) ** 2 / (mean ** 2 + 1e-2))) * first.shape[1]
 
 
 @dataclasses.dataclass
 class Candidate:
     strategy: object          # core.strategies.Strategy
-    cost: float               # relative_cost
-    variance: float = 0.0     # relative_variance of the pilot
+    cost: Callable            # light samples -> relative_cost
+    # the pilot's relative variances at PILOT_LIGHT_SAMPLES, and the count chosen
+    variances: tuple = ()
+    light_samples: int = 0
 
-    @property
-    def error_at_equal_time(self) -> float:
-        return self.cost * self.variance
+    def variance(self, light_samples: int) -> float:
+        a, b = variance_model(*self.variances)
+        return a + b / light_samples
+
+    def error_at_equal_time(self, light_samples: int) -> float:
+        return self.cost(light_samples) * self.variance(light_samples)
 
 
 def choose(candidates: list[Candidate], shade: Callable, width: int, height: int,
-           samples: int = PILOT_SAMPLES):
-    """(the chosen Candidate, a line saying why). shade(strategy, pixel_ids, sample_idx)
-    gives the (n, 3) radiance of one camera sample per entry."""
+           samples: int = PILOT_SAMPLES, light_samples=LIGHT_SAMPLE_CHOICES):
+    """(the chosen Candidate, with its light_samples set, and a line saying why).
+    shade(strategy, light_samples, pixel_ids, sample_idx, seed) gives the (n, 3) radiance
+    of one camera sample per entry. `light_samples`: the counts a candidate may get (one count:
+    that one, and a single pilot at it)."""
     pixels = pilot_pixels(width, height)
     pids = np.repeat(pixels, samples)
     sidx = np.tile(np.arange(samples), pixels.size)
+    counts = PILOT_LIGHT_SAMPLES if len(light_samples) > 1 else (light_samples[0],) * 2
     for c in candidates:
-        values = shade(c.strategy, pids, sidx)
-        c.variance = relative_variance(values.reshape(pixels.size, samples, 3))
-    best = min(candidates, key=lambda c: (c.error_at_equal_time, c.cost))
-    why = "; ".join(f"{c.strategy.name}: relative variance {c.variance:.3g} x cost "
-                    f"{c.cost:.2f}" for c in candidates)
-    return best, (f"auto: {best.strategy.name} expected cleanest at equal time ({why}; "
-                  f"pilot of {pixels.size} pixels x {samples} samples)")
+        c.variances = tuple(
+            relative_variance(*(shade(c.strategy, k, pids, sidx, seed).reshape(
+                pixels.size, samples, 3) for seed in PILOT_SEEDS))
+            for k in dict.fromkeys(counts))
+        if len(c.variances) == 1:
+            c.variances *= 2
+        c.light_samples = min(light_samples, key=lambda k: (c.error_at_equal_time(k), c.cost(k)))
+    best = min(candidates, key=lambda c: (c.error_at_equal_time(c.light_samples),
+                                          c.cost(c.light_samples)))
+    why = "; ".join(
+        f"{c.strategy.name}: relative variance {c.variance(c.light_samples):.3g} x cost "
+        f"{c.cost(c.light_samples):.2f} at {c.light_samples} light samples"
+        for c in candidates)
+    return best, (f"{best.strategy.name} at {best.light_samples} light samples expected "
+                  f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x {samples} "
+                  f"samples x {len(PILOT_SEEDS)} seeds at {' and '.join(str(k) for k in dict.fromkeys(counts))} light "
+                  "samples)")

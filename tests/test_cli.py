@@ -94,7 +94,7 @@ def test_visibility_cache_settings_reach_the_pre_pass(tmp_path):
     (["render", GLOSSY, "-o", "x.exr", "--samples", "0"], "sample count, a time limit"),
     (["render", GLOSSY, "-o", "x.exr", "--percentage", "0"], "percentage"),
     (["render", GLOSSY, "-o", "x.exr", "--threads", "-3"], "Threads (threads) must be in [0, 1024]"),
-    (["render", GLOSSY, "-o", "x.exr", "--light-samples", "100000"], "(light_samples) must be in [1, 256]"),
+    (["render", GLOSSY, "-o", "x.exr", "--light-samples", "100000"], "(light_samples) must be in [0, 256]"),
     (["render", GLOSSY, "-o", "x.exr", "--seed", str(2 ** 64)], "Seed (seed) must be in [0, 2147483647]"),
     (["render", GLOSSY, "-o", "x.exr", "--resolution", "65536x65536"],
      "image buffers 859.0 GB"),

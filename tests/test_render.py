@@ -241,10 +241,12 @@ def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_
                        [glossy, WHITE], world, res=(40, 30))
     r = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=2)))
     stage = r.plan.log.find("strategy_choice")
-    assert stage is not None and stage.built.startswith(f"auto: {r.strategy.name} ")
+    assert stage is not None and stage.built.startswith(f"auto: {r.strategy.name} at ")
     errors = {name: d["relative_variance"] * d["relative_cost"] for name, d in stage.details.items()}
     assert set(errors) == {"regions", "mis"} and all(e > 0 for e in errors.values())
     assert r.strategy.name == min(errors, key=errors.get)
+    # a render this short keeps the default count: the pilot compares at it alone
+    assert r.strategy.light_samples == stage.details[r.strategy.name]["light_samples"] == 2
     # the cost is a model and the pilot has its own seed: the same scene makes the same
     # choice, whatever the render's seed (an animated seed must not flip it)
     again = Renderer(plan_render(scene, RenderSettings(samples=1, regions=64, seed=7)))

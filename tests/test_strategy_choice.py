@@ -1,0 +1,125 @@
+"""The pilot's choices (core/strategy_choice.py): the variance model, the light-sample
+count, and the renders that follow them."""
+import numpy as np
+import pytest
+
+from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
+from tessera.core import camera_samples, strategy_choice
+from tessera.core.integrator import Renderer, render
+from tessera.core.plan import plan_render
+from tessera.core.scene import DIFFUSE, GLOSSY, World
+from tessera.core.settings import RenderSettings
+
+WHITE = dict(name="white", kind=DIFFUSE, base_color=(1.0, 1.0, 1.0))
+
+
+@pytest.mark.parametrize("a, b", [(0.0, 1.0), (0.3, 0.0), (0.02, 5.0), (1e-9, 1e-9)])
+def test_the_variance_model_goes_through_both_pilots(a, b):
+    lo, hi = strategy_choice.PILOT_LIGHT_SAMPLES
+    fitted = strategy_choice.variance_model(a + b / lo, a + b / hi)
+    np.testing.assert_allclose(fitted, (a, b), rtol=1e-9, atol=1e-15)
+
+
+def test_the_variance_model_never_predicts_a_negative_variance():
+    # more light samples measured noisier (a pilot's noise): no light-sample part; a fall
+    # faster than 1 / K (Sobol' points): no camera part
+    assert strategy_choice.variance_model(0.1, 0.2) == (0.2, 0.0)
+    a, b = strategy_choice.variance_model(1.0, 0.01)
+    assert a == 0.0 and b > 0
+
+
+def test_the_relative_variance_of_two_means_is_one_samples_for_independent_samples():
+    rng = np.random.default_rng(3)
+    mean, sd, samples = 2.0, 0.5, 8
+    first, second = (mean + sd * rng.standard_normal((4000, samples, 3)) for _ in range(2))
+    got = strategy_choice.relative_variance(first, second)
+    assert got == pytest.approx(sd ** 2 / (mean ** 2 + 1e-2), rel=0.05)
+
+
+def _fake_candidate(camera_part: float, light_part: float):
+    """A candidate whose samples vary by camera_part per camera sample plus light_part / K
+    per light-sample mean, with the mis cost model."""
+    def shade(strategy, k, pixel_ids, sample_idx, seed):
+        rng = np.random.default_rng([seed, k])
+        n = pixel_ids.size
+        return (1.0 + np.sqrt(camera_part) * rng.standard_normal((n, 3))
+                + np.sqrt(light_part / k) * rng.standard_normal((n, 3)))
+
+    class Named:
+        name = "mis"
+    cost = lambda k: strategy_choice.relative_cost("mis", light_samples=k)
+    return strategy_choice.Candidate(Named(), cost), shade
+
+
+@pytest.mark.parametrize("camera_part, light_part, expected", [
+    (0.0, 1.0, 16),        # only the light samples vary: as many as allowed
+    (1.0, 0.01, 1),        # only the camera rays vary: one light sample is enough
+    (0.2, 1.0, 2),         # both: where cost x (A + B / K) is least (10 % below 1 and 4)
+])
+def test_the_light_sample_count_minimises_the_modelled_error_at_equal_time(
+        camera_part, light_part, expected):
+    candidate, shade = _fake_candidate(camera_part, light_part)
+    best, why = strategy_choice.choose([candidate], shade, 64, 48)
+    assert best is candidate and best.light_samples == expected, why
+    errors = {k: candidate.error_at_equal_time(k) for k in strategy_choice.LIGHT_SAMPLE_CHOICES}
+    assert min(errors, key=errors.get) == expected
+    assert f"at {expected} light samples" in why
+
+
+def test_a_count_given_by_the_settings_is_kept_and_piloted_once():
+    candidate, shade = _fake_candidate(0.0, 1.0)
+    counts = []
+    best, _ = strategy_choice.choose(
+        [candidate], lambda s, k, *rest: counts.append(k) or shade(s, k, *rest), 64, 48,
+        light_samples=(3,))
+    assert best.light_samples == 3 and set(counts) == {3}
+    assert len(counts) == len(strategy_choice.PILOT_SEEDS)
+
+
+def _glossy_under_a_sun(res=(32, 24)):
+    world = World(image=sun_sky_image(64, 32, sun_dir=(0.3, 0.5, 0.8), sun_ratio=1e3))
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.3)
+    return make_scene([(*uv_sphere(center=(0, 0, 1.0), radius=1.0, rings=16, segments=32), 0),
+                       (*plane(size=20), 1)], [glossy, WHITE], world, eye=(0, -4, 1.5),
+                      target=(0, 0, 0.6), res=res)
+
+
+def test_automatic_light_samples_are_chosen_for_any_strategy_and_stated(monkeypatch):
+    monkeypatch.setattr(strategy_choice, "MIN_CAMERA_SAMPLES_TO_CHOOSE", 0)
+    scene = _glossy_under_a_sun()
+    r = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis", seed=1)))
+    stage = r.plan.log.find("strategy_choice")
+    assert stage is not None and stage.built.startswith("light samples: mis at ")
+    chosen = stage.details["mis"]["light_samples"]
+    assert chosen in strategy_choice.LIGHT_SAMPLE_CHOICES
+    assert r.strategy.light_samples == chosen
+    # under a sun the light samples vary far more than the camera rays do
+    assert chosen > 2
+    assert r.render().stats.light_samples == chosen
+    # a count the settings give is used as it is, with no pilot for it
+    fixed = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis",
+                                                       light_samples=3)))
+    assert fixed.strategy.light_samples == 3 and fixed.plan.log.find("strategy_choice") is None
+
+
+@pytest.mark.parametrize("samples, expected", [(1, (2,)), (3, (2,)), (4, None), (0, None)])
+def test_a_short_render_keeps_the_default_count_and_says_why(samples, expected):
+    # 320x240: 4 samples (or a time limit) are worth a pilot for the count, 3 are not
+    choices = strategy_choice.light_sample_choices(0, 320 * 240 * samples)
+    assert choices == (expected or strategy_choice.LIGHT_SAMPLE_CHOICES)
+    assert strategy_choice.light_sample_choices(5, 320 * 240 * samples) == (5,)
+    scene = _glossy_under_a_sun((16, 12))
+    r = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis")))
+    assert r.strategy.light_samples == strategy_choice.DEFAULT_LIGHT_SAMPLES
+    assert r.plan.log.find("strategy_choice") is None
+    assert any("not worth a pilot for the count" in b for b in r.plan.log.built)
+
+
+def test_a_render_does_not_depend_on_how_its_points_are_chunked(monkeypatch):
+    # many light samples cut a batch into more chunks: the same numbers, the same image
+    scene = _glossy_under_a_sun((24, 18))
+    settings = RenderSettings(samples=4, strategy="mis", light_samples=16, seed=3,
+                              tile_size=24)
+    whole = render(scene, settings).rgba
+    monkeypatch.setattr(camera_samples, "_DIRECTIONS_PER_CHUNK", 16 * 37)
+    np.testing.assert_array_equal(render(scene, settings).rgba, whole)
