@@ -12,7 +12,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import brdf, rng
+from . import brdf, jit, light_samples_compiled, rng
 from .camera import clip_lengths, generate_rays
 from .frames import any3, dot3, norm3, weighted_corners
 from .cutouts import RAY_PATH, Cutouts
@@ -20,7 +20,7 @@ from .sample_pattern import SampleNumbers
 from .scene import RAY_HOLDOUT, RAY_SHADOW
 from .shader_graph import MaterialInputs
 from .shading import ShadingPoints
-from .strategies import DIMS_PER_TECHNIQUE, estimate
+from .strategies import DIMS_PER_TECHNIQUE, estimate, technique_dims
 from .sun import Sky
 from .tracing import surface_at
 
@@ -112,7 +112,6 @@ class CameraSampleShader:
             params = params.expand()
             total = np.zeros((h.size, 3))
             k = self.strategy.light_samples
-            dims = DIMS_PER_TECHNIQUE * len(self.strategy.techniques)
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             step = max(1, _DIRECTIONS_PER_CHUNK // k)
             for part in self._chunks(pixel_ids[h], min(step, self._chunk or step), share):
@@ -121,11 +120,22 @@ class CameraSampleShader:
                                        unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
-                u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
-                origin = np.repeat(position[part], k, axis=0)
-                normal_g = np.repeat(ng[part], k, axis=0)
+                # each technique's own dimensions, only as many as it reads
+                u_dir = [numbers.draw(h[part], rng.Dimensions.STRATEGY + i * DIMS_PER_TECHNIQUE,
+                                      technique_dims(t), k).reshape(-1, k, technique_dims(t))
+                         for i, t in enumerate(self.strategy.techniques)]
+                # compiled: the rays of the lit samples and their sum, added into total's
+                # rows (a view); else NumPy, and the cut-outs' rays
+                fused = jit.enabled and self.cutouts is None
+                if not fused:
+                    origin = np.repeat(position[part], k, axis=0)
+                    normal_g = np.repeat(ng[part], k, axis=0)
                 for tech, (wi, contrib) in zip(self.strategy.techniques,
                                                estimate(self.strategy, points, self.sky, u_dir)):
+                    if fused:
+                        shadow_rays += self._add_visible_compiled(
+                            total[part], position[part], ng[part], wi, contrib)
+                        continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
@@ -167,6 +177,22 @@ class CameraSampleShader:
             cuts = sorted({int(starts[i]) if i < starts.size else n for i in at} - {0, n})
         bounds = [0] + cuts + [n]
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+
+    def _add_visible_compiled(self, total, position, ng, wi, contrib) -> int:
+        """total (n, 3) += the mean over the K light samples of contrib (n, K, 3) where the
+        shadow ray along wi (n, K, 3) escapes, by light_samples_compiled's kernels (no
+        cut-outs); returns the rays traced."""
+        n, K = wi.shape[:2]
+        origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
+        index = np.empty(n * K, np.int64)
+        contrib = np.require(contrib, np.float64, ("C", "W"))
+        m = light_samples_compiled.shadow_rays_kernel(
+            np.require(position, np.float64, ("C", "W")), np.require(ng, np.float64, ("C", "W")),
+            np.require(wi, np.float64, ("C", "W")), contrib, float(self.tracer.min_offset),
+            origins, dirs, index)
+        blocked = self.tracer.occluded(origins[:m], dirs[:m])
+        light_samples_compiled.add_unblocked_kernel(total, contrib, index[:m], blocked)
+        return int(m)
 
     def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW):
         """contrib where the shadow ray along wi escapes to the world, else 0."""

@@ -104,16 +104,22 @@ def pdf_kernel(wi, cdf, total, z_edges, u_edges, dz, dphi, q, rotated, pdf):
                        q[1, 0] * x + q[1, 1] * y + q[1, 2] * z,
                        q[2, 0] * x + q[2, 1] * y + q[2, 2] * z)
         z = min(max(z, -1.0), 1.0)
-        # z_edges decrease: row i holds z_edges[i + 1] <= z <= z_edges[i]
-        lo, hi = 0, Hs + 1
-        while lo < hi:
-            mid = (lo + hi) >> 1
-            if -z_edges[mid] <= -z:
-                lo = mid + 1
-            else:
-                hi = mid
-        i = min(max(lo - 1, 0), Hs - 1)
+        # z_edges decrease: row i holds z_edges[i + 1] <= z <= z_edges[i]; the rows are
+        # (about) even in angle, so the row is guessed from it and the guess walked to the
+        # exact count of edges >= z (what a binary search gives, in a step or two)
+        g = 0 if z != z else min(max(int(np.arccos(z) / np.pi * Hs), 0), Hs)
+        while g > 0 and z_edges[g - 1] < z:
+            g -= 1
+        while g <= Hs and z_edges[g] >= z:
+            g += 1
+        i = min(max(g - 1, 0), Hs - 1)
         uu = (0.5 - np.arctan2(y, x) / (2.0 * np.pi)) % 1.0
-        j = min(max(_upper_bound(u_edges, 0, Ws + 1, uu) - 1, 0), Ws - 1)
+        # the columns likewise: the count of edges <= uu
+        g = 0 if uu != uu else min(max(int(uu * Ws), 0), Ws)
+        while g > 0 and u_edges[g - 1] > uu:
+            g -= 1
+        while g <= Ws and u_edges[g] <= uu:
+            g += 1
+        j = min(max(g - 1, 0), Ws - 1)
         c = i * Ws + j
         pdf[k] = (cdf[c + 1] - cdf[c]) / (total * (dz[i] * dphi[j]))

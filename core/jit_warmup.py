@@ -50,6 +50,7 @@ def compile_all() -> str:
         keys = sobol.pixel_keys(1, np.arange(n))
         sobol.pattern(keys, np.arange(n), 0, 4)
         _regions(env, params, normals[:, 0], rng)
+        _light_samples(rng, n, k)
     finally:
         jit.enabled = saved
     marker = jit.marker_path()
@@ -80,6 +81,24 @@ def _regions(env, params, normals, rng) -> None:
         technique.prepare(points)
         samples = technique.sample(points, rng.random((n, 2, 2)))
         technique.pdf(points, samples.wi)
+
+
+def _light_samples(rng, n: int, k: int) -> None:
+    """The MIS combination and the shadow rays' kernels, with the arrays a render passes."""
+    import numpy as np
+
+    from . import light_samples_compiled as ls
+    f, radiance = rng.random((n * k, 3)), rng.random((n * k, 3)).astype(np.float32)
+    out = np.empty((n * k, 3))
+    for power in (False, True):
+        ls.contribution_kernel(f, radiance, rng.random((2, n * k)), 0, power, out)
+    wi = rng.normal(size=(n, k, 3))
+    origins, dirs = np.empty((n * k, 3), np.float32), np.empty((n * k, 3), np.float32)
+    index = np.empty(n * k, np.int64)
+    m = ls.shadow_rays_kernel(rng.random((n, 3)), rng.normal(size=(n, 3)), wi,
+                              out.reshape(n, k, 3), 1e-9, origins, dirs, index)
+    ls.add_unblocked_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
+                            np.zeros(m, bool))
 
 
 def _main(argv: list[str]) -> int:

@@ -94,6 +94,7 @@ def _sample_clipped(v: np.ndarray, normal: np.ndarray, u0: np.ndarray, u1: np.nd
 class RegionTechnique:
     """Samples directions from the per-point region weights; exact pdf for any direction."""
     name = "regions"
+    dims = 2
 
     def __init__(self, plan, horizon_split: bool = True,
                  narrow_lobe_ratio: float = LOBE_TO_TRIANGLE, visibility=None):

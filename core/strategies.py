@@ -19,7 +19,7 @@ import dataclasses
 
 import numpy as np
 
-from . import brdf
+from . import brdf, jit, light_samples_compiled
 from .pixel_sampler import PixelTechnique
 from .region_sampler import RegionTechnique
 from .frames import frame_from_normal, safe_normalize, to_world
@@ -27,12 +27,19 @@ from .shading import DirectionSamples, ShadingPoints
 from .sun import in_cone
 
 STRATEGIES = ("regions", "env", "brdf", "mis", "pixel")
+# the sample dimensions each technique owns; it draws only the first `dims` of them
 DIMS_PER_TECHNIQUE = 4
+
+
+def technique_dims(technique) -> int:
+    """How many of its DIMS_PER_TECHNIQUE dimensions a technique's sample() reads."""
+    return getattr(technique, "dims", DIMS_PER_TECHNIQUE)
 
 
 class EnvironmentTechnique:
     """Environment importance sampling: independent of the shading point."""
     name = "env"
+    dims = 2
 
     def __init__(self, sampler):
         self.sampler = sampler
@@ -52,6 +59,7 @@ class BsdfTechnique:
     """BSDF importance sampling. Delta picks carry no density and are dropped (pdf 0):
     the integrator adds delta lobes exactly."""
     name = "brdf"
+    dims = 3
     # its directions are Cycles' next path segment, not a light's shadow ray: objects
     # that cast no shadow still stop them (core/cutouts.py)
     continues_path = True
@@ -76,6 +84,7 @@ class SunTechnique:
     """Uniform sampling of the suns' cones (core/sun.py), each sun picked with probability
     proportional to its power."""
     name = "sun"
+    dims = 3
 
     def __init__(self, suns: list):
         if not suns or any(s.is_delta for s in suns):
@@ -218,26 +227,43 @@ def _strategy_named(name: str, environment, settings, region_plan, visibility) -
     raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
 
 
-def estimate(strategy: Strategy, points: ShadingPoints, environment, u: np.ndarray):
+def estimate(strategy: Strategy, points: ShadingPoints, environment, u):
     """Per technique: directions (n, k, 3) and unoccluded contributions (n, k, 3).
 
-    u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms.
+    u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms, or one (n, k, dims) array
+    per technique (its technique_dims() dimensions, as camera_samples draws them).
     """
     out = []
     techs = strategy.techniques
     for t in techs:
         t.prepare(points)
     for i, t in enumerate(techs):
-        ui = u[..., i * DIMS_PER_TECHNIQUE:(i + 1) * DIMS_PER_TECHNIQUE]
+        ui = u[i] if isinstance(u, (list, tuple)) else \
+            u[..., i * DIMS_PER_TECHNIQUE:i * DIMS_PER_TECHNIQUE + technique_dims(t)]
         s = t.sample(points, ui)
         f = s.value if s.value is not None else points.eval_pdf(s.wi)[0]
         # a BSDF technique's pdf here reuses the evaluation just made (ShadingPoints keeps it)
         pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
-        w = strategy.mis_weight(s.pdf, pdfs)
         radiance = environment.radiance(s.wi)
+        if jit.enabled and s.wi.ndim == 3:
+            out.append((s.wi, _contribution_compiled(strategy, f, radiance, pdfs, i)))
+            continue
+        w = strategy.mis_weight(s.pdf, pdfs)
         scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)
         # a zero weight must not meet an overflowing radiance (0 * inf = NaN)
         with np.errstate(invalid="ignore", over="ignore"):
             c = np.where((scale > 0)[..., None], f * radiance * scale[..., None], 0.0)
         out.append((s.wi, np.where(np.isfinite(c), c, 0.0)))
+    return out
+
+
+def _contribution_compiled(strategy: Strategy, f, radiance, pdfs: list, own: int) -> np.ndarray:
+    """estimate()'s f * L * w / p by light_samples_compiled.contribution_kernel."""
+    shape = radiance.shape
+    out = np.empty(shape)
+    light_samples_compiled.contribution_kernel(
+        np.require(np.broadcast_to(f, shape), np.float64, ("C", "W")).reshape(-1, 3),
+        np.require(radiance, np.float32, ("C", "W")).reshape(-1, 3),
+        np.stack([np.broadcast_to(p, shape[:-1]) for p in pdfs]).reshape(len(pdfs), -1)
+        .astype(np.float64, copy=False), own, strategy.heuristic == "power", out.reshape(-1, 3))
     return out

@@ -145,6 +145,26 @@ def test_environment_sampler_matches_numpy(both, mapping):
     np.testing.assert_allclose(sampler.pdf(wi1), pdf1, rtol=1e-6)
 
 
+@pytest.mark.parametrize("width, max_cells", [(64, 4096 * 2048), (96, 24 * 12), (50, 4096 * 2048)])
+def test_environment_pdf_finds_the_cell_exactly_on_its_edges(both, width, max_cells):
+    # the kernel guesses a direction's cell from its angles and walks to it: on every
+    # cell edge, and a hair either side, it lands where NumPy's search does (grids of
+    # even rows, of block-merged rows, and of a height that does not halve evenly)
+    from tessera.core.environment import EnvironmentSampler
+    env = env_of(sun_map(width // 2, width, row=width // 6, col=width // 3))
+    sampler = EnvironmentSampler(env, max_cells=max_cells)
+    z = np.concatenate([sampler.z_edges, np.nextafter(sampler.z_edges, 2),
+                        np.nextafter(sampler.z_edges, -2)])
+    u = np.concatenate([sampler.u_edges, np.nextafter(sampler.u_edges, 2),
+                        np.nextafter(sampler.u_edges, -2)]) % 1.0
+    zz, uu = (a.reshape(-1) for a in np.meshgrid(np.clip(z, -1, 1), u))
+    phi = np.pi - 2 * np.pi * uu
+    s = np.sqrt(np.maximum(0.0, 1 - zz * zz))
+    d = np.stack([s * np.cos(phi), s * np.sin(phi), zz], axis=-1)
+    on, off = both(lambda: sampler.pdf(d))
+    np.testing.assert_array_equal(on, off)
+
+
 # -- the switch ----------------------------------------------------------------------------
 def test_tessera_jit_0_turns_the_kernels_off():
     code = "from tessera.core import jit; print(jit.enabled, jit.UNAVAILABLE)"
@@ -301,7 +321,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     from pathlib import Path
     from tessera.addon import export
     from tessera.core import (brdf_compiled, environment_compiled, jit_warmup,
-                              region_sampler_compiled, sobol_compiled, tessellation_compiled)
+                              light_samples_compiled, region_sampler_compiled, sobol_compiled,
+                              tessellation_compiled)
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
@@ -309,7 +330,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
         pytest.skip(jit.UNAVAILABLE)
     jit_warmup.compile_all()
     kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
-                                       region_sampler_compiled, tessellation_compiled)
+                                       region_sampler_compiled, tessellation_compiled,
+                                       light_samples_compiled)
                for n in dir(m) if n.endswith("_kernel")]
     before = {k: len(k.signatures) for k in kernels}
     blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
@@ -321,3 +343,63 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     grew = {f"{k.__module__}.{k.__name__}": k.signatures for k in kernels
             if len(k.signatures) != before[k]}
     assert not grew, grew
+
+
+# -- a camera sample's light samples -------------------------------------------------------
+@pytest.mark.parametrize("heuristic", ["balance", "power"])
+@pytest.mark.parametrize("techniques", [1, 2, 3])
+def test_mis_contributions_match_numpy(both, heuristic, techniques):
+    # estimate()'s f * L * w / p: zero densities, a zero weight against an infinite
+    # radiance, NaN and overflowing values, one technique alone
+    from tessera.core.strategies import Strategy, _contribution_compiled
+    rng = np.random.default_rng(7)
+    n, k = 300, 3
+    f = rng.random((n, k, 3)) * (rng.random((n, k, 1)) > 0.2)
+    radiance = (rng.random((n, k, 3)) * 10).astype(np.float32)
+    radiance[0, 0] = np.inf
+    radiance[1, 0, 1] = np.nan
+    radiance[2, 0] = 3e38
+    f[2, 0] = 1e300
+    pdfs = [rng.random((n, k)) * (rng.random((n, k)) > 0.3) for _ in range(techniques)]
+    pdfs[0][3, 0] = 0.0
+    strategy = Strategy("test", [None] * techniques, heuristic)
+    for own in range(techniques):
+        on = _contribution_compiled(strategy, f, radiance, pdfs, own)
+        w = strategy.mis_weight(pdfs[own], pdfs)
+        scale = np.where(pdfs[own] > 0, w / np.where(pdfs[own] > 0, pdfs[own], 1.0), 0.0)
+        with np.errstate(invalid="ignore", over="ignore"):
+            c = np.where((scale > 0)[..., None], f * radiance * scale[..., None], 0.0)
+        off = np.where(np.isfinite(c), c, 0.0)
+        np.testing.assert_allclose(on, off, rtol=1e-14, atol=0)
+        assert np.isfinite(on).all() and (on[0, 0] == 0).all() and on[1, 0, 1] == 0
+
+
+def test_shadow_rays_and_their_sum_match_numpy():
+    # the compiled rays of the lit samples and their unblocked mean against _visible():
+    # the same rays (origins offset on the sample's side), the same sum, the same count
+    from support.scenes import make_scene, plane, uv_sphere
+    from tessera.core.camera_samples import CameraSampleShader
+    from tessera.core.scene import World
+    from tessera.core.tracing import Tracer
+    scene = make_scene([(*uv_sphere(center=(0, 0, 1), radius=1.0, rings=12, segments=24), 0),
+                        (*plane(size=8), 0)], [dict(name="w", kind=DIFFUSE)],
+                       World(color=np.ones(3, np.float32)), res=(4, 4))
+    tracer = Tracer(scene.positions, scene.extent())
+    shader = CameraSampleShader.__new__(CameraSampleShader)
+    shader.tracer, shader.cutouts = tracer, None
+    rng = np.random.default_rng(9)
+    n, k = 400, 5
+    position = np.c_[rng.uniform(-3, 3, (n, 2)), np.zeros(n)]      # on the ground
+    ng = np.tile([0.0, 0.0, 1.0], (n, 1))
+    wi = rng.normal(size=(n, k, 3))
+    wi /= np.linalg.norm(wi, axis=-1, keepdims=True)
+    contrib = rng.random((n, k, 3)) * (rng.random((n, k, 1)) > 0.25)
+    total = np.zeros((n, 3))
+    rays = shader._add_visible_compiled(total, position, ng, wi, contrib)
+    seen = shader._visible(np.repeat(position, k, axis=0), np.repeat(ng, k, axis=0),
+                           wi.reshape(-1, 3), contrib.reshape(-1, 3))
+    np.testing.assert_allclose(total, seen.reshape(n, k, 3).mean(axis=1), rtol=1e-12, atol=1e-15)
+    assert rays == np.count_nonzero(contrib.any(axis=-1))
+    # some rays were blocked by the sphere and some escaped: both branches were taken
+    blocked = contrib.any(axis=-1).reshape(-1) & ~seen.any(axis=-1)
+    assert blocked.any() and seen.any()

@@ -59,7 +59,7 @@ def background_blend(tmp_path, rotation):
 def test_directly_visible_background_equals_cycles(tmp_path, rotation):
     path = background_blend(tmp_path, rotation)
     scene = export.export_file(path)
-    ours = render_scene(scene, RenderSettings(samples=256, seed=1)).rgba
+    ours = render_scene(scene, RenderSettings(samples=256, seed=1, light_samples=2)).rgba
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles, _ = render_cycles(samples=256)
     a, b = block_means(ours), block_means(cycles)
@@ -74,10 +74,13 @@ def cycles_reference(name, samples, resolution):
     return render_cycles(samples=samples, resolution=resolution)[0]
 
 
-def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), strategy="regions"):
+def converged_pair(name, tessera_samples, cycles_samples, resolution=(160, 120), **settings):
+    """Tessera (regions at 2 light samples, the count these tolerances were set at, unless
+    `settings` say otherwise) and Cycles, both converged, on a sample scene."""
     path = os.path.join(SAMPLES_DIR, name)
     scene = export.export_file(path)
-    ours = render_scene(scene, RenderSettings(samples=tessera_samples, strategy=strategy, seed=2),
+    settings = dict(dict(strategy="regions", light_samples=2), **settings)
+    ours = render_scene(scene, RenderSettings(samples=tessera_samples, seed=2, **settings),
                         camera_overrides=dict(resolution_x=resolution[0], resolution_y=resolution[1],
                                               resolution_percentage=100)).rgba
     return ours, cycles_reference(name, cycles_samples, resolution)
@@ -92,11 +95,21 @@ def test_converged_sample_scene_agrees_with_cycles(name, strategy):
     assert diff < 0.02, diff
 
 
+def test_the_default_settings_converge_to_cycles():
+    # `auto` and automatic light samples: whatever the pilots choose, the image is Cycles'
+    # (16 camera samples at the 8-16 light samples they pick here: as many directions as
+    # 128 at 2)
+    ours, cycles = converged_pair("glossy.blend", 16, 256, strategy="auto", light_samples=0)
+    assert np.isfinite(ours).all()
+    diff = block_relative_difference(ours, cycles)
+    assert diff < 0.02, diff
+
+
 def test_occlusion_scene_with_the_visibility_cache_agrees_with_cycles():
     # the room lit through its opening: the cache is built (most of the light is blocked)
     # and scales the region weights; the converged image must still be Cycles'
     scene = export.export_file(os.path.join(SAMPLES_DIR, "occlusion.blend"))
-    result = render_scene(scene, RenderSettings(samples=128, seed=2),
+    result = render_scene(scene, RenderSettings(samples=128, seed=2, light_samples=2),
                           camera_overrides=dict(resolution_x=160, resolution_y=120,
                                                 resolution_percentage=100))
     v = result.stats.precompute["visibility"]

@@ -275,7 +275,8 @@ def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():
         scene = make_scene([(*plane(size=size), 0), bead], [WHITE], World(color=np.ones(3, np.float32)),
                            eye=(0, -0.03, 0.012), target=(0, 0, 0.003), res=(48, 36),
                            clip_start=1e-4)
-        images[size] = render(scene, RenderSettings(samples=128, strategy="brdf", seed=1)).rgba[..., 0]
+        images[size] = render(scene, RenderSettings(samples=128, strategy="brdf", seed=1,
+                                                        light_samples=2)).rgba[..., 0]
     small, huge = images[1.0], images[2e4]
     contact = (slice(22, 26), slice(15, 33))        # the ground just in front of the bead
     assert small[contact].mean() < 0.6                # there is a contact shadow to keep

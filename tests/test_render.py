@@ -139,7 +139,8 @@ def test_time_limit_and_cancel_are_told_apart():
     timed = render(scene, RenderSettings(samples=0, time_limit=0.2, strategy="mis"))
     assert timed.stats.time_limit_reached and not timed.stats.stopped_early
     calls = []
-    renderer = Renderer(plan_render(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6)))
+    renderer = Renderer(plan_render(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6,
+                                                    light_samples=2)))
     stopped = renderer.render(should_stop=lambda: calls.append(1) or len(calls) > 3)
     assert stopped.stats.stopped_early and not stopped.stats.time_limit_reached
     done = render(scene, RenderSettings(samples=2, strategy="mis"))
@@ -192,7 +193,7 @@ def test_occluder_casts_a_shadow_and_the_ground_does_not_shadow_itself():
                        [dict(name="d", kind=DIFFUSE, base_color=(0.5, 0.5, 0.5))],
                        World(color=np.ones(3, np.float32)), eye=(0, 0, 30), target=(0, 0.0001, 0),
                        res=(64, 64), lens=120.0)
-    res = render(scene, RenderSettings(samples=64, strategy="brdf"))
+    res = render(scene, RenderSettings(samples=64, strategy="brdf", light_samples=2))
     img = res.rgba[..., 0]
     corner = img[:6, :6].mean()
     centre_ring = img[24:28, 40:44].mean()

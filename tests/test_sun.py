@@ -140,7 +140,8 @@ def tessera_and_cycles(path, strategy, samples=256):
     from support.cycles_reference import render_cycles
     scene = export.export_file(path)
     assert len(scene.suns) == 1
-    ours = render_scene(scene, RenderSettings(samples=samples, strategy=strategy, seed=3)).rgba
+    ours = render_scene(scene, RenderSettings(samples=samples, strategy=strategy, seed=3,
+                                                        light_samples=2)).rgba
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles, _ = render_cycles(samples=512)
     return ours, cycles

@@ -245,7 +245,7 @@ def test_node_chains_on_material_inputs_agree_with_cycles(tmp_path, chain):
     scene = export.export_file(path)
     assert scene.materials.graphs[0], "the chain was not read as a graph"
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles = render_cycles(samples=512)[0][..., :3]
     a, b = block_means(ours), block_means(cycles)
@@ -300,7 +300,7 @@ def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader)
     scene = export.export_file(path)
     assert "normal" in scene.materials.graphs[0] and scene.tangents is not None
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
     flat = without_input(scene, "normal")
     plain = render_scene(flat, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
@@ -386,7 +386,7 @@ def test_alpha_cutouts_and_their_shadows_agree_with_cycles(tmp_path, kind):
     path = cutout_blend(tmp_path, kind)
     scene = export.export_file(path)
     assert not [w for w in scene.warnings if "'Leaf'" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1)).rgba[..., :3]
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
     opaque = without_input(scene, "alpha")
     solid = render_scene(opaque, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)

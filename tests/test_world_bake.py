@@ -115,7 +115,7 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene = export.export_file(path)
     assert scene.world.image is not None and not [w for w in scene.warnings if "Sky" in w]
-    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1)).rgba[..., :3]
+    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles = render_cycles(samples=256)[0][..., :3]
     a, b = block_means(ours), block_means(cycles)
