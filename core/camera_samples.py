@@ -120,10 +120,17 @@ class CameraSampleShader:
                                        unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
-                # each technique's own dimensions, only as many as it reads
-                u_dir = [numbers.draw(h[part], rng.Dimensions.STRATEGY + i * DIMS_PER_TECHNIQUE,
-                                      technique_dims(t), k).reshape(-1, k, technique_dims(t))
-                         for i, t in enumerate(self.strategy.techniques)]
+                # Sobol': each technique's own dimensions, only as many as it reads (a
+                # dimension's numbers do not depend on which others are drawn); the random
+                # pattern's streams interleave a sample's dimensions, so all are drawn
+                techniques = self.strategy.techniques
+                if numbers.sobol:
+                    u_dir = [numbers.draw(h[part], rng.Dimensions.STRATEGY + i * DIMS_PER_TECHNIQUE,
+                                          technique_dims(t), k).reshape(-1, k, technique_dims(t))
+                             for i, t in enumerate(techniques)]
+                else:
+                    dims = DIMS_PER_TECHNIQUE * len(techniques)
+                    u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
                 # compiled: the rays of the lit samples and their sum, added into total's
                 # rows (a view); else NumPy, and the cut-outs' rays
                 fused = jit.enabled and self.cutouts is None
