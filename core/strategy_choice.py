@@ -41,15 +41,18 @@ LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
 MIN_CAMERA_SAMPLES_TO_CHOOSE = 320 * 240 * 4
 DEFAULT_LIGHT_SAMPLES = 2
 # Time per camera sample relative to mis at 2 light samples, at 2 threads, measured
-# 2026-12-22 with the compiled kernels on the four benchmark scenes at 640x480, 8 spp, 1 to
-# 16 light samples (benchmarks/README.md, "Light samples per camera sample"): a part per
-# camera sample (camera ray, surface, lobes, numbers) plus a part per light sample and
-# technique (sampling, the other techniques' densities, radiance, one shadow ray), and for
-# the regions the O(M) per-point weights and visibility factors (0.6-1.25 at M = 256, mean
-# 0.9) times the tables built per camera sample
-CAMERA_SAMPLE_COST = 0.3
-REGIONS_CAMERA_SAMPLE_COST = 0.5
-LIGHT_SAMPLE_COST_PER_TECHNIQUE = 0.18
+# 2026-12-22 with the compiled kernels by benchmarks/light_sample_count.py on the four
+# benchmark scenes at 640x480, 8 spp, 1 to 16 light samples (benchmarks/README.md, "Light
+# samples per camera sample"): a part per camera sample (camera ray, surface, lobes; more
+# for the regions' per-point setup) plus, per light sample, a part per technique (its
+# sample, radiance and shadow ray) and one per pair of techniques (a density at another's
+# direction): mis 0.55 + 0.24 K (0.21-0.25 measured), regions 0.75 + 0.45 K (0.38-0.57),
+# and for the regions the O(M) per-point weights and visibility factors (0.6-1.25 at
+# M = 256, mean 0.9) times the tables built per camera sample
+CAMERA_SAMPLE_COST = 0.55
+REGIONS_CAMERA_SAMPLE_COST = 0.75
+LIGHT_SAMPLE_COST_PER_TECHNIQUE = 0.09
+DENSITY_COST = 0.03
 REGIONS_COST_PER_256_TRIANGLES = 0.9
 
 
@@ -58,10 +61,11 @@ def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.
     """Modelled CPU time per camera sample of a strategy with `techniques` techniques
     drawing `light_samples` directions each, in units of mis's at 2 light samples; the
     regions' per-point weights are built `tables_per_sample` times per camera sample."""
-    per_light_sample = LIGHT_SAMPLE_COST_PER_TECHNIQUE * techniques * light_samples
+    per_light_sample = techniques * (LIGHT_SAMPLE_COST_PER_TECHNIQUE
+                                     + (techniques - 1) * DENSITY_COST)
     if name != "regions":
-        return CAMERA_SAMPLE_COST + per_light_sample
-    return (REGIONS_CAMERA_SAMPLE_COST + per_light_sample
+        return CAMERA_SAMPLE_COST + per_light_sample * light_samples
+    return (REGIONS_CAMERA_SAMPLE_COST + per_light_sample * light_samples
             + REGIONS_COST_PER_256_TRIANGLES * triangles / 256 * tables_per_sample)
 
 
