@@ -3,15 +3,15 @@
 when Light Samples is 0 (automatic), how many light samples each camera sample draws.
 
 Efficiency at equal time is 1 / (variance per sample x cost per sample). The variance
-is measured: a short pilot renders a sparse grid of pixels with each candidate, at
-PILOT_LIGHT_SAMPLES' two counts, twice with two seeds, and takes the relative variance of
+is measured: a short pilot renders a sparse grid of pixels with each candidate, at each
+of PILOT_LIGHT_SAMPLES' two counts with two seeds, and takes the relative variance of
 each pixel's mean from the two means' difference. The mean's, not one sample's: a pixel's
 samples are one stratified set (core/sample_pattern.py), so the spread of single samples
-overstates what the camera rays add to the mean (at 8 samples, on the sample scenes, it
-predicted 4 light samples best where 16 measured best). A pixel mean's variance is
-modelled as A + B / K for K light samples (A: what the camera rays vary, their pixel
-footprint; B: what the light samples vary), A and B fitted to the two pilots. The cost is a model, not a stopwatch, and the pilot has its
-own seed, so a scene and its settings always make the same choice whatever the render's
+overstates what the camera rays add to the mean (on metal_sun it predicted 4 light
+samples best where 16 measured best). A pixel mean's variance is modelled as A + B / K
+for K light samples (A: what the camera rays vary, their pixel footprint; B: what the
+light samples vary), A and B fitted to the two pilots. The cost is a model, not a
+stopwatch, and the pilot has its own seeds, so a scene and its settings always make the same choice whatever the render's
 seed (an animated seed must not make a farm's frames flicker between strategies): CPU time
 per camera sample relative to `mis` at 2 light samples, a per-camera-sample part plus a
 part per light sample, measured on the sample scenes (benchmarks/README.md, "Light
