@@ -464,16 +464,7 @@ def prepare(p: SurfaceParams, n, wo, unbent=None) -> _Lobes:
         lo = _lobes(p, n, wo)
     if unbent is not None:
         lo.unbent = safe_normalize(unbent)
-        flat = getattr(lo, "_flat", None)
-        if flat is not None:        # the kernels' copy holds the smooth normals too
-            P, arrays = flat
-            at = len(_LOBE_SCALARS) + _LOBE_COLORS.index("unbent")
-            try:
-                smooth = np.require(np.broadcast_to(lo.unbent, (P, 1, 3)).reshape(P, 3),
-                                    np.float64, ("C", "W"))
-                lo._flat = (P, (*arrays[:at], smooth, *arrays[at + 1:-1], True))
-            except ValueError:      # not one normal per point: rebuilt when needed
-                lo._flat = None
+        lo._flat = None             # the kernels' copy must hold the smooth normals too
     return lo
 
 

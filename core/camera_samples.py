@@ -120,17 +120,10 @@ class CameraSampleShader:
                                        unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
-                # Sobol': each technique's own dimensions, only as many as it reads (a
-                # dimension's numbers do not depend on which others are drawn); the random
-                # pattern's streams interleave a sample's dimensions, so all are drawn
-                techniques = self.strategy.techniques
-                if numbers.sobol:
-                    u_dir = [numbers.draw(h[part], rng.Dimensions.STRATEGY + i * DIMS_PER_TECHNIQUE,
-                                          technique_dims(t), k).reshape(-1, k, technique_dims(t))
-                             for i, t in enumerate(techniques)]
-                else:
-                    dims = DIMS_PER_TECHNIQUE * len(techniques)
-                    u_dir = numbers.draw(h[part], rng.Dimensions.STRATEGY, dims, k).reshape(-1, k, dims)
+                # each technique's own block of dimensions, only as many as it reads
+                u_dir = numbers.draw_blocks(
+                    h[part], rng.Dimensions.STRATEGY, DIMS_PER_TECHNIQUE,
+                    [technique_dims(t) for t in self.strategy.techniques], k)
                 # compiled: the rays of the lit samples and their sum, added into total's
                 # rows (a view); else NumPy, and the cut-outs' rays
                 fused = jit.enabled and self.cutouts is None
@@ -193,10 +186,11 @@ class CameraSampleShader:
         origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
         index = np.empty(n * K, np.int64)
         contrib = np.require(contrib, np.float64, ("C", "W"))
+        position = np.require(position, np.float64, ("C", "W"))
         m = light_samples_compiled.shadow_rays_kernel(
-            np.require(position, np.float64, ("C", "W")), np.require(ng, np.float64, ("C", "W")),
-            np.require(wi, np.float64, ("C", "W")), contrib, float(self.tracer.min_offset),
-            origins, dirs, index)
+            position, np.require(ng, np.float64, ("C", "W")),
+            np.require(self.tracer.offset_at(position), np.float64, ("C", "W")),
+            np.require(wi, np.float64, ("C", "W")), contrib, origins, dirs, index)
         blocked = self.tracer.occluded(origins[:m], dirs[:m])
         light_samples_compiled.add_unblocked_kernel(total, contrib, index[:m], blocked)
         return int(m)

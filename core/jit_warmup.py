@@ -95,8 +95,8 @@ def _light_samples(rng, n: int, k: int) -> None:
     wi = rng.normal(size=(n, k, 3))
     origins, dirs = np.empty((n * k, 3), np.float32), np.empty((n * k, 3), np.float32)
     index = np.empty(n * k, np.int64)
-    m = ls.shadow_rays_kernel(rng.random((n, 3)), rng.normal(size=(n, 3)), wi,
-                              out.reshape(n, k, 3), 1e-9, origins, dirs, index)
+    m = ls.shadow_rays_kernel(rng.random((n, 3)), rng.normal(size=(n, 3)), rng.random(n), wi,
+                              out.reshape(n, k, 3), origins, dirs, index)
     ls.add_unblocked_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
                             np.zeros(m, bool))
 

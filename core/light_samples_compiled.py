@@ -43,16 +43,17 @@ def contribution_kernel(f, radiance, pdfs, own, power, out):
 
 
 @jit.kernel
-def shadow_rays_kernel(position, ng, wi, contrib, min_offset, origins, dirs, index):
+def shadow_rays_kernel(position, ng, offsets, wi, contrib, origins, dirs, index):
     """The shadow rays of the lit samples (contrib (n, K, 3) not all zero) from points
     (n, 3) with geometric normals ng (n, 3) along wi (n, K, 3): origins and dirs (n * K, 3)
-    float32 (Tracer.spawn_origins' offset, on wi's side of the surface), index (n * K,)
-    the flat sample of each; returns how many."""
+    float32, each origin moved off its point by offsets (n,) (Tracer.offset_at) on wi's
+    side of the surface, as Tracer.spawn_origins does; index (n * K,) the flat sample of
+    each; returns how many."""
     K = wi.shape[1]
     m = 0
     for i in range(wi.shape[0]):
         px, py, pz = position[i, 0], position[i, 1], position[i, 2]
-        offset = max(max(abs(px), abs(py), abs(pz)) * 2e-5, min_offset)
+        offset = offsets[i]
         for j in range(K):
             if contrib[i, j, 0] == 0.0 and contrib[i, j, 1] == 0.0 and contrib[i, j, 2] == 0.0:
                 continue

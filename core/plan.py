@@ -112,7 +112,6 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     with log.stage("strategy") as stage:
         strategy = make_strategy(name, environment, st, region_plan=region_plan,
                                  visibility=visibility, suns=scene.suns)
-        strategy.light_samples = counts[0]
         stage.built = f"strategy {strategy.name}: " + ", ".join(
             getattr(x, "name", type(x).__name__) for x in strategy.techniques)
         stage.skipped = not_regions

@@ -40,3 +40,17 @@ class SampleNumbers:
         points = (np.asarray(s, np.uint64)[:, None] * np.uint64(per_sample)
                   + np.arange(per_sample, dtype=np.uint64))
         return sobol.pattern(keys, points, first_dim, count)
+
+    def draw_blocks(self, entries, first_dim: int, stride: int, used: list,
+                    per_sample: int) -> list:
+        """One (n, per_sample, used[i]) array per block of `stride` dimensions from
+        first_dim: the first used[i] numbers of block i, the same numbers whichever of
+        the others are drawn. Sobol' draws only those (a dimension's points do not depend
+        on the others'); the random pattern's streams interleave a sample's dimensions,
+        so it draws every block whole and slices them."""
+        if self.sobol:
+            return [self.draw(entries, first_dim + i * stride, d, per_sample).reshape(
+                -1, per_sample, d) for i, d in enumerate(used)]
+        u = self.draw(entries, first_dim, stride * len(used), per_sample).reshape(
+            -1, per_sample, stride * len(used))
+        return [u[..., i * stride:i * stride + d] for i, d in enumerate(used)]

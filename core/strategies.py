@@ -29,6 +29,9 @@ from .sun import in_cone
 STRATEGIES = ("regions", "env", "brdf", "mis", "pixel")
 # the sample dimensions each technique owns; it draws only the first `dims` of them
 DIMS_PER_TECHNIQUE = 4
+# light samples per technique per camera sample when neither the settings nor a pilot
+# (core/strategy_choice.py) give a count
+DEFAULT_LIGHT_SAMPLES = 2
 
 
 def technique_dims(technique) -> int:
@@ -172,7 +175,7 @@ class Strategy:
     techniques: list
     heuristic: str = "balance"   # or "power"
     # directions each technique draws per camera sample (they share the point's setup)
-    light_samples: int = 2
+    light_samples: int = DEFAULT_LIGHT_SAMPLES
 
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
@@ -193,7 +196,7 @@ def make_strategy(name: str, environment, settings, region_plan=None,
     technique sampling their cones to any strategy."""
     strategy = _strategy_named(name, environment, settings, region_plan, visibility)
     # 0 (automatic) is decided by the plan (core/strategy_choice.py)
-    strategy.light_samples = int(settings.light_samples) or 2
+    strategy.light_samples = int(settings.light_samples) or DEFAULT_LIGHT_SAMPLES
     cones = [s for s in suns if not s.is_delta]
     if cones:
         strategy.techniques.append(SunTechnique(cones))

@@ -11,12 +11,13 @@ overstates what the camera rays add to the mean (on metal_sun it predicted 4 lig
 samples best where 16 measured best). A pixel mean's variance is modelled as A + B / K
 for K light samples (A: what the camera rays vary, their pixel footprint; B: what the
 light samples vary), A and B fitted to the two pilots. The cost is a model, not a
-stopwatch, and the pilot has its own seeds, so a scene and its settings always make the same choice whatever the render's
-seed (an animated seed must not make a farm's frames flicker between strategies): CPU time
-per camera sample relative to `mis` at 2 light samples, a per-camera-sample part plus a
-part per light sample, measured on the sample scenes (benchmarks/README.md, "Light
-samples per camera sample"). The region sampler's per-point table adds a part that grows
-with its M triangles. A tie goes to the cheaper candidate.
+stopwatch, and the pilot has its own seeds, so a scene and its settings always make the
+same choice whatever the render's seed (an animated seed must not make a farm's frames
+flicker between strategies): CPU time per camera sample relative to `mis` at 2 light
+samples, a per-camera-sample part plus a part per light sample, measured on the sample
+scenes (benchmarks/README.md, "Light samples per camera sample"). The region sampler's
+per-point table adds a part that grows with its M triangles. A tie goes to the cheaper
+candidate.
 """
 from __future__ import annotations
 
@@ -26,6 +27,7 @@ from typing import Callable
 import numpy as np
 
 from .scheduler import pass_samples
+from .strategies import DEFAULT_LIGHT_SAMPLES
 
 PILOT_PIXELS = 512           # pixels on the pilot's grid, spread over the frame
 PILOT_SAMPLES = 8            # camera samples per pilot pixel and seed
@@ -39,7 +41,6 @@ LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
 # (and `auto`'s pilot, if any, runs at that count alone). A time-limited render counts as
 # long.
 MIN_CAMERA_SAMPLES_TO_CHOOSE = 320 * 240 * 4
-DEFAULT_LIGHT_SAMPLES = 2
 # Time per camera sample relative to mis at 2 light samples, at 2 threads, measured
 # 2026-12-22 with the compiled kernels by benchmarks/light_sample_count.py on the four
 # benchmark scenes at 640x480, 8 spp, 1 to 16 light samples (benchmarks/README.md, "Light
@@ -126,11 +127,14 @@ def relative_variance(first: np.ndarray, second: np.ndarray) -> float:
 class Candidate:
     strategy: object          # core.strategies.Strategy
     cost: Callable            # light samples -> relative_cost
-    # the pilot's relative variances at PILOT_LIGHT_SAMPLES, and the count chosen
+    # the pilot's relative variances at PILOT_LIGHT_SAMPLES (or at the one count given),
+    # and the count chosen
     variances: tuple = ()
     light_samples: int = 0
 
     def variance(self, light_samples: int) -> float:
+        if len(self.variances) == 1:        # one count, measured: no model needed
+            return self.variances[0]
         a, b = variance_model(*self.variances)
         return a + b / light_samples
 
@@ -142,19 +146,17 @@ def choose(candidates: list[Candidate], shade: Callable, width: int, height: int
            samples: int = PILOT_SAMPLES, light_samples=LIGHT_SAMPLE_CHOICES):
     """(the chosen Candidate, with its light_samples set, and a line saying why).
     shade(strategy, light_samples, pixel_ids, sample_idx, seed) gives the (n, 3) radiance
-    of one camera sample per entry. `light_samples`: the counts a candidate may get (one count:
-    that one, and a single pilot at it)."""
+    of one camera sample per entry. `light_samples`: the counts a candidate may get (one
+    count: that one, and a single pilot at it)."""
     pixels = pilot_pixels(width, height)
     pids = np.repeat(pixels, samples)
     sidx = np.tile(np.arange(samples), pixels.size)
-    counts = PILOT_LIGHT_SAMPLES if len(light_samples) > 1 else (light_samples[0],) * 2
+    pilots = PILOT_LIGHT_SAMPLES if len(light_samples) > 1 else tuple(light_samples)
     for c in candidates:
         c.variances = tuple(
             relative_variance(*(shade(c.strategy, k, pids, sidx, seed).reshape(
                 pixels.size, samples, 3) for seed in PILOT_SEEDS))
-            for k in dict.fromkeys(counts))
-        if len(c.variances) == 1:
-            c.variances *= 2
+            for k in pilots)
         c.light_samples = min(light_samples, key=lambda k: (c.error_at_equal_time(k), c.cost(k)))
     best = min(candidates, key=lambda c: (c.error_at_equal_time(c.light_samples),
                                           c.cost(c.light_samples)))
@@ -164,5 +166,5 @@ def choose(candidates: list[Candidate], shade: Callable, width: int, height: int
         for c in candidates)
     return best, (f"{best.strategy.name} at {best.light_samples} light samples expected "
                   f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x {samples} "
-                  f"samples x {len(PILOT_SEEDS)} seeds at {' and '.join(str(k) for k in dict.fromkeys(counts))} light "
-                  "samples)")
+                  f"samples x {len(PILOT_SEEDS)} seeds at "
+                  f"{' and '.join(str(k) for k in pilots)} light samples)")

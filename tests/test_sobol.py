@@ -1,6 +1,7 @@
 """The Owen-scrambled Sobol' sample pattern: stratified within a pixel, uniform and
 decorrelated across pixels and dimension sets, a pure function of its counters."""
 import numpy as np
+import pytest
 from scipy import stats
 
 from support.chi2 import ChiSquareTest, UnitSquareBins
@@ -164,3 +165,18 @@ def test_pattern_values_are_pinned():
          [3411147414, 748898386, 3234008240, 89329961, 3694255529]],
         [[1857339143, 133760753, 2339932426, 4080451246, 1255718922],
          [2473820102, 3630707784, 696095495, 815718561, 3145611958]]])
+
+
+@pytest.mark.parametrize("pattern", ["sobol", "random"])
+def test_a_techniques_block_of_dimensions_does_not_depend_on_what_else_is_drawn(pattern):
+    # camera_samples draws only the dimensions each technique reads: they must be the
+    # numbers a draw of every technique's whole block gives, for both patterns
+    from tessera.core.sample_pattern import SampleNumbers
+    pixels = np.repeat(np.arange(40), 3)
+    numbers = SampleNumbers(pattern, 7, pixels, np.tile(np.arange(3), 40))
+    entries = np.arange(0, pixels.size, 2)
+    whole = numbers.draw(entries, 5, 12, 4).reshape(-1, 4, 12)
+    blocks = numbers.draw_blocks(entries, 5, 4, [2, 3, 4], 4)
+    assert [b.shape for b in blocks] == [(entries.size, 4, d) for d in (2, 3, 4)]
+    for i, b in enumerate(blocks):
+        np.testing.assert_array_equal(b, whole[..., 4 * i:4 * i + b.shape[-1]])
