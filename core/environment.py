@@ -1,5 +1,5 @@
-"""The environment: radiance of a `World` as Cycles' Environment Texture node sees it, and
-an importance sampler for it.
+"""The environment: radiance of a `World` as Cycles' Environment Texture node sees it (its
+importance sampler is core/environment_sampler.py).
 
 Cycles facts reproduced here (intern/cycles, Blender 5.0):
 - Mapping node, type POINT (kernel/svm/mapping_util.h): ``p = R @ (v * scale) + location``
@@ -28,40 +28,15 @@ from typing import Optional
 
 import numpy as np
 
-from . import environment_compiled, frames, jit
+from . import environment_compiled, jit
 from .color import luminance
-from .interval_index import IntervalIndex, locate_in_order
+from .environment_sampler import EnvironmentSampler
+from .equirect import FOUR_PI, direction_to_equirect, equirect_to_direction, safe_normalize
 from .scene import World
-
-FOUR_PI = 4.0 * np.pi
 # the bilinear lookup gathers each cell's 2 x 2 texels as one row of a patch table
 # (48 bytes per texel: 25 MB for a 1k map, 100 MB for 2k, 400 MB for 4k, 1.6 GB for 8k);
 # maps whose table would pass this size gather their four texels one by one
 PATCH_TABLE_BYTES = 256 << 20
-
-
-def safe_normalize(d: np.ndarray) -> np.ndarray:
-    """Unit vectors (float64); zero (or non-finite) vectors give zero, as Cycles does."""
-    return frames.safe_normalize(d, fallback=(0.0, 0.0, 0.0))
-
-
-def direction_to_equirect(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Cycles' direction_to_equirectangular for unit (or zero) map-space vectors."""
-    zero = ~frames.any3(np.abs(m) > 0)
-    u = 0.5 - np.arctan2(m[..., 1], m[..., 0]) / (2 * np.pi)
-    v = 1.0 - np.arccos(np.clip(m[..., 2], -1.0, 1.0)) / np.pi
-    return np.where(zero, 0.0, u), np.where(zero, 0.0, v)
-
-
-def equirect_to_direction(phi: np.ndarray, cos_theta: np.ndarray) -> np.ndarray:
-    z = np.clip(cos_theta, -1.0, 1.0)
-    s = np.sqrt(np.maximum(0.0, (1.0 - z) * (1.0 + z)))
-    return np.stack(np.broadcast_arrays(s * np.cos(phi), s * np.sin(phi), z), axis=-1)
-
-
-def _uniform_sphere(u: np.ndarray) -> np.ndarray:
-    z = 1.0 - 2.0 * u[..., 1]
-    return equirect_to_direction(2 * np.pi * u[..., 0], z)
 
 
 class Environment:
@@ -318,191 +293,3 @@ def _box_reduce(a: np.ndarray, axis: int, src: np.ndarray, dst: np.ndarray) -> n
     at = cum[k] + frac * (cum[k + 1] - cum[k])
     out = np.diff(at, axis=0) / np.diff(dst).reshape((-1,) + (1,) * (a.ndim - 1))
     return np.moveaxis(out, 0, axis)
-
-
-class EnvironmentSampler:
-    """Piecewise-constant importance sampling of an Environment in solid angle.
-
-    The sphere is cut into cells of a lat-long grid (cos theta edges `z_edges`, u edges
-    `u_edges` with phi = pi - 2 pi u, in the sampler's own space); a cell is chosen from a
-    marginal (rows) / conditional (columns) CDF and a direction drawn uniformly in solid
-    angle inside it (uniform in phi and in cos theta), so pdf = P(cell) / solid_angle(cell),
-    exactly. Both CDFs are slices of one float64
-    cumulative sum over all cells in row-major order.
-
-    Rotation-only mapping: the grid is the map's own pixels (pixel blocks for maps over
-    `max_cells`), in map space; samples are rotated to world and pdf() rotates back.
-    Each pixel's weight is its luminance filtered by the exact pixel-mean weights of the
-    bilinear reconstruction ([1, 6, 1] / 8 on each axis, wrapping in u and, like Cycles'
-    REPEAT extension, in v), so every pixel where radiance can be non-zero gets weight,
-    plus a floor of `floor` times the mean, so pdf > 0 everywhere.
-    Other mappings (location, non-uniform scale): a world-space grid of up to
-    `world_grid` rows, weighted by radiance at 4 x 4 points per cell; there the floor (at
-    least 1e-2) is what guarantees pdf > 0 wherever radiance > 0.
-    Constant or black worlds sample the sphere uniformly.
-    """
-
-    def __init__(self, env: Environment, max_cells: int = 4096 * 2048, floor: float = 1e-3,
-                 world_grid: int = 256):
-        # no reference to env is kept (env holds its sampler: a cycle would keep both
-        # images alive until the cyclic collector ran), only the rotation to world
-        self.uniform = True
-        self.in_map_space = False
-        self._q = None              # map -> world: d @ q, for a rotated map sampled in map space
-        if env.image is None or env.strength <= 0 or not env.image.any():
-            return
-        if env.is_rotation_only:
-            self.in_map_space = True
-            self._q = None if env._identity else env._q.copy()
-            weights, rows, cols = self._map_weights(env, max_cells)
-            H, W = env.height, env.width
-            theta = np.pi * rows / H
-            phi_u = cols / W
-            floor_frac = floor
-        else:
-            weights, theta, phi_u = self._world_weights(env, world_grid)
-            floor_frac = max(floor, 1e-2)
-        z = np.cos(theta)
-        z[0], z[-1] = 1.0, -1.0
-        area = np.outer(z[:-1] - z[1:], np.diff(phi_u) * 2 * np.pi)     # (Hs, Ws)
-        mass = weights * area
-        total = float(mass.sum())
-        if not np.isfinite(total) or total <= 0:
-            return
-        # floor relative to the mean radiance luminance over the sphere
-        mass += floor_frac * total / FOUR_PI * area
-        del area
-        self.uniform = False
-        self.z_edges = z                            # (Hs+1,) decreasing
-        self.u_edges = phi_u                        # (Ws+1,) increasing, phi = pi - 2 pi u
-        self.shape = mass.shape
-        self.cdf = np.concatenate([[0.0], np.cumsum(mass.reshape(-1), dtype=np.float64)])
-        self.total = float(self.cdf[-1])
-        Ws = self.shape[1]
-        self.row_cdf = np.ascontiguousarray(self.cdf[::Ws])     # (Hs+1,) marginal
-        self._dz = z[:-1] - z[1:]                   # cell solid angle = dz[i] * dphi[j]
-        self._dphi = np.diff(phi_u) * 2 * np.pi
-        self._row_of_cdf = IntervalIndex(self.row_cdf)
-        self._row_of_z = IntervalIndex(-z)          # increasing
-        self._column_of_u = IntervalIndex(phi_u)
-        # the map -> world rotation as the kernels take it (identity when there is none)
-        self._rotation = np.eye(3) if self._q is None else np.ascontiguousarray(self._q)
-
-    def cell_solid_angle(self, i, j) -> np.ndarray:
-        return self._dz[i] * self._dphi[j]
-
-    @staticmethod
-    def _map_weights(env: Environment, max_cells: int):
-        lum = luminance(env.image).astype(np.float32)
-        np.maximum(lum, 0, out=lum)
-        # pixel mean of the bilinear reconstruction: [1, 6, 1] / 8, both axes wrapping
-        a = lum * np.float32(0.75)
-        a += np.float32(0.125) * (np.roll(lum, 1, axis=1) + np.roll(lum, -1, axis=1))
-        del lum
-        b = a * np.float32(0.75)
-        b += np.float32(0.125) * (np.roll(a, 1, axis=0) + np.roll(a, -1, axis=0))
-        del a
-        H, W = b.shape
-        f = 1
-        while (H // f) * (W // f) > max_cells and f < min(H, W):
-            f *= 2
-        rows = np.unique(np.round(np.linspace(0, H, max(1, H // f) + 1)).astype(np.int64))
-        cols = np.unique(np.round(np.linspace(0, W, max(1, W // f) + 1)).astype(np.int64))
-        if f > 1:
-            # block-mean in solid angle: weight rows by their solid angle first
-            z = np.cos(np.pi * np.arange(H + 1) / H)
-            row_area = (z[:-1] - z[1:])[:, None]
-            m = np.add.reduceat(np.add.reduceat(b * row_area.astype(np.float32), rows[:-1],
-                                                axis=0, dtype=np.float64), cols[:-1], axis=1)
-            zb = np.cos(np.pi * rows / H)
-            blk_area = np.outer(zb[:-1] - zb[1:], np.diff(cols))
-            b = m / blk_area
-        return b.astype(np.float64), rows.astype(np.float64), cols.astype(np.float64)
-
-    @staticmethod
-    def _world_weights(env: Environment, n_rows: int):
-        Hs = max(2, min(n_rows, env.height))
-        Ws = 2 * Hs
-        theta = np.pi * np.arange(Hs + 1) / Hs
-        phi_u = np.arange(Ws + 1) / Ws
-        s = (np.arange(4) + 0.5) / 4
-        zc = np.cos(theta)
-        z = zc[:-1, None] + (zc[1:] - zc[:-1])[:, None] * s[None, :]        # (Hs, 4)
-        uu = phi_u[:-1, None] + (1.0 / Ws) * s[None, :]                     # (Ws, 4)
-        phi = np.pi - 2 * np.pi * uu
-        d = equirect_to_direction(phi[None, None, :, :], z[:, :, None, None])
-        lum = luminance(env.radiance(d.reshape(-1, 3)).astype(np.float64))
-        w = lum.reshape(Hs, 4, Ws, 4).mean(axis=(1, 3))
-        return w, theta, phi_u
-
-    # -- sampling ----------------------------------------------------------------------
-    def sample(self, u) -> tuple[np.ndarray, np.ndarray]:
-        """u (..., 2) in [0, 1) -> (wi (..., 3) float64 unit world directions, pdf (...))."""
-        u = np.asarray(u, np.float64)
-        shape = u.shape[:-1]
-        u = np.clip(np.nan_to_num(u.reshape(-1, 2)), 0.0, 1.0)
-        if self.uniform:
-            wi = _uniform_sphere(u)
-            return wi.reshape(shape + (3,)), np.full(shape, 1.0 / FOUR_PI)
-        if jit.enabled:
-            wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
-            environment_compiled.sample_kernel(
-                np.ascontiguousarray(u), self.cdf, self.row_cdf, self.total, self.z_edges,
-                self.u_edges, self._dz, self._dphi, self._rotation, self._q is not None, wi, pdf)
-            return wi.reshape(shape + (3,)), pdf.reshape(shape)
-        Hs, Ws = self.shape
-        cdf, rc = self.cdf, self.row_cdf
-        # row from the marginal
-        t1 = np.minimum(u[:, 1] * self.total, np.nextafter(self.total, 0))
-        i = self._row_of_cdf.locate(t1)
-        r0, r1 = rc[i], rc[i + 1]
-        fy = np.clip((t1 - r0) / (r1 - r0), 0.0, 1.0)
-        # column from the row's conditional: same cumulative sum, restricted to the row
-        t0 = np.clip(r0 + u[:, 0] * (r1 - r0), r0, np.nextafter(r1, 0))
-        c = np.clip(locate_in_order(cdf, t0) - 1, i * Ws, i * Ws + Ws - 1)
-        fx = np.clip((t0 - cdf[c]) / (cdf[c + 1] - cdf[c]), 0.0, 1.0)
-        j = c - i * Ws
-        ze, ue = self.z_edges, self.u_edges
-        z = ze[i] + fy * (ze[i + 1] - ze[i])
-        uu = ue[j] + fx * (ue[j + 1] - ue[j])
-        d = equirect_to_direction(np.pi - 2 * np.pi * uu, z)
-        pdf = (cdf[c + 1] - cdf[c]) / (self.total * self.cell_solid_angle(i, j))
-        d = self.to_world(d)
-        return d.reshape(shape + (3,)), pdf.reshape(shape)
-
-    def to_world(self, own: np.ndarray) -> np.ndarray:
-        """Directions in the sampler's own space (map space, or world) -> world."""
-        if not self.in_map_space:
-            return own
-        m = safe_normalize(own)
-        return m if self._q is None else m @ self._q
-
-    def to_own(self, world: np.ndarray) -> np.ndarray:
-        """World directions -> unit directions in the sampler's own space."""
-        d = safe_normalize(world)
-        return d if self._q is None else d @ self._q.T
-
-    def pdf(self, wi) -> np.ndarray:
-        """Solid-angle density (float64) of world directions wi (..., 3); any length,
-        zero vectors give 0."""
-        wi = np.asarray(wi, np.float64)
-        shape = wi.shape[:-1]
-        if jit.enabled and not self.uniform:
-            pdf = np.empty(int(np.prod(shape)))
-            environment_compiled.pdf_kernel(
-                np.ascontiguousarray(wi.reshape(-1, 3)), self.cdf, self.total, self.z_edges,
-                self.u_edges, self._dz, self._dphi, self._rotation, self._q is not None, pdf)
-            return pdf.reshape(shape)
-        d = self.to_own(wi.reshape(-1, 3))
-        valid = frames.any3(np.abs(d) > 0)
-        if self.uniform:
-            return np.where(valid, 1.0 / FOUR_PI, 0.0).reshape(shape)
-        Hs, Ws = self.shape
-        z = np.clip(d[:, 2], -1.0, 1.0)
-        # z_edges decrease: row i holds z_edges[i+1] <= z <= z_edges[i]
-        i = self._row_of_z.locate(-z)
-        uu = np.mod(0.5 - np.arctan2(d[:, 1], d[:, 0]) / (2 * np.pi), 1.0)
-        j = self._column_of_u.locate(uu)
-        c = i * Ws + j
-        p = (self.cdf[c + 1] - self.cdf[c]) / (self.total * self.cell_solid_angle(i, j))
-        return np.where(valid, p, 0.0).reshape(shape)

@@ -58,42 +58,72 @@ def radiance_kernel(dirs, matrix, location, identity, image, strength, out):
             out[k, c] = ((_F1 - ty) * bottom + ty * top) * strength
 
 
+@jit.kernel(inline=True)
+def _linear_inverse(xi, a, b):
+    """environment_sampler._linear_inverse for one number."""
+    den = a + np.sqrt((1.0 - xi) * a * a + xi * b * b)
+    s = xi * (a + b) / den if den > 0.0 else xi
+    return min(max(s, 0.0), 1.0)
+
+
+@jit.kernel(inline=True)
+def _to_world(x, y, z, q, rotated):
+    if not rotated:
+        return x, y, z
+    x, y, z = _unit(x, y, z)
+    return (x * q[0, 0] + y * q[1, 0] + z * q[2, 0],
+            x * q[0, 1] + y * q[1, 1] + z * q[2, 1],
+            x * q[0, 2] + y * q[1, 2] + z * q[2, 2])
+
+
 @jit.kernel
-def sample_kernel(u, cdf, row_cdf, total, z_edges, u_edges, dz, dphi, q, rotated, wi, pdf):
+def sample_kernel(u, nodes, prefix, row_cdf, z_edges, norm, q, rotated, wi, pdf):
     """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,); q: the map's
     rotation to world (rotated) or unused."""
-    Hs, Ws = row_cdf.shape[0] - 1, u_edges.shape[0] - 1
+    H1, W = row_cdf.shape[0] - 1, nodes.shape[1]
+    total = row_cdf[H1]
     below_total = np.nextafter(total, 0.0)
     for k in range(u.shape[0]):
         u0, u1 = u[k, 0], u[k, 1]
         u0 = min(max(u0, 0.0), 1.0) if np.isfinite(u0) else 0.0
         u1 = min(max(u1, 0.0), 1.0) if np.isfinite(u1) else 0.0
         t1 = min(u1 * total, below_total)
-        i = min(max(_upper_bound(row_cdf, 0, Hs + 1, t1) - 1, 0), Hs - 1)
-        r0, r1 = row_cdf[i], row_cdf[i + 1]
-        fy = min(max((t1 - r0) / (r1 - r0), 0.0), 1.0)
-        t0 = min(max(r0 + u0 * (r1 - r0), r0), np.nextafter(r1, 0.0))
-        c = _upper_bound(cdf, i * Ws, i * Ws + Ws + 1, t0) - 1
-        c = min(max(c, i * Ws), i * Ws + Ws - 1)
-        fx = min(max((t0 - cdf[c]) / (cdf[c + 1] - cdf[c]), 0.0), 1.0)
-        j = c - i * Ws
-        z = min(max(z_edges[i] + fy * (z_edges[i + 1] - z_edges[i]), -1.0), 1.0)
-        phi = np.pi - 2.0 * np.pi * (u_edges[j] + fx * (u_edges[j + 1] - u_edges[j]))
-        s = np.sqrt(max(0.0, (1.0 - z) * (1.0 + z)))
-        x, y = s * np.cos(phi), s * np.sin(phi)
-        if rotated:
-            x, y, z = _unit(x, y, z)
-            x, y, z = (x * q[0, 0] + y * q[1, 0] + z * q[2, 0],
-                       x * q[0, 1] + y * q[1, 1] + z * q[2, 1],
-                       x * q[0, 2] + y * q[1, 2] + z * q[2, 2])
-        wi[k, 0], wi[k, 1], wi[k, 2] = x, y, z
-        pdf[k] = (cdf[c + 1] - cdf[c]) / (total * (dz[i] * dphi[j]))
+        r = min(max(_upper_bound(row_cdf, 0, H1 + 1, t1) - 1, 0), H1 - 1)
+        lo, hi = row_cdf[r], row_cdf[r + 1]
+        fy = min(max((t1 - lo) / (hi - lo), 0.0), 1.0) if hi > lo else 0.0
+        t = _linear_inverse(fy, prefix[r, W], prefix[r + 1, W])
+        s = 1.0 - t
+        end = s * prefix[r, W] + t * prefix[r + 1, W]
+        target = min(u0 * end, np.nextafter(end, 0.0))
+        c, top = 0, W          # blend(c) <= target < blend(top)
+        while c + 1 < top:
+            mid = (c + top) >> 1
+            if s * prefix[r, mid] + t * prefix[r + 1, mid] <= target:
+                c = mid
+            else:
+                top = mid
+        b0 = s * prefix[r, c] + t * prefix[r + 1, c]
+        b1 = s * prefix[r, c + 1] + t * prefix[r + 1, c + 1]
+        fx = min(max((target - b0) / (b1 - b0), 0.0), 1.0) if b1 > b0 else 0.0
+        c1 = c + 1 if c + 1 < W else 0
+        left = s * nodes[r, c] + t * nodes[r + 1, c]
+        right = s * nodes[r, c1] + t * nodes[r + 1, c1]
+        x = _linear_inverse(fx, left, right)
+        z = min(max(z_edges[r] + t * (z_edges[r + 1] - z_edges[r]), -1.0), 1.0)
+        uu = (c + x + 0.5) / W
+        if uu >= 1.0:
+            uu -= 1.0
+        phi = np.pi - 2.0 * np.pi * uu
+        sn = np.sqrt(max(0.0, (1.0 - z) * (1.0 + z)))
+        wi[k, 0], wi[k, 1], wi[k, 2] = _to_world(sn * np.cos(phi), sn * np.sin(phi), z, q,
+                                                 rotated)
+        pdf[k] = ((1.0 - x) * left + x * right) / norm
 
 
 @jit.kernel
-def pdf_kernel(wi, cdf, total, z_edges, u_edges, dz, dphi, q, rotated, pdf):
+def pdf_kernel(wi, nodes, z_edges, norm, q, rotated, pdf):
     """EnvironmentSampler.pdf of world directions wi (N, 3) into pdf (N,)."""
-    Hs, Ws = z_edges.shape[0] - 1, u_edges.shape[0] - 1
+    H1, W = nodes.shape[0] - 1, nodes.shape[1]
     for k in range(wi.shape[0]):
         x, y, z = _unit(wi[k, 0], wi[k, 1], wi[k, 2])
         if x == 0.0 and y == 0.0 and z == 0.0:
@@ -104,22 +134,15 @@ def pdf_kernel(wi, cdf, total, z_edges, u_edges, dz, dphi, q, rotated, pdf):
                        q[1, 0] * x + q[1, 1] * y + q[1, 2] * z,
                        q[2, 0] * x + q[2, 1] * y + q[2, 2] * z)
         z = min(max(z, -1.0), 1.0)
-        # z_edges decrease: row i holds z_edges[i + 1] <= z <= z_edges[i]; the rows are
-        # (about) even in angle, so the row is guessed from it and the guess walked to the
-        # exact count of edges >= z (what a binary search gives, in a step or two)
-        g = 0 if z != z else min(max(int(np.arccos(z) / np.pi * Hs), 0), Hs)
-        while g > 0 and z_edges[g - 1] < z:
-            g -= 1
-        while g <= Hs and z_edges[g] >= z:
-            g += 1
-        i = min(max(g - 1, 0), Hs - 1)
-        uu = (0.5 - np.arctan2(y, x) / (2.0 * np.pi)) % 1.0
-        # the columns likewise: the count of edges <= uu
-        g = 0 if uu != uu else min(max(int(uu * Ws), 0), Ws)
-        while g > 0 and u_edges[g - 1] > uu:
-            g -= 1
-        while g <= Ws and u_edges[g] <= uu:
-            g += 1
-        j = min(max(g - 1, 0), Ws - 1)
-        c = i * Ws + j
-        pdf[k] = (cdf[c + 1] - cdf[c]) / (total * (dz[i] * dphi[j]))
+        # node rows are even in angle: the cell row from theta, the blend from z
+        r = min(max(int(np.floor(np.arccos(z) * ((H1 - 1) / np.pi) + 0.5)), 0), H1 - 1)
+        z0, z1 = z_edges[r], z_edges[r + 1]
+        t = min(max((z0 - z) / (z0 - z1), 0.0), 1.0)
+        uu = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
+        sc = (uu * W - 0.5) % W
+        c = min(int(np.floor(sc)), W - 1)
+        fx = min(max(sc - c, 0.0), 1.0)
+        c1 = c + 1 if c + 1 < W else 0
+        left = (1.0 - t) * nodes[r, c] + t * nodes[r + 1, c]
+        right = (1.0 - t) * nodes[r, c1] + t * nodes[r + 1, c1]
+        pdf[k] = ((1.0 - fx) * left + fx * right) / norm

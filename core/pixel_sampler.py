@@ -92,7 +92,7 @@ class PixelTechnique:
         points.scratch[self] = np.where(total > 0, table / np.where(total > 0, total, 1.0), flat)
 
     def sample(self, points, u: np.ndarray):
-        n, k = u.shape[0], u.shape[1]
+        n = u.shape[0]
         probs = points.scratch[self]   # (n, P) cell probabilities of these points
         cdf = np.cumsum(probs, axis=1)
         cdf[:, -1] = 1.0

@@ -16,7 +16,7 @@ import dataclasses
 import numpy as np
 
 from .color import luminance
-from .environment import equirect_to_direction
+from .equirect import equirect_to_direction
 
 # Reinhard's "key": the log-average luminance maps to this before x / (1 + x)
 KEY = 0.25

@@ -147,10 +147,10 @@ def test_environment_sampler_matches_numpy(both, mapping):
 
 @pytest.mark.parametrize("width, max_cells", [(64, 4096 * 2048), (96, 24 * 12), (50, 4096 * 2048)])
 def test_environment_pdf_finds_the_cell_exactly_on_its_edges(both, width, max_cells):
-    # the kernel guesses a direction's cell from its angles and walks to it: on every
-    # cell edge, and a hair either side, it lands where NumPy's search does (grids of
-    # even rows, of block-merged rows, and of a height that does not halve evenly)
-    from tessera.core.environment import EnvironmentSampler
+    # the kernel finds a direction's cell from its angles: on every cell edge, and a hair
+    # either side, it gives what NumPy gives (grids of even rows, of block-merged rows,
+    # and of a height that does not halve evenly)
+    from tessera.core.environment_sampler import EnvironmentSampler
     env = env_of(sun_map(width // 2, width, row=width // 6, col=width // 3))
     sampler = EnvironmentSampler(env, max_cells=max_cells)
     z = np.concatenate([sampler.z_edges, np.nextafter(sampler.z_edges, 2),

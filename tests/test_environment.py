@@ -8,10 +8,12 @@ import numpy as np
 import pytest
 
 from tessera.core import environment as envmod
-from tessera.core.environment import Environment, EnvironmentSampler, luminance
+from tessera.core.environment import Environment, luminance
+from tessera.core.environment_sampler import EnvironmentSampler
 from tessera.core.scene import World, clean_world
 
 from support.chi2 import ChiSquareTest, SphericalBins
+from support.scenes import sun_sky_image
 
 P_MIN = 1e-3
 
@@ -346,6 +348,29 @@ def test_radiance_positive_implies_pdf_positive_without_floor():
     assert not ((L > 0) & (p <= 0)).any()
     # and with the default floor, pdf > 0 everywhere
     assert (env.sampler.pdf(wi) > 0).all()
+
+
+@pytest.mark.parametrize("case", ["random", "sun_sky", "rotated"])
+def test_density_follows_the_bilinear_radiance_inside_texels(case):
+    """Samples are drawn in proportion to the radiance the renderer reads, texel interiors
+    included, so luminance(L) / pdf is nearly constant: an environment-sampled estimate
+    of the world's luminance has almost no variance. A piecewise-constant table gave each
+    texel one density while the bilinear radiance across it spans its neighbours' values
+    (a relative spread of 60-70 % here; it tripled a diffuse ground's variance under a sun)."""
+    rng = np.random.default_rng(31)
+    img = {"random": lambda: rng.random((64, 128, 3)) * 10.0 ** rng.uniform(-2, 2, (64, 128, 1)),
+           "sun_sky": lambda: sun_sky_image(256, 128, sun_ratio=1e5),
+           "rotated": lambda: sun_map(k=1e4)}[case]().astype(np.float32)
+    env = env_of(img, rotation=ROT if case == "rotated" else None)
+    s = EnvironmentSampler(env, floor=0.0)
+    wi, pdf = s.sample(rng.random((200_000, 2)))
+    ratio = luminance(env.radiance(wi).astype(np.float64)) / pdf
+    ratio /= ratio.mean()
+    # the density is bilinear in cos(theta), the radiance in theta: they part only
+    # slightly, and most near the poles
+    assert ratio.std() < 0.03
+    away = np.abs(s.to_own(wi)[:, 2]) < 0.9
+    assert 0.93 < ratio[away].min() and ratio[away].max() < 1.07
 
 
 def test_sampler_follows_rotated_sun():

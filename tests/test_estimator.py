@@ -5,7 +5,7 @@ import pytest
 
 from support.scenes import sun_sky_image
 from tessera.core import brdf, rng
-from tessera.core.environment import Environment, EnvironmentSampler
+from tessera.core.environment import Environment
 from tessera.core.settings import RenderSettings
 from tessera.core.precompute_cache import PrecomputeCache
 from tessera.core.region_plan import build_region_plan
