@@ -171,7 +171,7 @@ def run_render(args) -> int:
         if frame is not None:
             blend_scene.frame_set(frame)
             t = time.perf_counter()
-        scene = export.export_open_file()
+        scene = export.export_open_file(settings)
         export_seconds = time.perf_counter() - t
         bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended
         try:

@@ -91,7 +91,7 @@ class _FrameRender:
             # approximated materials, cleaned HDRI pixels, an unwritable cache: reported
             with warnings_reported(engine) as notes:
                 t = time.perf_counter()
-                scene = export_scene(self.depsgraph)
+                scene = export_scene(self.depsgraph, settings)
                 export_seconds = time.perf_counter() - t
                 notes.extend(scene.warnings)
                 self.status("Preparing (BVH, regions, visibility cache)")

@@ -61,6 +61,6 @@ def render_scene(scene, settings: RenderSettings, camera_overrides: dict | None 
 def render_depsgraph(depsgraph, settings: RenderSettings, **kwargs) -> RenderResult:
     from .export import export_scene
     t = time.perf_counter()
-    scene = export_scene(depsgraph)
+    scene = export_scene(depsgraph, settings)
     return render_scene(scene, settings, export_seconds=time.perf_counter() - t, **kwargs)
 

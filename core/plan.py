@@ -69,9 +69,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     cam = scene.camera
     check_fits(cam.width, cam.height, st.tile_size, st.max_pass_samples, st.worker_threads())
     log = BuildLog()
-    limit = st.precompute_cache_limit
-    disk = PrecomputeCache(st.precompute_cache_dir, enabled=st.use_precompute_cache,
-                           limit_bytes=int(limit * (1 << 30)) if limit > 0 else None)
+    disk = PrecomputeCache.for_settings(st)
     precompute: dict = {"cache_dir": str(disk.directory) if st.use_precompute_cache else None}
 
     with log.stage("kernels") as stage:

@@ -55,6 +55,9 @@ class PrecomputeCacheWarning(RuntimeWarning):
 # set at registration); None outside one
 _APPLICATION_DIR: Optional[pathlib.Path] = None
 DEFAULT_LIMIT_BYTES = 2 << 30       # 2 GiB
+# folders whose refusal to be written to has been reported in this process
+_WARNED_UNWRITABLE: set = set()
+_WARNED_LOCK = threading.Lock()
 
 
 def set_application_cache_dir(path) -> None:
@@ -228,7 +231,14 @@ class PrecomputeCache:
         self.stats: dict = {"calls": [], "hits": 0, "misses": 0, "seconds": 0.0}
         self._lock = threading.Lock()
         self._writable = True          # cleared (one warning) when the directory refuses writes
-        self._warned_write = False
+
+    @classmethod
+    def for_settings(cls, settings) -> "PrecomputeCache":
+        """The cache a render's settings (core/settings.py) ask for: their folder (None:
+        the default), on or off, and their size cap in GiB (0: none)."""
+        limit = settings.precompute_cache_limit
+        return cls(settings.precompute_cache_dir, enabled=settings.use_precompute_cache,
+                   limit_bytes=int(limit * (1 << 30)) if limit > 0 else None)
 
     def path_for(self, kind: str, key: str) -> pathlib.Path:
         """File of the entry (kind, key)."""
@@ -390,10 +400,13 @@ class PrecomputeCache:
         return payload
 
     def _warn_write(self, message: str) -> None:
-        with self._lock:
-            if self._warned_write:
+        # once per directory and process: a render's stages and a farm's frames each
+        # make their own cache object for the same folder
+        folder = str(self.directory.absolute())
+        with _WARNED_LOCK:
+            if folder in _WARNED_UNWRITABLE:
                 return
-            self._warned_write = True
+            _WARNED_UNWRITABLE.add(folder)
         warnings.warn(f"Tessera precompute cache: {message}", PrecomputeCacheWarning,
                       stacklevel=4)
 

@@ -91,6 +91,43 @@ def test_the_bake_is_cached(monkeypatch):
         export.export_scene(bpy.context.evaluated_depsgraph_get())
 
 
+def test_the_bake_is_kept_where_the_settings_say_and_an_unwritable_cache_warns_once(
+        tmp_path, monkeypatch):
+    """The bake uses the render's precompute cache (its folder, its switch), not the
+    default one; a folder that cannot be written gives one warning for the bake and all
+    the plan's stages together, and the render goes on."""
+    import warnings
+    from tessera.addon.pipeline import render_depsgraph
+    from tessera.core.precompute_cache import PrecomputeCacheWarning
+    from tessera.core.settings import RenderSettings
+    camera()
+    bpy.ops.mesh.primitive_plane_add(size=20)
+    forest_world(True)
+    depsgraph = bpy.context.evaluated_depsgraph_get()
+
+    def render(folder, **kw):
+        settings = RenderSettings(samples=1, threads=1, precompute_cache_dir=str(folder), **kw)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            result = render_depsgraph(depsgraph, settings)
+        assert np.isfinite(result.rgba).all() and result.rgba[..., :3].max() > 0
+        return [w for w in caught if issubclass(w.category, PrecomputeCacheWarning)]
+
+    blocker = tmp_path / "blocker"
+    blocker.write_bytes(b"not a folder")
+    assert len(render(blocker / "cache")) == 1
+    assert blocker.read_bytes() == b"not a folder"
+    folder = tmp_path / "cache"
+    assert render(folder, use_precompute_cache=False) == [] and not folder.exists()
+    assert render(folder) == []
+    assert [p.name.split("-")[0] for p in folder.glob("world_bake-*.npz")] == ["world_bake"]
+
+    def no_render(*args):
+        raise AssertionError("baked again")
+    monkeypatch.setattr(world_bake, "_render", no_render)
+    assert render(folder) == []          # read back from that folder
+
+
 def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     from tessera.addon.pipeline import render_scene
     from tessera.core.settings import RenderSettings
