@@ -432,42 +432,35 @@ def test_no_camera_is_an_error_not_a_crash(tessera_registered):
     assert fake.errors and "no camera" in fake.errors[0] and not fake.ended
 
 
-MEMORY_PROBE = r"""
-import sys
-import bpy
-import tessera
-tessera.register()
-def rss():
-    for line in open("/proc/self/status"):
-        if line.startswith("VmRSS"):
-            return int(line.split()[1]) / 1024
-bpy.ops.wm.open_mainfile(filepath=sys.argv[1])
-scene = bpy.context.scene
-scene.render.engine = "TESSERA"
-scene.tessera.samples = 1
-scene.render.resolution_percentage = 50
-sizes = []
-for _ in range(16):
-    bpy.ops.render.render()
-    sizes.append(rss())
-print("RSS", *sizes)
-"""
+def _f12_memory(renders: int) -> list[float]:
+    """Resident MiB after each of `renders` F12 renders of glossy.blend in one process."""
+    import subprocess
+    import sys
+    here = os.path.dirname(__file__)
+    probe = os.path.join(here, "support", "f12_memory_probe.py")
+    blend = os.path.join(os.path.dirname(here), "sample_blends", "glossy.blend")
+    done = subprocess.run([sys.executable, probe, blend, str(renders)], capture_output=True,
+                          text=True, timeout=60 * renders)
+    assert done.returncode == 0, done.stderr[-2000:]
+    return [float(x.split()[1]) for x in done.stdout.splitlines() if x.startswith("RSS")]
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
-def test_repeated_f12_renders_do_not_grow_memory(tmp_path):
+def test_repeated_f12_renders_do_not_grow_memory():
     # issue 12: each render's HDRI and tables used to stay until the cyclic collector ran
-    import subprocess
-    import sys
-    probe = tmp_path / "probe.py"
-    probe.write_text(MEMORY_PROBE)
-    blend = os.path.join(os.path.dirname(os.path.dirname(__file__)), "sample_blends", "glossy.blend")
-    done = subprocess.run([sys.executable, str(probe), blend], capture_output=True, text=True,
-                          timeout=600)
-    line = next(x for x in done.stdout.splitlines() if x.startswith("RSS"))
-    sizes = [float(x) for x in line.split()[1:]]
+    sizes = _f12_memory(16)
     # after the first renders warm up, the last ones hold no more than a little extra
     assert max(sizes[-4:]) < max(sizes[2:6]) + 40, sizes
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
+def test_a_hundred_f12_renders_keep_memory_flat():
+    """Issue 12's long run: after the first few renders, resident memory stays within
+    50 MB over 100 renders in one Blender process."""
+    sizes = _f12_memory(100)
+    assert len(sizes) == 100
+    assert max(sizes[5:]) - min(sizes[5:]) < 50, sizes
 
 
 def test_registering_does_not_load_scipy():

@@ -15,7 +15,7 @@ from tessera.core.integrator import render
 from tessera.core.scene import World
 from tessera.core.settings import RenderSettings
 
-from support.scenes import make_scene, plane, uv_sphere
+from support.scenes import make_scene, plane, sun_sky_image, uv_sphere
 
 WHITE = dict(name="w", kind=sc.DIFFUSE, base_color=(0.8, 0.8, 0.8))
 
@@ -282,3 +282,32 @@ def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():
     assert small[contact].mean() < 0.6                # there is a contact shadow to keep
     assert abs(huge[contact].mean() / small[contact].mean() - 1) < 0.05
     assert abs(huge.mean() / small.mean() - 1) < 0.01
+
+
+def _contact_render(scale: float) -> np.ndarray:
+    """A sphere resting on a ground 10^4 times its size, lit by a low sun, seen from close
+    by: its contact shadow and the lit ground around it, everything scaled by `scale`."""
+    ball = uv_sphere(center=(0, 0, 0.5 * scale), radius=0.5 * scale, rings=16, segments=32)
+    ground = plane(size=1e4 * scale)
+    world = World(image=sun_sky_image(128, 64, sun_dir=(0.6, -0.3, 0.5), sun_ratio=1e3))
+    s = make_scene([(*ball, 0), (*ground, 0)], [WHITE], world,
+                   eye=(0.0, -2.2 * scale, 1.1 * scale), target=(0.0, 0.0, 0.3 * scale),
+                   res=(48, 36), clip_start=0.01 * scale, clip_end=1e5 * scale)
+    settings = RenderSettings(samples=4, strategy="mis", light_samples=2, seed=5, threads=1,
+                              use_precompute_cache=False)
+    return render(s, settings).rgba[..., :3].astype(np.float64)
+
+
+@pytest.mark.parametrize("scale", [1e-4, 1e-2, 1e2])
+def test_a_contact_shadow_renders_the_same_from_1e_4_to_1e6_units(scale):
+    """Direct light from a world at infinity does not depend on the scene's size: a ball on
+    a ground 10^4 times larger (0.5e-4 to 1e6 units across the cases) gives the image of
+    the unit scene. Too small a ray offset shows as acne (a darker lit ground), too large
+    a one as light leaking into the contact shadow; the same seed draws the same numbers,
+    so only rounding may differ."""
+    from tessera.core.metrics import block_means
+    unit, scaled = _contact_render(1.0), _contact_render(scale)
+    assert unit.min() < 0.1 * np.median(unit)           # the contact shadow is there
+    np.testing.assert_allclose(block_means(scaled, 6), block_means(unit, 6), rtol=0.01, atol=1e-3)
+    # pixel for pixel: rounding may move a few silhouette pixels, nothing else
+    assert np.mean(np.abs(scaled - unit) > 0.02 * (unit + 0.05)) < 0.02
