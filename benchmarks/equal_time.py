@@ -72,7 +72,7 @@ def parse_args(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0],
                                 formatter_class=argparse.RawDescriptionHelpFormatter,
                                 epilog=__doc__)
-    p.add_argument("--scenes", nargs="+", default=BENCH_SCENES[:4],
+    p.add_argument("--scenes", nargs="*", default=BENCH_SCENES[:4],
                    help="sample_blends/NAME.blend or paths to .blend files")
     p.add_argument("--resolution", type=_resolution, default=(640, 480), metavar="WxH")
     p.add_argument("--reference-samples", type=int, default=1024)
