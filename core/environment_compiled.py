@@ -1,6 +1,7 @@
-"""core/environment.py's radiance lookup and importance sampler as compiled loops
-(core/jit.py), one direction at a time. The formulas are environment.py's NumPy ones (its
-docstring gives Cycles' conventions); tests/test_compiled.py holds the two together.
+"""core/environment.py's radiance lookup and core/environment_sampler.py's importance
+sampler as compiled loops (core/jit.py), one direction at a time. The formulas are those
+modules' NumPy ones (their docstrings give Cycles' conventions and the density);
+tests/test_compiled.py holds the two together.
 """
 from __future__ import annotations
 

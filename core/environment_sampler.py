@@ -11,7 +11,10 @@ radiance across it runs from its own value to its neighbours', which on a small 
 multiplied a diffuse surface's variance by three or four (benchmarks/README.md).
 
 Cycles' REPEAT extension blends the top texel row with the bottom one within half a
-texel of either pole, so both pole rows hold the mean of the two. A floor of `floor`
+texel of either pole, so both pole rows hold the mean of the two. The density is linear
+in cos theta across a cell row where the radiance is linear in theta: within a few
+percent of each other away from the poles, up to a factor of 2 in the two rows next to
+a pole (a variance cost over a tiny solid angle, never a bias). A floor of `floor`
 times the mean is added to every node, so the density is positive everywhere; with no
 floor it is still positive wherever the radiance is, because both blend the same
 non-negative texels with positive weights.
@@ -54,43 +57,51 @@ class EnvironmentSampler:
             self.in_map_space = True
             self._q = None if env._identity else env._q.copy()
             grid = _map_nodes(env.image, max_cells)
-            floor_frac = floor
+            floor_frac, repeat = floor, True
         else:
             grid = _world_nodes(env, world_grid)
-            floor_frac = max(floor, 1e-2)
-        if not self._build(grid, floor_frac):
-            self.uniform = True
-            return
+            floor_frac, repeat = max(floor, 1e-2), False
+        if not self._build(grid, floor_frac, repeat):
+            return                  # nothing to follow: uniform
         # the map -> world rotation as the kernels take it (identity when there is none)
         self._rotation = np.eye(3) if self._q is None else np.ascontiguousarray(self._q)
 
-    def _build(self, grid: np.ndarray, floor_frac: float) -> bool:
+    def _build(self, grid: np.ndarray, floor_frac: float, repeat: bool) -> bool:
+        """Tables of the density over node grid `grid` (H, W); `repeat`: the pole rows
+        blend the first and last rows, as the map's REPEAT lookup does (a world-space
+        grid's poles are its own first and last rows)."""
         H, W = grid.shape
-        pole = 0.5 * (grid[0] + grid[-1])
-        nodes = np.concatenate([pole[None], grid, pole[None]])          # (H + 2, W)
+        nodes = np.empty((H + 2, W))
+        nodes[1:-1] = grid
+        del grid
+        nodes[0], nodes[-1] = ((0.5 * (nodes[1] + nodes[-2]),) * 2 if repeat
+                               else (nodes[1], nodes[-2]))
         theta = np.pi * (np.arange(H) + 0.5) / H
         z = np.concatenate([[1.0], np.cos(theta), [-1.0]])              # decreasing
         dz = z[:-1] - z[1:]                                             # (H + 1,) cell rows
-        sums = nodes.sum(axis=1)
-        # integral of the density over the sphere: each cell row is linear in z between
-        # its node rows' sums, and each node row's sum is its cells' mean times W
-        area_mass = dz * 0.5 * (sums[:-1] + sums[1:]) * (2 * np.pi / W)
-        total = float(area_mass.sum())
+
+        def row_masses(node_sums):
+            # a cell row is linear in z between its node rows; a node row's sum is its
+            # cells' mean times W
+            return dz * 0.5 * (node_sums[:-1] + node_sums[1:])
+        total = float(row_masses(nodes.sum(axis=1)).sum()) * 2 * np.pi / W
         if not np.isfinite(total) or total <= 0:
             return False
         nodes += floor_frac * total / FOUR_PI
         self.uniform = False
         self.shape = (H, W)                         # node grid (cells: H + 1 rows)
-        self.nodes = np.ascontiguousarray(nodes, np.float64)
+        self.nodes = nodes
         self.z_edges = z                            # node rows' cos theta, the cells' edges
         # cells' u edges: node columns at (j + 0.5) / W; column W - 1 wraps over the seam
         self.u_edges = np.concatenate([[0.0], (np.arange(W) + 0.5) / W, [1.0]])
         # per node row: cumulative cell masses (trapezoids) along u, (H + 2, W + 1)
-        ring = 0.5 * (self.nodes + np.roll(self.nodes, -1, axis=1))
-        self.prefix = np.concatenate([np.zeros((H + 2, 1)), np.cumsum(ring, axis=1)], axis=1)
-        sums = self.prefix[:, -1]
-        mass = dz * 0.5 * (sums[:-1] + sums[1:])
-        self.row_cdf = np.concatenate([[0.0], np.cumsum(mass)])
+        self.prefix = np.zeros((H + 2, W + 1))
+        ring = np.roll(nodes, -1, axis=1)
+        ring += nodes
+        ring *= 0.5
+        np.cumsum(ring, axis=1, out=self.prefix[:, 1:])
+        del ring
+        self.row_cdf = np.concatenate([[0.0], np.cumsum(row_masses(self.prefix[:, -1]))])
         self.total = float(self.row_cdf[-1])
         # pdf(d) = q(d) / norm: the row masses times the du -> dphi factor
         self.norm = self.total * 2 * np.pi / W
@@ -102,7 +113,8 @@ class EnvironmentSampler:
         """u (..., 2) in [0, 1) -> (wi (..., 3) float64 unit world directions, pdf (...))."""
         u = np.asarray(u, np.float64)
         shape = u.shape[:-1]
-        u = np.clip(np.nan_to_num(u.reshape(-1, 2)), 0.0, 1.0)
+        u = u.reshape(-1, 2)
+        u = np.clip(np.where(np.isfinite(u), u, 0.0), 0.0, 1.0)    # as the kernel does
         if self.uniform:
             return uniform_sphere(u).reshape(shape + (3,)), np.full(shape, 1.0 / FOUR_PI)
         if jit.enabled:

@@ -231,6 +231,7 @@ class PrecomputeCache:
         self.stats: dict = {"calls": [], "hits": 0, "misses": 0, "seconds": 0.0}
         self._lock = threading.Lock()
         self._writable = True          # cleared (one warning) when the directory refuses writes
+        self._warned_write = False
 
     @classmethod
     def for_settings(cls, settings) -> "PrecomputeCache":
@@ -335,8 +336,8 @@ class PrecomputeCache:
                                        dir=self.directory)
         except OSError as exc:
             self._writable = False
-            self._warn_write(f"cannot write to {self.directory} ({exc}); "
-                             "continuing without caching")
+            self._warn_unwritable(f"cannot write to {self.directory} ({exc}); "
+                                  "continuing without caching")
             return 0
         moved = False
         try:
@@ -399,16 +400,29 @@ class PrecomputeCache:
         payload[_KIND_MEMBER] = np.array(kind)
         return payload
 
-    def _warn_write(self, message: str) -> None:
-        # once per directory and process: a render's stages and a farm's frames each
-        # make their own cache object for the same folder
+    def _warn_unwritable(self, message: str) -> None:
+        # a folder that refuses to be written to is reported once per process: a render's
+        # stages, its baked world and a farm's frames each make their own cache object
+        # for it (a Blender session shows the warning on its first F12 only)
         folder = str(self.directory.absolute())
         with _WARNED_LOCK:
             if folder in _WARNED_UNWRITABLE:
                 return
             _WARNED_UNWRITABLE.add(folder)
+        self._warn(message)
+
+    def _warn_write(self, message: str) -> None:
+        # one entry that failed to be written (disk full, a locked file): once per cache
+        with self._lock:
+            if self._warned_write:
+                return
+            self._warned_write = True
+        self._warn(message)
+
+    @staticmethod
+    def _warn(message: str) -> None:
         warnings.warn(f"Tessera precompute cache: {message}", PrecomputeCacheWarning,
-                      stacklevel=4)
+                      stacklevel=5)
 
     # -- both ------------------------------------------------------------------------
     @property

@@ -87,8 +87,9 @@ def integrate_radiance(env: Environment, sub: int = 4, chunk: int = 1 << 20) -> 
 
 def exact_bins(sampler: EnvironmentSampler, n_theta: int = 32, n_phi: int = 64) -> SphericalBins:
     """Bins about +Z in the sampler's own (map or world) space whose integration breaks at the
-    sampler's lat-long cells: its pdf is constant on each piece, so one point a piece makes the
-    expectations exact (a midpoint grid cannot resolve one-pixel features of a 1k map)."""
+    sampler's cells: its pdf is bilinear in (cos theta, phi) on each piece, which the midpoint
+    rule integrates exactly, so one point a piece makes the expectations exact (a midpoint
+    grid cannot resolve one-pixel features of a 1k map)."""
     return SphericalBins((0, 0, 1), n_theta, n_phi, sub=1, z_breaks=sampler.z_edges,
                          phi_breaks=np.pi - 2 * np.pi * sampler.u_edges)
 
@@ -272,7 +273,7 @@ def test_chi2_rotated_mapping_plain_bins_in_world_space(tmp_path):
                   n_samples=200_000, seed=14).check(P_MIN, out_dir=tmp_path)
 
 
-def test_chi2_coarse_map_uniform_in_solid_angle_inside_pixels(tmp_path):
+def test_chi2_coarse_map_inside_its_cells(tmp_path):
     # 45 degree pixels: bins much finer than a pixel see how samples spread inside it
     img = np.random.default_rng(24).random((4, 8, 3)).astype(np.float32) + 0.05
     env = env_of(img)

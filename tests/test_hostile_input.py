@@ -5,6 +5,7 @@ never decides anything about the others (issue 12).
 """
 from __future__ import annotations
 
+import functools
 import warnings
 
 import numpy as np
@@ -284,6 +285,7 @@ def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():
     assert abs(huge.mean() / small.mean() - 1) < 0.01
 
 
+@functools.lru_cache(maxsize=None)
 def _contact_render(scale: float) -> np.ndarray:
     """A sphere resting on a ground 10^4 times its size, lit by a low sun, seen from close
     by: its contact shadow and the lit ground around it, everything scaled by `scale`."""
