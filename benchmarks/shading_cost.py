@@ -3,7 +3,7 @@ of the render stage, for each strategy, scene and thread count.
 
     .venv/bin/python benchmarks/shading_cost.py [--scenes glossy diffuse ...]
         [--strategies regions mis] [--threads 1 2] [--samples 2] [--repeats 3]
-        [--resolution 640x480] [--blends DIR] [--blas-threads 1]
+        [--resolution 640x480] [--blends DIR] [--blas-threads 1] [--light-samples 0]
 
 The plan (BVH, tessellation, maps, visibility pass) is built once per scene and strategy
 and not timed; only `Renderer.render()` is, `--repeats` times, the thread counts taking
@@ -53,6 +53,9 @@ def parse_args():
                    help="regions: one region table per pixel and pass (on), or per sample "
                         "(off); compare with --samples 16 or more (passes of 1 sample share "
                         "nothing)")
+    p.add_argument("--light-samples", type=int, default=0,
+                   help="light samples per camera sample; 0: the pilot's choice, as renders "
+                        "make it (the table says which)")
     return p.parse_args()
 
 
@@ -128,7 +131,7 @@ def main() -> int:
             for threads in args.threads:
                 r = Renderer(plan_render(scene, RenderSettings(
                     samples=args.samples, strategy=strategy, threads=threads,
-                    use_pixel_region_tables=tables == "on")))
+                    light_samples=args.light_samples, use_pixel_region_tables=tables == "on")))
                 renderers[threads] = (r, _EmbreeClock(r.tracer))
             runs = {threads: [] for threads in args.threads}
             for _ in range(args.repeats):
@@ -142,13 +145,14 @@ def main() -> int:
                 embree_bound = 1.0 / (cam / EMBREE_CLOSEST_HIT + shadow / EMBREE_OCCLUSION)
                 share = (f"{100 * statistics.median(x.embree / x.wall for x in rs):.0f} %"
                          if threads == 1 else "")
-                rows.append([name, label, threads,
+                rows.append([name, label, renderers[threads][0].strategy.light_samples, threads,
                              f"{statistics.median(n / x.wall for x in rs) / 1e6:.3f}",
                              f"{statistics.median(1e6 * x.cpu / n for x in rs):.1f}",
                              f"{cam + shadow:.2f}", share, f"{embree_bound / 1e6:.2f}"])
                 print("# " + " ".join(str(x) for x in rows[-1]), flush=True)
     print(f"# load average at the end {os.getloadavg()[0]:.1f}")
-    print_table(["scene", "strategy", "threads", "M camera samples/s", "CPU µs / camera sample",
+    print_table(["scene", "strategy", "light samples", "threads", "M camera samples/s",
+                 "CPU µs / camera sample",
                  "rays / camera sample", "Embree share of wall (1 thread)",
                  "Embree-bound M/s (2 cores)"], rows)
     return 0
