@@ -79,8 +79,9 @@ def _to_world(x, y, z, q, rotated):
 
 @jit.kernel
 def sample_kernel(u, nodes, prefix, row_cdf, z_edges, norm, q, rotated, wi, pdf):
-    """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,); q: the map's
-    rotation to world (rotated) or unused."""
+    """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,): nodes (H + 2, W)
+    float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64; q: the map's rotation to
+    world (rotated) or unused."""
     H1, W = row_cdf.shape[0] - 1, nodes.shape[1]
     total = row_cdf[H1]
     below_total = np.nextafter(total, 0.0)

@@ -71,7 +71,9 @@ class EnvironmentSampler:
         blend the first and last rows, as the map's REPEAT lookup does (a world-space
         grid's poles are its own first and last rows)."""
         H, W = grid.shape
-        nodes = np.empty((H + 2, W))
+        # float32 nodes (texels are float32), float64 sums: half the memory of a float64
+        # grid, and sampling and pdf read the same values
+        nodes = np.empty((H + 2, W), np.float32)
         nodes[1:-1] = grid
         del grid
         nodes[0], nodes[-1] = ((0.5 * (nodes[1] + nodes[-2]),) * 2 if repeat
@@ -84,10 +86,10 @@ class EnvironmentSampler:
             # a cell row is linear in z between its node rows; a node row's sum is its
             # cells' mean times W
             return dz * 0.5 * (node_sums[:-1] + node_sums[1:])
-        total = float(row_masses(nodes.sum(axis=1)).sum()) * 2 * np.pi / W
+        total = float(row_masses(nodes.sum(axis=1, dtype=np.float64)).sum()) * 2 * np.pi / W
         if not np.isfinite(total) or total <= 0:
             return False
-        nodes += floor_frac * total / FOUR_PI
+        nodes += np.float32(floor_frac * total / FOUR_PI)
         self.uniform = False
         self.shape = (H, W)                         # node grid (cells: H + 1 rows)
         self.nodes = nodes
@@ -96,7 +98,7 @@ class EnvironmentSampler:
         self.u_edges = np.concatenate([[0.0], (np.arange(W) + 0.5) / W, [1.0]])
         # per node row: cumulative cell masses (trapezoids) along u, (H + 2, W + 1)
         self.prefix = np.zeros((H + 2, W + 1))
-        ring = np.roll(nodes, -1, axis=1)
+        ring = np.roll(nodes, -1, axis=1).astype(np.float64)
         ring += nodes
         ring *= 0.5
         np.cumsum(ring, axis=1, out=self.prefix[:, 1:])
