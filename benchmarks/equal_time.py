@@ -23,7 +23,9 @@ the time to the process's exit is kept too. relMSE = mean((x - ref)^2 / (ref^2 +
 over RGB (tessera.core.metrics.relmse). Each Tessera variant's relMSE at Cycles' time T is
 interpolated linearly on log(relMSE) against log(time) between the two measured renders
 around T; outside the measured times it is not extrapolated: the table says "< range" or
-"> range".
+"> range". A second table does the same the other way round (each Tessera render's relMSE
+over Cycles' interpolated at its time), which still says something when the two ranges
+barely overlap.
 
 Camera samples per second: Tessera's as its stats report (`samples_per_second`: camera
 samples over the time of its render stage); for both renderers also the slope of a
@@ -288,6 +290,14 @@ def summarize(label, res, runs, ref_samples):
             side, ev = at_time(curves[v], t)
             cells.append(f"{ev / e:.2f}" if ev is not None else ("< range" if side == "<" else "> range"))
         rows.append([label, f"{res[0]}x{res[1]}", n, f"{t:.1f}", f"{e:.3e}"] + cells)
+    # the other way round: each Tessera render against Cycles at its time
+    back = []
+    for v in variants:
+        for n, t, e in curves[v]:
+            side, ec = at_time(curves["cycles"], t)
+            back.append([label, v, n, f"{t:.1f}", f"{e:.3e}",
+                         f"{e / ec:.2f}" if ec is not None else
+                         ("< range" if side == "<" else "> range")])
     rates = []
     c_rate, c_fixed = slope_rate(cyc, pixels)
     rates.append([label, "cycles", fmt(c_rate and c_rate / 1e6, ".3f"), "",
@@ -303,7 +313,7 @@ def summarize(label, res, runs, ref_samples):
                       fmt(fixed, ".1f"), f"{max(r.peak_rss_mib for r in vr):.0f}",
                       f"{min(r.seconds for r in vr):.1f}–{max(r.seconds for r in vr):.1f}",
                       f"{pre:.1f}"])
-    return variants, curves, rows, rates
+    return variants, curves, rows, back, rates
 
 
 def plot(path, label, curves, res):
@@ -404,7 +414,7 @@ def main(argv=None) -> int:
         name = os.path.splitext(os.path.basename(blend))[0]
         cases.append((name, name + " HD", os.path.abspath(blend), hd, a.hd_reference_samples,
                       a.hd_cycles_samples, a.hd_tessera_samples))
-    all_rows, all_rates, record = [], [], []
+    all_rows, all_back, all_rates, record = [], [], [], []
     variants = []
     previous = {}
     if a.replot:
@@ -418,8 +428,9 @@ def main(argv=None) -> int:
         else:
             ref, runs = run_case(a, name, blend, res, ref_samples, cyc_samples, tess_samples,
                                  work, label)
-        variants, curves, rows, rates = summarize(label, res, runs, ref_samples)
+        variants, curves, rows, back, rates = summarize(label, res, runs, ref_samples)
         all_rows += rows
+        all_back += back
         all_rates += rates
         slug = label.replace(" ", "_")
         if not a.no_plots:
@@ -443,6 +454,10 @@ def main(argv=None) -> int:
             "at T (log-log interpolation between measured renders; no extrapolation):", "",
             table(["scene", "res", "Cycles spp", "T s", "Cycles relMSE"]
                   + [f"{v} ÷ Cycles" for v in variants], all_rows), "",
+            "The other way round: each Tessera render's relMSE ÷ Cycles' at the same "
+            "whole-process time (the same interpolation, of Cycles' renders):", "",
+            table(["scene", "variant", "Tessera spp", "T s", "Tessera relMSE", "÷ Cycles at T"],
+                  all_back), "",
             "Camera samples per second (M/s). 'slope': W·H ÷ the least-squares slope of "
             "whole-process seconds against spp (the intercept is the fixed start-up); "
             "'stats': Tessera's samples_per_second (its render stage only). 'pre s': Tessera's "
