@@ -238,7 +238,8 @@ class PrecomputeCache:
         """The cache a render's settings (core/settings.py) ask for: their folder (None:
         the default), on or off, and their size cap in GiB (0: none)."""
         limit = settings.precompute_cache_limit
-        return cls(settings.precompute_cache_dir, enabled=settings.use_precompute_cache,
+        return cls(settings.precompute_cache_dir or None,      # "": the default, as in Blender
+                   enabled=settings.use_precompute_cache,
                    limit_bytes=int(limit * (1 << 30)) if limit > 0 else None)
 
     def path_for(self, kind: str, key: str) -> pathlib.Path:
