@@ -152,6 +152,7 @@ def run_render(args) -> int:
             raise SceneError("percentage must be between 1 and 1000")
         overrides["resolution_percentage"] = args.percentage
     from ..core.image_io import check_writable
+    from ..core.precompute_cache import PrecomputeCache
     from .output import frame_path, write_frame
     t = time.perf_counter()
     blend_scene = export.open_file(args.blend)
@@ -171,11 +172,12 @@ def run_render(args) -> int:
         if frame is not None:
             blend_scene.frame_set(frame)
             t = time.perf_counter()
-        scene = export.export_open_file(settings)
+        disk = PrecomputeCache.for_settings(settings)   # the bake's and the plan's
+        scene = export.export_open_file(disk)
         export_seconds = time.perf_counter() - t
         bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended
         try:
-            result = pipeline.render_scene(scene, settings, camera_overrides=overrides,
+            result = pipeline.render_scene(scene, settings, camera_overrides=overrides, disk=disk,
                                            export_seconds=export_seconds, progress=bar)
         finally:
             bar.close()

@@ -90,12 +90,15 @@ class _FrameRender:
             self.status("Exporting scene")
             # approximated materials, cleaned HDRI pixels, an unwritable cache: reported
             with warnings_reported(engine) as notes:
+                from ..core.precompute_cache import PrecomputeCache
                 t = time.perf_counter()
-                scene = export_scene(self.depsgraph, settings)
+                disk = PrecomputeCache.for_settings(settings)   # the bake's and the plan's
+                scene = export_scene(self.depsgraph, disk)
                 export_seconds = time.perf_counter() - t
                 notes.extend(scene.warnings)
                 self.status("Preparing (BVH, regions, visibility cache)")
-                self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break)
+                self.renderer = pipeline.prepare(scene, settings, should_stop=engine.test_break,
+                                                 disk=disk)
             lines = last_build_log[self.scene.name] = self.renderer.plan.log.lines()
             for line in lines:
                 print(f"Tessera: {line}")

@@ -56,14 +56,14 @@ class _Log:
 
 # --------------------------------------------------------------------------- public API
 
-def export_scene(depsgraph, settings=None) -> Scene:
+def export_scene(depsgraph, disk=None) -> Scene:
     """Export the evaluated depsgraph's scene. Raises SceneError on unrenderable input.
-    `settings` (core.settings.RenderSettings) choose the precompute cache that keeps a
-    baked World (the default cache without them)."""
+    `disk`: the render's precompute cache (core/precompute_cache.py), which keeps a baked
+    World (the default cache without one)."""
     log = _Log()
     scene_eval = depsgraph.scene_eval
     camera = _export_camera(depsgraph, scene_eval, log)
-    world = _export_world(scene_eval, log, settings)
+    world = _export_world(scene_eval, log, disk)
     materials = _MaterialTable(log)
     positions, normals, material_ids, object_ids, names, uvs, tangents, flags = _export_geometry(
         depsgraph, materials, log)
@@ -89,15 +89,15 @@ def export_scene(depsgraph, settings=None) -> Scene:
     return scene.validate()
 
 
-def export_file(path: str, for_render: bool = True, settings=None) -> Scene:
+def export_file(path: str, for_render: bool = True, disk=None) -> Scene:
     """Open a .blend (replacing the current file) and export its active scene."""
     open_file(path, for_render)
-    return export_open_file(settings)
+    return export_open_file(disk)
 
 
-def export_open_file(settings=None) -> Scene:
+def export_open_file(disk=None) -> Scene:
     """Export the active scene of the file open now (after `open_file`)."""
-    return export_scene(bpy.context.evaluated_depsgraph_get(), settings)
+    return export_scene(bpy.context.evaluated_depsgraph_get(), disk)
 
 
 def open_file(path: str, for_render: bool = True):
@@ -891,16 +891,16 @@ def _export_camera(depsgraph, scene_eval, log) -> Camera:
 
 # --------------------------------------------------------------------------- world
 
-def export_world(scene, settings=None) -> World:
+def export_world(scene, disk=None) -> World:
     """The scene's World as export_scene exports it, cleaned as Scene.validate cleans it
     (camera and geometry not needed). Approximations are reported through
     `warnings.warn` (ExportWarning); raises SceneError on a world that cannot be rendered."""
     from ..core.scene import clean_world
     log = _Log()
-    return clean_world(_export_world(scene, log, settings), log)
+    return clean_world(_export_world(scene, log, disk), log)
 
 
-def _export_world(scene_eval, log, settings=None) -> World:
+def _export_world(scene_eval, log, disk=None) -> World:
     world = scene_eval.world
     if world is None:
         return World(color=np.zeros(3, np.float32), name="(no world)")
@@ -911,7 +911,7 @@ def _export_world(scene_eval, log, settings=None) -> World:
     _report_unused_outputs(tree, f"world {name!r}", ("Volume",), log)
     if world_bake.needs_bake(tree):
         # not a plain Environment Texture: Cycles renders it to a map (cached)
-        return World(color=np.zeros(3, np.float32), image=world_bake.bake_world(world, log, settings),
+        return World(color=np.zeros(3, np.float32), image=world_bake.bake_world(world, log, disk),
                      strength=1.0, name=name)
     # what is left is Background (or Emission) <- [Environment Texture <- [Mapping]]
     node, problem = surface_node(tree)

@@ -90,9 +90,9 @@ def needs_bake(tree) -> bool:
                                       and inner[1].name == "Generated")
 
 
-def bake_world(world, log, settings=None) -> np.ndarray:
+def bake_world(world, log, disk=None) -> np.ndarray:
     """(H, W, 3) float32 linear radiance of `world`, row 0 at the top (Strength included),
-    kept in the precompute cache that `settings` ask for (the default one without)."""
+    kept in the precompute cache `disk` (the default one without)."""
     from ..core.precompute_cache import PrecomputeCache, content_key
     import bpy
     width = _width(world.node_tree)
@@ -103,7 +103,7 @@ def bake_world(world, log, settings=None) -> np.ndarray:
     key = content_key("world_bake", tree=describe(world.node_tree), width=width,
                       samples=BAKE_SAMPLES, blender=bpy.app.version_string,
                       format=FORMAT_VERSION)
-    cache = PrecomputeCache(None) if settings is None else PrecomputeCache.for_settings(settings)
+    cache = PrecomputeCache(None) if disk is None else disk
 
     def build():
         return {"image": _render(world, width, height)}

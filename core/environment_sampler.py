@@ -214,15 +214,15 @@ def _linear_inverse(xi, a, b):
 
 
 def _map_nodes(image: np.ndarray, max_cells: int) -> np.ndarray:
-    """(H, W) float64 luminance of an (H, W, 3) map's texels, or the solid-angle-weighted
-    means of 2^k x 2^k blocks of them when the map has more than max_cells texels."""
+    """(H, W) luminance of an (H, W, 3) map's texels (float32), or the solid-angle-weighted
+    means of 2^k x 2^k blocks of them (float64) when the map has more than max_cells."""
     lum = np.maximum(luminance(image).astype(np.float32), 0)
     H, W = lum.shape
     f = 1
     while (H // f) * (W // f) > max_cells and f < min(H, W):
         f *= 2
     if f == 1:
-        return lum.astype(np.float64)
+        return lum
     rows = np.unique(np.round(np.linspace(0, H, max(1, H // f) + 1)).astype(np.int64))
     cols = np.unique(np.round(np.linspace(0, W, max(1, W // f) + 1)).astype(np.int64))
     z = np.cos(np.pi * np.arange(H + 1) / H)

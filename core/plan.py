@@ -59,17 +59,18 @@ def _strategy_for(scene: Scene, environment: Environment, name: str):
     return name, None
 
 
-def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]] = None
-                ) -> RenderPlan:
+def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]] = None,
+                disk: Optional[PrecomputeCache] = None) -> RenderPlan:
     """Build what `scene` needs under `settings` (a core.settings.RenderSettings).
 
     `should_stop` is asked between the stages and inside the long ones (the convolution
-    maps); a yes raises RenderCancelled."""
+    maps); a yes raises RenderCancelled. `disk`: the render's precompute cache, when the
+    caller made it already (the export's baked World uses it too); else the settings'."""
     st = settings.validate()
     cam = scene.camera
     check_fits(cam.width, cam.height, st.tile_size, st.max_pass_samples, st.worker_threads())
     log = BuildLog()
-    disk = PrecomputeCache.for_settings(st)
+    disk = disk or PrecomputeCache.for_settings(st)
     precompute: dict = {"cache_dir": str(disk.directory) if st.use_precompute_cache else None}
 
     with log.stage("kernels") as stage:

@@ -55,9 +55,6 @@ class PrecomputeCacheWarning(RuntimeWarning):
 # set at registration); None outside one
 _APPLICATION_DIR: Optional[pathlib.Path] = None
 DEFAULT_LIMIT_BYTES = 2 << 30       # 2 GiB
-# folders whose refusal to be written to has been reported in this process
-_WARNED_UNWRITABLE: set = set()
-_WARNED_LOCK = threading.Lock()
 
 
 def set_application_cache_dir(path) -> None:
@@ -337,8 +334,8 @@ class PrecomputeCache:
                                        dir=self.directory)
         except OSError as exc:
             self._writable = False
-            self._warn_unwritable(f"cannot write to {self.directory} ({exc}); "
-                                  "continuing without caching")
+            self._warn_write(f"cannot write to {self.directory} ({exc}); "
+                             "continuing without caching")
             return 0
         moved = False
         try:
@@ -401,29 +398,14 @@ class PrecomputeCache:
         payload[_KIND_MEMBER] = np.array(kind)
         return payload
 
-    def _warn_unwritable(self, message: str) -> None:
-        # a folder that refuses to be written to is reported once per process: a render's
-        # stages, its baked world and a farm's frames each make their own cache object
-        # for it (a Blender session shows the warning on its first F12 only)
-        folder = str(self.directory.absolute())
-        with _WARNED_LOCK:
-            if folder in _WARNED_UNWRITABLE:
-                return
-            _WARNED_UNWRITABLE.add(folder)
-        self._warn(message)
-
     def _warn_write(self, message: str) -> None:
-        # one entry that failed to be written (disk full, a locked file): once per cache
+        # once per cache: a render makes one (core/plan.py, shared with the World's bake)
         with self._lock:
             if self._warned_write:
                 return
             self._warned_write = True
-        self._warn(message)
-
-    @staticmethod
-    def _warn(message: str) -> None:
         warnings.warn(f"Tessera precompute cache: {message}", PrecomputeCacheWarning,
-                      stacklevel=5)
+                      stacklevel=4)
 
     # -- both ------------------------------------------------------------------------
     @property

@@ -39,9 +39,9 @@ def tessellation_view(context, width: int = MAX_WIDTH) -> TessellationView:
     up-facing diffuse weights, and draw them. Raises SceneError / ValueError."""
     settings = render_settings(context.scene).validate()
     with Progress(context.window_manager) as progress:
-        environment = Environment(export_world(context.evaluated_depsgraph_get().scene_eval,
-                                               settings))
         cache = PrecomputeCache.for_settings(settings)
+        environment = Environment(export_world(context.evaluated_depsgraph_get().scene_eval,
+                                               cache))
         plan = diffuse_plan(environment, settings.regions, settings.map_res, cache)
         progress(0.8)
         probabilities = up_facing_probabilities(plan, settings.use_horizon_split)
