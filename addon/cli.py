@@ -137,7 +137,7 @@ class _Progress:
 def run_render(args) -> int:
     import time
     from ..core.scene import SceneError
-    from ..core import jit
+    from ..core import heap, jit
     from . import export, pipeline, properties
     if not os.path.isfile(args.blend):
         raise SceneError(f"{args.blend!r} does not exist")
@@ -192,6 +192,9 @@ def run_render(args) -> int:
             for line in result.stats.build.lines():
                 print(f"  {line}", file=sys.stderr)
             print(f"{output}: {result.stats.summary()}", file=sys.stderr)
+        if several:     # the next frame starts from what this one freed
+            scene = result = None
+            heap.release_freed_memory()
     return 0
 
 

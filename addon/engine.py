@@ -15,7 +15,7 @@ import time
 import bpy
 import numpy as np
 
-from ..core import jit
+from ..core import heap, jit
 from ..core.cancel import RenderCancelled
 from ..core.scene import SceneError
 from . import pipeline
@@ -63,6 +63,7 @@ class TesseraRenderEngine(bpy.types.RenderEngine):
 
     def render(self, depsgraph):
         _FrameRender(self, depsgraph).run()
+        heap.release_freed_memory()     # the frame's arrays are gone with its _FrameRender
 
     def update_render_passes(self, scene=None, renderlayer=None):
         for name, channels, kind in output_passes(scene, renderlayer):

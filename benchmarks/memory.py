@@ -1,7 +1,7 @@
 """Memory: the peak of a whole render process at 1920x1080 beside Cycles', and resident
 memory over many F12 renders in one Blender process.
 
-    .venv/bin/python benchmarks/memory.py [--scenes occlusion metal_sun]
+    .venv/bin/python benchmarks/memory.py [--scenes [occlusion metal_sun]]
         [--resolution 1920x1080] [--samples 4] [--renders 100] [--long-scene glossy]
         [--plot PATH]
 
@@ -13,9 +13,11 @@ the figure a render too large for the machine is refused by.
 
 Long run: tests/support/f12_memory_probe.py in one bpy process renders the scene with
 F12 (bpy.ops.render.render) --renders times, at 1 sample and 50 %, reading its resident
-set (/proc/self/status, Linux only) after each. The table gives the first renders, the
-spread after the first 10 and the growth from render 10 to the last; the plot draws the
-whole run.
+set and the private part of it (/proc/self/status VmRSS and RssAnon, Linux only) after
+each. The private part is what a render can hold on to; the rest is mapped library pages,
+as many as the page cache happens to keep (see the probe). The table gives the first
+renders, the spread after the first 10 and the growth from render 10 to the last, of
+both; the plot draws the whole run.
 """
 from __future__ import annotations
 
@@ -36,7 +38,8 @@ def parse_args():
     from compare_cycles import _resolution
     p = argparse.ArgumentParser(description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--scenes", nargs="+", default=["occlusion", "metal_sun"])
+    p.add_argument("--scenes", nargs="*", default=["occlusion", "metal_sun"],
+                   help="scenes of the peak table (none: the long run only)")
     p.add_argument("--resolution", type=_resolution, default=(1920, 1080), metavar="WxH")
     p.add_argument("--samples", type=int, default=4)
     p.add_argument("--renders", type=int, default=100, help="F12 renders of the long run")
@@ -73,37 +76,41 @@ def peak_rows(a) -> list[dict]:
     return rows
 
 
-def long_run(a) -> list[float]:
+def long_run(a) -> list[tuple[float, float]]:
+    """(resident, private) MiB after each F12 render."""
     blend = os.path.join(ROOT, "sample_blends", f"{a.long_scene}.blend")
     done = subprocess.run([sys.executable, PROBE, blend, str(a.renders)],
                           capture_output=True, text=True, cwd=ROOT)
     if done.returncode != 0:
         raise RuntimeError(done.stderr[-2000:])
-    return [float(x.split()[1]) for x in done.stdout.splitlines() if x.startswith("RSS")]
+    return [(float(x.split()[1]), float(x.split()[2])) for x in done.stdout.splitlines()
+            if x.startswith("RSS")]
 
 
 def main() -> int:
     a = parse_args()
     rows = peak_rows(a)
     w, h = a.resolution
-    print(f"\nPeak resident memory of a whole process, {w}x{h}, {a.samples} spp "
-          "(budget: what core/memory_budget.py expects of Tessera's buffers)\n")
-    print("| scene | renderer | wall s | peak MiB | budget MiB |")
-    print("|---|---|---|---|---|")
+    if rows:
+        print(f"\nPeak resident memory of a whole process, {w}x{h}, {a.samples} spp "
+              "(budget: what core/memory_budget.py expects of Tessera's buffers)\n")
+        print("| scene | renderer | wall s | peak MiB | budget MiB |")
+        print("|---|---|---|---|---|")
     for r in rows:
         budget = f"{r['budget']:.0f}" if r["budget"] is not None else ""
         print(f"| {r['scene']} | {r['renderer']} | {r['seconds']:.1f} | {r['peak']:.0f} | {budget} |")
     if not os.path.exists("/proc/self/status"):
         print("\n(long run skipped: it reads Linux's /proc)")
         return 0
-    sizes = long_run(a)
-    after = sizes[10:] or sizes
-    print(f"\nResident memory over {len(sizes)} F12 renders of {a.long_scene}.blend in one "
+    runs = long_run(a)
+    print(f"\nResident memory over {len(runs)} F12 renders of {a.long_scene}.blend in one "
           "Blender process (1 spp, 50 %)\n")
-    print("| renders 1-3 MiB | min after 10 | max after 10 | render 10 -> last |")
-    print("|---|---|---|---|")
-    print(f"| {', '.join(f'{s:.0f}' for s in sizes[:3])} | {min(after):.0f} | "
-          f"{max(after):.0f} | {sizes[-1] - after[0]:+.0f} MiB |")
+    print("| memory | renders 1-3 MiB | min after 10 | max after 10 | render 10 -> last |")
+    print("|---|---|---|---|---|")
+    for label, sizes in (("resident", [r for r, _ in runs]), ("private", [p for _, p in runs])):
+        after = sizes[10:] or sizes
+        print(f"| {label} | {', '.join(f'{s:.0f}' for s in sizes[:3])} | {min(after):.0f} | "
+              f"{max(after):.0f} | {sizes[-1] - after[0]:+.0f} MiB |")
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -112,10 +119,14 @@ def main() -> int:
         print("(no plot: matplotlib is not installed)")
         return 0
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(range(1, len(sizes) + 1), sizes, marker=".", lw=1)
+    ax.plot(range(1, len(runs) + 1), [r for r, _ in runs], marker=".", lw=1, label="resident")
+    ax.plot(range(1, len(runs) + 1), [p for _, p in runs], marker=".", lw=1,
+            label="private (RssAnon)")
     ax.set_xlabel("F12 render")
-    ax.set_ylabel("resident MiB")
-    ax.set_title(f"{a.long_scene}.blend, {len(sizes)} renders in one Blender process")
+    ax.set_ylabel("MiB")
+    ax.set_ylim(bottom=0)
+    ax.legend()
+    ax.set_title(f"{a.long_scene}.blend, {len(runs)} renders in one Blender process")
     ax.grid(alpha=0.3)
     os.makedirs(os.path.dirname(os.path.abspath(a.plot)), exist_ok=True)
     fig.tight_layout()

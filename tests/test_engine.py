@@ -433,7 +433,8 @@ def test_no_camera_is_an_error_not_a_crash(tessera_registered):
 
 
 def _f12_memory(renders: int) -> list[float]:
-    """Resident MiB after each of `renders` F12 renders of glossy.blend in one process."""
+    """Private resident MiB (RssAnon: what the process holds, without mapped library pages,
+    see the probe) after each of `renders` F12 renders of glossy.blend in one process."""
     import subprocess
     import sys
     here = os.path.dirname(__file__)
@@ -442,7 +443,7 @@ def _f12_memory(renders: int) -> list[float]:
     done = subprocess.run([sys.executable, probe, blend, str(renders)], capture_output=True,
                           text=True, timeout=60 * renders)
     assert done.returncode == 0, done.stderr[-2000:]
-    return [float(x.split()[1]) for x in done.stdout.splitlines() if x.startswith("RSS")]
+    return [float(x.split()[2]) for x in done.stdout.splitlines() if x.startswith("RSS")]
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
@@ -456,8 +457,8 @@ def test_repeated_f12_renders_do_not_grow_memory():
 @pytest.mark.slow
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
 def test_a_hundred_f12_renders_keep_memory_flat():
-    """Issue 12's long run: after the first few renders, resident memory stays within
-    50 MB over 100 renders in one Blender process."""
+    """Issue 12's long run: after the first few renders, the memory the process holds stays
+    within 50 MB over 100 renders in one Blender process."""
     sizes = _f12_memory(100)
     assert len(sizes) == 100
     assert max(sizes[5:]) - min(sizes[5:]) < 50, sizes
@@ -496,3 +497,29 @@ def test_a_render_without_scipy_skips_only_the_visibility_cache(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-2000:]
     assert "scipy cannot be loaded" in done.stderr and (tmp_path / "o.exr").is_file()
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
+def test_memory_a_render_freed_is_handed_back_to_the_system():
+    # issue 12: glibc keeps freed arrays of a few MB in its heaps, so a Blender process
+    # that rendered held 60-70 MB more than it used; core/heap.py returns them
+    import subprocess
+    import sys
+    code = (
+        "import numpy as np\n"
+        "from tessera.core.heap import release_freed_memory\n"
+        "def private():\n"
+        "    for line in open('/proc/self/status'):\n"
+        "        if line.startswith('RssAnon'): return int(line.split()[1]) / 1024\n"
+        "kept, freed = [], []\n"
+        "for i in range(3000):          # 100 kB arrays under small ones kept: fragmented\n"
+        "    freed.append(np.ones(12500))\n"
+        "    kept.append(np.ones(16))\n"
+        "freed.clear()\n"
+        "before = private()\n"
+        "release_freed_memory()\n"
+        "print('MIB', before, private())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    before, after = (float(x) for x in done.stdout.split("MIB")[1].split())
+    assert before - after > 200, (before, after)
