@@ -3,10 +3,11 @@
 `plan_render(scene, settings)` builds, in order: the compiled shading kernels (or
 starts compiling them, core/jit.py), the Embree BVH, the environment's
 lookup and sampling tables, the strategy's choice (the settings' one, unless the scene
-makes its precomputation pointless), the region plan (tessellation and the convolution
-maps of the lobes in use), the visibility cache (unless the probe finds too little
-occlusion) and the strategy itself; for `auto`, a seeded pilot then picks `regions` or
-`mis`, and with Light Samples at 0 (automatic) it picks their count too
+makes its precomputation pointless), the visibility cache (unless the probe finds too
+little occlusion; `auto` then takes `mis` and needs nothing more), the region plan
+(tessellation and the convolution maps of the lobes in use) and the strategy itself;
+for `auto`, a seeded pilot then picks `regions` or `mis`, and with Light Samples at 0
+(automatic) it picks their count too
 (core/strategy_choice.py). Every stage goes into the plan's BuildLog: its time,
 what it built or why it was skipped, and whether the precompute cache had it. The
 Renderer only consumes the plan.
@@ -20,15 +21,28 @@ from . import jit, strategy_choice
 from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
+from .convolution_maps import minimum_alpha
 from .environment import Environment
 from .memory_budget import check_fits
 from .precompute_cache import PrecomputeCache
-from .region_plan import RegionPlan, build_region_plan
+from .region_plan import RegionPlan, build_region_plan, lobes_in_use
 from .scene import Scene
 from .strategies import Strategy, make_strategy
 from .tracing import Tracer
 from .visibility_cache import TriangleVisibility
 from .visibility_prepass import build_visibility_cache
+
+
+# Why `auto` renders with mis when the visibility cache is off or dropped, without building
+# the region plan for a pilot: the regions' product alone (BRDF x environment, no
+# visibility) cost 1.96x mis per camera sample at 16 light samples and never had half
+# its variance, so never won at equal time (per camera sample 0.58x on clutter, 0.88x
+# on metal_sun and the character, 2026-12-22; benchmarks/README.md), while its plan
+# cost 0.9-3.7 s cold. With the cache (98 % of the light blocked in the window room:
+# 0.17x) the pilot decides.
+AUTO_WITHOUT_VISIBILITY = ("auto: mis, since there is no visibility cache: without it "
+                           "the regions' product has not paid for its cost on any "
+                           "measured scene")
 
 
 @dataclasses.dataclass
@@ -96,14 +110,21 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     name, not_regions = _strategy_for(scene, environment, st.strategy)
     region_plan = visibility = None
     if name == "regions":
-        region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
-                                        st.regions, st.map_res, disk, log, should_stop,
-                                        textures=scene.textures)
-        precompute["bytes"] = region_plan.nbytes
+        # the visibility cache first: without it `auto` needs no region plan at all
+        need_diffuse, levels = lobes_in_use(scene.materials, scene.material_ids,
+                                            minimum_alpha(st.map_res), scene.textures)
+        cache = _visibility_cache(tracer, scene, environment, st, need_diffuse or levels.size > 0,
+                                  disk, log, precompute)
         check_cancel(should_stop)
-        visibility = _visibility(tracer, scene, environment, st, region_plan, disk, log,
-                                 precompute)
-        check_cancel(should_stop)
+        if st.strategy == "auto" and cache is None:
+            name, not_regions = "mis", AUTO_WITHOUT_VISIBILITY
+        else:
+            region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
+                                            st.regions, st.map_res, disk, log, should_stop,
+                                            textures=scene.textures)
+            precompute["bytes"] = region_plan.nbytes
+            visibility = _triangle_visibility(cache, region_plan, precompute)
+            check_cancel(should_stop)
 
     auto = st.strategy == "auto" and name == "regions"
     counts = strategy_choice.light_sample_choices(st.light_samples,
@@ -167,35 +188,42 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
     return best.strategy
 
 
-def _visibility(tracer, scene, environment, st, region_plan: RegionPlan,
-                disk: PrecomputeCache, log: BuildLog, precompute: dict):
-    """The visibility cache's per-triangle factors, or None (off, or not worth it)."""
+def _visibility_cache(tracer, scene, environment, st, uses_weights: bool,
+                      disk: PrecomputeCache, log: BuildLog, precompute: dict):
+    """The visibility cache (core/visibility_prepass.py), or None: turned off, no lobe
+    of the scene's materials `uses_weights` of the regions, scipy missing, or dropped by
+    its probe (too little light blocked)."""
     with log.stage("visibility_cache", disk) as stage:
         if not st.use_visibility_cache:
             stage.skipped = "visibility cache: turned off"
             return None
-        if region_plan.diffuse is None and not region_plan.glossy:
+        if not uses_weights:
             stage.skipped = "visibility cache: no lobe uses the region weights"
             return None
-        try:        # its k-d tree and sparse matrices; without them, regions without it
-            import scipy.sparse  # noqa: F401
-            import scipy.spatial  # noqa: F401
+        try:        # scipy, for its k-d tree and sparse matrices; without, regions without it
+            cache, report = build_visibility_cache(tracer, scene, environment,
+                                                   st.visibility_settings(), disk,
+                                                   threads=st.worker_threads())
         except ImportError as exc:
             stage.skipped = f"visibility cache: scipy cannot be loaded ({exc})"
             return None
-        cache, report = build_visibility_cache(tracer, scene, environment,
-                                               st.visibility_settings(), disk,
-                                               threads=st.worker_threads())
         precompute["visibility"] = stage.details = report
         if cache is None:
             stage.skipped = f"visibility cache: dropped, {report['dropped']}"
             return None
-        factors = TriangleVisibility(cache, region_plan.tessellation.triangles)
-        # what the queries hold: images, their float32 copy or per-triangle table, overlap
-        report["bytes"] = factors.nbytes
         stage.built = (
             f"visibility cache: {report['points']} points ({report['refined_cells']} cells "
             f"refined), {report['rays_per_point']} rays each, {st.visibility_resolution}x"
             f"{st.visibility_resolution} images, {100 * report['occluded_share']:.0f} % of the "
             "light blocked" + (" (read from the precompute cache)" if report["cache_hit"] else ""))
-        return factors
+        return cache
+
+
+def _triangle_visibility(cache, region_plan: RegionPlan, precompute: dict):
+    """The visibility cache's per-triangle factors for the plan's tessellation, or None."""
+    if cache is None:
+        return None
+    factors = TriangleVisibility(cache, region_plan.tessellation.triangles)
+    # what the queries hold: images, their float32 copy or per-triangle table, overlap
+    precompute["visibility"]["bytes"] = factors.nbytes
+    return factors

@@ -142,7 +142,8 @@ SETTINGS: tuple[Setting, ...] = (
             "How each shading point chooses its light directions",
             items=(("auto", "Auto",
                     "Regions or MIS, whichever a short pilot of both expects to give the "
-                    "cleaner image in the same time (the stats say which)", 5),
+                    "cleaner image in the same time (the stats say which); MIS without a "
+                    "pilot where the visibility cache is dropped or off", 5),
                    ("regions", "Regions",
                     "Product of BRDF and environment over spherical triangles adapted to "
                     "the HDRI, with shadows from the visibility cache (the method)", 0),

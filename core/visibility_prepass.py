@@ -308,7 +308,9 @@ def _from_arrays(arrays) -> VisibilityCache:
 def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                            disk: PrecomputeCache, threads: int = 1):
     """(VisibilityCache or None, report). The probe always runs (it is cheap, and the only
-    part that depends on the world); the images are read from `disk` or cast and stored."""
+    part that depends on the world); the images are read from `disk` or cast and stored.
+    ImportError: the probe kept the cache but scipy (its k-d tree and sparse matrices)
+    cannot be loaded; it is imported only then, since it takes 0.2-0.45 s."""
     t0 = time.perf_counter()
     grid = _coarse_grid(tracer, scene, st)        # traced once, for the probe and the images
     found = probe(tracer, scene, environment, st, grid)
@@ -320,6 +322,8 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
               "bytes": 0, "cache_hit": False, "dropped": reason}
     cache = None
     if reason is None:
+        import scipy.sparse  # noqa: F401
+        import scipy.spatial  # noqa: F401
         key = content_key("visibility", geometry=np.ascontiguousarray(scene.positions, np.float32),
                           camera=camera_key(scene.camera), resolution=st.resolution,
                           rays=st.rays, spacing=st.spacing, format=FORMAT_VERSION)

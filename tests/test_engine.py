@@ -401,6 +401,7 @@ def test_cancel_while_preparing_returns_at_once(tessera_registered, tmp_path):
     # an uncached build takes seconds; Esc during it ends the render within a poll
     scene = _open("principled.blend", width=64, height=48, samples=4)
     scene.tessera.use_precompute_cache = False
+    scene.tessera.strategy = "regions"      # auto would take mis here, with no maps
     scene.tessera.regions, scene.tessera.map_res = 1024, 64     # a build of ~5 s here
     fake = _FakeEngine(64, 48)
     calls = []

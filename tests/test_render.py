@@ -87,14 +87,16 @@ def test_regions_are_skipped_where_they_cannot_help():
 def test_the_second_render_reads_the_precompute_cache(tmp_path):
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(image=sun_sky_image(64, 32)), res=(8, 8))
-    settings = RenderSettings(samples=1, regions=128, precompute_cache_dir=str(tmp_path))
+    settings = RenderSettings(samples=1, strategy="regions", regions=128,
+                              precompute_cache_dir=str(tmp_path))
     first = Renderer(plan_render(scene, settings))
     second = Renderer(plan_render(scene, settings))
     assert first.plan.precompute["cache"] and not any(c["hit"] for c in first.plan.precompute["cache"])
     assert all(c["hit"] for c in second.plan.precompute["cache"])
     assert np.array_equal(first.render().rgba, second.render().rgba)
-    off = Renderer(plan_render(scene, RenderSettings(samples=1, regions=128, precompute_cache_dir=str(tmp_path / "x"),
-                                         use_precompute_cache=False)))
+    off = Renderer(plan_render(scene, RenderSettings(
+        samples=1, strategy="regions", regions=128, precompute_cache_dir=str(tmp_path / "x"),
+        use_precompute_cache=False)))
     assert not (tmp_path / "x").exists() and not any(c["hit"] for c in off.plan.precompute["cache"])
 
 
@@ -234,8 +236,11 @@ def test_transparent_background_keeps_surfaces_and_clears_the_world():
     assert (clear.rgba[edge, :3] <= opaque.rgba[edge, :3] + 1e-6).all()
 
 
-def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_so():
-    from tessera.core import strategy_choice
+def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_so(monkeypatch):
+    from tessera.core import strategy_choice, visibility_prepass
+    # the pilot compares only where the visibility cache is kept (see the test below):
+    # keep it here whatever share of the light the sphere blocks
+    monkeypatch.setattr(visibility_prepass, "DROP_SHARE", 0.0)
     world = World(image=sun_sky_image(64, 32, sun_ratio=1e4))
     glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.4)
     scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
@@ -256,6 +261,27 @@ def test_auto_chooses_the_candidate_with_the_lower_error_at_equal_time_and_says_
     assert any(b.startswith("auto:") for b in r.render().stats.built)
     # a region sampler made cheap enough wins wherever its variance is lower
     assert strategy_choice.relative_cost("regions", 64) > strategy_choice.relative_cost("mis")
+
+
+def test_auto_without_a_visibility_cache_renders_with_mis_and_builds_no_region_plan():
+    # the probe drops the cache (a sphere over a plane blocks little of the sky): the
+    # regions' product alone has not paid for its cost on any measured scene, so `auto`
+    # takes mis at once, with no tessellation, maps or pilot for the regions
+    world = World(image=sun_sky_image(64, 32, sun_ratio=1e4))
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.9, 0.9, 0.9), roughness=0.4)
+    scene = make_scene([(*uv_sphere(rings=12, segments=24), 0), (*plane(), 1)],
+                       [glossy, WHITE], world, res=(40, 30))
+    r = Renderer(plan_render(scene, RenderSettings(samples=1)))
+    names = [s.name for s in r.plan.log.stages]
+    assert r.strategy.name == "mis" and r.plan.region_plan is None
+    assert "tessellation" not in names and "convolution_maps" not in names
+    assert "dropped" in r.plan.log.find("visibility_cache").skipped
+    assert r.plan.log.find("strategy").skipped.startswith("auto: mis, since there is no visibility cache")
+    # turned off, the same; asked for by name, the regions still get their plan
+    off = Renderer(plan_render(scene, RenderSettings(samples=1, use_visibility_cache=False)))
+    assert off.strategy.name == "mis" and off.plan.region_plan is None
+    named = Renderer(plan_render(scene, RenderSettings(samples=1, strategy="regions")))
+    assert named.strategy.name == "regions" and named.plan.region_plan is not None
 
 
 def test_auto_needs_no_pilot_where_the_regions_cannot_help():
