@@ -67,6 +67,11 @@ def _value(scene, s):
     if s.kind == "path":
         path = value.strip()
         return bpy.path.abspath(path) if path else None
+    if s.kind == "float":
+        # Blender keeps floats in single precision: 0.01 comes back as 0.00999999977.
+        # Seven significant digits give back the decimal that was typed (and the same
+        # float32), so a setting reads as declared and the stats show what the panel does
+        return float(f"{value:.7g}")
     return value
 
 

@@ -57,6 +57,12 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
         col.separator()
         col.prop(p, "strategy")
         col.prop(p, "light_samples")
+        col.separator()
+        col.prop(p, "use_adaptive_sampling")
+        sub = col.column()
+        sub.active = p.use_adaptive_sampling
+        sub.prop(p, "adaptive_threshold")
+        sub.prop(p, "adaptive_min_samples")
         if p.samples == 0 and p.time_limit <= 0:
             col.label(text="Set samples, a time limit, or both", icon="ERROR")
 

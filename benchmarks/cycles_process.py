@@ -1,7 +1,7 @@
 """One Cycles render as a whole process, for benchmarks/equal_time.py to time from outside.
 
     .venv/bin/python benchmarks/cycles_process.py SCENE.blend OUT.exr --samples N
-        [--seed K] [--resolution WxH] [--threads T] [--reference]
+        [--seed K] [--resolution WxH] [--threads T] [--reference] [--adaptive]
 
 Imports bpy, opens the .blend, configures Cycles as the tests' harness does
 (tests/support/cycles_reference.py: direct light only, box filter 1, no denoising, no
@@ -9,6 +9,8 @@ adaptive sampling, no clamping, CPU, the given seed), renders N samples per pixe
 32-bit EXR and exits. It prints one JSON line of its own clocks (seconds since it
 started): bpy imported, file opened, render call start and end. `--reference` renders
 through the harness's render_cycles instead (for the cached high-sample reference).
+`--adaptive` turns Cycles' adaptive sampling back on at its defaults (noise threshold
+0.01, automatic min samples: 64 at that threshold), as an artist's render has it.
 """
 from __future__ import annotations
 
@@ -33,6 +35,7 @@ def main() -> int:
     p.add_argument("--resolution", default="")
     p.add_argument("--threads", type=int, default=0)
     p.add_argument("--reference", action="store_true")
+    p.add_argument("--adaptive", action="store_true")
     a = p.parse_args()
     clocks = {}
     import bpy
@@ -51,6 +54,9 @@ def main() -> int:
         write_image(a.output, rgba)
     else:
         configure_cycles(scene, a.samples, seed=a.seed, threads=a.threads)
+        if a.adaptive:
+            c = scene.cycles
+            c.use_adaptive_sampling, c.adaptive_threshold, c.adaptive_min_samples = True, 0.01, 0
         configure_exr_output(scene, os.path.abspath(a.output), res)
         scene.render.use_file_extension = False
         clocks["render_start"] = time.perf_counter() - T0

@@ -80,8 +80,13 @@ def parse_args(argv=None):
     p.add_argument("--reference-samples", type=int, default=1024)
     p.add_argument("--cycles-samples", type=int, nargs="+", default=[16, 32, 64, 128, 256])
     p.add_argument("--tessera-samples", type=int, nargs="+", default=[2, 4, 8, 16, 32])
-    p.add_argument("--strategies", nargs="+", default=["regions", "mis"])
+    p.add_argument("--strategies", nargs="+", default=["regions", "mis"],
+                   help="Tessera variants: a strategy, optionally with options after a "
+                        "colon (auto:no-adaptive-sampling,light-samples=4)")
     p.add_argument("--no-warm", action="store_true", help="cold renders only")
+    p.add_argument("--cycles-adaptive", action="store_true",
+                   help="Cycles with its default adaptive sampling (noise threshold 0.01, "
+                        "automatic min samples) instead of none")
     p.add_argument("--repeats", type=int, default=1,
                    help="renders per configuration (seeds 1..R); medians are used")
     p.add_argument("--threads", type=int, default=0, help="both renderers; 0 = all cores")
@@ -173,20 +178,33 @@ def reference(blend: str, name: str, res, samples: int, threads: int):
     return read_image(path)
 
 
-def cycles_run(blend, res, samples, seed, threads, work) -> Run:
+def cycles_run(blend, res, samples, seed, threads, work, adaptive=False) -> Run:
     out = os.path.join(work, f"cycles_{samples}_{seed}.exr")
     s, e, rss = timed_process([PY, os.path.join(HERE, "cycles_process.py"), blend, out,
                                "--samples", str(samples), "--seed", str(seed),
-                               "--resolution", f"{res[0]}x{res[1]}", "--threads", str(threads)],
+                               "--resolution", f"{res[0]}x{res[1]}", "--threads", str(threads)]
+                              + (["--adaptive"] if adaptive else []),
                               out, out + ".log")
     return Run("cycles", "cycles", samples, seed, s, e, rss, image=out)
 
 
+def variant_options(variant: str) -> list[str]:
+    """`tessera render` options of a --strategies entry: "auto", or "auto:no-adaptive-
+    sampling,light-samples=4" (each option after the colon, without its leading --)."""
+    name, _, extra = variant.partition(":")
+    options = ["--strategy", name]
+    for flag in filter(None, extra.split(",")):
+        key, _, value = flag.partition("=")
+        options += [f"--{key}"] + ([value] if value else [])
+    return options
+
+
 def tessera_run(blend, res, samples, seed, threads, strategy, cache_dir, temp, work) -> Run:
-    out = os.path.join(work, f"tessera_{strategy}_{temp}_{samples}_{seed}.exr")
+    tag = strategy.replace(":", "_").replace(",", "_").replace("=", "")
+    out = os.path.join(work, f"tessera_{tag}_{temp}_{samples}_{seed}.exr")
     stats = out + ".json"
     s, e, rss = timed_process([TESSERA, "render", blend, "-o", out, "--samples", str(samples),
-                               "--strategy", strategy, "--seed", str(seed), "--quiet",
+                               *variant_options(strategy), "--seed", str(seed), "--quiet",
                                "--stats-json", stats, "--resolution", f"{res[0]}x{res[1]}",
                                "--threads", str(threads), "--precompute-cache-dir", cache_dir],
                               out, out + ".log")
@@ -256,7 +274,7 @@ def run_case(a, name, blend, res, ref_samples, cyc_samples, tess_samples, work, 
     seeds = range(1, a.repeats + 1)
     for n in cyc_samples:
         for seed in seeds:
-            r = cycles_run(blend, res, n, seed, a.threads, work)
+            r = cycles_run(blend, res, n, seed, a.threads, work, a.cycles_adaptive)
             r.relmse = relmse(read_image(r.image), ref)
             print(f"  {label}: cycles {n} spp seed {seed}: {r.seconds:.2f} s, relMSE {r.relmse:.3e}",
                   file=sys.stderr, flush=True)
@@ -264,7 +282,7 @@ def run_case(a, name, blend, res, ref_samples, cyc_samples, tess_samples, work, 
     for strategy in a.strategies:
         for n in tess_samples:
             for seed in seeds:
-                cache = tempfile.mkdtemp(prefix=f"pc_{name}_{strategy}_", dir=work)
+                cache = tempfile.mkdtemp(prefix=f"pc_{name}_", dir=work)
                 temps = ["cold"] + ([] if a.no_warm else ["warm"])
                 for temp in temps:
                     r = tessera_run(blend, res, n, seed, a.threads, strategy, cache, temp, work)
@@ -442,13 +460,19 @@ def main(argv=None) -> int:
                                "stats": None if r.stats is None else {
                                    "samples_per_second": r.stats.get("samples_per_second"),
                                    "time": r.stats.get("time"),
+                                   "strategy": r.stats.get("strategy"),
+                                   "light_samples": r.stats.get("light_samples"),
+                                   "samples_per_pixel": r.stats.get("samples_per_pixel"),
+                                   "adaptive": r.stats.get("adaptive"),
                                    "cache_hits": {
                                        b["stage"]: b["cache_hit"] for b in r.stats.get("build", [])
                                        if b.get("cache_hit") is not None}}}
                                for r in runs]))
     head = (f"Equal time, whole process — {datetime.date.today().isoformat()}, {os.cpu_count()} cores, "
             f"reference Cycles {a.reference_samples} spp (HD: {a.hd_reference_samples}), "
-            f"{a.repeats} repeat(s), median times and relMSE per sample count")
+            f"{a.repeats} repeat(s), median times and relMSE per sample count, Cycles "
+            + ("with its default adaptive sampling" if a.cycles_adaptive
+               else "without adaptive sampling"))
     text = [head, "",
             "relMSE of each Tessera variant at Cycles' whole-process time T, ÷ Cycles' relMSE "
             "at T (log-log interpolation between measured renders; no extrapolation):", "",

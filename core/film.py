@@ -29,21 +29,23 @@ class Film:
         self.normal = np.zeros((h, w, 3))
         self.coverage = np.zeros((h, w))     # share of camera samples that hit a surface
 
-    def add(self, ys: slice, xs: slice, values: np.ndarray, albedo: np.ndarray,
+    def add(self, rows: np.ndarray, cols: np.ndarray, values: np.ndarray, albedo: np.ndarray,
             normal: np.ndarray, coverage: np.ndarray):
-        """values, albedo, normal: (th, tw, m, 3) new samples of this tile; coverage (th, tw, m)."""
-        m = values.shape[2]
-        b_mean = values.mean(axis=2)
-        b_m2 = ((values - b_mean[:, :, None, :]) ** 2).sum(axis=2)
-        n_a = self.count[ys, xs][..., None].astype(np.float64)
+        """Pixels (rows[i], cols[i]), each once, take m new samples: values, albedo,
+        normal (n, m, 3), coverage (n, m)."""
+        m = values.shape[1]
+        at = (rows, cols)
+        b_mean = values.mean(axis=1)
+        b_m2 = ((values - b_mean[:, None, :]) ** 2).sum(axis=1)
+        n_a = self.count[at][:, None].astype(np.float64)
         n = n_a + m
-        delta = b_mean - self.mean[ys, xs]
-        self.mean[ys, xs] += delta * (m / n)
-        self.m2[ys, xs] += b_m2 + delta ** 2 * (n_a * m / n)
-        self.albedo[ys, xs] += (albedo.sum(axis=2) - m * self.albedo[ys, xs]) / n
-        self.normal[ys, xs] += (normal.sum(axis=2) - m * self.normal[ys, xs]) / n
-        self.coverage[ys, xs] += (coverage.sum(axis=2) - m * self.coverage[ys, xs]) / n[..., 0]
-        self.count[ys, xs] += m
+        delta = b_mean - self.mean[at]
+        self.mean[at] += delta * (m / n)
+        self.m2[at] += b_m2 + delta ** 2 * (n_a * m / n)
+        self.albedo[at] += (albedo.sum(axis=1) - m * self.albedo[at]) / n
+        self.normal[at] += (normal.sum(axis=1) - m * self.normal[at]) / n
+        self.coverage[at] += (coverage.sum(axis=1) - m * self.coverage[at]) / n[:, 0]
+        self.count[at] += m
 
     def variance_of_mean(self) -> np.ndarray:
         c = self.count[..., None].astype(np.float64)

@@ -13,6 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from .adaptive_sampling import AdaptiveSampling
 from .camera_samples import CameraSampleShader
 from .film import Film
 from .plan import RenderPlan, plan_render
@@ -66,37 +67,51 @@ class Renderer:
                                 st.transparent_background)
         counters = {"camera_rays": 0, "shadow_rays": 0}
         lock = threading.Lock()
+        adaptive = AdaptiveSampling.for_settings(st, self.strategy.light_samples)
+        # the pixels that take the next pass's samples; changed only between passes
+        sampling = np.zeros((H, W), bool)
+        sampling[ry0:ry1, rx0:rx1] = True
 
         def shade_tile(tile, s0: int, count: int) -> None:
             x0, y0, x1, y1 = tile
-            ys, xs = np.arange(y0, y1), np.arange(x0, x1)
-            pid = (ys[:, None] * W + xs[None, :]).reshape(-1)
+            rows, cols = np.nonzero(sampling[y0:y1, x0:x1])
+            if rows.size == 0:
+                return
+            rows, cols = rows + y0, cols + x0
+            pid = rows * W + cols
             pids = np.repeat(pid, count)
             sidx = np.tile(np.arange(s0, s0 + count), pid.size)
             value, albedo, normal, coverage, cams, shadows = self.shade(pids, sidx)
-            shape = (y1 - y0, x1 - x0, count, 3)
-            film.add(slice(y0, y1), slice(x0, x1), value.reshape(shape),
-                     albedo.reshape(shape), normal.reshape(shape), coverage.reshape(shape[:3]))
+            shape = (pid.size, count, 3)
+            film.add(rows, cols, value.reshape(shape), albedo.reshape(shape),
+                     normal.reshape(shape), coverage.reshape(shape[:2]))
             with lock:
                 counters["camera_rays"] += cams
                 counters["shadow_rays"] += shadows
 
-        def pass_done(samples: int, passes: int, elapsed: float) -> None:
-            if progress is None:
-                return
-            fraction = (samples / st.samples if st.samples
-                        else min(1.0, elapsed / max(st.time_limit, 1e-9)))
-            progress(fraction, {"samples": samples, "passes": passes, "elapsed": elapsed,
-                                "est_relmse": film.relmse()})
+        def pass_done(samples: int, passes: int, elapsed: float) -> bool:
+            if adaptive is not None:
+                win = (slice(ry0, ry1), slice(rx0, rx1))
+                sampling[win] &= adaptive.still_sampling(
+                    film.mean[win], film.variance_of_mean()[win], samples)
+            if progress is not None:
+                fraction = (samples / st.samples if st.samples
+                            else min(1.0, elapsed / max(st.time_limit, 1e-9)))
+                progress(fraction, {"samples": samples, "passes": passes, "elapsed": elapsed,
+                                    "est_relmse": film.relmse()})
+            return not sampling.any()
 
         outcome = run_passes(window_tiles(window, st.tile_size), shade_tile,
                              samples=st.samples, time_limit=st.time_limit,
                              max_pass_samples=st.max_pass_samples,
                              threads=st.worker_threads(), should_stop=should_stop,
                              tile_done=tile_done, pass_done=pass_done)
-        return self._result(film, outcome, counters)
+        report = None if adaptive is None else {
+            "threshold": adaptive.threshold, "min_samples": adaptive.min_samples,
+            "converged": float(1.0 - sampling[ry0:ry1, rx0:rx1].mean())}
+        return self._result(film, outcome, counters, report)
 
-    def _result(self, film: Film, outcome, counters: dict) -> RenderResult:
+    def _result(self, film: Film, outcome, counters: dict, adaptive=None) -> RenderResult:
         H, W = film.count.shape
         elapsed = outcome.seconds
         count = film.window_counts()
@@ -121,7 +136,8 @@ class Renderer:
             build=log,
             precompute=dict(self.plan.precompute),
             warnings=list(self.scene.warnings),
-            settings=self.settings.to_json())
+            settings=self.settings.to_json(),
+            adaptive=adaptive)
         return RenderResult(film.rgba(), film.variance_of_mean().astype(np.float32),
                             film.count.astype(np.int32), film.albedo.astype(np.float32),
                             film.normal.astype(np.float32), stats)

@@ -15,6 +15,7 @@ Renderer only consumes the plan.
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Callable, Optional
 
 from . import jit, strategy_choice
@@ -123,7 +124,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                                             st.regions, st.map_res, disk, log, should_stop,
                                             textures=scene.textures)
             precompute["bytes"] = region_plan.nbytes
-            visibility = _triangle_visibility(cache, region_plan, precompute)
+            visibility = _triangle_visibility(cache, region_plan, log, precompute)
             check_cancel(should_stop)
 
     auto = st.strategy == "auto" and name == "regions"
@@ -219,11 +220,14 @@ def _visibility_cache(tracer, scene, environment, st, uses_weights: bool,
         return cache
 
 
-def _triangle_visibility(cache, region_plan: RegionPlan, precompute: dict):
-    """The visibility cache's per-triangle factors for the plan's tessellation, or None."""
+def _triangle_visibility(cache, region_plan: RegionPlan, log: BuildLog, precompute: dict):
+    """The visibility cache's per-triangle factors for the plan's tessellation, or None;
+    their time is the visibility stage's."""
     if cache is None:
         return None
+    start = time.perf_counter()
     factors = TriangleVisibility(cache, region_plan.tessellation.triangles)
     # what the queries hold: images, their float32 copy or per-triangle table, overlap
     precompute["visibility"]["bytes"] = factors.nbytes
+    log.find("visibility_cache").seconds += time.perf_counter() - start
     return factors

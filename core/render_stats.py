@@ -6,6 +6,7 @@ is what --stats-json writes.
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 from . import __version__
 from .build_log import BuildLog
@@ -30,6 +31,9 @@ class RenderStats:
     precompute: dict
     warnings: list
     settings: dict
+    # {"threshold", "min_samples", "converged": share of the window's pixels that
+    # stopped before the sample count}; None when adaptive sampling is off
+    adaptive: Optional[dict] = None
 
     @property
     def built(self) -> list[str]:

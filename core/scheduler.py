@@ -4,7 +4,8 @@ Each pass adds a few samples to every pixel of the window; inside a pass, tiles 
 shaded in parallel threads (NumPy and Embree release the GIL in their heavy calls). Short
 first passes give a quick full-frame preview; later ones amortise the per-call overhead.
 A render ends at its sample count, its time limit (never before the first pass is
-complete, so a time limit never yields a black frame) or the caller's stop request.
+complete, so a time limit never yields a black frame), the caller's stop request, or when
+the caller's pass_done says every pixel is done (adaptive sampling).
 Callbacks run on the calling thread: Blender allows its render-result calls only there.
 """
 from __future__ import annotations
@@ -40,16 +41,18 @@ class PassOutcome:
     seconds: float
     cancelled: bool       # the caller's stop request
     time_up: bool
+    converged: bool = False   # pass_done said no pixel needs more samples
 
 
 def run_passes(tiles: list[Tile], shade_tile: Callable[[Tile, int, int], None], *,
                samples: int, time_limit: float, max_pass_samples: int, threads: int,
                should_stop: Optional[Callable[[], bool]] = None,
                tile_done: Optional[Callable[[int, int, int, int], None]] = None,
-               pass_done: Optional[Callable[[int, int, float], None]] = None) -> PassOutcome:
+               pass_done: Optional[Callable[[int, int, float], bool]] = None) -> PassOutcome:
     """Shade `tiles` pass after pass: shade_tile(tile, first_sample, count) adds `count`
-    samples from index `first_sample` to each of its pixels. samples 0: until the time
-    limit. pass_done(samples, passes, elapsed) follows each complete pass."""
+    samples from index `first_sample` to each of its pixels (those still sampling).
+    samples 0: until the time limit. pass_done(samples, passes, elapsed) follows each
+    complete pass; a true return ends the render there (every pixel converged)."""
     t_start = time.perf_counter()
     deadline = t_start + time_limit if time_limit > 0 else None
     target = samples if samples > 0 else None
@@ -62,6 +65,7 @@ def run_passes(tiles: list[Tile], shade_tile: Callable[[Tile, int, int], None], 
         return cancelled.is_set()
     done_samples = 0
     passes = 0
+    converged = False
 
     def run_tile(tile, s0: int, count: int) -> bool:
         # the first pass always completes; a user's cancel (`stop`, set by the calling
@@ -87,8 +91,10 @@ def run_passes(tiles: list[Tile], shade_tile: Callable[[Tile, int, int], None], 
             if not all(finished):
                 break
             done_samples += count
-            if pass_done is not None:
-                pass_done(done_samples, passes, time.perf_counter() - t_start)
+            if pass_done is not None and pass_done(done_samples, passes,
+                                                   time.perf_counter() - t_start):
+                converged = True
+                break
     except BaseException:
         stop.set()          # queued tiles return at once (Ctrl-C, an error in a tile)
         raise
@@ -96,7 +102,7 @@ def run_passes(tiles: list[Tile], shade_tile: Callable[[Tile, int, int], None], 
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
     return PassOutcome(done_samples, passes, time.perf_counter() - t_start, cancelled.is_set(),
-                       time_up=stop.is_set() and not cancelled.is_set())
+                       time_up=stop.is_set() and not cancelled.is_set(), converged=converged)
 
 
 def _run_pass(pool, tiles, run_tile, tile_done, should_stop, stop) -> list[bool]:

@@ -121,7 +121,8 @@ def _number(x) -> str:
 SETTINGS: tuple[Setting, ...] = (
     # -- sampling --------------------------------------------------------------------
     Setting("samples", "int", 16, "Sampling", "Samples",
-            "Camera samples per pixel; 0 renders until the time limit",
+            "Camera samples per pixel (the most a pixel takes, with adaptive sampling); "
+            "0 renders until the time limit",
             min=0, max=1 << 24, soft_max=4096, cli="--samples", blender="tessera.samples",
             zero_means="until the time limit"),
     Setting("time_limit", "float", 0.0, "Sampling", "Time Limit",
@@ -159,6 +160,21 @@ SETTINGS: tuple[Setting, ...] = (
             "the same time (the stats say which); a camera sample then costs more and is "
             "cleaner, so fewer samples are needed",
             min=0, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
+    Setting("use_adaptive_sampling", "bool", True, "Sampling", "Adaptive Sampling",
+            "Stop sampling the pixels whose noise is below the threshold, so that the time "
+            "goes where the image is still noisy (as Cycles' Noise Threshold)",
+            cli="--adaptive-sampling", blender="tessera.use_adaptive_sampling"),
+    Setting("adaptive_threshold", "float", 0.01, "Sampling", "Noise Threshold",
+            "A pixel stops once its noise (standard error over the square root of its "
+            "value, summed over RGB, as Cycles measures it) and its neighbours' is below "
+            "this; lower is cleaner and slower",
+            min=1e-4, max=1.0, cli="--adaptive-threshold",
+            blender="tessera.adaptive_threshold"),
+    Setting("adaptive_min_samples", "int", 0, "Sampling", "Min Samples",
+            "Camera samples every pixel takes before its noise is judged; 0: automatic "
+            "(Cycles' minimum in light directions, at least 8 camera samples)",
+            min=0, max=1 << 24, soft_max=4096, cli="--adaptive-min-samples",
+            blender="tessera.adaptive_min_samples", zero_means="automatic"),
     # -- regions ---------------------------------------------------------------------
     Setting("regions", "int", 256, "Regions", "Regions",
             "Spherical triangles the sphere of directions is cut into, finer where the "

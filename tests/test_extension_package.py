@@ -213,6 +213,7 @@ try:
     scene.render.resolution_x, scene.render.resolution_y = 40, 30
     scene.render.resolution_percentage = 100
     scene.tessera.samples, scene.tessera.seed, scene.tessera.regions = 3, 11, 64
+    scene.tessera.strategy = "regions"      # maps to cache (auto takes mis here, without)
     scene.render.image_settings.file_format = "OPEN_EXR"
     scene.render.image_settings.color_depth = "32"
     bpy.ops.wm.save_mainfile()

@@ -138,11 +138,13 @@ def test_black_world_renders_black_without_nan():
 def test_time_limit_and_cancel_are_told_apart():
     scene = make_scene([(*uv_sphere(rings=8, segments=16), 0)], [WHITE],
                        World(color=np.ones(3, np.float32)), res=(24, 18))
-    timed = render(scene, RenderSettings(samples=0, time_limit=0.2, strategy="mis"))
+    # without adaptive sampling: a plain sky converges long before either
+    timed = render(scene, RenderSettings(samples=0, time_limit=0.2, strategy="mis",
+                                         use_adaptive_sampling=False))
     assert timed.stats.time_limit_reached and not timed.stats.stopped_early
     calls = []
     renderer = Renderer(plan_render(scene, RenderSettings(samples=4096, strategy="mis", tile_size=6,
-                                                    light_samples=2)))
+                                                    light_samples=2, use_adaptive_sampling=False)))
     stopped = renderer.render(should_stop=lambda: calls.append(1) or len(calls) > 3)
     assert stopped.stats.stopped_early and not stopped.stats.time_limit_reached
     done = render(scene, RenderSettings(samples=2, strategy="mis"))
