@@ -44,6 +44,15 @@ class _TesseraPanel:
         return layout, context.scene.tessera
 
 
+def _switch_and_its_settings(col, p, switch: str, *settings: str) -> None:
+    """A checkbox, then the settings it governs, greyed out while it is off."""
+    col.prop(p, switch)
+    sub = col.column()
+    sub.active = getattr(p, switch)
+    for name in settings:
+        sub.prop(p, name)
+
+
 class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
     bl_label = "Sampling"
 
@@ -58,11 +67,8 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
         col.prop(p, "strategy")
         col.prop(p, "light_samples")
         col.separator()
-        col.prop(p, "use_adaptive_sampling")
-        sub = col.column()
-        sub.active = p.use_adaptive_sampling
-        sub.prop(p, "adaptive_threshold")
-        sub.prop(p, "adaptive_min_samples")
+        _switch_and_its_settings(col, p, "use_adaptive_sampling", "adaptive_threshold",
+                                 "adaptive_min_samples")
         if p.samples == 0 and p.time_limit <= 0:
             col.label(text="Set samples, a time limit, or both", icon="ERROR")
 
@@ -126,11 +132,8 @@ class TESSERA_PT_performance(_TesseraPanel, bpy.types.Panel):
         sub.prop(rd, "threads")
         col.prop(p, "tile_size")
         col.separator()
-        col.prop(p, "use_precompute_cache")
-        sub = col.column()
-        sub.active = p.use_precompute_cache
-        sub.prop(p, "precompute_cache_dir")
-        sub.prop(p, "precompute_cache_limit")
+        _switch_and_its_settings(col, p, "use_precompute_cache", "precompute_cache_dir",
+                                 "precompute_cache_limit")
         layout.operator("tessera.clear_precompute_cache", icon="TRASH")
         layout.operator("tessera.render_to_image", icon="IMAGE_DATA")
 
