@@ -5,8 +5,7 @@ NumPy's binary search costs about 80 ns a value even on a table that sits in the
 mispredicted branch per level), more than the arithmetic around it in the environment
 sampler. `IntervalIndex` first looks the value's bin up in a uniform guide (a cut-point
 table), then settles it with three comparisons; values in the few bins that hold several
-edges take the binary search. `locate_in_order` serves tables too large for a guide: it
-searches the values in increasing order, which keeps NumPy's search in the cache.
+edges take the binary search.
 """
 from __future__ import annotations
 
@@ -46,12 +45,3 @@ class IntervalIndex:
             j[hard] = np.searchsorted(self.edges, x[hard], side="right") - 1
         return np.clip(j, 0, self.n - 1)
 
-
-def locate_in_order(edges: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """`searchsorted(edges, x, side="right")` for a table too large to guide: the values are
-    searched sorted (NumPy then narrows each search from the last one), the answers put
-    back in their order."""
-    order = np.argsort(x)
-    out = np.empty(x.shape, np.int64)
-    out[order] = np.searchsorted(edges, x.take(order), side="right")
-    return out

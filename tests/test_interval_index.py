@@ -1,8 +1,8 @@
-"""IntervalIndex and locate_in_order give exactly NumPy's binary search answer."""
+"""IntervalIndex gives exactly NumPy's binary search answer."""
 import numpy as np
 import pytest
 
-from tessera.core.interval_index import IntervalIndex, locate_in_order
+from tessera.core.interval_index import IntervalIndex
 
 
 def reference(edges, x):
@@ -33,8 +33,6 @@ def test_locate_matches_binary_search(case):
     ])
     got = IntervalIndex(edges).locate(x)
     np.testing.assert_array_equal(got, reference(edges, x), err_msg=name)
-    np.testing.assert_array_equal(np.clip(locate_in_order(edges, x) - 1, 0, edges.size - 2),
-                                  reference(edges, x), err_msg=name)
 
 
 def test_locate_keeps_shape_and_nan_stays_in_range():
