@@ -108,7 +108,8 @@ class Renderer:
                              tile_done=tile_done, pass_done=pass_done)
         report = None if adaptive is None else {
             "threshold": adaptive.threshold, "min_samples": adaptive.min_samples,
-            "converged": float(1.0 - sampling[ry0:ry1, rx0:rx1].mean())}
+            "converged": float(1.0 - sampling[ry0:ry1, rx0:rx1].mean()),
+            "ended_converged": bool(outcome.converged)}
         return self._result(film, outcome, counters, report)
 
     def _result(self, film: Film, outcome, counters: dict, adaptive=None) -> RenderResult:

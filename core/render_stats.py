@@ -32,7 +32,8 @@ class RenderStats:
     warnings: list
     settings: dict
     # {"threshold", "min_samples", "converged": share of the window's pixels that
-    # stopped before the sample count}; None when adaptive sampling is off
+    # stopped before the sample count, "ended_converged": every pixel had, so the render
+    # ended before its count or time limit}; None when adaptive sampling is off
     adaptive: Optional[dict] = None
 
     @property
@@ -46,7 +47,9 @@ class RenderStats:
     def ending(self) -> str:
         """'' for a render that reached its samples, else why it ended sooner."""
         return (" (stopped)" if self.stopped_early
-                else " (time limit)" if self.time_limit_reached else "")
+                else " (time limit)" if self.time_limit_reached
+                else " (every pixel converged)" if (self.adaptive or {}).get("ended_converged")
+                else "")
 
     def spp_text(self) -> str:
         spp = self.samples_per_pixel

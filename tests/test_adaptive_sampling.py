@@ -72,6 +72,7 @@ def test_adaptive_sampling_spends_samples_where_the_noise_is_and_keeps_the_image
     fast = _render(scene, adaptive_threshold=0.02)
     spp = fast.samples
     assert full.samples.min() == full.samples.max() == 64 and full.stats.adaptive is None
+    assert not fast.stats.adaptive["ended_converged"] and "converged" not in fast.stats.summary()
     # quiet pixels stopped at the first pass after the minimum (26 camera samples of 2
     # light directions at 0.02: Cycles' 52 light directions; passes end at 24 and 32),
     # noisy ones went on to the count
@@ -111,6 +112,7 @@ def test_a_render_whose_every_pixel_converged_ends_before_its_sample_count():
     r = _render(scene, samples=4096, adaptive_min_samples=8)
     assert r.samples.min() == r.samples.max() == 8
     assert r.stats.adaptive["converged"] == 1.0 and not r.stats.time_limit_reached
+    assert r.stats.adaptive["ended_converged"] and "(every pixel converged)" in r.stats.summary()
     # a time-limited render ends there too, long before its limit
     t = _render(scene, samples=0, time_limit=600.0, adaptive_min_samples=8)
     assert t.samples.max() == 8 and t.stats.time["render"] < 60
