@@ -5,7 +5,7 @@ memory in its heaps for reuse instead of returning it, so a Blender process that
 rendered holds on to 60-70 MB more than it uses, and how much varies from render to
 render with the heaps' fragmentation (glossy.blend, 100 F12 renders on a fresh clone:
 private memory 246-285 MiB and +13 MiB over the run; trimmed after each render in the
-same way, 174-194 MiB and no growth). malloc_trim returns the free pages of every heap; elsewhere this does nothing.
+same way, 197-227 MiB and no growth). malloc_trim returns the free pages of every heap; elsewhere this does nothing.
 """
 from __future__ import annotations
 
