@@ -44,6 +44,7 @@ import weakref
 
 import numpy as np
 
+from . import convolution_maps_compiled, jit
 from . import spherical_triangle as sph
 from .cancel import check as check_cancel
 from .color import luminance
@@ -134,6 +135,11 @@ class LobeSpec:
         t = (one - c) + c.dtype.type(a2) * (one + c)
         return c.dtype.type(a2 / np.pi) / (t * t)
 
+    @property
+    def mean_scale(self) -> float:
+        """The factor _cell_mean leaves out of its block (1/pi, or alpha^2/pi)."""
+        return (1.0 if self.kind == "diffuse" else self.alpha * self.alpha) / np.pi
+
     def _cell_mean(self, x: np.ndarray, spread: np.ndarray) -> tuple[np.ndarray, float]:
         """Mean density over a cell across which c = f . w has mean x and half-range
         `spread`, taking c uniform on [x - spread, x + spread]: exact to second order in
@@ -148,7 +154,7 @@ class LobeSpec:
             spread *= 4
             out /= spread                           # (x + s)^2 / 4s where the horizon cuts
             np.copyto(out, x, where=above)
-            return out, 1.0 / np.pi
+            return out, self.mean_scale
         # glossy: 1/t^2 averaged over t uniform on [t0 - B s, t0 + B s] is exactly
         # 1 / ((t0 - B s)(t0 + B s)); t never falls below its value at c = 1 (2 alpha^2)
         a2 = self.alpha * self.alpha
@@ -161,7 +167,7 @@ class LobeSpec:
         x += spread
         x *= low
         np.reciprocal(x, out=x)
-        return x, a2 / np.pi
+        return x, self.mean_scale
 
     def key(self) -> tuple:
         """Identifies the lobe in cache keys."""
@@ -348,6 +354,32 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.where(n > 0, n, 1.0)
 
 
+def _grid_ends(tris: np.ndarray, g0: np.ndarray):
+    """sample_uniform at (g0, 0) and (g0, 1): start, end (n, len(g0), 3), and (n,) whether
+    the triangle is so small that its u1 = 0 points differ (then filled in along chords)."""
+    return _grid_ends_of_groups(tris, [(np.arange(tris.shape[0]), g0)])[0]
+
+
+def _grid_ends_of_groups(tris: np.ndarray, groups) -> list:
+    """_grid_ends(tris[members], g0) for each (members, g0), from one sample_uniform call
+    (its fixed cost, paid per group of a few triangles, was half a compiled build)."""
+    if not groups:
+        return []
+    rows = np.concatenate([np.repeat(m, g0.size) for m, g0 in groups])
+    u0 = np.concatenate([np.tile(g0, m.size) for m, g0 in groups])
+    u = np.stack([np.repeat(u0, 2), np.tile([0.0, 1.0], u0.size)], axis=-1)
+    a, b, c = (tris[np.repeat(rows, 2), k] for k in range(3))
+    ends = np.nan_to_num(sph.sample_uniform(a, b, c, u)).reshape(-1, 2, 3)
+    out, at = [], 0
+    for m, g0 in groups:
+        e = ends[at:at + m.size * g0.size].reshape(m.size, g0.size, 2, 3)
+        at += m.size * g0.size
+        start, end = np.ascontiguousarray(e[:, :, 0]), np.ascontiguousarray(e[:, :, 1])
+        flat = np.abs(start - start[:, :1]).max(axis=(1, 2)) > 1e-12
+        out.append((start, end, flat))
+    return out
+
+
 def _grid_points(tris: np.ndarray, g0: np.ndarray, g1: np.ndarray) -> np.ndarray:
     """sample_uniform on the product grid g0 x g1 for each triangle: (n, len(g0), len(g1), 3).
 
@@ -357,10 +389,7 @@ def _grid_points(tris: np.ndarray, g0: np.ndarray, g1: np.ndarray) -> np.ndarray
     maps them flat (u1 = 0 is then not one point) are filled in linearly along the chord.
     A test checks that this equals sample_uniform."""
     n = tris.shape[0]
-    u = np.stack(np.broadcast_arrays(g0[:, None], np.array([0.0, 1.0])), axis=-1)
-    a, b, c = (tris[:, None, None, k] for k in range(3))
-    ends = np.nan_to_num(sph.sample_uniform(a, b, c, u[None]))         # (n, G0, 2, 3)
-    start, end = ends[:, :, 0], ends[:, :, 1]
+    start, end, flat = _grid_ends(tris, g0)
     # (n, G0, 1) x (1, 1, G1) broadcasting from here on
     t = g1[None, None, :, None]
     one_minus_cos = t[..., 0] * (0.5 * np.sum((end - start) ** 2, axis=-1))[..., None]
@@ -368,7 +397,6 @@ def _grid_points(tris: np.ndarray, g0: np.ndarray, g1: np.ndarray) -> np.ndarray
     side = _unit(end - np.sum(end * start, axis=-1, keepdims=True) * start)
     p = ((1.0 - one_minus_cos)[..., None] * start[:, :, None]
          + sin_angle[..., None] * side[:, :, None])
-    flat = np.abs(start - start[:, :1]).max(axis=(1, 2)) > 1e-12
     if flat.any():
         chord = _unit((1.0 - t) * start[flat][:, :, None] + t * end[flat][:, :, None])
         p[flat] = chord
@@ -453,13 +481,16 @@ class _LuminancePyramid:
 
 def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
                   environment, constant_lum: float | None, pyramid=None, level: int = 0,
-                  peak_floor: float = 0.0):
+                  peak_floor: float = 0.0, ends=None):
     """Per cell of triangles sharing grid K x K (S x S supersamples, S >= 2): the
     luminance-weighted mean direction (n, K*K, 3) (not normalised: |m| < 1 carries the
     spread along the mean), covariance (n, K*K, 6) and energy (n, K*K); and for level > 0
     which triangles (n,) bool have a cell whose samples touch a peak (see PEAK_RATIO)."""
     n = tris.shape[0]
     g0, g1, share = _cell_grid(K, S)
+    if jit.enabled:
+        return _cell_moments_compiled(tris, solid_angles, K, S, g0, g1, share, environment,
+                                      constant_lum, pyramid, level, peak_floor, ends)
     p = _grid_points(tris, g0, g1).reshape(n, K, S, K, S, 3)
     peaky = np.zeros(n, bool)
     if constant_lum is None:
@@ -494,6 +525,26 @@ def _cell_moments(tris: np.ndarray, solid_angles: np.ndarray, K: int, S: int,
     # and a sub-cell's mean direction is shorter than its centre by half its spread
     mean = (centre + shift) * (1.0 - 0.5 * sub_cov[..., :3].sum(axis=-1, keepdims=True))
     return mean.reshape(n, K * K, 3), cov.reshape(n, K * K, 6), energy, peaky
+
+
+def _cell_moments_compiled(tris, solid_angles, K, S, g0, g1, share, environment, constant_lum,
+                           pyramid, level, peak_floor, ends=None):
+    """_cell_moments by core/convolution_maps_compiled.py: the same arrays."""
+    n = tris.shape[0]
+    start, end, flat = ends if ends is not None else _grid_ends(tris, g0)
+    mean, cov = np.empty((n, K * K, 3)), np.empty((n, K * K, 6))
+    energy, peaky = np.empty((n, K * K)), np.zeros(n, bool)
+    use_lum = constant_lum is None
+    image = pyramid.levels[level] if use_lum else np.zeros((2, 2), np.float32)
+    peaks = pyramid.peaks[level] if use_lum else np.zeros((1, 1), np.float32)
+    convolution_maps_compiled.cell_moments_kernel(
+        start, end, flat, g1, share, np.ascontiguousarray(solid_angles, np.float64), K, S,
+        environment._matrix, environment.location, environment._identity, image, peaks,
+        use_lum, PEAK_RATIO, float(peak_floor),
+        use_lum and level > 0, mean, cov, energy, peaky)
+    if not use_lum:
+        energy *= constant_lum
+    return mean, cov, energy, peaky
 
 
 _PYRAMIDS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
@@ -561,14 +612,20 @@ def build_convolution_map(lobe: LobeSpec, triangles: np.ndarray, solid_angles: n
                 S[members_all] = S_fine[members_all]
             tasks = []
             group_id = (K * (MAX_SUPERSAMPLES_PER_SIDE + 1) + S) * 64 + level
-            for gid in np.unique(group_id[members_all]):
-                members = members_all[group_id[members_all] == gid]
+            groups = [members_all[group_id[members_all] == gid]
+                      for gid in np.unique(group_id[members_all])]
+            # the compiled moments take each group's grid ends, found for all groups at once
+            ends = (_grid_ends_of_groups(tris, [(m, _cell_grid(int(K[m[0]]), int(S[m[0]]))[0])
+                                                for m in groups])
+                    if jit.enabled else [None] * len(groups))
+            for members, group_ends in zip(groups, ends):
                 k, s, lv = int(K[members[0]]), int(S[members[0]]), int(level[members[0]])
                 per_chunk = max(1, _SAMPLES_PER_CHUNK // (k * k * s * s))
-                tasks += [functools.partial(_accumulate_chunk, out, members[i:i + per_chunk],
-                                            tris, omega, k, s, lobe, F32, forms, environment,
-                                            constant_lum, pyramid, lv, peak_floor)
-                          for i in range(0, members.size, per_chunk)]
+                tasks += [functools.partial(
+                    _accumulate_chunk, out, members[i:i + per_chunk], tris, omega, k, s, lobe,
+                    F32, forms, environment, constant_lum, pyramid, lv, peak_floor,
+                    group_ends and tuple(a[i:i + per_chunk] for a in group_ends))
+                    for i in range(0, members.size, per_chunk)]
             again = [r for r in _run_tasks(tasks, should_stop) if r.size]
 
     np.minimum(out, _FLOAT32_MAX, out=out)      # sums of huge radiance stay finite
@@ -606,21 +663,27 @@ def _run_tasks(tasks, should_stop) -> list:
 
 
 def _accumulate_chunk(out, idx, tris, omega, K, S, lobe, F32, forms, environment, constant_lum,
-                      pyramid, level, peak_floor) -> np.ndarray:
+                      pyramid, level, peak_floor, ends=None) -> np.ndarray:
     """out[:, idx] = C_t at every free direction, for triangles sharing grid K x K, S x S
     read at luminance level `level`; returns those of idx to redo at full resolution
-    (left untouched in out)."""
+    (left untouched in out). `ends`: their _grid_ends, if found already."""
     nodes_per_tri = K * K
     # texels per block so that a single triangle's (nodes x texels) block fits the budget
     f_chunk = int(min(F32.shape[0], max(1, _BLOCK_ENTRIES // nodes_per_tri)))
     mean, cov, energy, peaky = _cell_moments(tris[idx], omega[idx], K, S, environment,
-                                             constant_lum, pyramid, level, peak_floor)
+                                             constant_lum, pyramid, level, peak_floor, ends)
     redo = idx[peaky]
     if peaky.any():
         idx, mean, cov, energy = idx[~peaky], mean[~peaky], cov[~peaky], energy[~peaky]
     mean = mean.reshape(-1, 3).astype(np.float32)
     cov = cov.reshape(-1, 6).astype(np.float32)
     energy = energy.reshape(-1)
+    if jit.enabled:
+        convolution_maps_compiled.lobe_sums_kernel(
+            mean, cov, (energy * lobe.mean_scale).astype(np.float32),
+            np.ascontiguousarray(F32.T), np.ascontiguousarray(forms.T), nodes_per_tri,
+            lobe.kind == "diffuse", float(lobe.alpha) ** 2, idx, out)
+        return redo
     tri_block = max(1, _BLOCK_ENTRIES // (nodes_per_tri * f_chunk))
     for t0 in range(0, idx.size, tri_block):
         t1 = min(idx.size, t0 + tri_block)

@@ -314,6 +314,38 @@ def test_an_unwritable_kernel_cache_is_reported_and_numpy_renders(tmp_path):
     assert "not writable" in out[1] and "NUMBA_CACHE_DIR" in out[1] and "NumPy" in out[1]
 
 
+# -- convolution maps ----------------------------------------------------------------------
+@pytest.mark.parametrize("world", ["sun", "sun rotated and offset", "constant"])
+def test_convolution_maps_match_numpy(both, world):
+    """The compiled cell moments and lobe sums against the NumPy build, on triangles from
+    an octant down to slivers small enough for the chord fill-in, for diffuse and glossy
+    lobes: with a sun (which sends triangles back to full resolution), a rotated and offset
+    mapping, and a constant world."""
+    from test_convolution_maps import octahedron, small_triangle, solid_angles, unit
+    from tessera.core import convolution_maps as cm
+    from tessera.core.environment import Environment
+    from tessera.core.scene import World
+    rng = np.random.default_rng(11)
+    tris = np.concatenate([octahedron(0)[:3], octahedron(3)[::5],
+                           np.stack([small_triangle(unit(rng.normal(size=3)), r)
+                                     for r in (1e-2, 1e-4, 1e-6)])])
+    if world == "constant":
+        env = Environment(World(color=np.array([0.3, 0.5, 0.7], np.float32)))
+    else:
+        rotated = world != "sun"
+        env = Environment(World(image=sun_map(64, 128), strength=2.0,
+                                rotation=ROT if rotated else np.eye(3),
+                                mapping_location=np.array([0.1, -0.2, 0.05] if rotated else [0.0] * 3)))
+    omega = solid_angles(tris)
+    for lobe in (cm.LobeSpec("diffuse"), cm.LobeSpec("glossy", 0.08), cm.LobeSpec("glossy", 0.6)):
+        on, off = both(lambda: cm.build_convolution_map(lobe, tris, omega, env, 16))
+        scale = np.abs(off.values).max(axis=(0, 1))
+        assert scale.min() > 0
+        np.testing.assert_allclose(on.values, off.values, rtol=1e-4, atol=1e-6 * scale.max())
+        np.testing.assert_allclose(on.pole_values, off.pole_values, rtol=1e-4,
+                                   atol=1e-6 * scale.max())
+
+
 @pytest.mark.parametrize("strategy", ["mis", "regions"])
 def test_the_warm_up_compiles_what_renders_call(strategy):
     """A render finds every kernel it calls compiled for its argument types: none is
@@ -322,9 +354,9 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     import dataclasses
     from pathlib import Path
     from tessera.addon import export
-    from tessera.core import (brdf_compiled, environment_compiled, jit_warmup,
-                              light_samples_compiled, region_sampler_compiled, sobol_compiled,
-                              tessellation_compiled)
+    from tessera.core import (brdf_compiled, convolution_maps_compiled, environment_compiled,
+                              jit_warmup, light_samples_compiled, region_sampler_compiled,
+                              sobol_compiled, tessellation_compiled)
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
@@ -333,7 +365,7 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     jit_warmup.compile_all()
     kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
                                        region_sampler_compiled, tessellation_compiled,
-                                       light_samples_compiled)
+                                       light_samples_compiled, convolution_maps_compiled)
                for n in dir(m) if n.endswith("_kernel")]
     before = {k: len(k.signatures) for k in kernels}
     blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
