@@ -51,6 +51,7 @@ def compile_all() -> str:
         sobol.pattern(keys, np.arange(n), 0, 4)
         _regions(env, params, normals[:, 0], rng)
         _light_samples(rng, n, k)
+        _visibility_rays(rng, n)
     finally:
         jit.enabled = saved
     marker = jit.marker_path()
@@ -99,6 +100,18 @@ def _light_samples(rng, n: int, k: int) -> None:
                               out.reshape(n, k, 3), origins, dirs, index)
     ls.add_unblocked_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
                             np.zeros(m, bool))
+
+
+def _visibility_rays(rng, n: int) -> None:
+    """The visibility pre-pass's rays, cast from a few points above one triangle."""
+    import numpy as np
+
+    from . import visibility_prepass as vp
+    from .tracing import Tracer
+    tracer = Tracer(np.array([[[-1.0, -1.0, 0.0], [1.0, -1.0, 0.0], [0.0, 1.0, 0.0]]]))
+    normal = rng.normal(size=(n, 3))
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    vp._cast(tracer, vp._Points(rng.random((n, 3)), normal, np.ones(n)), 0, 4, 8)
 
 
 def _main(argv: list[str]) -> int:

@@ -28,7 +28,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import rng
+from . import jit, rng, visibility_prepass_compiled
 from .camera import clip_lengths, generate_rays
 from .color import luminance
 from .frames import frame_from_normal
@@ -93,11 +93,14 @@ def _camera_points(tracer, scene, px: np.ndarray, py: np.ndarray, spacing: float
     return hit, _Points(p, ng, radius)
 
 
+def _shifts(n: int, first_id: int) -> np.ndarray:
+    """(n, 2) each point's rotation of the ray lattice."""
+    return rng.uniforms(rng.stream_keys(0x5EED, np.arange(first_id, first_id + n), 0), 0, 2)
+
+
 def _directions(normal: np.ndarray, first_id: int, rays: int) -> np.ndarray:
     """(n, rays, 3) stratified directions over each normal's hemisphere."""
-    n = normal.shape[0]
-    keys = rng.stream_keys(0x5EED, np.arange(first_id, first_id + n), 0)
-    shift = rng.uniforms(keys, 0, 2)                             # per point rotation
+    shift = _shifts(normal.shape[0], first_id)
     k = np.arange(rays)
     u1 = ((k[None, :] + shift[:, :1]) / rays) % 1.0              # z = cos(theta), uniform
     u2 = (k[None, :] * _GOLDEN + shift[:, 1:]) % 1.0
@@ -113,10 +116,20 @@ def _cast(tracer, pts: _Points, first_id: int, res: int, rays: int) -> np.ndarra
     """Images (n, R*R) uint8 of the points."""
     n = pts.position.shape[0]
     X = res * res
-    d = _directions(pts.normal, first_id, rays)                     # (n, K, 3)
     origin = tracer.spawn_origins(pts.position, pts.normal)
+    if jit.enabled:
+        d = np.empty((n * rays, 3), np.float32)
+        texel = np.empty(n * rays, np.int64)
+        visibility_prepass_compiled.hemisphere_rays_kernel(
+            np.ascontiguousarray(pts.normal, np.float64),
+            *(np.ascontiguousarray(v) for v in frame_from_normal(pts.normal)),
+            _shifts(n, first_id), rays, res, _GOLDEN, d, texel)
+        texel = texel.reshape(n, rays)
+    else:
+        d = _directions(pts.normal, first_id, rays)                 # (n, K, 3)
+        texel = texel_index(d, res)
     blocked = tracer.occluded(np.repeat(origin, rays, axis=0), d.reshape(-1, 3)).reshape(n, rays)
-    cell = (np.arange(n)[:, None] * X + texel_index(d, res)).reshape(-1)
+    cell = (np.arange(n)[:, None] * X + texel).reshape(-1)
     total = np.bincount(cell, minlength=n * X).reshape(n, X)
     free = np.bincount(cell, weights=(~blocked).reshape(-1).astype(np.float64),
                        minlength=n * X).reshape(n, X)

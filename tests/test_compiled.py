@@ -346,6 +346,35 @@ def test_convolution_maps_match_numpy(both, world):
                                    atol=1e-6 * scale.max())
 
 
+def test_visibility_prepass_rays_match_numpy(both):
+    """The compiled hemisphere rays against _directions and texel_index: the same texels
+    (but for directions within rounding of a texel edge) and directions to float32, and
+    the same images cast through them, for normals along every axis and at random."""
+    from tessera.core import visibility_prepass as vp
+    from tessera.core.tracing import Tracer
+    from tessera.core.visibility_cache import texel_index
+    rng = np.random.default_rng(5)
+    normal = np.concatenate([np.eye(3), -np.eye(3), rng.normal(size=(200, 3))])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    n, rays, res = normal.shape[0], 64, 16
+    want = vp._directions(normal, 7, rays)
+    got = np.empty((n * rays, 3), np.float32)
+    texel = np.empty(n * rays, np.int64)
+    vp.visibility_prepass_compiled.hemisphere_rays_kernel(
+        normal, *(np.ascontiguousarray(v) for v in vp.frame_from_normal(normal)),
+        vp._shifts(n, 7), rays, res, vp._GOLDEN, got, texel)
+    np.testing.assert_allclose(got, want.reshape(-1, 3), rtol=0, atol=1e-6)
+    assert np.mean(texel != texel_index(want, res).reshape(-1)) < 1e-3
+    # a ground plane with a wall: every image the same along both paths (or a texel off)
+    walls = np.array([[[-5.0, -5.0, 0.0], [5.0, -5.0, 0.0], [5.0, 5.0, 0.0]],
+                      [[0.5, -5.0, 0.0], [0.5, 5.0, 0.0], [0.5, 0.0, 5.0]]])
+    tracer = Tracer(walls)
+    pts = vp._Points(np.c_[rng.uniform(-1, 0.4, (50, 2)), np.zeros(50)],
+                     np.tile([0.0, 0.0, 1.0], (50, 1)), np.ones(50))
+    on, off = both(lambda: vp._cast(tracer, pts, 0, res, 256))
+    assert (on == 0).any() and np.mean(on != off) < 1e-3     # the wall blocks some texels
+
+
 @pytest.mark.parametrize("strategy", ["mis", "regions"])
 def test_the_warm_up_compiles_what_renders_call(strategy):
     """A render finds every kernel it calls compiled for its argument types: none is
@@ -356,7 +385,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     from tessera.addon import export
     from tessera.core import (brdf_compiled, convolution_maps_compiled, environment_compiled,
                               jit_warmup, light_samples_compiled, region_sampler_compiled,
-                              sobol_compiled, tessellation_compiled)
+                              sobol_compiled, tessellation_compiled,
+                              visibility_prepass_compiled)
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
@@ -365,7 +395,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     jit_warmup.compile_all()
     kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
                                        region_sampler_compiled, tessellation_compiled,
-                                       light_samples_compiled, convolution_maps_compiled)
+                                       light_samples_compiled, convolution_maps_compiled,
+                                       visibility_prepass_compiled)
                for n in dir(m) if n.endswith("_kernel")]
     before = {k: len(k.signatures) for k in kernels}
     blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
