@@ -153,7 +153,7 @@ def run_render(args) -> int:
         overrides["resolution_percentage"] = args.percentage
     from ..core.image_io import check_writable
     from ..core.precompute_cache import PrecomputeCache
-    from .output import frame_path, write_frame
+    from .output import frame_path, output_is_exr, write_frame
     t = time.perf_counter()
     blend_scene = export.open_file(args.blend)
     frames = _frames(args, blend_scene)
@@ -168,6 +168,10 @@ def run_render(args) -> int:
     for path in filter(None, stats):
         check_writable(path, "stats")
     settings = settings_from_args(args, properties.blend_render_settings(blend_scene))
+    import bpy
+    from .passes import render_passes
+    # the view layer's passes, written beside Combined into an EXR (multilayer, as Blender)
+    asked = render_passes(bpy.context.view_layer) if output_is_exr(args.output) else []
     for frame, output, stats_path in zip(frames, outputs, stats):
         if frame is not None:
             blend_scene.frame_set(frame)
@@ -178,10 +182,11 @@ def run_render(args) -> int:
         bar = _Progress(not args.quiet, settings.samples or None)   # None: open-ended
         try:
             result = pipeline.render_scene(scene, settings, camera_overrides=overrides, disk=disk,
-                                           export_seconds=export_seconds, progress=bar)
+                                           export_seconds=export_seconds, progress=bar,
+                                           passes=asked)
         finally:
             bar.close()
-        write_frame(output, result.rgba, blend_scene)
+        write_frame(output, result, blend_scene, bpy.context.view_layer.name)
         jit.after_render()
         if stats_path:
             data = result.stats.to_json()

@@ -17,9 +17,11 @@ import numpy as np
 
 from ..core import heap, jit
 from ..core.cancel import RenderCancelled
+from ..core.render_passes import PASSES
 from ..core.scene import SceneError
 from . import pipeline
 from .export import export_scene
+from .passes import render_passes
 from .properties import render_settings
 from .reporting import failure_message, warnings_reported
 
@@ -46,6 +48,9 @@ def output_passes(scene, view_layer):
     yield "Combined", "RGBA", "COLOR"
     if view_layer.use_pass_normal:
         yield "Normal", "XYZ", "VECTOR"
+    for name in render_passes(view_layer):
+        spec = PASSES[name]
+        yield name, spec.channels, spec.kind
     if scene.tessera.use_denoising_passes:
         yield "Denoising Normal", "XYZ", "VECTOR"
         yield "Denoising Albedo", "RGB", "COLOR"
@@ -105,9 +110,10 @@ class _FrameRender:
                 print(f"Tessera: {line}")
             self.open_result(scene.camera.width, scene.camera.height)
             final = self.renderer.render(progress=self.on_pass, should_stop=engine.test_break,
-                                         tile_done=self.on_tile, region=self.window)
+                                         tile_done=self.on_tile, region=self.window,
+                                         passes=render_passes(self.view_layer))
             final.stats.time["export"] = export_seconds     # as the command line's stats
-            self.write(final.rgba, final.normal, final.albedo)
+            self.write(final.rgba, final.normal, final.albedo, final.passes)
             engine.update_progress(1.0)
             self.report_done(final.stats)
             jit.after_render()      # compiles the kernels, if not cached, for the next one
@@ -154,18 +160,20 @@ class _FrameRender:
 
     def show_current(self) -> None:
         film = self.renderer.film
-        self.write(film.rgba(), film.normal, film.albedo)
+        passes = ({} if film.passes is None else
+                  film.passes.images(film.count, max(1, int(film.count.max()))))
+        self.write(film.rgba(), film.normal, film.albedo, passes)
         self.last_update = time.perf_counter()
 
     # -- output --------------------------------------------------------------------
 
-    def write(self, rgba, normal, albedo) -> None:
+    def write(self, rgba, normal, albedo, passes) -> None:
         """The passes into Blender's result (its rows run bottom to top)."""
         if self.result is None:
             return
         x0, y0, x1, y1 = self.window
         data = {"Combined": rgba, "Normal": normal, "Denoising Normal": normal,
-                "Denoising Albedo": albedo}
+                "Denoising Albedo": albedo, **passes}
         layer = self.result.layers[0]
         for rp in layer.passes:
             values = data.get(rp.name)

@@ -65,8 +65,8 @@ def export_scene(depsgraph, disk=None) -> Scene:
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log, disk)
     materials = _MaterialTable(log)
-    positions, normals, material_ids, object_ids, names, uvs, tangents, flags = _export_geometry(
-        depsgraph, materials, log)
+    (positions, normals, material_ids, object_ids, names, uvs, tangents, flags,
+     pass_indices) = _export_geometry(depsgraph, materials, log)
     flags = _concat(flags, (0,), np.uint8)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
@@ -78,6 +78,7 @@ def export_scene(depsgraph, disk=None) -> Scene:
         object_ids=_concat(object_ids, (0,), np.int32),
         materials=Materials.from_list(materials.rows),
         camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns,
+        object_pass_index=np.array(pass_indices, np.int32) if any(pass_indices) else None,
         # UVs only matter to textured materials: 24 bytes a triangle otherwise wasted
         uvs=_concat(uvs, (0, 3, 2), np.float32) if materials.textures else None,
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
@@ -165,6 +166,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
     # object's own to_mesh() is only a fallback for when no such instance shows up.
     meshed: set = set()
     viewport = depsgraph.mode == "VIEWPORT"
+    pass_indices: dict = {}         # object label -> its Pass Index (the IndexOB pass)
 
     for inst in depsgraph.object_instances:
         obj = inst.object
@@ -204,6 +206,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group.matrices.append(np.array(inst.matrix_world, np.float64))
         group.slots.append(slot_key)
         group.labels.append(label)
+        pass_indices[label] = int(obj.pass_index)
 
     positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags = (
         [], [], [], [], [], [], [], [])
@@ -222,7 +225,8 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
             object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
                                         pos.shape[0] // len(labels)))
             names.extend(labels)
-    return positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags
+    return (positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags,
+            [pass_indices[n] for n in names])
 
 
 class _Group:
@@ -501,7 +505,10 @@ class _MaterialTable:
             key, make = ("mat", mat.name_full), lambda: _material_row(mat, self.log, self)
         if key not in self._index:
             self._index[key] = len(self.rows)
-            self.rows.append(make())
+            row = make()
+            if mat is not None and not holdout:
+                row["pass_index"] = int(mat.pass_index)      # the IndexMA pass
+            self.rows.append(row)
         return self._index[key]
 
 

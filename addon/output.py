@@ -31,13 +31,23 @@ def frame_path(pattern: str, frame: int, blend_path: str, several: bool) -> str:
     return os.path.join(folder, name)
 
 
-def write_frame(path: str, rgba: np.ndarray, scene) -> None:
-    """Write a render: EXR linear (core.image_io), PNG through `scene`'s view transform."""
-    from ..core.image_io import write_image
-    if os.path.splitext(path)[1].lower() != ".png":
-        write_image(path, rgba)
-        return
-    _write_png_through_view(path, rgba, scene)
+def output_is_exr(path: str) -> bool:
+    return os.path.splitext(path)[1].lower() == ".exr"
+
+
+def write_frame(path: str, result, scene, layer: str = "ViewLayer") -> None:
+    """Write a render (core.integrator.RenderResult): EXR linear (core.image_io), with its
+    render passes a multilayer EXR of view layer `layer` as Blender writes; PNG (Combined
+    only) through `scene`'s view transform."""
+    from ..core.image_io import write_image, write_layers
+    from ..core.render_passes import PASSES
+    if os.path.splitext(path)[1].lower() == ".png":
+        _write_png_through_view(path, result.rgba, scene)
+    elif output_is_exr(path) and result.passes:
+        write_layers(path, layer, {"Combined": ("RGBA", result.rgba), **{
+            name: (PASSES[name].channels, image) for name, image in result.passes.items()}})
+    else:
+        write_image(path, result.rgba)      # an EXR (another extension: a one-line error)
 
 
 def _write_png_through_view(path: str, rgba: np.ndarray, scene) -> None:

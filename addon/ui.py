@@ -160,9 +160,19 @@ class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
 
     def draw(self, context):
         layout, p = self.prepare(context)
-        col = layout.column(heading="Include", align=True)
-        col.prop(context.view_layer, "use_pass_normal")
-        col.prop(p, "use_denoising_passes")
+        layer = context.view_layer
+        col = layout.column(heading="Data", align=True)
+        for switch in ("use_pass_z", "use_pass_position", "use_pass_normal",
+                       "use_pass_object_index", "use_pass_material_index"):
+            col.prop(layer, switch)
+        if hasattr(layer, "cycles"):
+            col.prop(layer.cycles, "pass_debug_sample_count", text="Sample Count")
+        col = layout.column(heading="Light", align=True)
+        for switch in ("use_pass_diffuse_direct", "use_pass_diffuse_color",
+                       "use_pass_glossy_direct", "use_pass_glossy_color",
+                       "use_pass_emit", "use_pass_environment"):
+            col.prop(layer, switch)
+        layout.prop(p, "use_denoising_passes")
 
 
 PANELS = (TESSERA_PT_sampling, TESSERA_PT_regions, TESSERA_PT_visibility_cache,

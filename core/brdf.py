@@ -631,13 +631,29 @@ def delta_lobe(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray, np.ndar
 
 def lobe_albedo(p: SurfaceParams, n, wo) -> tuple[np.ndarray, np.ndarray]:
     """Cycles-style albedo estimates (diffuse, GGX), each (..., 3), as used for lobe choice."""
-    lo = prepare(p, n, wo)
-    return _clean(lo.diffuse), _clean(lo.spec_albedo)
+    return lobe_colors_prepared(prepare(p, n, wo))
 
 
 def albedo_prepared(lo: _Lobes) -> np.ndarray:
     """albedo() for a prepared view."""
     return _clean(lo.diffuse) + _clean(lo.spec_albedo)
+
+
+def diffuse_value_prepared(lo: _Lobes, wi) -> np.ndarray:
+    """The Lambert lobe's part of eval_pdf_prepared's f*cos (..., 3) (the Diffuse passes;
+    the rest of it is the GGX lobe's)."""
+    with np.errstate(all="ignore"):
+        l = safe_normalize(wi, fallback=(0.0, 0.0, 0.0))
+        cos_l = dot(lo.n, l)
+        lambert = np.where((cos_l > 0.0) & lo.diffuse_on, cos_l * _INV_PI, 0.0)
+        shadowing = 1.0 if lo.unbent is None else bump_shadowing(lo.unbent, lo.n, l, True)
+        return _clean(lo.diffuse * (lambert * shadowing)[..., None])
+
+
+def lobe_colors_prepared(lo: _Lobes) -> tuple[np.ndarray, np.ndarray]:
+    """(diffuse, glossy) albedo estimates of a prepared view, Cycles' DiffCol and
+    GlossCol (its closure_albedo of the diffuse and of the glossy closures)."""
+    return _clean(lo.diffuse), _clean(lo.spec_albedo)
 
 
 def albedo(p: SurfaceParams, n, wo) -> np.ndarray:

@@ -16,6 +16,7 @@ from . import brdf, jit, light_samples_compiled, rng
 from .camera import clip_lengths, generate_rays
 from .frames import any3, dot3, norm3, weighted_corners
 from .cutouts import RAY_PATH, Cutouts
+from .render_passes import BACKGROUND_DEPTH, PASSES
 from .sample_pattern import SampleNumbers
 from .scene import RAY_HOLDOUT, RAY_SHADOW
 from .shader_graph import MaterialInputs
@@ -34,6 +35,21 @@ _MIN_REGION_CHUNK = 1024
 # 2 light samples a whole batch of today's largest (128 x 128 pixels x 8 samples), at 16
 # an eighth of it, so memory_budget's bytes per camera sample hold for any count
 _DIRECTIONS_PER_CHUNK = 1 << 18
+
+
+def _diffuse_part(points, wi, contrib) -> np.ndarray:
+    """The part of light samples' contributions contrib (n, K, 3) along wi that the
+    diffuse lobe reflects: in proportion to the lobes' values there, channel by channel."""
+    f = points.eval_pdf(wi)[0]
+    share = np.divide(brdf.diffuse_value_prepared(points.bsdf, wi), f,
+                      out=np.zeros_like(f), where=f > 0)
+    return contrib * np.minimum(share, 1.0)
+
+
+def _where_seen(seen: np.ndarray, part: np.ndarray) -> np.ndarray:
+    """part (..., 3) where `seen` (the visible contributions, same shape) is not 0."""
+    shape = seen.shape
+    return np.where(any3(seen.reshape(-1, 3))[:, None], part.reshape(-1, 3), 0.0).reshape(shape)
 
 
 def _first_of_each_pixel(pixel_of: np.ndarray) -> np.ndarray:
@@ -62,11 +78,16 @@ class CameraSampleShader:
         # a roughness texture may reach 0 (a mirror) wherever it likes
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table))) or any(
             "roughness" in g for g in scene.materials.graphs)
+        m = np.asarray(scene.camera.matrix_world, np.float64)
+        self._camera_origin = m[:3, 3]
+        self._camera_forward = -m[:3, 2] / np.linalg.norm(m[:3, 2])   # for the Depth pass
 
-    def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None):
+    def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None,
+              passes=()):
         """Radiance, albedo, normal and alpha (1: a surface, or the world unless the film
-        is transparent; 0: a holdout) of one camera sample per entry, and the camera and
-        shadow ray counts. `seed`: the settings' unless given."""
+        is transparent; 0: a holdout) of one camera sample per entry, the camera and
+        shadow ray counts, and {name: (m, width)} of the render passes asked for
+        (core/render_passes.py). `seed`: the settings' unless given."""
         sc, cam = self.scene, self.scene.camera
         m = pixel_ids.shape[0]
         numbers = SampleNumbers(self.settings.sample_pattern,
@@ -83,9 +104,14 @@ class CameraSampleShader:
         value = np.zeros((m, 3))
         albedo = np.zeros((m, 3))
         normal = np.zeros((m, 3))
+        extra = {name: np.zeros((m, PASSES[name].width)) for name in passes}
+        if "Depth" in extra:
+            extra["Depth"][:] = BACKGROUND_DEPTH
         miss = ~hits.hit
         if not self.settings.transparent_background:
             value[miss] = self.sky.camera_radiance(dirs[miss])
+        if "Environment" in extra:
+            extra["Environment"][miss] = value[miss]
         holdout = np.zeros(m, bool)
         if sc.ray_flags is not None:    # a holdout is a hole in the frame: no colour, alpha 0
             holdout[hits.hit] = (sc.ray_flags[hits.prim[hits.hit]] & RAY_HOLDOUT) != 0
@@ -111,6 +137,8 @@ class CameraSampleShader:
                                                 sc, ns, ng, wo)
             params = params.expand()
             total = np.zeros((h.size, 3))
+            # the diffuse lobe's share of total, for the Diffuse and Glossy Direct passes
+            diffuse = np.zeros((h.size, 3)) if "Diffuse Direct" in extra else None
             k = self.strategy.light_samples
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             step = max(1, _DIRECTIONS_PER_CHUNK // k)
@@ -132,37 +160,75 @@ class CameraSampleShader:
                     normal_g = np.repeat(ng[part], k, axis=0)
                 for tech, (wi, contrib) in zip(self.strategy.techniques,
                                                estimate(self.strategy, points, self.sky, u_dir)):
+                    lambert = None if diffuse is None else _diffuse_part(points, wi, contrib)
                     if fused:
                         shadow_rays += self._add_visible_compiled(
-                            total[part], position[part], ng[part], wi, contrib)
+                            total[part], position[part], ng[part], wi, contrib,
+                            None if lambert is None else (diffuse[part], lambert))
                         continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)
+                    if lambert is not None:
+                        diffuse[part] += _where_seen(seen, lambert).reshape(-1, k, 3).mean(axis=1)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 for sun in self.sky.delta_suns:
                     # no direction sampler hits a delta light: its term, exactly, once
                     wi = np.broadcast_to(sun.direction, (len(points), 1, 3))
                     contrib = points.eval_pdf(wi)[0][:, 0] * sun.strength
-                    total[part] += self._visible(position[part], ng[part], wi[:, 0], contrib)
+                    seen = self._visible(position[part], ng[part], wi[:, 0], contrib)
+                    total[part] += seen
+                    if diffuse is not None:
+                        diffuse[part] += _where_seen(seen, brdf.diffuse_value_prepared(
+                            points.bsdf, wi)[:, 0] * sun.strength)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
+                if "Diffuse Color" in extra or "Glossy Color" in extra:
+                    colors = brdf.lobe_colors_prepared(points.bsdf)
+                    for name, color in zip(("Diffuse Color", "Glossy Color"), colors):
+                        if name in extra:
+                            extra[name][h[part]] = np.broadcast_to(
+                                color, (len(points), 1, 3))[:, 0]
             if self.has_delta:
                 wi, throughput, mask = brdf.delta_lobe(params, ns[:, None], wo[:, None])
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
                 contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib, RAY_PATH)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
+            if diffuse is not None:
+                extra["Diffuse Direct"][h] = diffuse
+            if "Glossy Direct" in extra:         # what the diffuse lobe did not reflect
+                extra["Glossy Direct"][h] = total - (0.0 if diffuse is None else diffuse)
             # emission is seen along camera rays (from either side, as Cycles' Emission)
             if self.has_emission:
-                total += sc.materials.emission[sc.material_ids[tri]]
+                emitted = sc.materials.emission[sc.material_ids[tri]]
+                total += emitted
+                if "Emission" in extra:
+                    extra["Emission"][h] = emitted
             value[h] = total
             normal[h] = ns
+            self._data_passes(extra, h, tri, position)
         value[holdout] = 0.0
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
-        return value, albedo, normal, coverage, m, shadow_rays
+        for name, v in extra.items():
+            if PASSES[name].kind == "COLOR":
+                v[holdout] = 0.0
+            np.nan_to_num(v, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
+        return value, albedo, normal, coverage, m, shadow_rays, extra
+
+    def _data_passes(self, extra: dict, h, tri, position) -> None:
+        """Depth, Position and the index passes of the hits h (triangles tri)."""
+        sc = self.scene
+        if "Depth" in extra:
+            extra["Depth"][h, 0] = (position - self._camera_origin) @ self._camera_forward
+        if "Position" in extra:
+            extra["Position"][h] = position
+        if "Object Index" in extra and sc.object_pass_index is not None and sc.object_ids is not None:
+            extra["Object Index"][h, 0] = sc.object_pass_index[sc.object_ids[tri]]
+        if "Material Index" in extra:
+            extra["Material Index"][h, 0] = sc.materials.pass_index[sc.material_ids[tri]]
 
     @staticmethod
     def _chunks(pixel_of: np.ndarray, step: int, aligned: bool) -> list[slice]:
@@ -178,10 +244,11 @@ class CameraSampleShader:
         bounds = [0] + cuts + [n]
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
-    def _add_visible_compiled(self, total, position, ng, wi, contrib) -> int:
+    def _add_visible_compiled(self, total, position, ng, wi, contrib, also=None) -> int:
         """total (n, 3) += the mean over the K light samples of contrib (n, K, 3) where the
         shadow ray along wi (n, K, 3) escapes, by light_samples_compiled's kernels (no
-        cut-outs); returns the rays traced."""
+        cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3)), a part of
+        contrib added into total2 through the same shadow rays."""
         n, K = wi.shape[:2]
         origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
         index = np.empty(n * K, np.int64)
@@ -193,6 +260,9 @@ class CameraSampleShader:
             np.require(wi, np.float64, ("C", "W")), contrib, origins, dirs, index)
         blocked = self.tracer.occluded(origins[:m], dirs[:m])
         light_samples_compiled.add_unblocked_kernel(total, contrib, index[:m], blocked)
+        if also is not None:
+            light_samples_compiled.add_unblocked_kernel(
+                also[0], np.require(also[1], np.float64, ("C", "W")), index[:m], blocked)
         return int(m)
 
     def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW):

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .color import luminance
+from .render_passes import PassFilm
 
 
 def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
@@ -18,7 +19,7 @@ def relmse_estimate(mean: np.ndarray, variance_of_mean: np.ndarray) -> float:
 
 class Film:
     def __init__(self, height: int, width: int, window: tuple[slice, slice],
-                 transparent_background: bool = False):
+                 transparent_background: bool = False, passes=()):
         h, w = height, width
         self.window = window
         self.transparent_background = transparent_background
@@ -28,16 +29,21 @@ class Film:
         self.albedo = np.zeros((h, w, 3))
         self.normal = np.zeros((h, w, 3))
         self.coverage = np.zeros((h, w))     # share of camera samples that hit a surface
+        # the render passes asked for (core/render_passes.py), or None
+        self.passes = PassFilm(h, w, passes) if passes else None
 
     def add(self, rows: np.ndarray, cols: np.ndarray, values: np.ndarray, albedo: np.ndarray,
-            normal: np.ndarray, coverage: np.ndarray):
+            normal: np.ndarray, coverage: np.ndarray, extra=None, first: bool = False):
         """Pixels (rows[i], cols[i]), each once, take m new samples: values, albedo,
-        normal (n, m, 3), coverage (n, m)."""
+        normal (n, m, 3), coverage (n, m); `extra` {pass: (n, m, width)} the render
+        passes', `first` whether these are the pixels' first samples."""
         m = values.shape[1]
         at = (rows, cols)
         b_mean = values.mean(axis=1)
         b_m2 = ((values - b_mean[:, None, :]) ** 2).sum(axis=1)
         n_a = self.count[at][:, None].astype(np.float64)
+        if self.passes is not None:
+            self.passes.add(rows, cols, extra, n_a, first)
         n = n_a + m
         delta = b_mean - self.mean[at]
         self.mean[at] += delta * (m / n)

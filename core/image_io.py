@@ -44,13 +44,34 @@ def write_image(path: str, rgba: np.ndarray) -> None:
     else:
         data = np.ascontiguousarray(rgba, np.float32)
         fmt = oiio.FLOAT
+    attributes = {"compression": "zip"} if ext == ".exr" else {
+        # the values are straight already: OpenImageIO must not divide them again
+        "oiio:UnassociatedAlpha": 1}
+    _write(path, data, fmt, ("R", "G", "B", "A"), attributes)
+
+
+def write_layers(path: str, layer: str, passes: dict) -> None:
+    """A multilayer EXR as Blender writes one: channels "<layer>.<pass>.<channel>" for
+    passes {name: (channel ids, (H, W, C) float32)}, linear, row 0 at the top."""
+    import OpenImageIO as oiio
+    names, planes = [], []
+    for name, (channels, data) in passes.items():
+        names += [f"{layer}.{name}.{c}" for c in channels]
+        planes.append(np.asarray(data, np.float32).reshape(data.shape[:2] + (len(channels),)))
+    _write(path, np.ascontiguousarray(np.concatenate(planes, axis=2)), oiio.FLOAT, names,
+           {"compression": "zip"})
+
+
+def _write(path: str, data: np.ndarray, fmt, channelnames, attributes: dict) -> None:
+    """Write through a temporary file renamed at the end: never a half-written image under
+    the final name, and nothing left behind by a failed write or rename."""
+    import OpenImageIO as oiio
     h, w, c = data.shape
     spec = oiio.ImageSpec(w, h, c, fmt)
-    spec.channelnames = ("R", "G", "B", "A")
-    if ext == ".exr":
-        spec.attribute("compression", "zip")
-    else:       # the values are straight already: OpenImageIO must not divide them again
-        spec.attribute("oiio:UnassociatedAlpha", 1)
+    spec.channelnames = tuple(channelnames)
+    for key, value in attributes.items():
+        spec.attribute(key, value)
+    ext = os.path.splitext(path)[1].lower()
     tmp = path + ".tmp" + ext
     try:
         out = oiio.ImageOutput.create(tmp)
@@ -61,11 +82,11 @@ def write_image(path: str, rgba: np.ndarray) -> None:
         if not ok:
             raise OSError(f"cannot write {path!r}: {oiio.geterror() or 'write failed'}")
         try:
-            os.replace(tmp, path)   # never leave a half-written image under the final name
+            os.replace(tmp, path)
         except OSError as exc:
             raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     finally:
-        if os.path.exists(tmp):     # a failed write or rename leaves nothing behind
+        if os.path.exists(tmp):
             os.remove(tmp)
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from .adaptive_sampling import AdaptiveSampling
 from .camera_samples import CameraSampleShader
 from .film import Film
+from .render_passes import SHADED, requested
 from .plan import RenderPlan, plan_render
 from .render_stats import RenderStats
 from .scheduler import run_passes, window_tiles
@@ -29,6 +30,8 @@ class RenderResult:
     albedo: np.ndarray      # (H, W, 3) float32, Denoising Albedo
     normal: np.ndarray      # (H, W, 3) float32, world-space shading normal
     stats: RenderStats
+    # the render passes asked for, by Blender's names (core/render_passes.py)
+    passes: dict = dataclasses.field(default_factory=dict)
 
 
 class Renderer:
@@ -49,22 +52,26 @@ class Renderer:
     def render(self, progress: Optional[Callable[[float, dict], None]] = None,
                should_stop: Optional[Callable[[], bool]] = None,
                tile_done: Optional[Callable[[int, int, int, int], None]] = None,
-               region: Optional[tuple[int, int, int, int]] = None) -> RenderResult:
+               region: Optional[tuple[int, int, int, int]] = None,
+               passes=()) -> RenderResult:
         """Render until the sample count, the time limit or `should_stop`.
 
         region (x0, y0, x1, y1; row 0 at the top) renders only that window of the frame
         (Blender's border render): the image keeps its size, with 0 samples outside it.
 
         progress(fraction, info) follows each pass; tile_done(x0, y0, x1, y1) each tile
-        (the current image is in `self.film`). Both run on the calling thread."""
+        (the current image is in `self.film`). Both run on the calling thread.
+        `passes`: names of core/render_passes.py's passes to render beside Combined."""
         st, cam = self.settings, self.scene.camera
         W, H = cam.width, cam.height
         window = region if region is not None else (0, 0, W, H)
         rx0, ry0, rx1, ry1 = window
         if not (0 <= rx0 < rx1 <= W and 0 <= ry0 < ry1 <= H):
             raise ValueError(f"render region {region} is not inside the {W}x{H} frame")
+        names = requested(passes)
+        shaded = tuple(n for n in names if n in SHADED)
         film = self.film = Film(H, W, (slice(ry0, ry1), slice(rx0, rx1)),
-                                st.transparent_background)
+                                st.transparent_background, names)
         counters = {"camera_rays": 0, "shadow_rays": 0}
         lock = threading.Lock()
         adaptive = AdaptiveSampling.for_settings(st, self.strategy.light_samples)
@@ -81,10 +88,12 @@ class Renderer:
             pid = rows * W + cols
             pids = np.repeat(pid, count)
             sidx = np.tile(np.arange(s0, s0 + count), pid.size)
-            value, albedo, normal, coverage, cams, shadows = self.shade(pids, sidx)
+            value, albedo, normal, coverage, cams, shadows, extra = self.shade(
+                pids, sidx, passes=shaded)
             shape = (pid.size, count, 3)
             film.add(rows, cols, value.reshape(shape), albedo.reshape(shape),
-                     normal.reshape(shape), coverage.reshape(shape[:2]))
+                     normal.reshape(shape), coverage.reshape(shape[:2]),
+                     {k: v.reshape(pid.size, count, -1) for k, v in extra.items()}, s0 == 0)
             with lock:
                 counters["camera_rays"] += cams
                 counters["shadow_rays"] += shadows
@@ -139,9 +148,11 @@ class Renderer:
             warnings=list(self.scene.warnings),
             settings=self.settings.to_json(),
             adaptive=adaptive)
+        passes = ({} if film.passes is None else
+                  film.passes.images(film.count, self.settings.samples or int(count.max())))
         return RenderResult(film.rgba(), film.variance_of_mean().astype(np.float32),
                             film.count.astype(np.int32), film.albedo.astype(np.float32),
-                            film.normal.astype(np.float32), stats)
+                            film.normal.astype(np.float32), stats, passes)
 
 
 def render(scene, settings, **callbacks) -> RenderResult:

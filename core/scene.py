@@ -53,6 +53,7 @@ class Materials:
     emission: Optional[np.ndarray] = None
     # (K,) float32 Alpha in [0, 1] (rays pass a surface with probability 1 - alpha)
     alpha: Optional[np.ndarray] = None
+    pass_index: Optional[np.ndarray] = None     # (K,) int32: Blender's Pass Index (IndexMA)
 
     def __post_init__(self):
         if self.graphs is None:
@@ -61,6 +62,8 @@ class Materials:
             self.emission = np.zeros((len(self.names), 3), np.float32)
         if self.alpha is None:
             self.alpha = np.ones(len(self.names), np.float32)
+        if self.pass_index is None:
+            self.pass_index = np.zeros(len(self.names), np.int32)
 
     @staticmethod
     def from_list(rows: list[dict]) -> "Materials":
@@ -80,6 +83,7 @@ class Materials:
             emission=np.array([r.get("emission", (0.0, 0.0, 0.0)) for r in rows],
                               np.float32).reshape(-1, 3),
             alpha=np.array([r.get("alpha", 1.0) for r in rows], np.float32),
+            pass_index=np.array([r.get("pass_index", 0) for r in rows], np.int32),
         )
 
     def __len__(self) -> int:
@@ -154,6 +158,8 @@ class Scene:
     world: World
     object_names: list = dataclasses.field(default_factory=list)  # for messages
     object_ids: Optional[np.ndarray] = None  # (T,) int32 into object_names, if known
+    # (len(object_names),) int32: each object's Pass Index (IndexOB); None: all 0
+    object_pass_index: Optional[np.ndarray] = None
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
     suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
     uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
@@ -292,6 +298,12 @@ class Scene:
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
+        if self.object_pass_index is not None:
+            index = np.asarray(self.object_pass_index, np.int32).reshape(-1)
+            if index.shape[0] != len(self.object_names):
+                raise SceneError(f"object_pass_index has {index.shape[0]} entries for "
+                                 f"{len(self.object_names)} objects")
+            self.object_pass_index = index
         self.uvs, self.tangents, self.ray_flags = uvs, tangents, flags
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
@@ -320,7 +332,7 @@ def material_row(mats: Materials, i: int) -> dict:
                 roughness=float(mats.roughness[i]), metallic=float(mats.metallic[i]),
                 ior=float(mats.ior[i]), graphs=dict(mats.graphs[i]),
                 emission=tuple(float(x) for x in mats.emission[i]),
-                alpha=float(mats.alpha[i]))
+                alpha=float(mats.alpha[i]), pass_index=int(mats.pass_index[i]))
 
 
 def clean_world(world: World, warn) -> World:

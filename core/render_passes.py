@@ -1,0 +1,124 @@
+"""The render passes beyond Combined that a compositor reads, named, laid out and
+accumulated as Cycles writes them (Blender 5's pass names).
+
+Tessera renders direct light only, so a pixel's Combined is, with an opaque film,
+
+    Diffuse Direct x Diffuse Color + Glossy Direct x Glossy Color + Emission + Environment
+
+(the composite Blender's compositor rebuilds). As in Cycles:
+- the colour passes are the closures' albedo estimates at the camera ray's hit, averaged
+  over the pixel's samples: Diffuse Color the diffuse weight (below a Principled
+  specular layer, its layering included), Glossy Color the specular lobe's
+  Fresnel-weighted albedo;
+- the direct passes are the light that each lobe reflects (every light sample's
+  contribution split in proportion to the lobes' values at its direction; a mirror's
+  reflection is glossy), averaged, then divided by their colour pass where it is not 0;
+- Emission is what emits toward the camera, Environment the world the camera sees;
+- Depth (distance along the camera's view axis), Position and the Object and Material
+  Index come from each pixel's first sample, not averaged (a depth averaged over an
+  edge is a depth of nothing); where that sample sees the world, Depth is 1e10 and the
+  others 0;
+- Debug Sample Count is the pixel's camera samples over the render's sample count.
+A holdout sample writes 0 to every colour pass.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+BACKGROUND_DEPTH = 1e10          # Cycles' Depth where a pixel's first sample misses
+
+
+@dataclasses.dataclass(frozen=True)
+class PassSpec:
+    name: str                    # Blender's pass name
+    channels: str                # Blender's channel ids
+    kind: str                    # Blender's pass type: COLOR, VECTOR, VALUE
+    first_sample: bool = False   # the pixel's first sample, not the mean of all
+    divided_by: str = ""         # shown divided by this pass (where it is not 0)
+
+    @property
+    def width(self) -> int:
+        return len(self.channels)
+
+
+PASSES = {p.name: p for p in (
+    PassSpec("Depth", "Z", "VALUE", first_sample=True),
+    PassSpec("Position", "XYZ", "VECTOR", first_sample=True),
+    PassSpec("Object Index", "X", "VALUE", first_sample=True),
+    PassSpec("Material Index", "X", "VALUE", first_sample=True),
+    PassSpec("Diffuse Direct", "RGB", "COLOR", divided_by="Diffuse Color"),
+    PassSpec("Diffuse Color", "RGB", "COLOR"),
+    PassSpec("Glossy Direct", "RGB", "COLOR", divided_by="Glossy Color"),
+    PassSpec("Glossy Color", "RGB", "COLOR"),
+    PassSpec("Emission", "RGB", "COLOR"),
+    PassSpec("Environment", "RGB", "COLOR"),
+    PassSpec("Debug Sample Count", "X", "VALUE"),
+)}
+# what the camera samples compute for each pass (the sample count is the film's own)
+SHADED = tuple(n for n in PASSES if n != "Debug Sample Count")
+
+
+def requested(names) -> tuple[str, ...]:
+    """The passes asked for, in PASSES' order, with the colour pass a direct pass is
+    divided by (accumulated even when not shown); unknown names raise ValueError."""
+    names = set(names)
+    unknown = names - set(PASSES)
+    if unknown:
+        raise ValueError(f"unknown render pass {sorted(unknown)[0]!r}; Tessera writes "
+                         + ", ".join(PASSES))
+    names |= {PASSES[n].divided_by for n in names if PASSES[n].divided_by}
+    return tuple(n for n in PASSES if n in names)
+
+
+class PassFilm:
+    """Per-pixel accumulation of the requested passes beside core/film.py's Film."""
+
+    def __init__(self, height: int, width: int, names):
+        self.names = requested(names)
+        self.values = {n: np.zeros((height, width, PASSES[n].width)) for n in self.names
+                       if n != "Debug Sample Count"}
+        for n in self.names:
+            if PASSES[n].first_sample and n == "Depth":
+                self.values[n][:] = BACKGROUND_DEPTH
+
+    def add(self, rows, cols, samples: dict, count_before: np.ndarray, first: bool) -> None:
+        """Pixels (rows, cols) take m samples: samples[name] (n, m, width) per pass.
+        `count_before` (n, 1): their samples so far; `first`: this batch holds each pixel's
+        sample 0 (its first column)."""
+        at = (rows, cols)
+        for name, acc in self.values.items():
+            spec = PASSES[name]
+            v = samples[name]
+            if spec.first_sample:
+                if first:
+                    acc[at] = v[:, 0]
+                continue
+            m = v.shape[1]
+            acc[at] += (v.sum(axis=1) - m * acc[at]) / (count_before + m)
+
+    def images(self, count: np.ndarray, total_samples: int) -> dict:
+        """{name: (H, W, width) float32} of the passes asked for, as shown."""
+        out = {}
+        for name in self.names:
+            spec = PASSES[name]
+            if name == "Debug Sample Count":
+                img = (count / max(1, total_samples))[..., None]
+            elif spec.divided_by:
+                img = divide_even_color(self.values[name], self.values[spec.divided_by])
+            else:
+                img = self.values[name]
+            out[name] = np.ascontiguousarray(img, np.float32)
+        return out
+
+
+def divide_even_color(light: np.ndarray, color: np.ndarray) -> np.ndarray:
+    """light / color per channel, as Cycles divides its direct passes: a channel whose
+    colour is 0 takes the mean of the others' quotients (grey rather than black), and a
+    pixel with no colour at all gives 0."""
+    nonzero = color != 0
+    q = np.divide(light, color, out=np.zeros_like(light), where=nonzero)
+    known = nonzero.sum(axis=-1, keepdims=True)
+    fill = q.sum(axis=-1, keepdims=True) / np.maximum(known, 1)
+    return np.where(nonzero, q, fill)
