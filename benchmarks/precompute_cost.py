@@ -94,9 +94,10 @@ def main() -> int:
     for (name, strategy, variant), r in results.items():
         if variant == "kernels" and (name, strategy, "numpy") in results:
             slow = results[(name, strategy, "numpy")]
+            maps = (f", maps {slow['convolution_maps'] / r['convolution_maps']:.2f}"
+                    if r["convolution_maps"] > 0 else "")
             lines.append(f"# {name} {strategy}: precompute numpy / kernels = "
-                         f"{slow['precompute'] / max(r['precompute'], 1e-9):.2f}, maps "
-                         f"{slow['convolution_maps'] / max(r['convolution_maps'], 1e-9):.2f}")
+                         f"{slow['precompute'] / max(r['precompute'], 1e-9):.2f}{maps}")
     table = "\n".join(lines)
     print(table)
     with open(os.path.join(args.out, "precompute_cost.txt"), "w") as fh:

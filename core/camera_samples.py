@@ -110,8 +110,10 @@ class CameraSampleShader:
         miss = ~hits.hit
         if not self.settings.transparent_background:
             value[miss] = self.sky.camera_radiance(dirs[miss])
-        if "Environment" in extra:
-            extra["Environment"][miss] = value[miss]
+        if "Environment" in extra:      # written with a transparent film too, as Cycles does
+            extra["Environment"][miss] = (self.sky.camera_radiance(dirs[miss])
+                                          if self.settings.transparent_background
+                                          else value[miss])
         holdout = np.zeros(m, bool)
         if sc.ray_flags is not None:    # a holdout is a hole in the frame: no colour, alpha 0
             holdout[hits.hit] = (sc.ray_flags[hits.prim[hits.hit]] & RAY_HOLDOUT) != 0

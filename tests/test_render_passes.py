@@ -203,6 +203,23 @@ def test_every_pass_agrees_with_cycles(cycles_passes):
     np.testing.assert_array_equal(ours["Debug Sample Count"], cycles["Debug Sample Count"])
 
 
+def test_the_environment_pass_is_written_with_a_transparent_film_too(cycles_passes):
+    # as Cycles: the film's alpha leaves the world out of Combined, not out of its pass
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    path, cycles = cycles_passes
+    scene = export.export_file(path)
+    passes = {}
+    for transparent in (False, True):
+        result = render_scene(scene, RenderSettings(samples=2, strategy="mis", seed=1,
+                                                    transparent_background=transparent),
+                              passes=["Environment"])
+        passes[transparent] = result.passes["Environment"]
+    assert passes[False].max() > 0
+    np.testing.assert_array_equal(passes[True], passes[False])
+
+
 def test_f12_and_the_command_line_write_the_same_passes(cycles_passes, tessera_registered,
                                                        tmp_path):
     """F12 hands every pass the view layer asks for to Blender (here into Blender's own
