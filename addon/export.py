@@ -21,6 +21,7 @@ from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_DEFAULT, 
 from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
+from ..core.brdf import ior_with_specular_level
 from . import world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -795,7 +796,6 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         "Subsurface Weight": (0.0, "subsurface"), "Transmission Weight": (0.0, "transmission"),
         "Coat Weight": (0.0, "coat"), "Sheen Weight": (0.0, "sheen"),
         "Anisotropic": (0.0, "anisotropy"), "Thin Film Thickness": (0.0, "thin film"),
-        "Specular IOR Level": (0.5, "specular IOR level"),
         "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
         "Diffuse Roughness": (0.0, "diffuse roughness"),
     }
@@ -813,6 +813,14 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
                    or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
         if differs:
             ignored.append(label)
+    # Specular IOR Level scales the dielectric layer's F0, i.e. changes its IOR (a constant
+    # level; a linked one is read at its default)
+    level = node.inputs.get("Specular IOR Level")
+    ior = v["IOR"]
+    if level is not None and follow(level) is not None:
+        ignored.append("linked specular IOR level")
+    elif level is not None:
+        ior = ior_with_specular_level(ior, float(level.default_value))
     if ignored:
         log(f"material {name!r}: Principled BSDF {', '.join(ignored)} not supported, ignored")
     if node.distribution != "GGX":
@@ -820,7 +828,7 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
             "rendered as GGX")
     return dict(name=name, kind=PRINCIPLED, base_color=_rgb(_as_rgb(v["Base Color"])),
                 roughness=_as_value(v["Roughness"]), metallic=_as_value(v["Metallic"]),
-                ior=v["IOR"], graphs=graphs, alpha=_as_value(v.get("Alpha", 1.0)),
+                ior=ior, graphs=graphs, alpha=_as_value(v.get("Alpha", 1.0)),
                 emission=_emission(name, node, "Emission Color", "Emission Strength", log))
 
 

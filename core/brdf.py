@@ -46,8 +46,9 @@ Differences to Cycles (to be measured against Cycles renders):
 - Lambert evaluates for a view below the shading normal, as Cycles does (the brief
   asked for 0 there; flip DIFFUSE_ACCEPTS_BACKFACING_VIEW to get that).
 - Principled: no coat, sheen, transmission, subsurface, emission, alpha, thin film or
-  anisotropy; Specular IOR Level 0.5 and white Specular Tint assumed (then F82-tint is
-  plain Schlick and the dielectric Fresnel is exact). Diffuse Roughness 0 assumed
+  anisotropy; white Specular Tint assumed (then F82-tint is plain Schlick and the
+  dielectric Fresnel is exact). A Specular IOR Level other than 0.5 is Cycles' F0
+  scaling, applied to the IOR at export (ior_with_specular_level). Diffuse Roughness 0 assumed
   (Lambert; Cycles uses Oren-Nayar above 0). ior < 1 is clamped to 1.
 - Diffuse BSDF roughness is ignored (Cycles: Oren-Nayar when roughness > 1e-5).
 - No geometric normal here: Cycles also rejects samples below Ng, bends specular
@@ -174,6 +175,16 @@ def f0_from_ior(ior: np.ndarray) -> np.ndarray:
 def ior_from_f0(f0: np.ndarray) -> np.ndarray:
     s = np.sqrt(np.clip(f0, 0.0, 0.99))
     return (1.0 + s) / (1.0 - s)
+
+
+def ior_with_specular_level(ior: float, level: float) -> float:
+    """The IOR a Principled BSDF's dielectric layer takes at Specular IOR Level `level`:
+    Cycles scales its F0 by 2 x level and turns it back into an IOR (0.5 keeps it; 0
+    leaves no specular layer)."""
+    if level == 0.5 or not np.isfinite(level):
+        return float(ior)
+    eta = float(ior_from_f0(float(f0_from_ior(ior)) * 2.0 * max(level, 0.0)))
+    return 1.0 / eta if ior < 1.0 else eta
 
 
 def fresnel_principled_dielectric(cos_i, ior) -> np.ndarray:

@@ -360,6 +360,35 @@ def test_linked_input_and_ignored_principled_features_warn():
     assert scene.materials.kind[0] == PRINCIPLED
 
 
+def test_specular_ior_level_renders_as_in_cycles():
+    # three dielectric spheres at Specular IOR Level 0 (no specular layer), 0.2 and 0.9
+    # under an HDRI: the level scales F0, which Tessera turns into an IOR at export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    add_camera(location=(0, -9, 0))
+    env_world(bpy.data.images.load(hdri("forest")))
+    for i, level in enumerate((0.0, 0.2, 0.9)):
+        mat, _ = bsdf_material(f"Level {level}", "ShaderNodeBsdfPrincipled", distribution="GGX",
+                               **{"Base Color": (0.2, 0.3, 0.6, 1), "Roughness": 0.35,
+                                  "Specular IOR Level": level, "IOR": 1.5})
+        bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(2.2 * (i - 1), 0, 0),
+                                             segments=48, ring_count=24)
+        bpy.ops.object.shade_smooth()
+        bpy.context.object.data.materials.append(mat)
+    bpy.context.scene.render.resolution_x, bpy.context.scene.render.resolution_y = 96, 32
+    scene = export()
+    assert not [w for w in scene.warnings if "specular" in w.lower()], scene.warnings
+    assert scene.materials.ior[0] == 1.0 and scene.materials.ior[2] > 1.5
+    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", light_samples=4,
+                                              seed=2)).rgba[..., :3]
+    cycles = render_cycles(samples=512)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    err = np.abs(a - b) / np.maximum(b, 0.1 * b.mean())
+    assert err.max() < 0.02, err.max()
+
+
 def test_emission_is_exported_and_seen_by_the_camera_as_cycles_sees_it(tmp_path):
     # an Emission cube and a Principled one with emission, in front of a black world:
     # every pixel is emission only, so Tessera and Cycles must agree closely
