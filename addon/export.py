@@ -80,8 +80,10 @@ def export_scene(depsgraph, disk=None) -> Scene:
         materials=Materials.from_list(materials.rows),
         camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns,
         object_pass_index=np.array(pass_indices, np.int32) if any(pass_indices) else None,
-        # UVs only matter to textured materials: 24 bytes a triangle otherwise wasted
-        uvs=_concat(uvs, (0, 3, 2), np.float32) if materials.textures else None,
+        # UVs only matter to textured materials and the UV pass: 24 bytes a triangle
+        uvs=(_concat(uvs, (0, 3, 2), np.float32)
+             if materials.textures or getattr(depsgraph.view_layer, "use_pass_uv", False)
+             else None),
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
                   if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
                   else None),

@@ -4,7 +4,7 @@ list_render_passes), for F12 and `tessera render` alike."""
 from __future__ import annotations
 
 # the view layer's switch of each core/render_passes.py pass (Cycles' list_render_passes)
-PASS_SWITCHES = {"Depth": "use_pass_z", "Position": "use_pass_position",
+PASS_SWITCHES = {"Depth": "use_pass_z", "Position": "use_pass_position", "UV": "use_pass_uv",
                  "Object Index": "use_pass_object_index",
                  "Material Index": "use_pass_material_index",
                  "Diffuse Direct": "use_pass_diffuse_direct",

@@ -162,7 +162,7 @@ class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
         layout, p = self.prepare(context)
         layer = context.view_layer
         col = layout.column(heading="Data", align=True)
-        for switch in ("use_pass_z", "use_pass_position", "use_pass_normal",
+        for switch in ("use_pass_z", "use_pass_position", "use_pass_normal", "use_pass_uv",
                        "use_pass_object_index", "use_pass_material_index"):
             col.prop(layer, switch)
         if hasattr(layer, "cycles"):

@@ -210,7 +210,7 @@ class CameraSampleShader:
                     extra["Emission"][h] = emitted
             value[h] = total
             normal[h] = ns
-            self._data_passes(extra, h, tri, position)
+            self._data_passes(extra, h, tri, position, surface.bary)
         value[holdout] = 0.0
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
@@ -220,9 +220,13 @@ class CameraSampleShader:
             np.nan_to_num(v, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return value, albedo, normal, coverage, m, shadow_rays, extra
 
-    def _data_passes(self, extra: dict, h, tri, position) -> None:
-        """Depth, Position and the index passes of the hits h (triangles tri)."""
+    def _data_passes(self, extra: dict, h, tri, position, bary) -> None:
+        """Depth, Position, UV and the index passes of the hits h (triangles tri)."""
         sc = self.scene
+        if "UV" in extra:
+            extra["UV"][h, 2] = 1.0
+            if sc.uvs is not None:
+                extra["UV"][h, :2] = weighted_corners(bary, sc.uvs[tri].astype(np.float64))
         if "Depth" in extra:
             extra["Depth"][h, 0] = (position - self._camera_origin) @ self._camera_forward
         if "Position" in extra:

@@ -14,6 +14,8 @@ Tessera renders direct light only, so a pixel's Combined is, with an opaque film
   contribution split in proportion to the lobes' values at its direction; a mirror's
   reflection is glossy), averaged, then divided by their colour pass where it is not 0;
 - Emission is what emits toward the camera, Environment the world the camera sees;
+- UV is the render UV map at the hit (U, V) and A the share of the pixel's samples that
+  hit a surface, averaged;
 - Depth (distance along the camera's view axis), Position and the Object and Material
   Index come from each pixel's first sample, not averaged (a depth averaged over an
   edge is a depth of nothing); where that sample sees the world, Depth is 1e10 and the
@@ -46,6 +48,7 @@ class PassSpec:
 PASSES = {p.name: p for p in (
     PassSpec("Depth", "Z", "VALUE", first_sample=True),
     PassSpec("Position", "XYZ", "VECTOR", first_sample=True),
+    PassSpec("UV", "UVA", "VECTOR"),
     PassSpec("Object Index", "X", "VALUE", first_sample=True),
     PassSpec("Material Index", "X", "VALUE", first_sample=True),
     PassSpec("Diffuse Direct", "RGB", "COLOR", divided_by="Diffuse Color"),

@@ -47,7 +47,7 @@ def test_direct_light_is_divided_by_its_colour_evenly():
 
 # -- against Cycles ---------------------------------------------------------------------
 SIZE = (96, 64)
-SWITCHES = ("use_pass_z", "use_pass_position", "use_pass_object_index",
+SWITCHES = ("use_pass_z", "use_pass_position", "use_pass_uv", "use_pass_object_index",
             "use_pass_material_index", "use_pass_diffuse_direct", "use_pass_diffuse_color",
             "use_pass_glossy_direct", "use_pass_glossy_color", "use_pass_emit",
             "use_pass_environment")
@@ -120,11 +120,14 @@ def read_layers(path: str) -> dict:
     while inp.seek_subimage(part, 0):
         pixels = inp.read_image(oiio.FLOAT)
         for i, channel in enumerate(inp.spec().channelnames):
-            name = channel.split(".")[1]
-            out.setdefault(name, []).append(pixels[..., i])
+            _, name, letter = channel.split(".")
+            out.setdefault(name, {})[letter] = pixels[..., i]
         part += 1
     inp.close()
-    return {k: np.stack(v, axis=-1) for k, v in out.items()}
+    # EXR keeps channels sorted by name: put them back in Blender's order (UVA, not AUV)
+    order = "RGBXYZUVAW"
+    return {name: np.stack([c[k] for k in sorted(c, key=order.index)], axis=-1)
+            for name, c in out.items()}
 
 
 @pytest.fixture(scope="module")
@@ -144,8 +147,9 @@ def cycles_passes(tmp_path_factory):
 
 
 def _blocks(img: np.ndarray, block: int) -> np.ndarray:
+    """(H / block, W / block, C) block means, channel by channel."""
     h, w, c = img.shape
-    return img.reshape(h // block, block, w // block, block, c).mean(axis=(1, 3, 4))
+    return img.reshape(h // block, block, w // block, block, c).mean(axis=(1, 3))
 
 
 def test_every_pass_agrees_with_cycles(cycles_passes):
@@ -169,7 +173,7 @@ def test_every_pass_agrees_with_cycles(cycles_passes):
                                result.rgba[..., :3], rtol=1e-4, atol=1e-6)
     # colours, emission and the world: 16 x 16 blocks within 2 % (floored at a tenth of
     # the pass's mean: a block the pass barely reaches)
-    for name in ("Diffuse Color", "Glossy Color", "Emission", "Environment"):
+    for name in ("Diffuse Color", "Glossy Color", "Emission", "Environment", "UV"):
         mine, theirs = _blocks(ours[name], 16), _blocks(cycles[name][..., :3], 16)
         assert theirs.max() > 0, name
         err = np.abs(mine - theirs) / np.maximum(theirs, 0.1 * theirs.mean())
@@ -192,10 +196,10 @@ def test_every_pass_agrees_with_cycles(cycles_passes):
     # each pixel's first sample lies elsewhere in it: compare 8 x 8 blocks of one surface
     index = cycles["Object Index"]
     one_object = _blocks(index ** 2, 8) == _blocks(index, 8) ** 2     # no spread of index
-    full = (_blocks(both[..., None].astype(float), 8) == 1.0) & one_object
+    full = ((_blocks(both[..., None].astype(float), 8) == 1.0) & one_object)[..., 0]
     for axis in range(3):
         gap = np.abs(_blocks(ours["Position"][..., axis:axis + 1], 8)
-                     - _blocks(cycles["Position"][..., axis:axis + 1], 8))[full]
+                     - _blocks(cycles["Position"][..., axis:axis + 1], 8))[..., 0][full]
         assert full.sum() > 20 and gap.max() < 0.02, (axis, gap.max())
     for name, values in (("Object Index", {0, 1, 3, 7}), ("Material Index", {0, 5})):
         assert set(np.unique(cycles[name])) == values == set(np.unique(ours[name])), name
