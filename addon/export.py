@@ -25,7 +25,7 @@ from ..core.brdf import ior_with_specular_level
 from . import world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
-from ..core.texture import ImageTexture
+from ..core.texture import INTERPOLATIONS, ImageTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
            "ExportWarning"]
@@ -689,8 +689,9 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     owner = f"material {mat_name!r}"
     if node.projection != "FLAT":
         log(f"{owner}: Image Texture {node.name!r} {node.projection} projection is read as FLAT")
-    interpolation = node.interpolation
-    if interpolation not in ("Linear", "Closest"):
+    # Smart is Cubic in Cycles' CPU kernel (it picks by magnification only under OSL)
+    interpolation = "Cubic" if node.interpolation == "Smart" else node.interpolation
+    if interpolation not in INTERPOLATIONS:
         log(f"{owner}: Image Texture {node.name!r} {interpolation} interpolation is read as Linear")
         interpolation = "Linear"
     rotation, scale, location = _uv_mapping(owner, node, log)

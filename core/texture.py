@@ -6,6 +6,8 @@ Mapping node in POINT form: (u, v, 0) -> R (uv * scale) + location. Cycles' conv
 
 - Linear: bilinear between texel centres, x = u W - 0.5 (the environment's lookup);
 - Closest: the texel floor(u W), floor(v H);
+- Cubic: the uniform cubic B-spline over the 4 x 4 texels around x = u W - 0.5 (Cycles'
+  CPU kernel, which smooths: it does not pass through the texel values);
 - extension Repeat (wrap), Extend (clamp to the edge texels), Clip (taps outside the
   image are black), Mirror (reflect at the edges);
 - an 8-bit sRGB image is blended in its encoding and decoded after.
@@ -20,7 +22,7 @@ import numpy as np
 
 from .color import srgb_to_linear
 
-INTERPOLATIONS = ("Linear", "Closest")
+INTERPOLATIONS = ("Linear", "Closest", "Cubic")
 EXTENSIONS = ("REPEAT", "EXTEND", "CLIP", "MIRROR")
 
 
@@ -86,6 +88,14 @@ class ImageTexture:
         H, W = self.height, self.width
         if self.interpolation == "Closest":
             out = self._texels(np.floor(u * W), np.floor(v * H))
+        elif self.interpolation == "Cubic":
+            x, y = u * W - 0.5, v * H - 0.5
+            x0, y0 = np.floor(x), np.floor(y)
+            wx, wy = _bspline_weights(x - x0), _bspline_weights(y - y0)
+            out = 0.0
+            for j in range(4):
+                row = sum(wx[i] * self._texels(x0 + (i - 1), y0 + (j - 1)) for i in range(4))
+                out = out + wy[j] * row
         else:
             x, y = u * W - 0.5, v * H - 0.5
             x0, y0 = np.floor(x), np.floor(y)
@@ -116,6 +126,16 @@ class ImageTexture:
         if self.extension == "CLIP":
             out = np.where(inside[:, None], out, np.float32(0))
         return out
+
+
+def _bspline_weights(t: np.ndarray) -> list:
+    """The four uniform cubic B-spline weights (n, 1) float32 of taps -1, 0, 1, 2 at
+    fractions t (n,) (they sum to 1)."""
+    t = t.astype(np.float32)[:, None]
+    t2, t3 = t * t, t * t * t
+    sixth = np.float32(1.0 / 6.0)
+    return [sixth * (1 - t) ** 3, sixth * (3 * t3 - 6 * t2 + 4),
+            sixth * (-3 * t3 + 3 * t2 + 3 * t + 1), sixth * t3]
 
 
 def _mirror(i: np.ndarray, n: int) -> np.ndarray:

@@ -35,6 +35,21 @@ def test_extensions_outside_the_unit_square(extension):
     np.testing.assert_allclose(got, want, rtol=1e-6)
 
 
+def test_cubic_is_the_smoothing_b_spline():
+    # a constant image stays constant; at a texel centre the value mixes its neighbours
+    # 1:4:1 per axis (the B-spline does not pass through the texels)
+    flat = ImageTexture(np.full((4, 4, 3), 0.3, np.float32), interpolation="Cubic")
+    np.testing.assert_allclose(flat.lookup(np.random.default_rng(0).random((50, 2))), 0.3,
+                               rtol=1e-5)
+    px = np.zeros((5, 5, 3), np.float32)
+    px[2, 2] = 36.0
+    spike = ImageTexture(px, interpolation="Cubic", extension="CLIP")
+    centre = spike.lookup([[0.5, 0.5]])[0, 0]
+    beside = spike.lookup([[0.7, 0.5]])[0, 0]      # one texel to the right
+    np.testing.assert_allclose([centre, beside], [36 * (4 / 6) ** 2, 36 * (4 / 6) * (1 / 6)],
+                               rtol=1e-5)
+
+
 def test_mapping_and_bad_coordinates():
     px = np.random.default_rng(2).random((4, 4, 3)).astype(np.float32)
     plain = ImageTexture(px)
@@ -111,7 +126,9 @@ CASES = [("Linear", "REPEAT", "png-srgb", "diffuse"),
          ("Closest", "EXTEND", "png-srgb", "diffuse"),
          ("Linear", "CLIP", "exr", "diffuse"),
          ("Closest", "MIRROR", "png-noncolor", "diffuse"),
-         ("Linear", "REPEAT", "png-srgb", "principled")]
+         ("Linear", "REPEAT", "png-srgb", "principled"),
+         ("Cubic", "REPEAT", "png-srgb", "diffuse"),
+         ("Cubic", "CLIP", "exr", "diffuse")]
 
 
 @pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
