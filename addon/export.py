@@ -25,7 +25,7 @@ from ..core.brdf import ior_with_specular_level
 from . import world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
-from ..core.texture import INTERPOLATIONS, ImageTexture
+from ..core.texture import INTERPOLATIONS, ImageTexture, TiledTexture
 
 __all__ = ["export_scene", "export_file", "open_file", "export_open_file", "export_world",
            "ExportWarning"]
@@ -700,11 +700,44 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
            location.tobytes())
 
     def make():
+        if image.source == "TILED":
+            tiles = {n: ImageTexture(pixels, interpolation=interpolation,
+                                     extension=node.extension, srgb_encoded=srgb,
+                                     name=f"{image.name} {n}")
+                     for n, (pixels, srgb) in _udim_tiles(image, owner, log).items()}
+            return TiledTexture(tiles, rotation=rotation, scale=scale, location=location,
+                                name=image.name)
         pixels, srgb = table.image_data(image, owner)
         return ImageTexture(pixels, interpolation=interpolation, extension=node.extension,
                             rotation=rotation, scale=scale, location=location,
                             srgb_encoded=srgb, name=image.name)
     return table.texture_id(key, make)
+
+
+def _udim_tiles(image, owner: str, log) -> dict:
+    """{tile number: (pixels, sRGB-encoded)} of a UDIM image, each tile's file read with
+    OpenImageIO as _image_data reads one image (Blender's `pixels` hold one tile)."""
+    import OpenImageIO as oiio
+    pattern = bpy.path.abspath(image.filepath_raw, library=image.library)
+    linear = image.colorspace_settings.is_data or image.colorspace_settings.name in (
+        "Linear Rec.709", "scene_linear")
+    tiles = {}
+    for tile in image.tiles:
+        path = pattern.replace("<UDIM>", str(tile.number))
+        buf = oiio.ImageBuf(path)
+        if buf.has_error or "<UDIM>" not in pattern:
+            raise SceneError(f"{owner}: UDIM tile {tile.number} of image {image.name!r} could "
+                             f"not be read ({path})")
+        px = np.asarray(buf.get_pixels(oiio.FLOAT), np.float32)
+        rgb = px[..., :3] if px.shape[2] >= 3 else np.repeat(px[..., :1], 3, axis=2)
+        if px.shape[2] == 4 and (px[..., 3] < 1.0).any():
+            rgb = px
+        is_float = buf.spec().format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
+        tiles[int(tile.number)] = (np.ascontiguousarray(rgb), not is_float and not linear)
+    if not linear and image.colorspace_settings.name != "sRGB":
+        log(f"{owner}: UDIM image {image.name!r} in colour space "
+            f"{image.colorspace_settings.name!r} is decoded as sRGB")
+    return tiles
 
 
 def _uv_mapping(owner: str, tex, log):
@@ -1014,9 +1047,9 @@ def _image_data(image, owner: str, log) -> tuple[np.ndarray, bool]:
     if w * h == 0 or not image.has_data:
         raise SceneError(f"{owner}: image {image.name!r} could not be loaded "
                          f"(file missing or unreadable: {_image_path(image)})")
-    if image.source not in ("FILE", "GENERATED"):
+    if image.source not in ("FILE", "GENERATED", "TILED"):
         log(f"{owner}: image {image.name!r} source {image.source}: only its "
-            "current frame/tile is used")
+            "current frame is used")
     n = len(image.pixels)
     channels = n // (w * h)
     buf = np.empty(n, np.float32)

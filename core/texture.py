@@ -10,7 +10,11 @@ Mapping node in POINT form: (u, v, 0) -> R (uv * scale) + location. Cycles' conv
   CPU kernel, which smooths: it does not pass through the texel values);
 - extension Repeat (wrap), Extend (clamp to the edge texels), Clip (taps outside the
   image are black), Mirror (reflect at the edges);
-- an 8-bit sRGB image is blended in its encoding and decoded after.
+- an 8-bit sRGB image is blended in its encoding and decoded after;
+- a UDIM image (`TiledTexture`) is one texture per tile: the mapped UV (u, v) falls on
+  tile 1001 + floor(u) + 10 floor(v), read there at (u - floor(u), v - floor(v)) with
+  the node's interpolation and extension; a UV on no tile reads Cycles' missing-image
+  magenta.
 
 Lookups are vectorised over the shading points and return (n, 3) float32.
 """
@@ -77,12 +81,7 @@ class ImageTexture:
 
     def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
         """(n, 2) UV -> (n, C) float32: RGB linear (decoded after the blend), and alpha."""
-        uv = np.asarray(uv, np.float64).reshape(-1, 2)
-        u, v = uv[:, 0], uv[:, 1]
-        if self._mapped:
-            p = np.stack([u, v, np.zeros_like(u)], axis=-1) * self.scale
-            p = p @ np.asarray(self.rotation, np.float64).T + self.location
-            u, v = p[:, 0], p[:, 1]
+        u, v = _mapped(self, uv) if self._mapped else np.asarray(uv, np.float64).reshape(-1, 2).T
         bad = ~(np.isfinite(u) & np.isfinite(v))
         u, v = np.where(bad, 0.0, u), np.where(bad, 0.0, v)
         H, W = self.height, self.width
@@ -126,6 +125,63 @@ class ImageTexture:
         if self.extension == "CLIP":
             out = np.where(inside[:, None], out, np.float32(0))
         return out
+
+
+MISSING_TILE = (1.0, 0.0, 1.0, 1.0)     # Cycles' TEX_IMAGE_MISSING colour
+
+
+@dataclasses.dataclass
+class TiledTexture:
+    """A UDIM image: `tiles` {tile number: ImageTexture without a mapping}, and the Image
+    Texture node's mapping (see the module docstring)."""
+    tiles: dict
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    name: str = "texture"
+
+    def __post_init__(self):
+        if not self.tiles or any(not 1001 <= int(n) <= 1100 for n in self.tiles):
+            raise ValueError(f"texture {self.name!r}: UDIM tiles must be numbered 1001-1100")
+
+    @property
+    def has_alpha(self) -> bool:
+        return any(t.has_alpha for t in self.tiles.values())
+
+    def lookup(self, uv: np.ndarray) -> np.ndarray:
+        return self.lookup_rgba(uv)[:, :3]
+
+    def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
+        return self.lookup_rgba(uv)[:, 3] if self.has_alpha else np.ones(
+            np.asarray(uv).reshape(-1, 2).shape[0], np.float32)
+
+    def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
+        u, v = _mapped(self, uv)
+        channels = 4 if self.has_alpha else 3
+        out = np.empty((u.shape[0], channels), np.float32)
+        out[:] = MISSING_TILE[:channels]
+        bad = ~(np.isfinite(u) & np.isfinite(v))
+        u, v = np.where(bad, -1.0, u), np.where(bad, -1.0, v)
+        fu, fv = np.floor(u), np.floor(v)
+        number = np.where((fu >= 0) & (fu < 10) & (fv >= 0), 1001 + fu + 10 * fv, 0)
+        for n, tile in self.tiles.items():
+            on = np.flatnonzero(number == n)
+            if on.size:
+                local = np.stack([u[on] - fu[on], v[on] - fv[on]], axis=-1)
+                got = tile.lookup_rgba(local)
+                out[on, :got.shape[1]] = got
+                if got.shape[1] < channels:
+                    out[on, 3] = 1.0
+        out[bad] = 0.0
+        return out
+
+
+def _mapped(texture, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(u, v) float64 after the texture's Mapping node (POINT: R (uv * scale) + location)."""
+    uv = np.asarray(uv, np.float64).reshape(-1, 2)
+    p = np.stack([uv[:, 0], uv[:, 1], np.zeros(uv.shape[0])], axis=-1) * texture.scale
+    p = p @ np.asarray(texture.rotation, np.float64).T + texture.location
+    return p[:, 0], p[:, 1]
 
 
 def _bspline_weights(t: np.ndarray) -> list:

@@ -150,6 +150,48 @@ def test_textured_plane_agrees_with_cycles(tmp_path, case):
     assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
 
 
+def test_udim_tiles_agree_with_cycles(tmp_path):
+    # two 8-bit sRGB tiles (1001, 1002) on a plane whose UVs a Mapping node stretches
+    # over u in [0, 3): the third of the plane falls on tile 1003, which does not exist
+    import OpenImageIO as oiio
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from tessera.core.texture import TiledTexture
+    from support.cycles_reference import render_cycles
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(3)
+    for number in (1001, 1002):
+        tile = str(tmp_path / f"udim.{number}.png")
+        out = oiio.ImageOutput.create(tile)
+        out.open(tile, oiio.ImageSpec(8, 6, 3, "uint8"))
+        out.write_image(rng.integers(0, 256, (6, 8, 3)).astype(np.uint8))
+        out.close()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
+    image.source = "TILED"
+    assert [t.number for t in image.tiles] == [1001, 1002]
+    nodes = bpy.data.materials["Tex"].node_tree.nodes
+    nodes["Image Texture"].image = image
+    mapping = nodes["Mapping"]
+    mapping.inputs["Scale"].default_value = (3.0, 1.0, 1.0)
+    mapping.inputs["Location"].default_value = (0.0, 0.0, 0.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert isinstance(scene.textures[0], TiledTexture) and sorted(scene.textures[0].tiles) == [1001, 1002]
+    assert not [w for w in scene.warnings if "Tex" in w or "udim" in w.lower()], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=128)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+    # the missing tile's third is magenta in both
+    assert b[:, -2:, 1].max() < 0.05 < b[:, -2:, 0].min()
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
