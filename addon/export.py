@@ -22,7 +22,7 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.brdf import ior_with_specular_level
-from . import world_bake
+from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
 from ..core.texture import INTERPOLATIONS, ImageTexture, TiledTexture
@@ -65,7 +65,7 @@ def export_scene(depsgraph, disk=None) -> Scene:
     scene_eval = depsgraph.scene_eval
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log, disk)
-    materials = _MaterialTable(log)
+    materials = _MaterialTable(log, scene_eval.frame_current)
     (positions, normals, material_ids, object_ids, names, uvs, tangents, flags,
      pass_indices) = _export_geometry(depsgraph, materials, log)
     flags = _concat(flags, (0,), np.uint8)
@@ -478,18 +478,25 @@ def _plain_light_tree(tree) -> bool:
 class _MaterialTable:
     """Material rows deduplicated per datablock; index 0.. into Materials."""
 
-    def __init__(self, log):
+    def __init__(self, log, frame: int = 1):
         self.log = log
+        self.frame = frame                  # the scene's frame, for image sequences
         self.rows: list[dict] = []
         self._index: dict = {}
         self.textures: list = []            # core.texture.ImageTexture, shared by rows
         self._texture_index: dict = {}
         self._images: dict = {}             # image -> its pixels, read once per export
 
-    def image_data(self, image, owner: str):
+    def image_data(self, image, owner: str, user=None):
+        """(pixels, sRGB-encoded) of an image (addon/image_files.py), read once; `user`:
+        the Image Texture node's image user (a sequence's frame settings)."""
         key = image.name_full
+        if image.source == "SEQUENCE" and user is not None:
+            key = (key, image_files.sequence_frame(
+                self.frame, user.frame_duration, user.frame_start, user.frame_offset,
+                user.use_cyclic))
         if key not in self._images:
-            self._images[key] = _image_data(image, owner, self.log)
+            self._images[key] = image_files.image_data(image, owner, self.log, self.frame, user)
         return self._images[key]
 
     def texture_id(self, key, make) -> int:
@@ -696,48 +703,24 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
         interpolation = "Linear"
     rotation, scale, location = _uv_mapping(owner, node, log)
     image = node.image
+    user = node.image_user
     key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
-           location.tobytes())
+           location.tobytes(), (user.frame_duration, user.frame_start, user.frame_offset,
+                                user.use_cyclic) if image.source == "SEQUENCE" else None)
 
     def make():
         if image.source == "TILED":
             tiles = {n: ImageTexture(pixels, interpolation=interpolation,
                                      extension=node.extension, srgb_encoded=srgb,
                                      name=f"{image.name} {n}")
-                     for n, (pixels, srgb) in _udim_tiles(image, owner, log).items()}
+                     for n, (pixels, srgb) in image_files.udim_tiles(image, owner, log).items()}
             return TiledTexture(tiles, rotation=rotation, scale=scale, location=location,
                                 name=image.name)
-        pixels, srgb = table.image_data(image, owner)
+        pixels, srgb = table.image_data(image, owner, user)
         return ImageTexture(pixels, interpolation=interpolation, extension=node.extension,
                             rotation=rotation, scale=scale, location=location,
                             srgb_encoded=srgb, name=image.name)
     return table.texture_id(key, make)
-
-
-def _udim_tiles(image, owner: str, log) -> dict:
-    """{tile number: (pixels, sRGB-encoded)} of a UDIM image, each tile's file read with
-    OpenImageIO as _image_data reads one image (Blender's `pixels` hold one tile)."""
-    import OpenImageIO as oiio
-    pattern = bpy.path.abspath(image.filepath_raw, library=image.library)
-    linear = image.colorspace_settings.is_data or image.colorspace_settings.name in (
-        "Linear Rec.709", "scene_linear")
-    tiles = {}
-    for tile in image.tiles:
-        path = pattern.replace("<UDIM>", str(tile.number))
-        buf = oiio.ImageBuf(path)
-        if buf.has_error or "<UDIM>" not in pattern:
-            raise SceneError(f"{owner}: UDIM tile {tile.number} of image {image.name!r} could "
-                             f"not be read ({path})")
-        px = np.asarray(buf.get_pixels(oiio.FLOAT), np.float32)
-        rgb = px[..., :3] if px.shape[2] >= 3 else np.repeat(px[..., :1], 3, axis=2)
-        if px.shape[2] == 4 and (px[..., 3] < 1.0).any():
-            rgb = px
-        is_float = buf.spec().format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
-        tiles[int(tile.number)] = (np.ascontiguousarray(rgb), not is_float and not linear)
-    if not linear and image.colorspace_settings.name != "sRGB":
-        log(f"{owner}: UDIM image {image.name!r} in colour space "
-            f"{image.colorspace_settings.name!r} is decoded as sRGB")
-    return tiles
 
 
 def _uv_mapping(owner: str, tex, log):
@@ -1022,52 +1005,10 @@ def _mapping(world_name: str, tex, log):
     return rot.T, np.full(3, 1.0 / s), -(rot.T @ loc) / s
 
 
-def _image_path(image) -> str:
-    if image.packed_file is not None:
-        return "<packed>"
-    return os.path.normpath(bpy.path.abspath(image.filepath, library=image.library)) \
-        if image.filepath else "<no path>"
-
-
 def _image_pixels(image, owner: str, log) -> np.ndarray:
     """(H, W, 3) float32 linear RGB, row 0 at the top."""
-    rgb, srgb = _image_data(image, owner, log)
+    rgb, srgb = image_files.image_data(image, owner, log)
     rgb = np.ascontiguousarray(rgb[..., :3])
     return srgb_to_linear(rgb) if srgb else rgb
 
 
-def _image_data(image, owner: str, log) -> tuple[np.ndarray, bool]:
-    """(H, W, 3) float32 RGB, row 0 at the top (RGBA when the image has an alpha below
-    1 somewhere), and whether the colour is still sRGB-encoded (an 8-bit image in an sRGB
-    colour space: Cycles interpolates such texels before decoding them); else linear."""
-    w, h = image.size  # reading the size loads the image
-    if w * h == 0:
-        image.reload()
-        w, h = image.size
-    if w * h == 0 or not image.has_data:
-        raise SceneError(f"{owner}: image {image.name!r} could not be loaded "
-                         f"(file missing or unreadable: {_image_path(image)})")
-    if image.source not in ("FILE", "GENERATED", "TILED"):
-        log(f"{owner}: image {image.name!r} source {image.source}: only its "
-            "current frame is used")
-    n = len(image.pixels)
-    channels = n // (w * h)
-    buf = np.empty(n, np.float32)
-    image.pixels.foreach_get(buf)
-    # Blender stores rows bottom first; core wants row 0 at the top.
-    px = buf.reshape(h, w, channels)[::-1]
-    if channels >= 3:
-        rgb = px[..., :3]
-    else:
-        rgb = np.repeat(px[..., :1], 3, axis=2)
-    if channels == 4 and (px[..., 3] < 1.0).any():   # an alpha worth keeping (cut-outs)
-        rgb = px
-    cs = image.colorspace_settings
-    # Float buffers are converted to scene linear when Blender loads them; byte buffers
-    # come back as stored (value / 255), still in the image's colour space.
-    if not image.is_float and not cs.is_data and cs.name not in ("Linear Rec.709", "scene_linear"):
-        if cs.name != "sRGB":
-            log(f"{owner}: 8-bit image {image.name!r} in colour space "
-                f"{cs.name!r} is decoded as sRGB")
-        return np.ascontiguousarray(rgb, dtype=np.float32), True
-    return np.ascontiguousarray(rgb, dtype=np.float32), False

@@ -192,6 +192,51 @@ def test_udim_tiles_agree_with_cycles(tmp_path):
     assert b[:, -2:, 1].max() < 0.05 < b[:, -2:, 0].min()
 
 
+def test_sequence_frames_follow_blenders_numbering():
+    from tessera.addon.image_files import sequence_frame
+    # 3 frames from scene frame 1: held before and after, or repeated; then the offset
+    assert [sequence_frame(f, 3, 1, 0, False) for f in (-1, 1, 2, 3, 7)] == [0, 1, 2, 3, 3]
+    assert [sequence_frame(f, 3, 1, 0, True) for f in (1, 3, 4, 5, 0)] == [1, 3, 1, 2, 3]
+    assert sequence_frame(12, 5, 10, 100, False) == 103
+
+
+@pytest.mark.parametrize("frame,cyclic", [(2, False), (5, True)])
+def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, cyclic):
+    # three frames of different random texels; scene frame 2, and 5 on a cyclic sequence
+    # (both show file 2)
+    import OpenImageIO as oiio
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(5)
+    for number in (1, 2, 3):
+        name = str(tmp_path / f"seq.{number:04d}.png")
+        out = oiio.ImageOutput.create(name)
+        out.open(name, oiio.ImageSpec(8, 6, 3, "uint8"))
+        out.write_image(rng.integers(0, 256, (6, 8, 3)).astype(np.uint8))
+        out.close()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / "seq.0001.png"))
+    image.source = "SEQUENCE"
+    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
+    node.image = image
+    node.image_user.frame_duration, node.image_user.frame_start = 3, 1
+    node.image_user.use_cyclic = cyclic
+    bpy.context.scene.frame_current = frame
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=64)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
