@@ -81,9 +81,10 @@ def export_scene(depsgraph, disk=None) -> Scene:
         camera=camera, world=world, object_names=names, warnings=log.messages, suns=suns,
         object_pass_index=np.array(pass_indices, np.int32) if any(pass_indices) else None,
         # UVs only matter to textured materials and the UV pass: 24 bytes a triangle
-        uvs=(_concat(uvs, (0, 3, 2), np.float32)
+        uvs=(_concat([u[""] for u in uvs], (0, 3, 2), np.float32)
              if materials.textures or getattr(depsgraph.view_layer, "use_pass_uv", False)
              else None),
+        uv_sets=_named_uv_sets(uvs) if materials.textures else {},
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
                   if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
                   else None),
@@ -280,10 +281,12 @@ class _Group:
                 pos[mirror] = pos[mirror][:, :, [0, 2, 1]]
                 nrm[mirror] = nrm[mirror][:, :, [0, 2, 1]]
             ids = np.stack([tables[self.slots[i]] for i in sel])[:, slot_index]
-            uv = np.broadcast_to(local_uv, (len(sel),) + local_uv.shape)
-            if mirror.any():
-                uv = uv.copy()
-                uv[mirror] = uv[mirror][:, :, [0, 2, 1]]
+            uv = {}
+            for key, corner_uv in local_uv.items():
+                uv[key] = np.broadcast_to(corner_uv, (len(sel),) + corner_uv.shape)
+                if mirror.any():
+                    uv[key] = uv[key].copy()
+                    uv[key][mirror] = uv[key][mirror][:, :, [0, 2, 1]]
             tan = None
             if local_tan is not None:
                 # tangents are directions (M t); a mirror flips the bitangent's handedness
@@ -299,7 +302,7 @@ class _Group:
             yield (pos.reshape(-1, 3, 3).astype(np.float32),
                    nrm.reshape(-1, 3, 3).astype(np.float32),
                    ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
-                   uv.reshape(-1, 3, 2).astype(np.float32),
+                   {k: v.reshape(-1, 3, 2).astype(np.float32) for k, v in uv.items()},
                    None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32),
                    np.repeat(np.array([slots[self.slots[i]][1] for i in sel], np.uint8),
                              t_count))
@@ -340,18 +343,18 @@ def _geometry_key(obj):
 def _local_geometry(obj, log):
     """(T,3,3) float64 positions and normals in object space, (T,) slot indices."""
     if obj.type == "MESH":
-        return _mesh_arrays(obj.data, _needs_tangents(obj), obj.name, log)
+        return _mesh_arrays(obj.data, _needs_tangents(obj), obj.name, log, _named_uv_maps(obj))
     mesh = obj.to_mesh()
     try:
-        return (_mesh_arrays(mesh, _needs_tangents(obj), obj.name, log) if mesh is not None
-                else _empty_geometry())
+        return (_mesh_arrays(mesh, _needs_tangents(obj), obj.name, log, _named_uv_maps(obj))
+                if mesh is not None else _empty_geometry())
     finally:
         obj.to_mesh_clear()
 
 
 def _empty_geometry():
-    return (np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32), np.zeros((0, 3, 2)),
-            None)
+    return (np.zeros((0, 3, 3)), np.zeros((0, 3, 3)), np.zeros(0, np.int32),
+            {"": np.zeros((0, 3, 2))}, None)
 
 
 def _needs_tangents(obj) -> bool:
@@ -363,7 +366,19 @@ def _needs_tangents(obj) -> bool:
     return False
 
 
-def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None):
+def _named_uv_maps(obj) -> set:
+    """The UV maps the object's materials name in UV Map nodes (read beside the render one)."""
+    names = set()
+    for slot in obj.material_slots:
+        tree = slot.material.node_tree if slot.material is not None else None
+        if tree is not None:
+            names |= {n.uv_map for n in tree.nodes if n.type == "UVMAP" and n.uv_map}
+    return names
+
+
+def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps=()):
+    """(T,3,3) object-space positions and normals, (T,) slot indices, {"": the render UV
+    map, name: each of `uv_maps`} (T,3,2) per corner, and the tangents or None."""
     tris = mesh.loop_triangles
     n = len(tris)
     if n == 0:
@@ -383,11 +398,14 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None):
     nrm = cn.reshape(-1, 3)[loops].reshape(n, 3, 3).astype(np.float64)
     # the UV map Cycles renders with (no map: UV (0, 0), as Cycles reads a missing one)
     layer = next((uv for uv in mesh.uv_layers if uv.active_render), None)
-    uv = np.zeros((n, 3, 2), np.float32)
-    if layer is not None and len(layer.uv) == len(mesh.loops):
+
+    def corners(uv_layer):
+        if uv_layer is None or len(uv_layer.uv) != len(mesh.loops):
+            return np.zeros((n, 3, 2), np.float32)
         flat = np.empty(2 * len(mesh.loops), np.float32)
-        layer.uv.foreach_get("vector", flat)
-        uv = flat.reshape(-1, 2)[loops].reshape(n, 3, 2)
+        uv_layer.uv.foreach_get("vector", flat)
+        return flat.reshape(-1, 2)[loops].reshape(n, 3, 2)
+    uv = {"": corners(layer), **{m: corners(mesh.uv_layers.get(m)) for m in uv_maps}}
     tan = None
     if tangents and layer is not None:
         # MikkTSpace tangents of the render UV map, per corner, with the bitangent's sign
@@ -403,6 +421,14 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None):
             mesh.loops.foreach_get("bitangent_sign", sign)
             tan = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
     return pos, nrm, slots, uv, tan
+
+
+def _named_uv_sets(chunks: list) -> dict:
+    """{name: (T,3,2)} of the UV maps UV Map nodes name, over every chunk of triangles
+    (UV (0, 0) where a mesh has no map of that name, as Cycles reads a missing one)."""
+    names = sorted({k for c in chunks for k in c if k})
+    return {name: _concat([c.get(name, np.zeros_like(c[""])) for c in chunks], (0, 3, 2),
+                          np.float32) for name in names}
 
 
 def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
@@ -701,12 +727,13 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     if interpolation not in INTERPOLATIONS:
         log(f"{owner}: Image Texture {node.name!r} {interpolation} interpolation is read as Linear")
         interpolation = "Linear"
-    rotation, scale, location = _uv_mapping(owner, node, log)
+    rotation, scale, location, uv_map = _uv_mapping(owner, node, log)
     image = node.image
     user = node.image_user
     key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
-           location.tobytes(), (user.frame_duration, user.frame_start, user.frame_offset,
-                                user.use_cyclic) if image.source == "SEQUENCE" else None)
+           location.tobytes(), uv_map, (user.frame_duration, user.frame_start,
+                                        user.frame_offset, user.use_cyclic)
+           if image.source == "SEQUENCE" else None)
 
     def make():
         if image.source == "TILED":
@@ -715,37 +742,36 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
                                      name=f"{image.name} {n}")
                      for n, (pixels, srgb) in image_files.udim_tiles(image, owner, log).items()}
             return TiledTexture(tiles, rotation=rotation, scale=scale, location=location,
-                                name=image.name)
+                                name=image.name, uv_map=uv_map)
         pixels, srgb = table.image_data(image, owner, user)
         return ImageTexture(pixels, interpolation=interpolation, extension=node.extension,
                             rotation=rotation, scale=scale, location=location,
-                            srgb_encoded=srgb, name=image.name)
+                            srgb_encoded=srgb, name=image.name, uv_map=uv_map)
     return table.texture_id(key, make)
 
 
 def _uv_mapping(owner: str, tex, log):
-    """Rotation, scale and location (POINT form) of the texture's Vector: the render UV
-    map, optionally through a Mapping node."""
+    """Rotation, scale and location (POINT form) of the texture's Vector, and the UV map
+    it reads ("": the render one, else a UV Map node's), optionally through a Mapping
+    node."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
     src = follow(tex.inputs["Vector"])
     if src is None:
-        return eye, ones, zeros
+        return eye, ones, zeros, ""
     node, sock = src
-    mapping = None
+    mapping, uv_map = None, ""
     if node.type == "MAPPING" and not node.mute:
         mapping, src = node, follow(node.inputs["Vector"])
         node, sock = src if src is not None else (None, None)
     if node is None:
         log(f"{owner}: Mapping {mapping.name!r} has no Vector input; reading the UV map")
     elif node.type == "UVMAP":
-        if node.uv_map:
-            log(f"{owner}: UV Map node {node.name!r} ({node.uv_map!r}): the active render "
-                "UV map is used")
+        uv_map = node.uv_map
     elif not (node.type == "TEX_COORD" and sock.name == "UV"):
         log(f"{owner}: {node.type} {sock.name} coordinates for {tex.name!r} are not "
             "supported; reading the UV map")
     if mapping is None:
-        return eye, ones, zeros
+        return eye, ones, zeros, uv_map
     if mapping.vector_type != "POINT":
         log(f"{owner}: Mapping {mapping.name!r} of type {mapping.vector_type} is read as POINT")
     v = {}
@@ -758,7 +784,7 @@ def _uv_mapping(owner: str, tex, log):
                 "using its value")
         v[key] = np.array(s.default_value, np.float64)
     rot = np.array(mathutils.Euler(v.get("Rotation", zeros)).to_matrix(), np.float64)
-    return rot, v.get("Scale", ones), v.get("Location", zeros)
+    return rot, v.get("Scale", ones), v.get("Location", zeros), uv_map
 
 
 def _rgb(v) -> tuple:

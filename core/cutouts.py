@@ -17,7 +17,7 @@ import numpy as np
 
 from .rng import mix64
 from .scene import RAY_CAMERA, RAY_SHADOW
-from .shader_graph import Context, as_value, interpolated
+from .shader_graph import Context, as_value, points_uv
 
 MAX_CROSSINGS = 8
 # rays that continue a path (a BSDF sample, a mirror's reflection): every object stops
@@ -67,12 +67,9 @@ class Cutouts:
         out = self.alpha[mat].copy()
         for m in np.unique(mat[self._graphed[mat]]):
             sel = np.flatnonzero(mat == m)
-            if sc.uvs is None:
-                uv = np.zeros((sel.size, 2))
-            else:
-                w = np.stack([1.0 - u[sel] - v[sel], u[sel], v[sel]], axis=-1)
-                uv = interpolated(w, sc.uvs.take(prim[sel], axis=0))
-            value = as_value(self.graphs[int(m)].evaluate(Context(uv, sc.textures)))
+            w = np.stack([1.0 - u[sel] - v[sel], u[sel], v[sel]], axis=-1)
+            uv, uv_sets = points_uv(sc, w, prim[sel])
+            value = as_value(self.graphs[int(m)].evaluate(Context(uv, sc.textures, uv_sets)))
             out[sel] = np.clip(np.nan_to_num(value), 0.0, 1.0)
         return out
 

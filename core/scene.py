@@ -163,6 +163,8 @@ class Scene:
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
     suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
     uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
+    # {name: (T, 3, 2) float32} the UV maps that UV Map nodes name, beside the render one
+    uv_sets: dict = dataclasses.field(default_factory=dict)
     # (T, 3, 4) float32 per corner: the UV map's tangent (world space) and bitangent sign
     tangents: Optional[np.ndarray] = None
     # (T,) uint8 ray visibility of each triangle's object (RAY_* bits); None: all visible
@@ -207,6 +209,8 @@ class Scene:
             raise SceneError(f"material_ids has {mids.shape[0]} entries for {pos.shape[0]} triangles")
         T = pos.shape[0]
         uvs = _per_triangle(self.uvs, "uvs", (T, 3, 2), np.float32)
+        uv_sets = {name: _per_triangle(v, f"UV map {name!r}", (T, 3, 2), np.float32)
+                   for name, v in dict(self.uv_sets or {}).items()}
         flags = _per_triangle(self.ray_flags, "ray_flags", (T,), np.uint8)
         tangents = _per_triangle(self.tangents, "tangents", (T, 3, 4), np.float32)
         oids = self.object_ids
@@ -250,6 +254,8 @@ class Scene:
             oids = oids[keep]
         if uvs is not None:
             uvs = np.nan_to_num(uvs[keep], nan=0.0, posinf=0.0, neginf=0.0)
+        uv_sets = {name: np.nan_to_num(v[keep], nan=0.0, posinf=0.0, neginf=0.0)
+                   for name, v in uv_sets.items()}
         if tangents is not None:
             tangents = np.nan_to_num(tangents[keep], nan=0.0, posinf=0.0, neginf=0.0)
         if flags is not None:
@@ -305,6 +311,7 @@ class Scene:
                                  f"{len(self.object_names)} objects")
             self.object_pass_index = index
         self.uvs, self.tangents, self.ray_flags = uvs, tangents, flags
+        self.uv_sets = uv_sets
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera

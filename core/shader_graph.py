@@ -35,6 +35,8 @@ def as_value(x: np.ndarray) -> np.ndarray:
 class Context:
     uv: np.ndarray                  # (n, 2) float64, the render UV map at the points
     textures: list                  # the scene's core.texture.ImageTexture
+    # {name: (n, 2)} other UV maps at the points, for textures that read one (uv_map)
+    uv_sets: dict = dataclasses.field(default_factory=dict)
     # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
     tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
     sign: np.ndarray | None = None          # (n,) the bitangent's sign
@@ -44,6 +46,11 @@ class Context:
     @property
     def n(self) -> int:
         return self.uv.shape[0]
+
+    def uv_of(self, texture) -> np.ndarray:
+        """The UV map `texture` reads at the points: its named one, else the render one."""
+        name = getattr(texture, "uv_map", "")
+        return self.uv_sets[name] if name and name in self.uv_sets else self.uv
 
 
 @dataclasses.dataclass
@@ -63,8 +70,8 @@ class Image:
     def evaluate(self, ctx: Context) -> np.ndarray:
         tex = ctx.textures[self.texture]
         if self.output == "Alpha":
-            return tex.lookup_alpha(ctx.uv).astype(np.float64)
-        return tex.lookup(ctx.uv).astype(np.float64)
+            return tex.lookup_alpha(ctx.uv_of(tex)).astype(np.float64)
+        return tex.lookup(ctx.uv_of(tex)).astype(np.float64)
 
 
 @dataclasses.dataclass
@@ -348,6 +355,15 @@ def texture_indices(node) -> list:
             for t in texture_indices(v)]
 
 
+def points_uv(scene, w: np.ndarray, tri: np.ndarray):
+    """(render UV (n, 2), {name: (n, 2)} of the named maps) at points with barycentrics w
+    (n, 3) on triangles tri; UV (0, 0) without a UV map."""
+    uv = (np.zeros((tri.size, 2)) if scene.uvs is None
+          else interpolated(w, scene.uvs.take(tri, axis=0)))
+    return uv, {name: interpolated(w, v.take(tri, axis=0))
+                for name, v in (scene.uv_sets or {}).items()}
+
+
 class MaterialInputs:
     """Per material, the graphs of its varying inputs ({} for a constant material)."""
 
@@ -372,9 +388,8 @@ class MaterialInputs:
                 continue
             sel = np.flatnonzero(material_of == mat)
             w, tri = bary.take(sel, axis=0), triangles[sel]
-            uv = (np.zeros((sel.size, 2)) if scene.uvs is None
-                  else interpolated(w, scene.uvs.take(tri, axis=0)))
-            ctx = Context(uv, self.textures)
+            uv, uv_sets = points_uv(scene, w, tri)
+            ctx = Context(uv, self.textures, uv_sets)
             for name, node in graphs.items():
                 if name in ("normal", "alpha"):     # alpha: core/cutouts.py
                     continue

@@ -42,6 +42,7 @@ class ImageTexture:
     # decodes the result, which is darker than blending decoded texels
     srgb_encoded: bool = False
     name: str = "texture"
+    uv_map: str = ""        # the UV map a UV Map node names; "" for the render UV map
 
     def __post_init__(self):
         px = np.asarray(self.pixels, np.float32)
@@ -139,6 +140,7 @@ class TiledTexture:
     scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
     location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "texture"
+    uv_map: str = ""
 
     def __post_init__(self):
         if not self.tiles or any(not 1001 <= int(n) <= 1100 for n in self.tiles):

@@ -237,6 +237,40 @@ def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, 
     assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
 
 
+def test_a_uv_map_node_reads_its_named_map_as_in_cycles(tmp_path):
+    # the plane's second UV map is its first turned a quarter and halved; the texture
+    # reads it through a UV Map node, while the render UV map stays the first
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    mesh = bpy.data.objects["Plane"].data
+    second = mesh.uv_layers.new(name="Second")
+    first = mesh.uv_layers["UVMap"]
+    for a, b in zip(first.uv, second.uv):
+        u, v = a.vector
+        b.vector = (0.5 * (1.0 - v), 0.5 * u)
+    first.active_render = True
+    nodes, links = (bpy.data.materials["Tex"].node_tree.nodes,
+                    bpy.data.materials["Tex"].node_tree.links)
+    uv_node = nodes.new("ShaderNodeUVMap")
+    uv_node.uv_map = "Second"
+    links.new(uv_node.outputs["UV"], nodes["Mapping"].inputs["Vector"])
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert scene.textures[0].uv_map == "Second" and set(scene.uv_sets) == {"Second"}
+    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=64)[0][..., :3]
+    a, b = block_means(ours), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
