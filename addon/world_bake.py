@@ -9,6 +9,11 @@ over the pixel (box filter), the texel Tessera's bilinear lookup then reads, in 
 own equirectangular layout. The map is cached with the rest of the precompute, keyed by
 a description of the node tree (every node's type, settings, input values, links, and
 its images' files or pixels).
+
+A tree that reads a Light Path node's Is Camera Ray is baked twice: as the panoramic
+camera's rays see it (what the camera shows), and with Is Camera Ray 0 (what lights the
+scene: shadow and BSDF rays are not camera rays). Other Light Path outputs are baked as
+camera rays see them, with a warning.
 """
 from __future__ import annotations
 
@@ -34,12 +39,19 @@ CAMERA_ROTATION = (90.0, 0.0, 270.0)
 _SCRIPT = r"""
 import math, sys
 import bpy
-src, name, out, width, height, samples, rx, ry, rz = sys.argv[sys.argv.index("--") + 1:]
+src, name, out, width, height, samples, rx, ry, rz, mode = sys.argv[sys.argv.index("--") + 1:]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 with bpy.data.libraries.load(src) as (data_from, data_to):
     data_to.worlds = [name]
 scene = bpy.context.scene
 scene.world = data_to.worlds[0]
+if mode == "lighting":          # what shadow and BSDF rays see: not camera rays
+    tree = scene.world.node_tree
+    for link in list(tree.links):
+        if link.from_node.type == "LIGHT_PATH" and link.from_socket.name == "Is Camera Ray":
+            zero = tree.nodes.new("ShaderNodeValue")
+            zero.outputs[0].default_value = 0.0
+            tree.links.new(zero.outputs[0], link.to_socket)
 cam = bpy.data.objects.new("bake", bpy.data.cameras.new("bake"))
 scene.collection.objects.link(cam)
 scene.camera = cam
@@ -90,23 +102,35 @@ def needs_bake(tree) -> bool:
                                       and inner[1].name == "Generated")
 
 
-def bake_world(world, log, disk=None) -> np.ndarray:
-    """(H, W, 3) float32 linear radiance of `world`, row 0 at the top (Strength included),
-    kept in the precompute cache `disk` (the default one without)."""
+def bake_world(world, log, disk=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """(lighting, camera): (H, W, 3) float32 linear radiance of `world`, row 0 at the top
+    (Strength included), as it lights the scene and, where a Light Path's Is Camera Ray
+    makes it differ, as the camera sees it (else None). Kept in the precompute cache
+    `disk` (the default one without)."""
+    tree = world.node_tree
+    used = _light_path_outputs(tree)
+    if used - {"Is Camera Ray"}:
+        log(f"world {world.name!r}: its Light Path {', '.join(sorted(used - {'Is Camera Ray'}))} "
+            "are baked as camera rays see them; the same map lights the scene")
+    camera = _baked(world, "camera", disk)
+    if "Is Camera Ray" not in used:
+        return camera, None
+    return _baked(world, "lighting", disk), camera
+
+
+def _baked(world, mode: str, disk) -> np.ndarray:
+    """The bake of `world` as camera rays ("camera") or the scene's rays ("lighting") see it."""
     from ..core.precompute_cache import PrecomputeCache, content_key
     import bpy
     width = _width(world.node_tree)
     height = width // 2
-    if _uses_light_path(world.node_tree):
-        log(f"world {world.name!r}: its Light Path node is baked as camera rays see it; "
-            "the same map lights the scene")
     key = content_key("world_bake", tree=describe(world.node_tree), width=width,
                       samples=BAKE_SAMPLES, blender=bpy.app.version_string,
-                      format=FORMAT_VERSION)
+                      format=FORMAT_VERSION, mode=mode)
     cache = PrecomputeCache(None) if disk is None else disk
 
     def build():
-        return {"image": _render(world, width, height)}
+        return {"image": _render(world, width, height, mode)}
 
     def parse(arrays):
         img = np.asarray(arrays["image"], np.float32)
@@ -116,7 +140,7 @@ def bake_world(world, log, disk=None) -> np.ndarray:
     return cache.get_or_build("world_bake", key, build, parse)
 
 
-def _render(world, width: int, height: int) -> np.ndarray:
+def _render(world, width: int, height: int, mode: str = "camera") -> np.ndarray:
     import bpy
     from ..core.image_io import read_image
     from ..core.scene import SceneError
@@ -125,7 +149,7 @@ def _render(world, width: int, height: int) -> np.ndarray:
         with blender_output_silenced():    # Blender logs its partial write's internals
             bpy.data.libraries.write(src, {world}, fake_user=True)
         args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
-                *(str(a) for a in CAMERA_ROTATION)]
+                *(str(a) for a in CAMERA_ROTATION), mode]
         binary = bpy.app.binary_path
         if binary and os.path.basename(binary).lower().startswith("blender"):
             cmd = [binary, "-b", "--factory-startup", "--python-expr", _SCRIPT, "--", *args]
@@ -147,8 +171,10 @@ def _width(tree) -> int:
     return int(min(MAX_WIDTH, max(64, width)) // 2 * 2)
 
 
-def _uses_light_path(tree) -> bool:
-    return any(n.type == "LIGHT_PATH" for n in tree.nodes)
+def _light_path_outputs(tree) -> set:
+    """The names of the Light Path outputs the tree reads."""
+    return {link.from_socket.name for link in tree.links
+            if link.from_node.type == "LIGHT_PATH" and link.is_valid}
 
 
 def describe(tree) -> str:

@@ -16,6 +16,7 @@ from . import brdf, jit, light_samples_compiled, rng
 from .camera import clip_lengths, generate_rays
 from .frames import any3, dot3, norm3, weighted_corners
 from .cutouts import RAY_PATH, Cutouts
+from .environment import Environment
 from .render_passes import BACKGROUND_DEPTH, PASSES
 from .sample_pattern import SampleNumbers
 from .scene import RAY_HOLDOUT, RAY_SHADOW
@@ -66,7 +67,9 @@ class CameraSampleShader:
         self.scene, self.settings = scene, settings
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
         # the radiance along escaping rays: the World and the suns' cones
-        self.sky = Sky(environment, scene.suns)
+        camera_world = scene.world.as_seen_by_the_camera()
+        self.sky = Sky(environment, scene.suns,
+                       None if camera_world is scene.world else Environment(camera_world))
         self._chunk = None if region_plan is None else max(
             _MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
         self.params_table = brdf.SurfaceParams.from_materials(

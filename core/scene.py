@@ -142,10 +142,19 @@ class World:
     mapping_scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
     mapping_location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "World"
+    # what camera rays see where it differs from what lights the scene (a Light Path
+    # "Is Camera Ray" world, baked twice): (H, W, 3) float32 in the image's layout
+    camera_image: Optional[np.ndarray] = None
 
     @property
     def is_constant(self) -> bool:
         return self.image is None
+
+    def as_seen_by_the_camera(self) -> "World":
+        """This world with the camera's image in place of the lighting one."""
+        if self.camera_image is None:
+            return self
+        return dataclasses.replace(self, image=self.camera_image, camera_image=None)
 
 
 @dataclasses.dataclass
@@ -349,8 +358,11 @@ def clean_world(world: World, warn) -> World:
         world.strength = 0.0
     world.color = np.clip(np.nan_to_num(np.asarray(world.color, np.float32)[:3], nan=0.0,
                                         posinf=0.0), 0.0, None)
-    if world.image is not None:
-        img = np.asarray(world.image, np.float32)
+    for field, what in (("image", "environment"), ("camera_image", "camera-view")):
+        img = getattr(world, field)
+        if img is None:
+            continue
+        img = np.asarray(img, np.float32)
         if img.ndim == 2:
             img = img[..., None]
         if img.shape[2] == 1:
@@ -359,7 +371,9 @@ def clean_world(world: World, warn) -> World:
         bad = ~np.isfinite(img) | (img < 0)
         if bad.any():
             warn(f"world {world.name!r}: {int(bad.any(axis=2).sum())} NaN/Inf/negative "
-                 "environment pixels set to 0")
+                 f"{what} pixels set to 0")
             img = np.where(bad, 0.0, img).astype(np.float32)
-        world.image = np.ascontiguousarray(img)
+        setattr(world, field, np.ascontiguousarray(img))
+    if world.camera_image is not None and world.image is None:
+        world.camera_image = None           # a constant world has no image to pair with
     return world

@@ -89,10 +89,13 @@ class Sky:
     """What a direction sees far away: the World (an Environment) plus the suns' cones.
 
     `radiance` is what shading sees; `camera_radiance` what camera rays that miss every
-    surface see (the World, and only the suns visible to the camera)."""
+    surface see (the World as the camera sees it, and only the suns visible to the
+    camera)."""
 
-    def __init__(self, environment, suns: list):
+    def __init__(self, environment, suns: list, camera_environment=None):
         self.environment = environment
+        # what camera rays see, where it differs from what lights the scene
+        self.camera_environment = camera_environment or environment
         self.suns = [s for s in suns if not s.is_delta]
         self.delta_suns = [s for s in suns if s.is_delta]
         self._seen = [s for s in self.suns if s.visible_to_camera]
@@ -102,7 +105,7 @@ class Sky:
         return _add_cones(out, dirs, self.suns)
 
     def camera_radiance(self, dirs) -> np.ndarray:
-        out = self.environment.radiance(dirs)
+        out = self.camera_environment.radiance(dirs)
         return _add_cones(out, dirs, self._seen)
 
 

@@ -159,3 +159,49 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     rel = np.abs(a - b) / np.maximum(b, 0.02)
     assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
     assert rel.mean() < 0.02, rel.mean()
+
+
+def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles(tmp_path):
+    # a Mix Shader on Is Camera Ray: the camera sees a plain blue-grey, the scene is lit
+    # by the forest HDRI (the product-shot backdrop trick)
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    camera()
+    bpy.ops.mesh.primitive_plane_add(size=20)
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(0, 0, 1.0))
+    bpy.ops.object.shade_smooth()
+    mat = bpy.data.materials.new("Grey")
+    mat.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    for obj in bpy.data.objects:
+        if obj.type == "MESH":
+            obj.data.materials.append(mat)
+    world = forest_world(False)
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    backdrop = nodes.new("ShaderNodeBackground")
+    backdrop.inputs["Color"].default_value = (0.3, 0.35, 0.45, 1.0)
+    mix, path_node = nodes.new("ShaderNodeMixShader"), nodes.new("ShaderNodeLightPath")
+    links.new(path_node.outputs["Is Camera Ray"], mix.inputs["Fac"])
+    links.new(nodes["Background"].outputs["Background"], mix.inputs[1])
+    links.new(backdrop.outputs["Background"], mix.inputs[2])
+    links.new(mix.outputs["Shader"], nodes["World Output"].inputs["Surface"])
+    path = str(tmp_path / "backdrop.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert scene.world.camera_image is not None and not [w for w in scene.warnings
+                                                         if "Light Path" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
+                                              light_samples=2), passes=["Environment"])
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=256)[0][..., :3]
+    a, b = block_means(ours.rgba[..., :3]), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    assert rel.max() < 0.03, rel.max()
+    # the camera sees the backdrop (as Cycles' bake of it), not the forest: the pixels
+    # where every sample saw the world
+    env = ours.passes["Environment"]
+    sky = env.sum(axis=-1) >= 0.999 * env.sum(axis=-1).max()
+    assert sky.sum() > 50
+    np.testing.assert_allclose(env[sky].mean(axis=0), (0.3, 0.35, 0.45), rtol=0.01)
+    np.testing.assert_allclose(env[sky].mean(axis=0), cycles[sky].mean(axis=0), rtol=2e-3)
