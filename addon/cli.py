@@ -74,9 +74,10 @@ def build_parser() -> argparse.ArgumentParser:
                        "float RGBA; OUT.png is 8-bit through the scene's colour management "
                        "(view transform, look, exposure, gamma).")
     r.add_argument("blend", help="the .blend file")
-    r.add_argument("-o", "--output", required=True,
+    r.add_argument("-o", "--output",
                    help="OUT.exr (linear) or OUT.png (through the scene's colour management); "
-                   "'//' is the .blend's folder, '#' the frame number (#### pads to 4 digits)")
+                   "'//' is the .blend's folder, '#' the frame number (#### pads to 4 digits). "
+                   "Default: the scene's Output path and file format, as blender -b writes")
     f = r.add_argument_group("frames (as blender -b)")
     f.add_argument("-f", "--frame", type=int, help="render this frame (default: the current one)")
     f.add_argument("-a", "--animation", action="store_true",
@@ -141,7 +142,7 @@ def run_render(args) -> int:
     from . import export, pipeline, properties
     if not os.path.isfile(args.blend):
         raise SceneError(f"{args.blend!r} does not exist")
-    if os.path.splitext(args.output)[1].lower() not in (".exr", ".png"):
+    if args.output is not None and os.path.splitext(args.output)[1].lower() not in (".exr", ".png"):
         raise SceneError(f"output {args.output!r}: use a .exr or .png file name")
     overrides = {}
     if args.resolution:
@@ -160,7 +161,9 @@ def run_render(args) -> int:
     several = len(frames) > 1
     # a '#' in a path names the frame rendered, the current one too
     named = [blend_scene.frame_current if f is None else f for f in frames]
-    outputs = [frame_path(args.output, f, args.blend, several) for f in named]
+    scene_format = args.output is None      # the scene's Output path and file format
+    outputs = [blend_scene.render.frame_path(frame=f) if scene_format
+               else frame_path(args.output, f, args.blend, several) for f in named]
     stats = [frame_path(args.stats_json, f, args.blend, several) if args.stats_json else None
              for f in named]
     for path in outputs:        # found now, not after a long render
@@ -171,7 +174,9 @@ def run_render(args) -> int:
     import bpy
     from .passes import render_passes
     # the view layer's passes, written beside Combined into an EXR (multilayer, as Blender)
-    asked = render_passes(bpy.context.view_layer) if output_is_exr(args.output) else []
+    layers = (blend_scene.render.image_settings.file_format == "OPEN_EXR_MULTILAYER"
+              if scene_format else output_is_exr(args.output))
+    asked = render_passes(bpy.context.view_layer) if layers else []
     for frame, output, stats_path in zip(frames, outputs, stats):
         if frame is not None:
             blend_scene.frame_set(frame)
@@ -186,7 +191,7 @@ def run_render(args) -> int:
                                            passes=asked)
         finally:
             bar.close()
-        write_frame(output, result, blend_scene, bpy.context.view_layer.name)
+        write_frame(output, result, blend_scene, bpy.context.view_layer.name, scene_format)
         jit.after_render()
         if stats_path:
             data = result.stats.to_json()

@@ -6,6 +6,8 @@
 - Colour: an EXR is scene-linear RGBA (as Blender writes it); a PNG goes through the
   scene's colour management (view transform, look, exposure, gamma, display), by
   Blender's own OpenColorIO: the file F12's Save As would write.
+- Without an output path, the scene's own: its Output path (`render.frame_path`, frame
+  number and extension as Blender adds them) in its file format and settings.
 """
 from __future__ import annotations
 
@@ -35,32 +37,49 @@ def output_is_exr(path: str) -> bool:
     return os.path.splitext(path)[1].lower() == ".exr"
 
 
-def write_frame(path: str, result, scene, layer: str = "ViewLayer") -> None:
-    """Write a render (core.integrator.RenderResult): EXR linear (core.image_io), with its
-    render passes a multilayer EXR of view layer `layer` as Blender writes; PNG (Combined
-    only) through `scene`'s view transform."""
+def scene_format_is_exr(scene) -> bool:
+    return scene.render.image_settings.file_format in ("OPEN_EXR", "OPEN_EXR_MULTILAYER")
+
+
+def write_frame(path: str, result, scene, layer: str = "ViewLayer",
+                scene_format: bool = False) -> None:
+    """Write a render (core.integrator.RenderResult) of view layer `layer`.
+
+    `scene_format`: as the scene's Output properties say (its file format, colour depth,
+    compression...), as `blender -b` writes: an EXR scene-linear (a multilayer one with
+    the render passes), any other format through the scene's colour management.
+    Else by `path`'s extension: .exr linear (multilayer with the passes), .png 8-bit RGBA
+    through the colour management."""
     from ..core.image_io import write_image, write_layers
     from ..core.render_passes import PASSES
-    if os.path.splitext(path)[1].lower() == ".png":
-        _write_png_through_view(path, result.rgba, scene)
-    elif output_is_exr(path) and result.passes:
+    if scene_format:
+        exr = scene_format_is_exr(scene)
+        layers = scene.render.image_settings.file_format == "OPEN_EXR_MULTILAYER"
+    else:
+        exr, layers = output_is_exr(path), True
+    if not exr and (scene_format or os.path.splitext(path)[1].lower() == ".png"):
+        _write_through_view(path, result.rgba, scene, force_png=not scene_format)
+    elif exr and layers and result.passes:
         write_layers(path, layer, {"Combined": ("RGBA", result.rgba), **{
             name: (PASSES[name].channels, image) for name, image in result.passes.items()}})
     else:
         write_image(path, result.rgba)      # an EXR (another extension: a one-line error)
 
 
-def _write_png_through_view(path: str, rgba: np.ndarray, scene) -> None:
+def _write_through_view(path: str, rgba: np.ndarray, scene, force_png: bool) -> None:
+    """Blender's own writer, through the scene's colour management: in the scene's file
+    format, or (force_png) as an 8-bit RGBA PNG."""
     import bpy
     h, w = rgba.shape[:2]
     image = bpy.data.images.new("tessera-output", w, h, alpha=True, float_buffer=True)
     fmt = scene.render.image_settings
     saved = (fmt.file_format, fmt.color_mode, fmt.color_depth)
-    tmp = path + ".tmp.png"
+    tmp = path + ".tmp" + os.path.splitext(path)[1]
     try:
         # Blender's float buffers are premultiplied, rows bottom first
         image.pixels.foreach_set(np.ascontiguousarray(rgba[::-1], np.float32).reshape(-1))
-        fmt.file_format, fmt.color_mode, fmt.color_depth = "PNG", "RGBA", "8"
+        if force_png:
+            fmt.file_format, fmt.color_mode, fmt.color_depth = "PNG", "RGBA", "8"
         try:
             image.save_render(tmp, scene=scene)
         except RuntimeError as exc:
@@ -70,7 +89,8 @@ def _write_png_through_view(path: str, rgba: np.ndarray, scene) -> None:
         except OSError as exc:
             raise OSError(f"cannot write {path!r}: {exc.strerror or exc}") from None
     finally:
-        fmt.file_format, fmt.color_mode, fmt.color_depth = saved
+        if force_png:
+            fmt.file_format, fmt.color_mode, fmt.color_depth = saved
         bpy.data.images.remove(image)
         if os.path.exists(tmp):
             os.remove(tmp)

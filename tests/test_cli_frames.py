@@ -104,3 +104,50 @@ def test_png_goes_through_the_scenes_view_transform_as_blender_writes_it(tmp_pat
     if view[0] != "Standard":       # and it is not the Standard curve
         from tessera.core.color import linear_to_srgb
         assert np.abs(ours[..., :3] - linear_to_srgb(np.array([0.6, 0.7, 0.9]))).max() > 4 / 255
+
+
+@pytest.mark.parametrize("file_format,depth,ext", [("TIFF", "16", ".tif"), ("JPEG", "8", ".jpg")])
+def test_without_an_output_the_scenes_path_and_format_are_used_as_blender_does(
+        tmp_path, file_format, depth, ext):
+    # `blender -b scene.blend -f 2` writes render.frame_path(2) in the Output format,
+    # through the colour management: tessera render without -o does the same
+    blend = animated_blend(tmp_path / "anim.blend")
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    scene = bpy.context.scene
+    scene.camera.rotation_euler = (0, 0, 0)          # a constant world: known pixels
+    scene.view_settings.view_transform = "AgX"
+    settings = scene.render.image_settings
+    settings.file_format, settings.color_depth = file_format, depth
+    scene.render.filepath = "//frames/shot_"
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    from support.cycles_reference import configure_cycles
+    configure_cycles(scene, samples=1)
+    scene.view_settings.view_transform = "AgX"       # configure sets Standard
+    scene.render.filepath = str(tmp_path / "cycles" / "shot_")
+    scene.frame_set(2)
+    bpy.ops.render.render(write_still=True)
+    r = tessera("render", blend, "-f", "2", "--samples", "1", "--quiet")
+    assert r.returncode == 0, r.stderr
+    ours_path = tmp_path / "frames" / f"shot_0002{ext}"
+    assert ours_path.is_file(), sorted(p.name for p in tmp_path.rglob("*"))
+    ours = read_image(str(ours_path))
+    theirs = read_image(str(tmp_path / "cycles" / f"shot_{ext}"))    # a still: no number
+    assert ours.shape == theirs.shape
+    np.testing.assert_allclose(ours, theirs, atol=(1.5 if ext == ".tif" else 4.0) / 255)
+
+
+def test_a_multilayer_exr_scene_format_holds_the_passes(tmp_path):
+    blend = animated_blend(tmp_path / "anim.blend")
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    scene = bpy.context.scene
+    settings = scene.render.image_settings
+    settings.media_type = "MULTI_LAYER_IMAGE"
+    settings.file_format = "OPEN_EXR_MULTILAYER"
+    scene.view_layers[0].use_pass_z = True
+    scene.render.filepath = "//layers_"
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    r = tessera("render", blend, "--samples", "1", "--quiet")
+    assert r.returncode == 0, r.stderr
+    import OpenImageIO as oiio
+    spec = oiio.ImageInput.open(str(tmp_path / "layers_0001.exr")).spec()
+    assert {"ViewLayer.Combined.R", "ViewLayer.Depth.Z"} <= set(spec.channelnames)
