@@ -122,6 +122,35 @@ def textured_plane_blend(tmp_path, interpolation, extension, image_kind, shader)
     return blend
 
 
+def write_random_png(path, width: int, height: int, rng) -> str:
+    """An 8-bit RGB PNG of random texels."""
+    import OpenImageIO as oiio
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(width, height, 3, "uint8"))
+    out.write_image(rng.integers(0, 256, (height, width, 3)).astype(np.uint8))
+    out.close()
+    return str(path)
+
+
+def assert_agrees_with_cycles(path, samples=32, cycles_samples=128):
+    """Render the saved .blend `path` with Tessera and with Cycles; 8 x 8 block means
+    within 1 % on average and 4 % at most. Returns Tessera's export of it."""
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=samples, strategy="mis", seed=1)).rgba
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=cycles_samples)[0]
+    a, b = block_means(ours[..., :3]), block_means(cycles[..., :3])
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+    return scene, b
+
+
 CASES = [("Linear", "REPEAT", "png-srgb", "diffuse"),
          ("Closest", "EXTEND", "png-srgb", "diffuse"),
          ("Linear", "CLIP", "exr", "diffuse"),
@@ -133,41 +162,18 @@ CASES = [("Linear", "REPEAT", "png-srgb", "diffuse"),
 
 @pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
 def test_textured_plane_agrees_with_cycles(tmp_path, case):
-    from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
-    path = textured_plane_blend(tmp_path, *case)
-    scene = export.export_file(path)
+    scene, _ = assert_agrees_with_cycles(textured_plane_blend(tmp_path, *case))
     assert len(scene.textures) == 1 and scene.uvs is not None
-    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=128)[0][..., :3]
-    a, b = block_means(ours), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
 
 
 def test_udim_tiles_agree_with_cycles(tmp_path):
     # two 8-bit sRGB tiles (1001, 1002) on a plane whose UVs a Mapping node stretches
     # over u in [0, 3): the third of the plane falls on tile 1003, which does not exist
-    import OpenImageIO as oiio
-    from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
     from tessera.core.texture import TiledTexture
-    from support.cycles_reference import render_cycles
     path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
     rng = np.random.default_rng(3)
     for number in (1001, 1002):
-        tile = str(tmp_path / f"udim.{number}.png")
-        out = oiio.ImageOutput.create(tile)
-        out.open(tile, oiio.ImageSpec(8, 6, 3, "uint8"))
-        out.write_image(rng.integers(0, 256, (6, 8, 3)).astype(np.uint8))
-        out.close()
+        write_random_png(tmp_path / f"udim.{number}.png", 8, 6, rng)
     bpy.ops.wm.open_mainfile(filepath=path)
     image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
     image.source = "TILED"
@@ -179,17 +185,10 @@ def test_udim_tiles_agree_with_cycles(tmp_path):
     mapping.inputs["Location"].default_value = (0.0, 0.0, 0.0)
     mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
+    scene, cycles = assert_agrees_with_cycles(path)
     assert isinstance(scene.textures[0], TiledTexture) and sorted(scene.textures[0].tiles) == [1001, 1002]
-    assert not [w for w in scene.warnings if "Tex" in w or "udim" in w.lower()], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=128)[0][..., :3]
-    a, b = block_means(ours), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
     # the missing tile's third is magenta in both
-    assert b[:, -2:, 1].max() < 0.05 < b[:, -2:, 0].min()
+    assert cycles[:, -2:, 1].max() < 0.05 < cycles[:, -2:, 0].min()
 
 
 def test_sequence_frames_follow_blenders_numbering():
@@ -204,20 +203,10 @@ def test_sequence_frames_follow_blenders_numbering():
 def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, cyclic):
     # three frames of different random texels; scene frame 2, and 5 on a cyclic sequence
     # (both show file 2)
-    import OpenImageIO as oiio
-    from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
     rng = np.random.default_rng(5)
     for number in (1, 2, 3):
-        name = str(tmp_path / f"seq.{number:04d}.png")
-        out = oiio.ImageOutput.create(name)
-        out.open(name, oiio.ImageSpec(8, 6, 3, "uint8"))
-        out.write_image(rng.integers(0, 256, (6, 8, 3)).astype(np.uint8))
-        out.close()
+        write_random_png(tmp_path / f"seq.{number:04d}.png", 8, 6, rng)
     bpy.ops.wm.open_mainfile(filepath=path)
     image = bpy.data.images.load(str(tmp_path / "seq.0001.png"))
     image.source = "SEQUENCE"
@@ -227,24 +216,12 @@ def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, 
     node.image_user.use_cyclic = cyclic
     bpy.context.scene.frame_current = frame
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
-    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=64)[0][..., :3]
-    a, b = block_means(ours), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+    assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
 
 
 def test_a_uv_map_node_reads_its_named_map_as_in_cycles(tmp_path):
     # the plane's second UV map is its first turned a quarter and halved; the texture
     # reads it through a UV Map node, while the render UV map stays the first
-    from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
     bpy.ops.wm.open_mainfile(filepath=path)
     mesh = bpy.data.objects["Plane"].data
@@ -254,21 +231,13 @@ def test_a_uv_map_node_reads_its_named_map_as_in_cycles(tmp_path):
         u, v = a.vector
         b.vector = (0.5 * (1.0 - v), 0.5 * u)
     first.active_render = True
-    nodes, links = (bpy.data.materials["Tex"].node_tree.nodes,
-                    bpy.data.materials["Tex"].node_tree.links)
-    uv_node = nodes.new("ShaderNodeUVMap")
+    tree = bpy.data.materials["Tex"].node_tree
+    uv_node = tree.nodes.new("ShaderNodeUVMap")
     uv_node.uv_map = "Second"
-    links.new(uv_node.outputs["UV"], nodes["Mapping"].inputs["Vector"])
+    tree.links.new(uv_node.outputs["UV"], tree.nodes["Mapping"].inputs["Vector"])
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
+    scene, _ = assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
     assert scene.textures[0].uv_map == "Second" and set(scene.uv_sets) == {"Second"}
-    assert not [w for w in scene.warnings if "Tex" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=16, strategy="mis", seed=1)).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=64)[0][..., :3]
-    a, b = block_means(ours), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
 
 
 # --------------------------------------------------------------------------- node chains

@@ -128,10 +128,8 @@ def test_the_bake_is_kept_where_the_settings_say_and_an_unwritable_cache_warns_o
     assert render(folder) == []          # read back from that folder
 
 
-def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
+def grey_set():
+    """A grey Principled sphere on a large plane, and the camera."""
     camera()
     bpy.ops.mesh.primitive_plane_add(size=20)
     bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(0, 0, 1.0))
@@ -141,6 +139,13 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     for obj in bpy.data.objects:
         if obj.type == "MESH":
             obj.data.materials.append(mat)
+
+
+def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    grey_set()
     world = bpy.data.worlds.new("Sky")
     bpy.context.scene.world = world
     sky = world.node_tree.nodes.new("ShaderNodeTexSky")
@@ -167,15 +172,7 @@ def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles
     from tessera.addon.pipeline import render_scene
     from tessera.core.settings import RenderSettings
     from support.cycles_reference import render_cycles
-    camera()
-    bpy.ops.mesh.primitive_plane_add(size=20)
-    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(0, 0, 1.0))
-    bpy.ops.object.shade_smooth()
-    mat = bpy.data.materials.new("Grey")
-    mat.node_tree.nodes["Principled BSDF"].distribution = "GGX"
-    for obj in bpy.data.objects:
-        if obj.type == "MESH":
-            obj.data.materials.append(mat)
+    grey_set()
     world = forest_world(False)
     nodes, links = world.node_tree.nodes, world.node_tree.links
     backdrop = nodes.new("ShaderNodeBackground")
