@@ -143,7 +143,8 @@ class CameraSampleShader:
             params = params.expand()
             total = np.zeros((h.size, 3))
             # the diffuse lobe's share of total, for the Diffuse and Glossy Direct passes
-            diffuse = np.zeros((h.size, 3)) if "Diffuse Direct" in extra else None
+            diffuse = (np.zeros((h.size, 3)) if {"Diffuse Direct", "Glossy Direct"} & set(extra)
+                       else None)
             k = self.strategy.light_samples
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             step = max(1, _DIRECTIONS_PER_CHUNK // k)
@@ -201,10 +202,10 @@ class CameraSampleShader:
                 contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib, RAY_PATH)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
-            if diffuse is not None:
+            if "Diffuse Direct" in extra:
                 extra["Diffuse Direct"][h] = diffuse
             if "Glossy Direct" in extra:         # what the diffuse lobe did not reflect
-                extra["Glossy Direct"][h] = total - (0.0 if diffuse is None else diffuse)
+                extra["Glossy Direct"][h] = total - diffuse
             # emission is seen along camera rays (from either side, as Cycles' Emission)
             if self.has_emission:
                 emitted = sc.materials.emission[sc.material_ids[tri]]

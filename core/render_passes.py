@@ -82,9 +82,8 @@ class PassFilm:
         self.names = requested(names)
         self.values = {n: np.zeros((height, width, PASSES[n].width)) for n in self.names
                        if n != "Debug Sample Count"}
-        for n in self.names:
-            if PASSES[n].first_sample and n == "Depth":
-                self.values[n][:] = BACKGROUND_DEPTH
+        if "Depth" in self.values:      # a pixel no sample reached sees the world
+            self.values["Depth"][:] = BACKGROUND_DEPTH
 
     def add(self, rows, cols, samples: dict, count_before: np.ndarray, first: bool) -> None:
         """Pixels (rows, cols) take m samples: samples[name] (n, m, width) per pass.

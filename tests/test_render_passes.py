@@ -207,6 +207,20 @@ def test_every_pass_agrees_with_cycles(cycles_passes):
     np.testing.assert_array_equal(ours["Debug Sample Count"], cycles["Debug Sample Count"])
 
 
+def test_glossy_direct_alone_is_the_same_pass(cycles_passes):
+    # asked for without Diffuse Direct, the glossy light is still only the glossy light
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    path, _ = cycles_passes
+    scene = export.export_file(path)
+    settings = RenderSettings(samples=2, strategy="mis", seed=1)
+    alone = render_scene(scene, settings, passes=["Glossy Direct"]).passes
+    both = render_scene(scene, settings, passes=["Glossy Direct", "Diffuse Direct"]).passes
+    assert set(alone) == {"Glossy Direct", "Glossy Color"}
+    np.testing.assert_array_equal(alone["Glossy Direct"], both["Glossy Direct"])
+
+
 def test_the_environment_pass_is_written_with_a_transparent_film_too(cycles_passes):
     # as Cycles: the film's alpha leaves the world out of Combined, not out of its pass
     from tessera.addon import export
