@@ -539,7 +539,7 @@ def _cell_moments_compiled(tris, solid_angles, K, S, g0, g1, share, environment,
     peaks = pyramid.peaks[level] if use_lum else np.zeros((1, 1), np.float32)
     convolution_maps_compiled.cell_moments_kernel(
         start, end, flat, g1, share, np.ascontiguousarray(solid_angles, np.float64), K, S,
-        environment._matrix, environment.location, environment._identity, image, peaks,
+        *environment.mapping, image, peaks,
         use_lum, PEAK_RATIO, float(peak_floor),
         use_lum and level > 0, mean, cov, energy, peaky)
     if not use_lum:

@@ -82,6 +82,12 @@ class Environment:
         return self.image is None
 
     @property
+    def mapping(self) -> tuple[np.ndarray, np.ndarray, bool]:
+        """(matrix (3, 3), location (3,), identity) of the Mapping node as to_map applies
+        it, for compiled loops that map directions themselves."""
+        return self._matrix, self.location, self._identity
+
+    @property
     def is_rotation_only(self) -> bool:
         """True when the Mapping node preserves solid angle (map <-> world by a rotation)."""
         return self._orthogonal
