@@ -67,7 +67,7 @@ def export_scene(depsgraph, disk=None) -> Scene:
     world = _export_world(scene_eval, log, disk)
     materials = _MaterialTable(log, scene_eval.frame_current)
     (positions, normals, material_ids, object_ids, names, uvs, tangents, flags,
-     pass_indices) = _export_geometry(depsgraph, materials, log)
+     pass_indices, frames) = _export_geometry(depsgraph, materials, log)
     flags = _concat(flags, (0,), np.uint8)
     if not positions:
         log(f"scene {scene_eval.name!r} has no visible mesh geometry")
@@ -85,6 +85,9 @@ def export_scene(depsgraph, disk=None) -> Scene:
              if materials.textures or getattr(depsgraph.view_layer, "use_pass_uv", False)
              else None),
         uv_sets=_named_uv_sets(uvs) if materials.textures else {},
+        # object frames only for textures that read Object or Generated coordinates
+        **(dict(zip(("object_to_local", "object_texspace"), _object_frames(frames)))
+           if any(t.coordinates != "UV" for t in materials.textures) else {}),
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
                   if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
                   else None),
@@ -204,7 +207,8 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         group = groups.get(key)
         if group is None:
             group = groups[key] = _Group(_local_geometry(obj, log), obj.original.as_pointer(),
-                                         fallback=obj.type != "MESH")
+                                         fallback=obj.type != "MESH",
+                                         texspace=_texspace(obj))
         if obj.type == "MESH" and obj.original.type != "MESH":
             meshed.add(obj.original.as_pointer())
         group.matrices.append(np.array(inst.matrix_world, np.float64))
@@ -214,10 +218,13 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
 
     positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags = (
         [], [], [], [], [], [], [], [])
+    frames = []         # per object id: (object-to-world matrix, texture space), see Scene
     for group in groups.values():
         if group.fallback and group.source in meshed:
             continue
-        for pos, nrm, ids, labels, uv, tan, flags in group.transformed(slots, materials, log):
+        for pos, nrm, ids, instances, uv, tan, flags in group.transformed(slots, materials, log):
+            labels = [label for label, _ in instances]
+            frames.extend((matrix, group.texspace) for _, matrix in instances)
             positions.append(pos)
             ray_flags.append(flags)
             normals.append(nrm)
@@ -230,7 +237,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
                                         pos.shape[0] // len(labels)))
             names.extend(labels)
     return (positions, normals, material_ids, object_ids, names, uvs, tangents, ray_flags,
-            [pass_indices[n] for n in names])
+            [pass_indices[n] for n in names], frames)
 
 
 class _Group:
@@ -238,8 +245,9 @@ class _Group:
 
     CHUNK = 1 << 20  # triangles transformed at once: bounds the float64 temporaries
 
-    def __init__(self, geometry, source: int, fallback: bool):
+    def __init__(self, geometry, source: int, fallback: bool, texspace=None):
         self.geometry, self.source, self.fallback = geometry, source, fallback
+        self.texspace = texspace        # (location, size) of Generated coordinates
         self.matrices, self.slots, self.labels = [], [], []
 
     def transformed(self, slots: dict, materials: "_MaterialTable", log):
@@ -301,7 +309,8 @@ class _Group:
                     tan[mirror] = tan[mirror][:, :, [0, 2, 1]]
             yield (pos.reshape(-1, 3, 3).astype(np.float32),
                    nrm.reshape(-1, 3, 3).astype(np.float32),
-                   ids.reshape(-1).astype(np.int32), [self.labels[i] for i in sel],
+                   ids.reshape(-1).astype(np.int32),
+                   [(self.labels[i], m[i]) for i in sel],
                    {k: v.reshape(-1, 3, 2).astype(np.float32) for k, v in uv.items()},
                    None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32),
                    np.repeat(np.array([slots[self.slots[i]][1] for i in sel], np.uint8),
@@ -421,6 +430,25 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps
             mesh.loops.foreach_get("bitangent_sign", sign)
             tan = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
     return pos, nrm, slots, uv, tan
+
+
+def _texspace(obj):
+    """(location, size) of the object's texture space (Generated coordinates map it to
+    [0, 1]^3; auto texture space: its bounding box)."""
+    data = obj.data
+    loc = getattr(data, "texspace_location", None)
+    size = getattr(data, "texspace_size", None)
+    if loc is None or size is None:
+        return np.zeros(3), np.ones(3)
+    return np.array(loc, np.float64), np.array(size, np.float64)
+
+
+def _object_frames(frames: list) -> tuple[np.ndarray, np.ndarray]:
+    """Per object id: (objects, 3, 4) its world-to-object transform, and (objects, 2, 3)
+    its texture space's location and size."""
+    to_local = np.array([np.linalg.inv(matrix)[:3] for matrix, _ in frames], np.float64)
+    texspace = np.array([np.stack(t) for _, t in frames], np.float64)
+    return to_local.reshape(-1, 3, 4), texspace.reshape(-1, 2, 3)
 
 
 def _named_uv_sets(chunks: list) -> dict:
@@ -727,11 +755,11 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     if interpolation not in INTERPOLATIONS:
         log(f"{owner}: Image Texture {node.name!r} {interpolation} interpolation is read as Linear")
         interpolation = "Linear"
-    rotation, scale, location, uv_map = _uv_mapping(owner, node, log)
+    rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log)
     image = node.image
     user = node.image_user
     key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
-           location.tobytes(), uv_map, (user.frame_duration, user.frame_start,
+           location.tobytes(), uv_map, coordinates, (user.frame_duration, user.frame_start,
                                         user.frame_offset, user.use_cyclic)
            if image.source == "SEQUENCE" else None)
 
@@ -742,24 +770,25 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
                                      name=f"{image.name} {n}")
                      for n, (pixels, srgb) in image_files.udim_tiles(image, owner, log).items()}
             return TiledTexture(tiles, rotation=rotation, scale=scale, location=location,
-                                name=image.name, uv_map=uv_map)
+                                name=image.name, uv_map=uv_map, coordinates=coordinates)
         pixels, srgb = table.image_data(image, owner, user)
         return ImageTexture(pixels, interpolation=interpolation, extension=node.extension,
                             rotation=rotation, scale=scale, location=location,
-                            srgb_encoded=srgb, name=image.name, uv_map=uv_map)
+                            srgb_encoded=srgb, name=image.name, uv_map=uv_map,
+                            coordinates=coordinates)
     return table.texture_id(key, make)
 
 
 def _uv_mapping(owner: str, tex, log):
-    """Rotation, scale and location (POINT form) of the texture's Vector, and the UV map
-    it reads ("": the render one, else a UV Map node's), optionally through a Mapping
-    node."""
+    """Rotation, scale and location (POINT form) of the texture's Vector, the UV map it
+    reads ("": the render one, else a UV Map node's) and its coordinates ("UV", or a
+    Texture Coordinate's "Object" or "Generated"), optionally through a Mapping node."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
     src = follow(tex.inputs["Vector"])
     if src is None:
-        return eye, ones, zeros, ""
+        return eye, ones, zeros, "", "UV"
     node, sock = src
-    mapping, uv_map = None, ""
+    mapping, uv_map, coordinates = None, "", "UV"
     if node.type == "MAPPING" and not node.mute:
         mapping, src = node, follow(node.inputs["Vector"])
         node, sock = src if src is not None else (None, None)
@@ -767,11 +796,16 @@ def _uv_mapping(owner: str, tex, log):
         log(f"{owner}: Mapping {mapping.name!r} has no Vector input; reading the UV map")
     elif node.type == "UVMAP":
         uv_map = node.uv_map
+    elif node.type == "TEX_COORD" and sock.name in ("Object", "Generated"):
+        coordinates = sock.name
+        if sock.name == "Object" and node.object is not None:
+            log(f"{owner}: Texture Coordinate {node.name!r} reads object "
+                f"{node.object.name!r}'s space; the shaded object's own is used")
     elif not (node.type == "TEX_COORD" and sock.name == "UV"):
         log(f"{owner}: {node.type} {sock.name} coordinates for {tex.name!r} are not "
             "supported; reading the UV map")
     if mapping is None:
-        return eye, ones, zeros, uv_map
+        return eye, ones, zeros, uv_map, coordinates
     if mapping.vector_type != "POINT":
         log(f"{owner}: Mapping {mapping.name!r} of type {mapping.vector_type} is read as POINT")
     v = {}
@@ -784,7 +818,7 @@ def _uv_mapping(owner: str, tex, log):
                 "using its value")
         v[key] = np.array(s.default_value, np.float64)
     rot = np.array(mathutils.Euler(v.get("Rotation", zeros)).to_matrix(), np.float64)
-    return rot, v.get("Scale", ones), v.get("Location", zeros), uv_map
+    return rot, v.get("Scale", ones), v.get("Location", zeros), uv_map, coordinates
 
 
 def _rgb(v) -> tuple:

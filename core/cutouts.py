@@ -17,7 +17,7 @@ import numpy as np
 
 from .rng import mix64
 from .scene import RAY_CAMERA, RAY_SHADOW
-from .shader_graph import Context, as_value, points_uv
+from .shader_graph import as_value, point_context
 
 MAX_CROSSINGS = 8
 # rays that continue a path (a BSDF sample, a mirror's reflection): every object stops
@@ -68,8 +68,8 @@ class Cutouts:
         for m in np.unique(mat[self._graphed[mat]]):
             sel = np.flatnonzero(mat == m)
             w = np.stack([1.0 - u[sel] - v[sel], u[sel], v[sel]], axis=-1)
-            uv, uv_sets = points_uv(sc, w, prim[sel])
-            value = as_value(self.graphs[int(m)].evaluate(Context(uv, sc.textures, uv_sets)))
+            value = as_value(self.graphs[int(m)].evaluate(point_context(sc, w, prim[sel],
+                                                                       sc.textures)))
             out[sel] = np.clip(np.nan_to_num(value), 0.0, 1.0)
         return out
 

@@ -169,6 +169,11 @@ class Scene:
     object_ids: Optional[np.ndarray] = None  # (T,) int32 into object_names, if known
     # (len(object_names),) int32: each object's Pass Index (IndexOB); None: all 0
     object_pass_index: Optional[np.ndarray] = None
+    # per object id, for textures on Object or Generated coordinates (None: none reads
+    # them): (objects, 3, 4) world-to-object transform, and (objects, 2, 3) the texture
+    # space's location and size (Generated = (p - location + size) / (2 size))
+    object_to_local: Optional[np.ndarray] = None
+    object_texspace: Optional[np.ndarray] = None
     warnings: list = dataclasses.field(default_factory=list)     # collected by validate()
     suns: list = dataclasses.field(default_factory=list)         # core.sun.Sun lamps
     uvs: Optional[np.ndarray] = None  # (T, 3, 2) float32 UV per corner (the render UV map)
@@ -313,6 +318,14 @@ class Scene:
 
         self.positions, self.normals, self.material_ids = pos, nrm.astype(np.float32), mids
         self.object_ids = oids
+        for field, shape in (("object_to_local", (3, 4)), ("object_texspace", (2, 3))):
+            value = getattr(self, field)
+            if value is not None:
+                value = np.asarray(value, np.float64)
+                if value.shape != (len(self.object_names),) + shape or oids is None:
+                    raise SceneError(f"{field} must have shape {(len(self.object_names),) + shape}"
+                                     " beside object_ids")
+                setattr(self, field, value)
         if self.object_pass_index is not None:
             index = np.asarray(self.object_pass_index, np.int32).reshape(-1)
             if index.shape[0] != len(self.object_names):

@@ -37,6 +37,9 @@ class Context:
     textures: list                  # the scene's core.texture.ImageTexture
     # {name: (n, 2)} other UV maps at the points, for textures that read one (uv_map)
     uv_sets: dict = dataclasses.field(default_factory=dict)
+    # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known
+    object_coords: np.ndarray | None = None
+    generated: np.ndarray | None = None
     # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
     tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
     sign: np.ndarray | None = None          # (n,) the bitangent's sign
@@ -48,7 +51,13 @@ class Context:
         return self.uv.shape[0]
 
     def uv_of(self, texture) -> np.ndarray:
-        """The UV map `texture` reads at the points: its named one, else the render one."""
+        """The vectors `texture` reads at the points: Object or Generated coordinates
+        (n, 3), or its UV map (n, 2), its named one or else the render one."""
+        kind = getattr(texture, "coordinates", "UV")
+        if kind == "Object" and self.object_coords is not None:
+            return self.object_coords
+        if kind == "Generated" and self.generated is not None:
+            return self.generated
         name = getattr(texture, "uv_map", "")
         return self.uv_sets[name] if name and name in self.uv_sets else self.uv
 
@@ -355,13 +364,25 @@ def texture_indices(node) -> list:
             for t in texture_indices(v)]
 
 
-def points_uv(scene, w: np.ndarray, tri: np.ndarray):
-    """(render UV (n, 2), {name: (n, 2)} of the named maps) at points with barycentrics w
-    (n, 3) on triangles tri; UV (0, 0) without a UV map."""
+def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Context":
+    """The Context of points with barycentrics w (n, 3) on triangles tri: their render UV
+    (0, 0 without a UV map), the named UV maps, and, when the scene keeps object frames,
+    the Object (object-space position) and Generated (its texture space mapped to
+    [0, 1]^3) coordinates."""
     uv = (np.zeros((tri.size, 2)) if scene.uvs is None
           else interpolated(w, scene.uvs.take(tri, axis=0)))
-    return uv, {name: interpolated(w, v.take(tri, axis=0))
-                for name, v in (scene.uv_sets or {}).items()}
+    uv_sets = {name: interpolated(w, v.take(tri, axis=0))
+               for name, v in (scene.uv_sets or {}).items()}
+    ctx = Context(uv, textures, uv_sets)
+    if scene.object_to_local is not None and scene.object_ids is not None:
+        obj = scene.object_ids[tri]
+        world = interpolated(w, scene.positions.take(tri, axis=0))
+        m = scene.object_to_local[obj]
+        ctx.object_coords = np.einsum("nij,nj->ni", m[:, :, :3], world) + m[:, :, 3]
+        location, size = scene.object_texspace[obj, 0], scene.object_texspace[obj, 1]
+        size = np.where(size != 0, size, 1.0)
+        ctx.generated = (ctx.object_coords - location + size) / (2.0 * size)
+    return ctx
 
 
 class MaterialInputs:
@@ -388,8 +409,7 @@ class MaterialInputs:
                 continue
             sel = np.flatnonzero(material_of == mat)
             w, tri = bary.take(sel, axis=0), triangles[sel]
-            uv, uv_sets = points_uv(scene, w, tri)
-            ctx = Context(uv, self.textures, uv_sets)
+            ctx = point_context(scene, w, tri, self.textures)
             for name, node in graphs.items():
                 if name in ("normal", "alpha"):     # alpha: core/cutouts.py
                     continue

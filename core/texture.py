@@ -43,6 +43,9 @@ class ImageTexture:
     srgb_encoded: bool = False
     name: str = "texture"
     uv_map: str = ""        # the UV map a UV Map node names; "" for the render UV map
+    # what the Vector reads: "UV", or the Texture Coordinate's "Object" or "Generated"
+    # (then lookups take (n, 3) vectors, and the flat projection reads their x and y)
+    coordinates: str = "UV"
 
     def __post_init__(self):
         px = np.asarray(self.pixels, np.float32)
@@ -77,12 +80,18 @@ class ImageTexture:
     def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
         """(n,) float32 alpha (1 for an image without one)."""
         if not self.has_alpha:
-            return np.ones(np.asarray(uv).reshape(-1, 2).shape[0], np.float32)
+            return np.ones(_vectors(uv).shape[0], np.float32)
         return self.lookup_rgba(uv)[:, 3]
 
     def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
-        """(n, 2) UV -> (n, C) float32: RGB linear (decoded after the blend), and alpha."""
-        u, v = _mapped(self, uv) if self._mapped else np.asarray(uv, np.float64).reshape(-1, 2).T
+        """(n, 2) UV (or (n, 3) vectors) -> (n, C) float32: RGB linear (decoded after the
+        blend), and alpha."""
+        if self._mapped:
+            u, v = _mapped(self, uv)
+        else:                           # UVs, or vectors whose x and y the projection reads
+            a = np.asarray(uv, np.float64)
+            a = a.reshape(-1, a.shape[-1])
+            u, v = a[:, 0], a[:, 1]
         bad = ~(np.isfinite(u) & np.isfinite(v))
         u, v = np.where(bad, 0.0, u), np.where(bad, 0.0, v)
         H, W = self.height, self.width
@@ -141,6 +150,7 @@ class TiledTexture:
     location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
     name: str = "texture"
     uv_map: str = ""
+    coordinates: str = "UV"
 
     def __post_init__(self):
         if not self.tiles or any(not 1001 <= int(n) <= 1100 for n in self.tiles):
@@ -155,7 +165,7 @@ class TiledTexture:
 
     def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
         return self.lookup_rgba(uv)[:, 3] if self.has_alpha else np.ones(
-            np.asarray(uv).reshape(-1, 2).shape[0], np.float32)
+            _vectors(uv).shape[0], np.float32)
 
     def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
         u, v = _mapped(self, uv)
@@ -178,10 +188,18 @@ class TiledTexture:
         return out
 
 
+def _vectors(uv: np.ndarray) -> np.ndarray:
+    """(n, 3) float64 texture vectors from (n, 2) UVs (w = 0) or (n, 3) vectors."""
+    uv = np.asarray(uv, np.float64)
+    if uv.ndim == 2 and uv.shape[1] == 3:
+        return uv
+    uv = uv.reshape(-1, 2)
+    return np.concatenate([uv, np.zeros((uv.shape[0], 1))], axis=1)
+
+
 def _mapped(texture, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u, v) float64 after the texture's Mapping node (POINT: R (uv * scale) + location)."""
-    uv = np.asarray(uv, np.float64).reshape(-1, 2)
-    p = np.stack([uv[:, 0], uv[:, 1], np.zeros(uv.shape[0])], axis=-1) * texture.scale
+    """(u, v) float64 after the texture's Mapping node (POINT: R (v * scale) + location)."""
+    p = _vectors(uv) * texture.scale
     p = p @ np.asarray(texture.rotation, np.float64).T + texture.location
     return p[:, 0], p[:, 1]
 

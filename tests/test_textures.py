@@ -240,6 +240,26 @@ def test_a_uv_map_node_reads_its_named_map_as_in_cycles(tmp_path):
     assert scene.textures[0].uv_map == "Second" and set(scene.uv_sets) == {"Second"}
 
 
+@pytest.mark.parametrize("coordinates", ["Generated", "Object"])
+def test_generated_and_object_coordinates_agree_with_cycles(tmp_path, coordinates):
+    # the texture reads the Texture Coordinate's Generated or Object vector (through the
+    # Mapping node) on a plane turned, moved and scaled in the world: object space, not
+    # world space, and Generated maps the plane's bounding box to [0, 1]
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler = (0.0, 0.0, math.radians(25))
+    plane.location, plane.scale = (0.15, -0.1, 0.0), (1.3, 1.1, 1.0)
+    for corner in plane.data.uv_layers.active.uv:     # UVs that differ from Generated
+        corner.vector = (0.3 + 0.4 * corner.vector[0], 0.6 * corner.vector[1])
+    tree = bpy.data.materials["Tex"].node_tree
+    coords = next(n for n in tree.nodes if n.type == "TEX_COORD")
+    tree.links.new(coords.outputs[coordinates], tree.nodes["Mapping"].inputs["Vector"])
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene, _ = assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
+    assert scene.textures[0].coordinates == coordinates and scene.object_to_local is not None
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
