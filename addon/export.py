@@ -15,9 +15,9 @@ import bpy
 import mathutils
 import numpy as np
 
-from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_DEFAULT, RAY_HOLDOUT,
-                          RAY_SHADOW, Camera, Materials, Scene, SceneError, World,
-                          default_material)
+from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_CATCHER, RAY_DEFAULT,
+                          RAY_HOLDOUT, RAY_SHADOW, Camera, Materials, Scene, SceneError,
+                          World, default_material)
 from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
@@ -200,7 +200,8 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         if slot_key not in slots:
             flags = ((RAY_CAMERA if obj.visible_camera else 0)
                      | (RAY_SHADOW if obj.visible_shadow else 0)
-                     | (RAY_HOLDOUT if obj.is_holdout else 0))
+                     | (RAY_HOLDOUT if obj.is_holdout else 0)
+                     | (RAY_CATCHER if getattr(obj, "is_shadow_catcher", False) else 0))
             slots[slot_key] = ([s.material.original if s.material else None
                                 for s in obj.material_slots], flags)
         key = _geometry_key(obj)
@@ -329,8 +330,6 @@ def _hidden_for_render(inst, parent) -> bool:
 
 
 def _report_visibility(obj, label: str, log) -> None:
-    if getattr(obj, "is_shadow_catcher", False):
-        log(f"object {label!r} is a shadow catcher: not supported, rendered as a plain surface")
     linking = getattr(obj, "light_linking", None)
     if linking is not None and (linking.receiver_collection or linking.blocker_collection):
         log(f"object {label!r}: light linking is ignored (every light reaches every surface)")

@@ -15,9 +15,12 @@ PASS_SWITCHES = {"Depth": "use_pass_z", "Position": "use_pass_position", "UV": "
 
 
 def render_passes(view_layer) -> list[str]:
-    """The core/render_passes.py passes this view layer asks for (the sample count is
-    the switch Cycles' own panel shows, on the view layer's Cycles settings)."""
+    """The core/render_passes.py passes this view layer asks for (the sample count and the
+    shadow catcher are switches on the view layer's Cycles settings, as in Cycles' panel)."""
     names = [n for n, switch in PASS_SWITCHES.items() if getattr(view_layer, switch, False)]
-    if getattr(getattr(view_layer, "cycles", None), "pass_debug_sample_count", False):
-        names.append("Debug Sample Count")
+    cycles = getattr(view_layer, "cycles", None)
+    for name, switch in (("Debug Sample Count", "pass_debug_sample_count"),
+                         ("Shadow Catcher", "use_pass_shadow_catcher")):
+        if getattr(cycles, switch, False):
+            names.append(name)
     return names

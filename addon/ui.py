@@ -172,6 +172,8 @@ class TESSERA_PT_passes(_TesseraPanel, bpy.types.Panel):
                        "use_pass_glossy_direct", "use_pass_glossy_color",
                        "use_pass_emit", "use_pass_environment"):
             col.prop(layer, switch)
+        if hasattr(layer, "cycles"):
+            col.prop(layer.cycles, "use_pass_shadow_catcher")
         layout.prop(p, "use_denoising_passes")
 
 

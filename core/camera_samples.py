@@ -19,12 +19,12 @@ from .cutouts import RAY_PATH, Cutouts
 from .environment import Environment
 from .render_passes import BACKGROUND_DEPTH, PASSES
 from .sample_pattern import SampleNumbers
-from .scene import RAY_HOLDOUT, RAY_SHADOW
+from .scene import RAY_CATCHER, RAY_HOLDOUT, RAY_SHADOW
 from .shader_graph import MaterialInputs
 from .shading import ShadingPoints
 from .strategies import DIMS_PER_TECHNIQUE, estimate, technique_dims
 from .sun import Sky
-from .tracing import surface_at
+from .tracing import Tracer, surface_at
 
 # points shaded together are capped so that per-point region tables (points x triangles)
 # stay near this many entries: bounded memory (tens of MB per thread). Not smaller: each
@@ -81,6 +81,11 @@ class CameraSampleShader:
         # a roughness texture may reach 0 (a mirror) wherever it likes
         self.has_delta = bool(np.any(brdf.has_delta_lobe(self.params_table))) or any(
             "roughness" in g for g in scene.materials.graphs)
+        # the shadow catchers alone: what the light they receive would be without the rest
+        catchers = (None if scene.ray_flags is None
+                    else np.flatnonzero(scene.ray_flags & RAY_CATCHER))
+        self.catcher_tracer = (Tracer(scene.positions[catchers], scene.extent())
+                               if catchers is not None and catchers.size else None)
         m = np.asarray(scene.camera.matrix_world, np.float64)
         self._camera_origin = m[:3, 3]
         self._camera_forward = -m[:3, 2] / np.linalg.norm(m[:3, 2])   # for the Depth pass
@@ -113,16 +118,23 @@ class CameraSampleShader:
         miss = ~hits.hit
         if not self.settings.transparent_background:
             value[miss] = self.sky.camera_radiance(dirs[miss])
-        if "Environment" in extra:      # written with a transparent film too, as Cycles does
-            extra["Environment"][miss] = (self.sky.camera_radiance(dirs[miss])
-                                          if self.settings.transparent_background
-                                          else value[miss])
+        if "Environment" in extra or "catcher light" in extra:
+            # written with a transparent film too, as Cycles does
+            world = (self.sky.camera_radiance(dirs[miss])
+                     if self.settings.transparent_background else value[miss])
+            for name in ("Environment", "catcher light", "catcher free light"):
+                if name in extra:
+                    extra[name][miss] = world
         holdout = np.zeros(m, bool)
+        catcher = np.zeros(m, bool)
         if sc.ray_flags is not None:    # a holdout is a hole in the frame: no colour, alpha 0
-            holdout[hits.hit] = (sc.ray_flags[hits.prim[hits.hit]] & RAY_HOLDOUT) != 0
+            flags = sc.ray_flags[hits.prim[hits.hit]]
+            holdout[hits.hit] = (flags & RAY_HOLDOUT) != 0
+            # and so is a shadow catcher, whose shadows are the Shadow Catcher pass
+            catcher[hits.hit] = (flags & RAY_CATCHER) != 0
         # the sample's alpha: with a transparent film the world is a hole too
         opaque = hits.hit if self.settings.transparent_background else np.ones(m, bool)
-        coverage = (opaque & ~holdout).astype(np.float64)
+        coverage = (opaque & ~holdout & ~catcher).astype(np.float64)
         shadow_rays = 0
         h = np.nonzero(hits.hit)[0]
         if h.size:
@@ -145,6 +157,10 @@ class CameraSampleShader:
             # the diffuse lobe's share of total, for the Diffuse and Glossy Direct passes
             diffuse = (np.zeros((h.size, 3)) if {"Diffuse Direct", "Glossy Direct"} & set(extra)
                        else None)
+            # on shadow catchers, the light that would arrive without the other objects
+            free = (np.zeros((h.size, 3)) if "catcher light" in extra and catcher[h].any()
+                    else None)
+            catchers = self.catcher_tracer
             k = self.strategy.light_samples
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             step = max(1, _DIRECTIONS_PER_CHUNK // k)
@@ -168,9 +184,10 @@ class CameraSampleShader:
                                                estimate(self.strategy, points, self.sky, u_dir)):
                     lambert = None if diffuse is None else _diffuse_part(points, wi, contrib)
                     if fused:
+                        also = ([] if lambert is None else [(diffuse[part], lambert, None)]) + (
+                            [] if free is None else [(free[part], contrib, catchers)])
                         shadow_rays += self._add_visible_compiled(
-                            total[part], position[part], ng[part], wi, contrib,
-                            None if lambert is None else (diffuse[part], lambert))
+                            total[part], position[part], ng[part], wi, contrib, also)
                         continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
@@ -178,6 +195,10 @@ class CameraSampleShader:
                     total[part] += seen.reshape(-1, k, 3).mean(axis=1)
                     if lambert is not None:
                         diffuse[part] += _where_seen(seen, lambert).reshape(-1, k, 3).mean(axis=1)
+                    if free is not None:
+                        free[part] += self._visible(origin, normal_g, wi.reshape(-1, 3),
+                                                    contrib.reshape(-1, 3), kind, catchers
+                                                    ).reshape(-1, k, 3).mean(axis=1)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 for sun in self.sky.delta_suns:
                     # no direction sampler hits a delta light: its term, exactly, once
@@ -188,6 +209,9 @@ class CameraSampleShader:
                     if diffuse is not None:
                         diffuse[part] += _where_seen(seen, brdf.diffuse_value_prepared(
                             points.bsdf, wi)[:, 0] * sun.strength)
+                    if free is not None:
+                        free[part] += self._visible(position[part], ng[part], wi[:, 0], contrib,
+                                                    RAY_SHADOW, catchers)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 albedo[h[part]] = brdf.albedo_prepared(points.bsdf)[:, 0]
                 if "Diffuse Color" in extra or "Glossy Color" in extra:
@@ -201,11 +225,17 @@ class CameraSampleShader:
                 wi, throughput, mask = wi[:, 0], throughput[:, 0], mask[:, 0]
                 contrib = np.where(mask[:, None], throughput * self.sky.radiance(wi), 0.0)
                 total += self._visible(position, ng, wi, contrib, RAY_PATH)
+                if free is not None:
+                    free += self._visible(position, ng, wi, contrib, RAY_PATH, catchers)
                 shadow_rays += int(np.count_nonzero(any3(contrib)))
             if "Diffuse Direct" in extra:
                 extra["Diffuse Direct"][h] = diffuse
             if "Glossy Direct" in extra:         # what the diffuse lobe did not reflect
                 extra["Glossy Direct"][h] = total - diffuse
+            if free is not None:
+                on = catcher[h]
+                extra["catcher light"][h[on]] = total[on]
+                extra["catcher free light"][h[on]] = free[on]
             # emission is seen along camera rays (from either side, as Cycles' Emission)
             if self.has_emission:
                 emitted = sc.materials.emission[sc.material_ids[tri]]
@@ -215,12 +245,12 @@ class CameraSampleShader:
             value[h] = total
             normal[h] = ns
             self._data_passes(extra, h, tri, position, surface.bary)
-        value[holdout] = 0.0
+        value[holdout | catcher] = 0.0
         # non-finite values never reach the image (a guard; each stage already avoids them)
         value = np.where(np.isfinite(value), value, 0.0)
         for name, v in extra.items():
-            if PASSES[name].kind == "COLOR":
-                v[holdout] = 0.0
+            if PASSES[name].kind == "COLOR" and not PASSES[name].internal:
+                v[holdout | catcher] = 0.0
             np.nan_to_num(v, copy=False, nan=0.0, posinf=0.0, neginf=0.0)
         return value, albedo, normal, coverage, m, shadow_rays, extra
 
@@ -254,11 +284,12 @@ class CameraSampleShader:
         bounds = [0] + cuts + [n]
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
-    def _add_visible_compiled(self, total, position, ng, wi, contrib, also=None) -> int:
+    def _add_visible_compiled(self, total, position, ng, wi, contrib, also=()) -> int:
         """total (n, 3) += the mean over the K light samples of contrib (n, K, 3) where the
         shadow ray along wi (n, K, 3) escapes, by light_samples_compiled's kernels (no
-        cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3)), a part of
-        contrib added into total2 through the same shadow rays."""
+        cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3), tracer) each,
+        a part of contrib added into total2 where the same shadow rays escape `tracer`'s
+        geometry (None: the scene's)."""
         n, K = wi.shape[:2]
         origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
         index = np.empty(n * K, np.int64)
@@ -270,13 +301,15 @@ class CameraSampleShader:
             np.require(wi, np.float64, ("C", "W")), contrib, origins, dirs, index)
         blocked = self.tracer.occluded(origins[:m], dirs[:m])
         light_samples_compiled.add_unblocked_kernel(total, contrib, index[:m], blocked)
-        if also is not None:
+        for total2, part, tracer in also:
             light_samples_compiled.add_unblocked_kernel(
-                also[0], np.require(also[1], np.float64, ("C", "W")), index[:m], blocked)
+                total2, np.require(part, np.float64, ("C", "W")), index[:m],
+                blocked if tracer is None else tracer.occluded(origins[:m], dirs[:m]))
         return int(m)
 
-    def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW):
-        """contrib where the shadow ray along wi escapes to the world, else 0."""
+    def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW, tracer=None):
+        """contrib where the shadow ray along wi escapes to the world, else 0; `tracer`:
+        escapes that geometry only (opaque: its prims are not the scene's)."""
         lit = any3(contrib)
         active = np.flatnonzero(lit)
         if active.size == 0:
@@ -285,6 +318,9 @@ class CameraSampleShader:
             position, ng, wi = (a.take(active, axis=0) for a in (position, ng, wi))
         side = np.where(dot3(ng, wi) >= 0, 1.0, -1.0)[:, None]
         origin = self.tracer.spawn_origins(position, ng * side)
-        lit[active] = ~(self.tracer.occluded(origin, wi) if self.cutouts is None
-                        else self.cutouts.occluded(self.tracer, origin, wi, kind))
+        if tracer is not None:
+            lit[active] = ~tracer.occluded(origin, wi)
+        else:
+            lit[active] = ~(self.tracer.occluded(origin, wi) if self.cutouts is None
+                            else self.cutouts.occluded(self.tracer, origin, wi, kind))
         return np.where(lit[:, None], contrib, 0.0)

@@ -74,7 +74,11 @@ class Renderer:
                                 st.transparent_background, names)
         counters = {"camera_rays": 0, "shadow_rays": 0}
         lock = threading.Lock()
-        adaptive = AdaptiveSampling.for_settings(st, self.strategy.light_samples)
+        # a shadow catcher's pixels are 0 in the image, which adaptive sampling would stop
+        # at its minimum: its pass would stay that noisy
+        catching = "Shadow Catcher" in names and self.shader.catcher_tracer is not None
+        adaptive = (None if catching
+                    else AdaptiveSampling.for_settings(st, self.strategy.light_samples))
         # the pixels that take the next pass's samples; changed only between passes
         sampling = np.zeros((H, W), bool)
         sampling[ry0:ry1, rx0:rx1] = True

@@ -20,7 +20,11 @@ Tessera renders direct light only, so a pixel's Combined is, with an opaque film
   Index come from each pixel's first sample, not averaged (a depth averaged over an
   edge is a depth of nothing); where that sample sees the world, Depth is 1e10 and the
   others 0;
-- Debug Sample Count is the pixel's camera samples over the render's sample count.
+- Debug Sample Count is the pixel's camera samples over the render's sample count;
+- Shadow Catcher is, per channel, the light the shadow catchers receive over the light
+  they would receive without the other objects (1 where there is none): a sample on a
+  catcher adds its light with and without them, a sample of the world its radiance to
+  both, a sample on another object nothing (Cycles' ratio of passes).
 A holdout sample writes 0 to every colour pass.
 """
 from __future__ import annotations
@@ -39,6 +43,8 @@ class PassSpec:
     kind: str                    # Blender's pass type: COLOR, VECTOR, VALUE
     first_sample: bool = False   # the pixel's first sample, not the mean of all
     divided_by: str = ""         # shown divided by this pass (where it is not 0)
+    ratio_of: tuple = ()         # shown as the ratio of these two (1 where the second is 0)
+    internal: bool = False       # accumulated for another pass, never shown
 
     @property
     def width(self) -> int:
@@ -58,9 +64,12 @@ PASSES = {p.name: p for p in (
     PassSpec("Emission", "RGB", "COLOR"),
     PassSpec("Environment", "RGB", "COLOR"),
     PassSpec("Debug Sample Count", "X", "VALUE"),
+    PassSpec("Shadow Catcher", "RGB", "COLOR", ratio_of=("catcher light", "catcher free light")),
+    PassSpec("catcher light", "RGB", "COLOR", internal=True),
+    PassSpec("catcher free light", "RGB", "COLOR", internal=True),
 )}
-# what the camera samples compute for each pass (the sample count is the film's own)
-SHADED = tuple(n for n in PASSES if n != "Debug Sample Count")
+# what the camera samples compute (the sample count is the film's own, a ratio its parts')
+SHADED = tuple(n for n, p in PASSES.items() if n != "Debug Sample Count" and not p.ratio_of)
 
 
 def requested(names) -> tuple[str, ...]:
@@ -72,6 +81,7 @@ def requested(names) -> tuple[str, ...]:
         raise ValueError(f"unknown render pass {sorted(unknown)[0]!r}; Tessera writes "
                          + ", ".join(PASSES))
     names |= {PASSES[n].divided_by for n in names if PASSES[n].divided_by}
+    names |= {part for n in set(names) for part in PASSES[n].ratio_of}
     return tuple(n for n in PASSES if n in names)
 
 
@@ -81,7 +91,7 @@ class PassFilm:
     def __init__(self, height: int, width: int, names):
         self.names = requested(names)
         self.values = {n: np.zeros((height, width, PASSES[n].width)) for n in self.names
-                       if n != "Debug Sample Count"}
+                       if n in SHADED}
         if "Depth" in self.values:      # a pixel no sample reached sees the world
             self.values["Depth"][:] = BACKGROUND_DEPTH
 
@@ -105,8 +115,13 @@ class PassFilm:
         out = {}
         for name in self.names:
             spec = PASSES[name]
+            if spec.internal:
+                continue
             if name == "Debug Sample Count":
                 img = (count / max(1, total_samples))[..., None]
+            elif spec.ratio_of:
+                light, free = (self.values[n] for n in spec.ratio_of)
+                img = np.divide(light, free, out=np.ones_like(free), where=free != 0)
             elif spec.divided_by:
                 img = divide_even_color(self.values[name], self.values[spec.divided_by])
             else:

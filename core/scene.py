@@ -23,6 +23,7 @@ KIND_NAMES = {DIFFUSE: "diffuse", GLOSSY: "glossy", PRINCIPLED: "principled"}
 
 # Scene.ray_flags bits: seen by camera rays, casts shadows, a holdout (a hole in the frame)
 RAY_CAMERA, RAY_SHADOW, RAY_HOLDOUT = 1, 2, 4
+RAY_CATCHER = 8         # a shadow catcher: shows only the shadows others cast on it
 RAY_DEFAULT = RAY_CAMERA | RAY_SHADOW
 
 # vertices at or beyond this are Blender's stand-in for infinity (FLT_MAX), or near it

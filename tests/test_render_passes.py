@@ -12,6 +12,8 @@ import pytest
 
 from tessera.core.render_passes import PASSES, PassFilm, divide_even_color, requested
 
+SHOWN = [n for n, spec in PASSES.items() if not spec.internal]
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -159,9 +161,9 @@ def test_every_pass_agrees_with_cycles(cycles_passes):
     path, cycles = cycles_passes
     result = render_scene(export.export_file(path), RenderSettings(
         samples=128, strategy="mis", light_samples=4, seed=3, use_adaptive_sampling=False),
-        passes=list(PASSES))
+        passes=[n for n in SHOWN if n != "Shadow Catcher"])
     ours = result.passes
-    assert set(ours) == set(PASSES)
+    assert set(ours) == set(SHOWN) - {"Shadow Catcher"}
     for image in ours.values():
         assert np.isfinite(image).all()
     # Combined is the sum of its parts (opaque film, direct light only)
@@ -261,10 +263,93 @@ def test_f12_and_the_command_line_write_the_same_passes(cycles_passes, tessera_r
                           timeout=300)
     assert done.returncode == 0, done.stderr
     f12, cli = read_layers(str(tmp_path / "f12.exr")), read_layers(str(out))
-    assert set(cli) == {"Combined", *PASSES}
-    assert set(PASSES) <= set(f12)
-    for name, spec in PASSES.items():
+    shown = {n: PASSES[n] for n in SHOWN if n != "Shadow Catcher"}
+    assert set(cli) == {"Combined", *shown}
+    assert set(shown) <= set(f12)
+    for name, spec in shown.items():
         assert cli[name].shape == (SIZE[1], SIZE[0], spec.width), name
         np.testing.assert_array_equal(f12[name], cli[name], err_msg=name)
     np.testing.assert_array_equal(f12["Combined"], cli["Combined"])
     assert (cli["Object Index"] == 3).any() and (cli["Depth"] < 1e9).any()
+
+
+# -- the shadow catcher --------------------------------------------------------------------
+def catcher_blend(path: str) -> str:
+    """A grey sphere on a shadow-catcher plane under the forest HDRI, the pass switched on."""
+    bpy = pytest.importorskip("bpy")
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    mat = bpy.data.materials.new("Grey")
+    mat.node_tree.nodes["Principled BSDF"].distribution = "GGX"
+    bpy.ops.mesh.primitive_plane_add(size=10)
+    bpy.context.active_object.data.materials.append(mat)
+    bpy.context.active_object.is_shadow_catcher = True
+    bpy.ops.mesh.primitive_uv_sphere_add(radius=1.0, location=(0, 0, 1.0), segments=48,
+                                         ring_count=24)
+    bpy.ops.object.shade_smooth()
+    bpy.context.active_object.data.materials.append(mat)
+    cam = bpy.data.objects.new("cam", bpy.data.cameras.new("cam"))
+    scene.collection.objects.link(cam)
+    cam.location, cam.rotation_euler = (0, -7, 3.0), (math.radians(70), 0, 0)
+    scene.camera = cam
+    scene.render.resolution_x, scene.render.resolution_y = 64, 48
+    world = bpy.data.worlds.new("w")
+    scene.world = world
+    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
+    world.node_tree.links.new(env.outputs["Color"],
+                              world.node_tree.nodes["Background"].inputs["Color"])
+    scene.view_layers[0].cycles.use_pass_shadow_catcher = True
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return path
+
+
+@pytest.mark.parametrize("transparent", [False, True], ids=["film", "transparent film"])
+def test_a_shadow_catcher_agrees_with_cycles(tmp_path, transparent):
+    # Combined: the catcher is a hole (alpha 0) on either film, the sphere and the world
+    # as usual; Shadow Catcher: the catcher's light over its light without the sphere
+    bpy = pytest.importorskip("bpy")
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import configure_cycles
+    path = catcher_blend(str(tmp_path / "catcher.blend"))
+    scene = bpy.context.scene
+    configure_cycles(scene, 256, transparent_film=transparent)
+    settings = scene.render.image_settings
+    settings.media_type = "MULTI_LAYER_IMAGE"
+    settings.file_format, settings.color_depth = "OPEN_EXR_MULTILAYER", "32"
+    scene.render.filepath = str(tmp_path / "cycles.exr")
+    bpy.ops.render.render(write_still=True)
+    cycles = read_layers(str(tmp_path / "cycles.exr"))
+    ours = render_scene(export.export_file(path), RenderSettings(
+        samples=128, strategy="mis", light_samples=4, seed=2,
+        transparent_background=transparent), passes=["Shadow Catcher"])
+    assert not [w for w in ours.stats.warnings if "catcher" in w]
+    a, b = _blocks(ours.rgba, 8), _blocks(cycles["Combined"], 8)
+    assert np.abs(a[..., 3] - b[..., 3]).max() < 0.02              # the same holes
+    # (floored at 5 % of the brightest block: a sliver of sphere in a block of holes)
+    err = np.abs(a[..., :3] - b[..., :3]) / np.maximum(b[..., :3], 0.05 * b[..., :3].max())
+    assert err.max() < 0.03, err.max()
+    mine, theirs = _blocks(ours.passes["Shadow Catcher"], 8), _blocks(cycles["Shadow Catcher"], 8)
+    assert theirs.min() < 0.7                                        # a shadow to catch
+    assert np.abs(mine - theirs).max() < 0.03, np.abs(mine - theirs).max()
+
+
+def test_the_shadow_catcher_pass_is_the_same_without_the_compiled_kernels(tmp_path,
+                                                                          monkeypatch):
+    # NumPy's shadow rays (the first render on a new machine) against the kernels'
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core import jit
+    from tessera.core.settings import RenderSettings
+    scene = export.export_file(catcher_blend(str(tmp_path / "catcher.blend")))
+    settings = RenderSettings(samples=4, strategy="mis", light_samples=2, seed=3)
+    passes = {}
+    for on in (True, False):
+        monkeypatch.setattr(jit, "enabled", on)
+        passes[on] = render_scene(scene, settings, passes=["Shadow Catcher"]).passes
+    assert passes[True]["Shadow Catcher"].min() < 0.7
+    np.testing.assert_allclose(passes[False]["Shadow Catcher"], passes[True]["Shadow Catcher"],
+                               atol=1e-4)
