@@ -147,7 +147,8 @@ def _render(world, width: int, height: int, mode: str = "camera") -> np.ndarray:
     with tempfile.TemporaryDirectory() as tmp:
         src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
         with blender_output_silenced():    # Blender logs its partial write's internals
-            bpy.data.libraries.write(src, {world}, fake_user=True)
+            # absolute paths: a relative one would be read from the temporary folder
+            bpy.data.libraries.write(src, {world}, path_remap="ABSOLUTE", fake_user=True)
         args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
                 *(str(a) for a in CAMERA_ROTATION), mode]
         binary = bpy.app.binary_path

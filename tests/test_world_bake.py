@@ -182,8 +182,15 @@ def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles
     links.new(nodes["Background"].outputs["Background"], mix.inputs[1])
     links.new(backdrop.outputs["Background"], mix.inputs[2])
     links.new(mix.outputs["Shader"], nodes["World Output"].inputs["Surface"])
+    # the HDRI beside the .blend, which saves its path relative ("//tex/forest.exr"): the
+    # bake, in a folder of its own, must still find it
+    import shutil
+    image = nodes["Environment Texture"].image
+    (tmp_path / "tex").mkdir()
+    shutil.copy(bpy.path.abspath(image.filepath), tmp_path / "tex" / "forest.exr")
+    image.filepath = str(tmp_path / "tex" / "forest.exr")
     path = str(tmp_path / "backdrop.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.save_as_mainfile(filepath=path, relative_remap=True)
     scene = export.export_file(path)
     assert scene.world.camera_image is not None and not [w for w in scene.warnings
                                                          if "Light Path" in w], scene.warnings
