@@ -151,3 +151,26 @@ def test_a_multilayer_exr_scene_format_holds_the_passes(tmp_path):
     import OpenImageIO as oiio
     spec = oiio.ImageInput.open(str(tmp_path / "layers_0001.exr")).spec()
     assert {"ViewLayer.Combined.R", "ViewLayer.Depth.Z"} <= set(spec.channelnames)
+
+
+def test_a_frame_range_equals_blenders_own_animation_render(tmp_path, tessera_registered):
+    # `blender -b scene.blend -a` with Tessera as the engine (bpy.ops.render.render with
+    # animation) and `tessera render -a`: the same files under the same names, equal
+    blend = animated_blend(tmp_path / "anim.blend")
+    bpy.ops.wm.open_mainfile(filepath=blend)
+    scene = bpy.context.scene
+    scene.render.engine = "TESSERA"
+    scene.tessera.samples = 2
+    scene.frame_start, scene.frame_end, scene.frame_step = 2, 4, 2
+    scene.render.image_settings.file_format = "OPEN_EXR"
+    scene.render.filepath = "//blender/f_##"
+    bpy.ops.wm.save_as_mainfile(filepath=blend)
+    bpy.ops.render.render(animation=True)
+    r = tessera("render", blend, "-a", "-o", "//ours/f_##.exr", "--quiet")
+    assert r.returncode == 0, r.stderr
+    blender_files = sorted(p.name for p in (tmp_path / "blender").glob("*.exr"))
+    assert blender_files == sorted(p.name for p in (tmp_path / "ours").glob("*.exr")) == [
+        "f_02.exr", "f_04.exr"]
+    for name in blender_files:
+        np.testing.assert_array_equal(read_image(str(tmp_path / "blender" / name)),
+                                      read_image(str(tmp_path / "ours" / name)))
