@@ -636,10 +636,11 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
         if shader_graph.texture_indices(graph):
             graphs[key] = graph
         elif key == "normal":
-            # a normal map of one colour: flat (0.5, 0.5, 1) changes nothing; another tilts
-            # every normal alike, which Tessera does not do
-            flat = isinstance(graph.color, shader_graph.Constant) and np.allclose(
-                graph.color.value, (0.5, 0.5, 1.0))
+            # a constant height bumps nothing; a normal map of one colour: flat (0.5, 0.5,
+            # 1) changes nothing, another tilts every normal alike (Tessera does not)
+            flat = isinstance(graph, shader_graph.Bump) or (
+                isinstance(graph.color, shader_graph.Constant)
+                and np.allclose(graph.color.value, (0.5, 0.5, 1.0)))
             if not flat:
                 log(f"material {mat_name!r}: a Normal Map of one colour is ignored")
             constants[sock_name] = None
@@ -741,6 +742,17 @@ def _socket_graph(mat_name: str, sock, table, log):
         if follow(strength) is not None:
             raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
         return shader_graph.NormalMap(inp("Color"), float(strength.default_value))
+    if t == "BUMP":
+        normal = node.inputs.get("Normal")
+        if normal is not None and follow(normal) is not None:
+            raise _Unsupported(f"Bump {node.name!r} with a linked Normal")
+        values = {}
+        for key in ("Strength", "Distance"):
+            if follow(node.inputs[key]) is not None:
+                raise _Unsupported(f"Bump {node.name!r} with a linked {key}")
+            values[key] = float(node.inputs[key].default_value)
+        return shader_graph.Bump(inp("Height"), values["Strength"], values["Distance"],
+                                 bool(node.invert))
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
 
 

@@ -40,6 +40,9 @@ class Context:
     # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known
     object_coords: np.ndarray | None = None
     generated: np.ndarray | None = None
+    # for bump (world space): the surface gradients of the render UV map's u and v
+    grad_u: np.ndarray | None = None
+    grad_v: np.ndarray | None = None
     # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
     tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
     sign: np.ndarray | None = None          # (n,) the bitangent's sign
@@ -333,6 +336,8 @@ class NormalMap:
     strength: float = 1.0
 
     def evaluate(self, ctx: Context) -> np.ndarray:
+        if ctx.tangent is None:             # no UV map: no tangents to map in
+            return ctx.shading_normal
         c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
         s = max(float(self.strength), 0.0)
         c = np.stack([c[:, 0] * s, c[:, 1] * s, 1.0 + (c[:, 2] - 1.0) * min(s, 1.0)], axis=-1)
@@ -342,6 +347,58 @@ class NormalMap:
         # the points' shading normals face the viewer: a back face's map faces it too
         flip = np.where((n * ctx.shading_normal).sum(-1) < 0, -1.0, 1.0)[:, None]
         return normal * flip
+
+
+@dataclasses.dataclass
+class Bump:
+    """Bump, Cycles' svm_node_set_bump: the height at the hit and a filter width along
+    each ray differential, |det| N - Distance sign(det) (the differences' surface
+    gradient). For a height smooth at that scale the differentials cancel, leaving
+    N' = normalize(N - Distance grad h), with grad h the height's gradient in the surface
+    (its UV derivatives, by central differences, through the UV map's surface
+    gradients); then mixed with N by Strength. Invert negates Distance."""
+    height: object
+    strength: float = 1.0
+    distance: float = 1.0
+    invert: bool = False
+    STEP = 1e-4                     # UV step of the differences
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        n = ctx.shading_normal
+        if ctx.grad_u is None:
+            return n
+
+        def height(du: float, dv: float) -> np.ndarray:
+            moved = dataclasses.replace(ctx, uv=ctx.uv + np.array([du, dv]))
+            return as_value(self.height.evaluate(moved))
+        h = self.STEP
+        dh_du = (height(h, 0.0) - height(-h, 0.0)) / (2 * h)
+        dh_dv = (height(0.0, h) - height(0.0, -h)) / (2 * h)
+        grad = dh_du[:, None] * ctx.grad_u + dh_dv[:, None] * ctx.grad_v
+        distance = -self.distance if self.invert else self.distance
+        bent = _unit(n - distance * np.nan_to_num(grad), n)
+        s = max(float(self.strength), 0.0)
+        return _unit(s * bent + (1.0 - s) * n, n)
+
+
+def uv_gradients(corners: np.ndarray, uvs: np.ndarray):
+    """The surface gradients (n, 3) of u and of v over triangles with corner positions
+    (n, 3, 3) and UVs (n, 3, 2): the vectors in each triangle's plane whose dot with an
+    edge is the UV change along it (0 for a triangle without UV area)."""
+    p = corners.astype(np.float64)
+    q = uvs.astype(np.float64)
+    e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
+    d1, d2 = q[:, 1] - q[:, 0], q[:, 2] - q[:, 0]
+    a, b, c = (e1 * e1).sum(-1), (e1 * e2).sum(-1), (e2 * e2).sum(-1)
+    det = a * c - b * b
+    ok = det > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+
+    def gradient(f1, f2):        # [e1 e2] G^-1 [f1 f2]^T, with G the edges' Gram matrix
+        x = (c * f1 - b * f2) * inv
+        y = (a * f2 - b * f1) * inv
+        return x[:, None] * e1 + y[:, None] * e2
+    return gradient(d1[:, 0], d2[:, 0]), gradient(d1[:, 1], d2[:, 1])
 
 
 def _unit(v: np.ndarray, fallback: np.ndarray) -> np.ndarray:
@@ -418,10 +475,14 @@ class MaterialInputs:
                     params.base_color[sel] = np.maximum(np.nan_to_num(as_color(value)), 0.0)
                 else:
                     getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
-            if "normal" in graphs and scene.tangents is not None:
-                tangents = scene.tangents.take(tri, axis=0)
-                ctx.tangent = interpolated(w, tangents[..., :3])
-                ctx.sign = np.where(interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
+            if "normal" in graphs:
+                if scene.tangents is not None:
+                    tangents = scene.tangents.take(tri, axis=0)
+                    ctx.tangent = interpolated(w, tangents[..., :3])
+                    ctx.sign = np.where(interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
+                if scene.uvs is not None:
+                    ctx.grad_u, ctx.grad_v = uv_gradients(scene.positions.take(tri, axis=0),
+                                                          scene.uvs.take(tri, axis=0))
                 ctx.normal = interpolated(w, scene.normals.take(tri, axis=0))
                 ctx.shading_normal = ns[sel]
                 bent = graphs["normal"].evaluate(ctx)

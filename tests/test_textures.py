@@ -260,6 +260,35 @@ def test_generated_and_object_coordinates_agree_with_cycles(tmp_path, coordinate
     assert scene.textures[0].coordinates == coordinates and scene.object_to_local is not None
 
 
+@pytest.mark.parametrize("distance,strength,invert", [(0.05, 1.0, False), (0.1, 0.6, True)])
+def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
+    # an image's heights (bilinear between texels) through a Bump node into a diffuse
+    # plane's Normal, lit by the forest HDRI (a uniform world would hide any normal)
+    import os
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "exr", "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_DIFFUSE")
+    tex = nodes["Image Texture"]
+    bump = nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value, bump.inputs["Strength"].default_value = distance, strength
+    bump.invert = invert
+    links.new(tex.outputs["Color"], bump.inputs["Height"])
+    links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    links.remove(next(link for link in links if link.to_socket == bsdf.inputs["Color"]))
+    bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
+    world = bpy.context.scene.world
+    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
+    world.node_tree.links.new(env.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene, cycles = assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
+    assert "normal" in scene.materials.graphs[0]
+    assert cycles.std() > 0.05 * cycles.mean()          # the bumps show
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
