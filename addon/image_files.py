@@ -3,8 +3,10 @@ buffer for a file, packed or generated image; each tile's file for a UDIM image;
 file of the scene's frame for an image sequence, numbered as Blender numbers it.
 
 Every reader returns (pixels (H, W, 3 or 4) float32 with row 0 at the top, sRGB-encoded):
-RGBA where the alpha is below 1 somewhere, and whether the colour is an 8-bit image's in
-an sRGB space, which Cycles interpolates before decoding; else linear.
+RGBA where the alpha is below 1 somewhere, and whether the colour is an 8-bit sRGB
+image's, which Cycles interpolates before decoding; else scene linear. An image in any
+other colour space is converted to scene linear by Blender's own OpenColorIO config
+(through OpenImageIO), as Cycles converts such images when it loads them.
 """
 from __future__ import annotations
 
@@ -45,11 +47,11 @@ def image_data(image, owner: str, log, frame: int = 1, user=None):
     cs = image.colorspace_settings
     # Float buffers are converted to scene linear when Blender loads them; byte buffers
     # come back as stored (value / 255), still in the image's colour space.
-    encoded = not image.is_float and not _linear(image)
-    if encoded and cs.name != "sRGB":
-        log(f"{owner}: 8-bit image {image.name!r} in colour space "
-            f"{cs.name!r} is decoded as sRGB")
-    return _channels(px), encoded
+    if image.is_float or _linear(image):
+        return _channels(px), False
+    if cs.name == "sRGB":
+        return _channels(px), True
+    return _to_scene_linear(_channels(px), cs.name, image, owner), False
 
 
 def udim_tiles(image, owner: str, log) -> dict:
@@ -59,9 +61,6 @@ def udim_tiles(image, owner: str, log) -> dict:
     if "<UDIM>" not in pattern:
         raise SceneError(f"{owner}: UDIM image {image.name!r} has no <UDIM> in its path "
                          f"({pattern}); packed tiles are not supported")
-    if not _linear(image) and image.colorspace_settings.name != "sRGB":
-        log(f"{owner}: UDIM image {image.name!r} in colour space "
-            f"{image.colorspace_settings.name!r} is decoded as sRGB")
     return {int(t.number): file_data(pattern.replace("<UDIM>", str(t.number)), image, owner)
             for t in image.tiles}
 
@@ -101,9 +100,14 @@ def file_data(path: str, image, owner: str):
     buf = oiio.ImageBuf(path)
     if buf.has_error:
         raise SceneError(f"{owner}: image {image.name!r} could not be read ({path})")
-    px = np.asarray(buf.get_pixels(oiio.FLOAT), np.float32)
+    px = _channels(np.asarray(buf.get_pixels(oiio.FLOAT), np.float32))
     is_float = buf.spec().format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
-    return _channels(px), not is_float and not _linear(image)
+    name = image.colorspace_settings.name
+    if _linear(image):
+        return px, False
+    if name == "sRGB" and not is_float:
+        return px, True
+    return _to_scene_linear(px, name, image, owner), False
 
 
 def image_path(image) -> str:
@@ -111,6 +115,23 @@ def image_path(image) -> str:
         return "<packed>"
     return os.path.normpath(bpy.path.abspath(image.filepath, library=image.library)) \
         if image.filepath else "<no path>"
+
+
+def _to_scene_linear(px: np.ndarray, name: str, image, owner: str) -> np.ndarray:
+    """RGB of `px` from colour space `name` to scene linear by Blender's OCIO config."""
+    import OpenImageIO as oiio
+    config = os.path.join(bpy.utils.resource_path("LOCAL"), "datafiles", "colormanagement",
+                          "config.ocio")
+    h, w, c = px.shape
+    rgb = oiio.ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
+    rgb.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 3), np.ascontiguousarray(px[..., :3]))
+    out = oiio.ImageBufAlgo.colorconvert(rgb, name, "scene_linear", colorconfig=config)
+    if out.has_error:
+        raise SceneError(f"{owner}: image {image.name!r}: its colour space {name!r} cannot "
+                         f"be converted ({out.geterror()})")
+    converted = np.array(px)
+    converted[..., :3] = np.asarray(out.get_pixels(oiio.FLOAT), np.float32).reshape(h, w, 3)
+    return converted
 
 
 def _linear(image) -> bool:

@@ -73,7 +73,7 @@ def textured_plane_blend(tmp_path, interpolation, extension, image_kind, shader)
     scene = bpy.context.scene
     rng = np.random.default_rng(7)
     values = rng.random((12, 16, 3)).astype(np.float32)
-    if image_kind == "exr":
+    if image_kind.startswith("exr"):
         path = str(tmp_path / "tex.exr")
         pixels, fmt = values * 0.9, "float"
     else:
@@ -84,8 +84,10 @@ def textured_plane_blend(tmp_path, interpolation, extension, image_kind, shader)
     out.write_image(pixels)
     out.close()
     image = bpy.data.images.load(path)
-    if image_kind == "png-noncolor":
-        image.colorspace_settings.name = "Non-Color"
+    spaces = {"png-noncolor": "Non-Color", "png-rec1886": "Rec.1886",
+              "png-rec2020": "Linear Rec.2020", "exr-acescg": "ACEScg"}
+    if image_kind in spaces:
+        image.colorspace_settings.name = spaces[image_kind]
     bpy.ops.mesh.primitive_plane_add(size=2.0)
     plane = bpy.context.active_object
     mat = bpy.data.materials.new("Tex")
@@ -157,7 +159,10 @@ CASES = [("Linear", "REPEAT", "png-srgb", "diffuse"),
          ("Closest", "MIRROR", "png-noncolor", "diffuse"),
          ("Linear", "REPEAT", "png-srgb", "principled"),
          ("Cubic", "REPEAT", "png-srgb", "diffuse"),
-         ("Cubic", "CLIP", "exr", "diffuse")]
+         ("Cubic", "CLIP", "exr", "diffuse"),
+         # colour spaces other than sRGB and linear, converted by Blender's OCIO config
+         ("Linear", "REPEAT", "png-rec1886", "diffuse"),
+         ("Linear", "REPEAT", "png-rec2020", "diffuse")]
 
 
 @pytest.mark.parametrize("case", CASES, ids=["-".join(c) for c in CASES])
