@@ -120,8 +120,9 @@ def image_path(image) -> str:
 def _to_scene_linear(px: np.ndarray, name: str, image, owner: str) -> np.ndarray:
     """RGB of `px` from colour space `name` to scene linear by Blender's OCIO config."""
     import OpenImageIO as oiio
-    config = os.path.join(bpy.utils.resource_path("LOCAL"), "datafiles", "colormanagement",
-                          "config.ocio")
+    # Blender's config, or the one $OCIO names (Blender reads it too)
+    config = os.environ.get("OCIO") or bpy.utils.system_resource(
+        "DATAFILES", path=os.path.join("colormanagement", "config.ocio"))
     h, w, c = px.shape
     rgb = oiio.ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
     rgb.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 3), np.ascontiguousarray(px[..., :3]))
