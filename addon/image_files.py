@@ -121,8 +121,8 @@ def _to_scene_linear(px: np.ndarray, name: str, image, owner: str) -> np.ndarray
     """RGB of `px` from colour space `name` to scene linear by Blender's OCIO config."""
     import OpenImageIO as oiio
     # Blender's config, or the one $OCIO names (Blender reads it too)
-    config = os.environ.get("OCIO") or bpy.utils.system_resource(
-        "DATAFILES", path=os.path.join("colormanagement", "config.ocio"))
+    config = os.environ.get("OCIO") or os.path.join(
+        bpy.utils.system_resource("DATAFILES", path="colormanagement"), "config.ocio")
     h, w, c = px.shape
     rgb = oiio.ImageBuf(oiio.ImageSpec(w, h, 3, oiio.FLOAT))
     rgb.set_pixels(oiio.ROI(0, w, 0, h, 0, 1, 0, 3), np.ascontiguousarray(px[..., :3]))
