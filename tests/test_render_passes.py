@@ -55,6 +55,19 @@ SWITCHES = ("use_pass_z", "use_pass_position", "use_pass_uv", "use_pass_object_i
             "use_pass_environment")
 
 
+def forest_world(scene, world=None):
+    """The scene's World lit by Blender's forest HDRI (a new World unless one is given)."""
+    import bpy
+    if world is None:
+        world = scene.world = bpy.data.worlds.new("w")
+    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
+    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
+    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
+    world.node_tree.links.new(env.outputs["Color"],
+                              world.node_tree.nodes["Background"].inputs["Color"])
+    return world
+
+
 def passes_blend(path: str) -> str:
     bpy = pytest.importorskip("bpy")
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -98,13 +111,7 @@ def passes_blend(path: str) -> str:
     scene.camera = cam
     scene.render.resolution_x, scene.render.resolution_y = SIZE
     scene.render.resolution_percentage = 100
-    world = bpy.data.worlds.new("w")
-    scene.world = world
-    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
-    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
-    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
-    world.node_tree.links.new(env.outputs["Color"],
-                              world.node_tree.nodes["Background"].inputs["Color"])
+    forest_world(scene)
     layer = scene.view_layers[0]
     for switch in SWITCHES:
         setattr(layer, switch, True)
@@ -293,13 +300,7 @@ def catcher_blend(path: str) -> str:
     cam.location, cam.rotation_euler = (0, -7, 3.0), (math.radians(70), 0, 0)
     scene.camera = cam
     scene.render.resolution_x, scene.render.resolution_y = 64, 48
-    world = bpy.data.worlds.new("w")
-    scene.world = world
-    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
-    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
-    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
-    world.node_tree.links.new(env.outputs["Color"],
-                              world.node_tree.nodes["Background"].inputs["Color"])
+    forest_world(scene)
     scene.view_layers[0].cycles.use_pass_shadow_catcher = True
     bpy.ops.wm.save_as_mainfile(filepath=path)
     return path

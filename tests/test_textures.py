@@ -269,7 +269,6 @@ def test_generated_and_object_coordinates_agree_with_cycles(tmp_path, coordinate
 def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     # an image's heights (bilinear between texels) through a Bump node into a diffuse
     # plane's Normal, lit by the forest HDRI (a uniform world would hide any normal)
-    import os
     path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "exr", "diffuse")
     bpy.ops.wm.open_mainfile(filepath=path)
     tree = bpy.data.materials["Tex"].node_tree
@@ -283,11 +282,8 @@ def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
     links.remove(next(link for link in links if link.to_socket == bsdf.inputs["Color"]))
     bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
-    world = bpy.context.scene.world
-    env = world.node_tree.nodes.new("ShaderNodeTexEnvironment")
-    folder = bpy.utils.system_resource("DATAFILES", path="studiolights/world")
-    env.image = bpy.data.images.load(os.path.join(folder, "forest.exr"))
-    world.node_tree.links.new(env.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    from test_render_passes import forest_world
+    forest_world(bpy.context.scene, bpy.context.scene.world)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene, cycles = assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
     assert "normal" in scene.materials.graphs[0]
