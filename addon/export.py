@@ -8,6 +8,7 @@ Whatever Tessera cannot render is approximated and reported once in `scene.warni
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 
@@ -85,9 +86,12 @@ def export_scene(depsgraph, disk=None) -> Scene:
              if materials.textures or getattr(depsgraph.view_layer, "use_pass_uv", False)
              else None),
         uv_sets=_named_uv_sets(uvs) if materials.textures else {},
-        # object frames only for textures that read Object or Generated coordinates
+        # object frames only for textures on Object or Generated coordinates, and
+        # object-space normal maps
         **(dict(zip(("object_to_local", "object_texspace"), _object_frames(frames)))
-           if any(t.coordinates != "UV" for t in materials.textures) else {}),
+           if any(t.coordinates != "UV" for t in materials.textures)
+           or any(_object_space_normals(r.get("graphs", {}).get("normal"))
+                  for r in materials.rows) else {}),
         tangents=(_concat(tangents, (0, 3, 4), np.float32)
                   if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
                   else None),
@@ -431,6 +435,16 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps
     return pos, nrm, slots, uv, tan
 
 
+def _object_space_normals(graph) -> bool:
+    """A material's normal graph holds an object-space Normal Map."""
+    if graph is None:
+        return False
+    if isinstance(graph, shader_graph.NormalMap) and graph.space.endswith("OBJECT"):
+        return True
+    return any(_object_space_normals(v) for v in vars(graph).values()
+               if dataclasses.is_dataclass(v))
+
+
 def _texspace(obj):
     """(location, size) of the object's texture space (Generated coordinates map it to
     [0, 1]^3; auto texture space: its bounding box)."""
@@ -734,7 +748,11 @@ def _socket_graph(mat_name: str, sock, table, log):
                                                inp("Fac"), inp("Color"))
     if t == "NORMAL_MAP":
         if node.space != "TANGENT":
-            raise _Unsupported(f"Normal Map {node.name!r} in {node.space} space")
+            strength = node.inputs["Strength"]
+            if follow(strength) is not None:
+                raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
+            return shader_graph.NormalMap(inp("Color"), float(strength.default_value),
+                                          node.space)
         if node.uv_map:
             log(f"material {mat_name!r}: Normal Map {node.name!r} ({node.uv_map!r}): the "
                 "active render UV map's tangents are used")

@@ -43,6 +43,8 @@ class Context:
     # for bump (world space): the surface gradients of the render UV map's u and v
     grad_u: np.ndarray | None = None
     grad_v: np.ndarray | None = None
+    # (n, 3, 3) world-to-object linear parts: an object-space normal n goes to M^T n
+    world_to_object: np.ndarray | None = None
     # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
     tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
     sign: np.ndarray | None = None          # (n,) the bitangent's sign
@@ -329,13 +331,18 @@ class ToValue:
 
 @dataclasses.dataclass
 class NormalMap:
-    """Normal Map (tangent space), Cycles' svm_node_normal_map: the colour's 2c - 1, its
+    """Normal Map, Cycles' svm_node_normal_map. Tangent space: the colour's 2c - 1, its
     x and y scaled by Strength (z toward 1 below strength 1), in the (tangent,
-    sign * normal x tangent, normal) frame."""
+    sign * normal x tangent, normal) frame. Object and World space: 2c - 1 itself (the
+    Blender variants negate y and z), an object's turned into the world as normals are,
+    then mixed with the shading normal by Strength."""
     color: object
     strength: float = 1.0
+    space: str = "TANGENT"     # or OBJECT, WORLD, BLENDER_OBJECT, BLENDER_WORLD
 
     def evaluate(self, ctx: Context) -> np.ndarray:
+        if self.space != "TANGENT":
+            return self._object_or_world(ctx)
         if ctx.tangent is None:             # no UV map: no tangents to map in
             return ctx.shading_normal
         c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
@@ -347,6 +354,24 @@ class NormalMap:
         # the points' shading normals face the viewer: a back face's map faces it too
         flip = np.where((n * ctx.shading_normal).sum(-1) < 0, -1.0, 1.0)[:, None]
         return normal * flip
+
+    def _object_or_world(self, ctx: Context) -> np.ndarray:
+        c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
+        if self.space.startswith("BLENDER_"):
+            c[:, 1:] *= -1.0
+        if self.space.endswith("OBJECT"):
+            if ctx.world_to_object is None:
+                return ctx.shading_normal
+            c = np.einsum("nji,nj->ni", ctx.world_to_object, c)
+        s = ctx.shading_normal
+        normal = _unit(c, s)
+        # a back face (its shading normal turned toward the viewer) takes the map's opposite
+        if ctx.normal is not None:
+            normal = normal * np.where((ctx.normal * s).sum(-1) < 0, -1.0, 1.0)[:, None]
+        strength = max(float(self.strength), 0.0)
+        if strength != 1.0:
+            normal = _unit(s + (normal - s) * strength, s)
+        return normal
 
 
 @dataclasses.dataclass
@@ -435,6 +460,7 @@ def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Con
         obj = scene.object_ids[tri]
         world = interpolated(w, scene.positions.take(tri, axis=0))
         m = scene.object_to_local[obj]
+        ctx.world_to_object = m[:, :, :3]
         ctx.object_coords = np.einsum("nij,nj->ni", m[:, :, :3], world) + m[:, :, 3]
         location, size = scene.object_texspace[obj, 0], scene.object_texspace[obj, 1]
         size = np.where(size != 0, size, 1.0)

@@ -290,6 +290,46 @@ def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     assert cycles.std() > 0.05 * cycles.mean()          # the bumps show
 
 
+@pytest.mark.parametrize("space", ["WORLD", "OBJECT", "BLENDER_OBJECT"])
+def test_object_and_world_space_normal_maps_agree_with_cycles(tmp_path, space):
+    # a normal map of directions near +z (near -z for the Blender variants, which negate
+    # y and z) on a plane turned about x and z, into a diffuse BSDF's Normal, under the
+    # forest HDRI; object space turns them with the plane, world space does not
+    import OpenImageIO as oiio
+    from test_render_passes import forest_world
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-noncolor", "diffuse")
+    rng = np.random.default_rng(4)
+    n = np.concatenate([rng.normal(scale=0.35, size=(6, 8, 2)), np.ones((6, 8, 1))], axis=-1)
+    n /= np.linalg.norm(n, axis=-1, keepdims=True)
+    if space.startswith("BLENDER_"):
+        n[..., 1:] *= -1.0
+    name = str(tmp_path / "normals.png")
+    out = oiio.ImageOutput.create(name)
+    out.open(name, oiio.ImageSpec(8, 6, 3, "uint8"))
+    out.write_image(np.round((n * 0.5 + 0.5) * 255).astype(np.uint8))
+    out.close()
+    bpy.ops.wm.open_mainfile(filepath=path)
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler = (math.radians(20), 0.0, math.radians(35))
+    plane.scale = (2.0, 2.0, 1.0)       # it fills the frame: no straight-down world pixels
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    bsdf = next(node for node in nodes if node.type == "BSDF_DIFFUSE")
+    tex = nodes["Image Texture"]
+    tex.image = bpy.data.images.load(name)
+    tex.image.colorspace_settings.name = "Non-Color"
+    normal_map = nodes.new("ShaderNodeNormalMap")
+    normal_map.space = space
+    links.new(tex.outputs["Color"], normal_map.inputs["Color"])
+    links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
+    links.remove(next(link for link in links if link.to_socket == bsdf.inputs["Color"]))
+    bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
+    forest_world(bpy.context.scene, bpy.context.scene.world)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene, cycles = assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
+    assert scene.materials.graphs[0]["normal"].space == space
+
+
 # --------------------------------------------------------------------------- node chains
 
 def _chain_mix(nodes, links, tex, bsdf):
