@@ -154,7 +154,7 @@ def run_render(args) -> int:
         overrides["resolution_percentage"] = args.percentage
     from ..core.image_io import check_writable
     from ..core.precompute_cache import PrecomputeCache
-    from .output import frame_path, output_is_exr, write_frame
+    from .output import frame_path, write_frame, writes_passes
     t = time.perf_counter()
     blend_scene = export.open_file(args.blend)
     frames = _frames(args, blend_scene)
@@ -174,9 +174,8 @@ def run_render(args) -> int:
     import bpy
     from .passes import render_passes
     # the view layer's passes, written beside Combined into an EXR (multilayer, as Blender)
-    layers = (blend_scene.render.image_settings.file_format == "OPEN_EXR_MULTILAYER"
-              if scene_format else output_is_exr(args.output))
-    asked = render_passes(bpy.context.view_layer) if layers else []
+    asked = (render_passes(bpy.context.view_layer)
+             if writes_passes(outputs[0], blend_scene, scene_format) else [])
     for frame, output, stats_path in zip(frames, outputs, stats):
         if frame is not None:
             blend_scene.frame_set(frame)

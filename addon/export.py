@@ -555,15 +555,19 @@ class _MaterialTable:
         self._images: dict = {}             # image -> its pixels, read once per export
 
     def image_data(self, image, owner: str, user=None):
-        """(pixels, sRGB-encoded) of an image (addon/image_files.py), read once; `user`:
-        the Image Texture node's image user (a sequence's frame settings)."""
-        key = image.name_full
-        if image.source == "SEQUENCE" and user is not None:
-            key = (key, image_files.sequence_frame(
-                self.frame, user.frame_duration, user.frame_start, user.frame_offset,
-                user.use_cyclic))
+        """(pixels, sRGB-encoded) of an image, or {tile: (pixels, sRGB-encoded)} of a UDIM
+        one (addon/image_files.py), read once per export; `user`: the Image Texture
+        node's image user (a sequence's frame settings)."""
+        number = None
+        if image.source == "SEQUENCE" and user is not None and image.packed_file is None:
+            number = image_files.sequence_frame(self.frame, user.frame_duration,
+                                                user.frame_start, user.frame_offset,
+                                                user.use_cyclic)
+        key = (image.name_full, number)
         if key not in self._images:
-            self._images[key] = image_files.image_data(image, owner, self.log, self.frame, user)
+            self._images[key] = (image_files.udim_tiles(image, owner, self.log)
+                                 if image.source == "TILED"
+                                 else image_files.image_data(image, owner, self.log, number))
         return self._images[key]
 
     def texture_id(self, key, make) -> int:
@@ -797,7 +801,7 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
             tiles = {n: ImageTexture(pixels, interpolation=interpolation,
                                      extension=node.extension, srgb_encoded=srgb,
                                      name=f"{image.name} {n}")
-                     for n, (pixels, srgb) in image_files.udim_tiles(image, owner, log).items()}
+                     for n, (pixels, srgb) in table.image_data(image, owner).items()}
             return TiledTexture(tiles, rotation=rotation, scale=scale, location=location,
                                 name=image.name, uv_map=uv_map, coordinates=coordinates)
         pixels, srgb = table.image_data(image, owner, user)

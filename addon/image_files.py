@@ -21,13 +21,11 @@ from ..core.scene import SceneError
 _LAST_NUMBER = re.compile(r"(\d+)(?!.*\d)")
 
 
-def image_data(image, owner: str, log, frame: int = 1, user=None):
-    """The pixels of `image` at scene frame `frame`, seen through the node's image user
-    `user` (its frame settings, for a sequence)."""
-    if image.source == "SEQUENCE" and user is not None and image.packed_file is None:
-        number = sequence_frame(frame, user.frame_duration, user.frame_start,
-                                user.frame_offset, user.use_cyclic)
-        return file_data(sequence_path(image, number), image, owner)
+def image_data(image, owner: str, log, sequence_number=None):
+    """The pixels of `image`; of a sequence, those of file `sequence_number`
+    (sequence_frame's, or None: Blender's current one)."""
+    if sequence_number is not None:
+        return file_data(sequence_path(image, sequence_number), image, owner)
     if image.source not in ("FILE", "GENERATED"):
         log(f"{owner}: image {image.name!r} source {image.source}: only its "
             "current frame is used")

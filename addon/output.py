@@ -33,12 +33,20 @@ def frame_path(pattern: str, frame: int, blend_path: str, several: bool) -> str:
     return os.path.join(folder, name)
 
 
-def output_is_exr(path: str) -> bool:
-    return os.path.splitext(path)[1].lower() == ".exr"
+def _kind(path: str, scene, scene_format: bool) -> str:
+    """How a frame is written: "layers" (a multilayer EXR, with the render passes), "exr"
+    (linear RGBA), "view" (Blender's writer in the scene's format, through the colour
+    management) or "png" (8-bit RGBA through it)."""
+    if scene_format:
+        fmt = scene.render.image_settings.file_format
+        return {"OPEN_EXR_MULTILAYER": "layers", "OPEN_EXR": "exr"}.get(fmt, "view")
+    ext = os.path.splitext(path)[1].lower()
+    return "layers" if ext == ".exr" else "png" if ext == ".png" else "exr"
 
 
-def scene_format_is_exr(scene) -> bool:
-    return scene.render.image_settings.file_format in ("OPEN_EXR", "OPEN_EXR_MULTILAYER")
+def writes_passes(path: str, scene, scene_format: bool = False) -> bool:
+    """Whether write_frame puts the render passes into the file (a multilayer EXR)."""
+    return _kind(path, scene, scene_format) == "layers"
 
 
 def write_frame(path: str, result, scene, layer: str = "ViewLayer",
@@ -52,14 +60,10 @@ def write_frame(path: str, result, scene, layer: str = "ViewLayer",
     through the colour management."""
     from ..core.image_io import write_image, write_layers
     from ..core.render_passes import PASSES
-    if scene_format:
-        exr = scene_format_is_exr(scene)
-        layers = scene.render.image_settings.file_format == "OPEN_EXR_MULTILAYER"
-    else:
-        exr, layers = output_is_exr(path), True
-    if not exr and (scene_format or os.path.splitext(path)[1].lower() == ".png"):
-        _write_through_view(path, result.rgba, scene, force_png=not scene_format)
-    elif exr and layers and result.passes:
+    kind = _kind(path, scene, scene_format)
+    if kind in ("view", "png"):
+        _write_through_view(path, result.rgba, scene, force_png=kind == "png")
+    elif kind == "layers" and result.passes:
         write_layers(path, layer, {"Combined": ("RGBA", result.rgba), **{
             name: (PASSES[name].channels, image) for name, image in result.passes.items()}})
     else:

@@ -265,6 +265,19 @@ def test_generated_and_object_coordinates_agree_with_cycles(tmp_path, coordinate
     assert scene.textures[0].coordinates == coordinates and scene.object_to_local is not None
 
 
+def shade_normals_with_forest(path, tree, bsdf, normal):
+    """The diffuse BSDF's Normal from socket `normal`, its colour a plain grey, the world
+    the forest HDRI (a uniform world would hide any normal); saved, then compared with
+    Cycles."""
+    from test_render_passes import forest_world
+    tree.links.new(normal, bsdf.inputs["Normal"])
+    tree.links.remove(next(link for link in tree.links if link.to_socket == bsdf.inputs["Color"]))
+    bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
+    forest_world(bpy.context.scene, bpy.context.scene.world)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    return assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
+
+
 @pytest.mark.parametrize("distance,strength,invert", [(0.05, 1.0, False), (0.1, 0.6, True)])
 def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     # an image's heights (bilinear between texels) through a Bump node into a diffuse
@@ -279,13 +292,7 @@ def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     bump.inputs["Distance"].default_value, bump.inputs["Strength"].default_value = distance, strength
     bump.invert = invert
     links.new(tex.outputs["Color"], bump.inputs["Height"])
-    links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
-    links.remove(next(link for link in links if link.to_socket == bsdf.inputs["Color"]))
-    bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
-    from test_render_passes import forest_world
-    forest_world(bpy.context.scene, bpy.context.scene.world)
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene, cycles = assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
+    scene, cycles = shade_normals_with_forest(path, tree, bsdf, bump.outputs["Normal"])
     assert "normal" in scene.materials.graphs[0]
     assert cycles.std() > 0.05 * cycles.mean()          # the bumps show
 
@@ -296,7 +303,6 @@ def test_object_and_world_space_normal_maps_agree_with_cycles(tmp_path, space):
     # y and z) on a plane turned about x and z, into a diffuse BSDF's Normal, under the
     # forest HDRI; object space turns them with the plane, world space does not
     import OpenImageIO as oiio
-    from test_render_passes import forest_world
     path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-noncolor", "diffuse")
     rng = np.random.default_rng(4)
     n = np.concatenate([rng.normal(scale=0.35, size=(6, 8, 2)), np.ones((6, 8, 1))], axis=-1)
@@ -321,12 +327,7 @@ def test_object_and_world_space_normal_maps_agree_with_cycles(tmp_path, space):
     normal_map = nodes.new("ShaderNodeNormalMap")
     normal_map.space = space
     links.new(tex.outputs["Color"], normal_map.inputs["Color"])
-    links.new(normal_map.outputs["Normal"], bsdf.inputs["Normal"])
-    links.remove(next(link for link in links if link.to_socket == bsdf.inputs["Color"]))
-    bsdf.inputs["Color"].default_value = (0.7, 0.7, 0.7, 1.0)
-    forest_world(bpy.context.scene, bpy.context.scene.world)
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene, cycles = assert_agrees_with_cycles(path, samples=64, cycles_samples=256)
+    scene, cycles = shade_normals_with_forest(path, tree, bsdf, normal_map.outputs["Normal"])
     assert scene.materials.graphs[0]["normal"].space == space
 
 
