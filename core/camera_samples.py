@@ -53,6 +53,16 @@ def _where_seen(seen: np.ndarray, part: np.ndarray) -> np.ndarray:
     return np.where(any3(seen.reshape(-1, 3))[:, None], part.reshape(-1, 3), 0.0).reshape(shape)
 
 
+def _light(seen: np.ndarray, contrib: np.ndarray, control) -> np.ndarray:
+    """(n, 3) the mean over K light samples of what they add: the visible contributions
+    seen (n * K, 3), or on `control` points (n,) minus the blocked ones, contrib (n, K, 3)
+    (their known unshadowed light is added apart)."""
+    seen = seen.reshape(contrib.shape)
+    if control is not None:
+        seen = np.where(control[:, None, None], seen - contrib, seen)
+    return seen.mean(axis=1)
+
+
 def _first_of_each_pixel(pixel_of: np.ndarray) -> np.ndarray:
     """(n,) for each point, the first point (in batch order) of the same pixel."""
     _, first, inverse = np.unique(pixel_of, return_index=True, return_inverse=True)
@@ -63,8 +73,11 @@ class CameraSampleShader:
     """Shades camera samples of a scene with one strategy (thread-safe: it keeps no
     per-batch state)."""
 
-    def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None):
+    def __init__(self, scene, settings, tracer, environment, strategy, region_plan=None,
+                 irradiance=None):
         self.scene, self.settings = scene, settings
+        # core/irradiance.py's E(n), the control variate of Lambert points, or None
+        self.irradiance = irradiance
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
         # the radiance along escaping rays: the World and the suns' cones
         camera_world = scene.world.as_seen_by_the_camera()
@@ -91,11 +104,13 @@ class CameraSampleShader:
         self._camera_forward = -m[:3, 2] / np.linalg.norm(m[:3, 2])   # for the Depth pass
 
     def shade(self, pixel_ids: np.ndarray, sample_idx: np.ndarray, seed: Optional[int] = None,
-              passes=()):
+              passes=(), controlled: Optional[np.ndarray] = None):
         """Radiance, albedo, normal and alpha (1: a surface, or the world unless the film
         is transparent; 0: a holdout) of one camera sample per entry, the camera and
         shadow ray counts, and {name: (m, width)} of the render passes asked for
-        (core/render_passes.py). `seed`: the settings' unless given."""
+        (core/render_passes.py). `seed`: the settings' unless given. `controlled` (m,)
+        bool: the samples whose Lambert points may take the irradiance control variate
+        (None: none)."""
         sc, cam = self.scene, self.scene.camera
         m = pixel_ids.shape[0]
         numbers = SampleNumbers(self.settings.sample_pattern,
@@ -170,6 +185,9 @@ class CameraSampleShader:
                                        unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
+                eligible, control, known = self._controlled(
+                    points, None if controlled is None else controlled[h[part]])
+                lost = None if eligible is None else np.zeros((len(points), 3))
                 # each technique's own block of dimensions, only as many as it reads
                 u_dir = numbers.draw_blocks(
                     h[part], rng.Dimensions.STRATEGY, DIMS_PER_TECHNIQUE,
@@ -187,19 +205,33 @@ class CameraSampleShader:
                         also = ([] if lambert is None else [(diffuse[part], lambert, None)]) + (
                             [] if free is None else [(free[part], contrib, catchers)])
                         shadow_rays += self._add_visible_compiled(
-                            total[part], position[part], ng[part], wi, contrib, also)
+                            total[part], position[part], ng[part], wi, contrib, also, control,
+                            lost)
                         continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
-                    total[part] += seen.reshape(-1, k, 3).mean(axis=1)
+                    total[part] += _light(seen, contrib, control)
+                    if lost is not None:
+                        lost += (contrib - seen.reshape(contrib.shape)).mean(axis=1)
                     if lambert is not None:
-                        diffuse[part] += _where_seen(seen, lambert).reshape(-1, k, 3).mean(axis=1)
+                        diffuse[part] += _light(_where_seen(seen, lambert), lambert, control)
                     if free is not None:
-                        free[part] += self._visible(origin, normal_g, wi.reshape(-1, 3),
-                                                    contrib.reshape(-1, 3), kind, catchers
-                                                    ).reshape(-1, k, 3).mean(axis=1)
+                        free[part] += _light(self._visible(origin, normal_g, wi.reshape(-1, 3),
+                                                           contrib.reshape(-1, 3), kind, catchers),
+                                             contrib, control)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
+                if eligible is not None:
+                    # what the control variate knows, and what the light samples found
+                    # blocked of it: the share that decides where it is used
+                    rows = np.arange(part.start, part.stop)[control]
+                    for sums in (total, diffuse, free):
+                        if sums is not None:
+                            sums[rows] += known[control]
+                    if "sky known" in extra:
+                        at = h[part][eligible]
+                        extra["sky known"][at] = known[eligible]
+                        extra["sky blocked"][at] = lost[eligible]
                 for sun in self.sky.delta_suns:
                     # no direction sampler hits a delta light: its term, exactly, once
                     wi = np.broadcast_to(sun.direction, (len(points), 1, 3))
@@ -284,12 +316,32 @@ class CameraSampleShader:
         bounds = [0] + cuts + [n]
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
-    def _add_visible_compiled(self, total, position, ng, wi, contrib, also=()) -> int:
+    def _controlled(self, points, allowed):
+        """(eligible, control, known), or Nones: the points the irradiance control
+        variate can serve (n,) bool (Lambert alone and unbent: a normal map's bump
+        shadowing is not in E), those of them it serves (also `allowed`, (n,) bool or
+        None: none), and their unshadowed light E(n) ρ / π (n, 3), 0 elsewhere."""
+        if self.irradiance is None:
+            return None, None, None
+        lo = points.bsdf
+        eligible = lo.diffuse_on[:, 0] & ~lo.spec_on[:, 0]
+        if lo.unbent is not None or not eligible.any():
+            return None, None, None
+        known = np.zeros((len(points), 3))
+        known[eligible] = (lo.diffuse[eligible, 0] * self.irradiance(lo.n[eligible, 0])
+                           * (1.0 / np.pi))
+        control = eligible & (False if allowed is None else allowed)
+        return eligible, control, known
+
+    def _add_visible_compiled(self, total, position, ng, wi, contrib, also=(),
+                              control=None, lost=None) -> int:
         """total (n, 3) += the mean over the K light samples of contrib (n, K, 3) where the
         shadow ray along wi (n, K, 3) escapes, by light_samples_compiled's kernels (no
         cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3), tracer) each,
         a part of contrib added into total2 where the same shadow rays escape `tracer`'s
-        geometry (None: the scene's)."""
+        geometry (None: the scene's). `control` (n,) bool: on those points the blocked
+        contributions are taken away instead (_light); `lost` (n, 3) += the blocked ones'
+        mean."""
         n, K = wi.shape[:2]
         origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
         index = np.empty(n * K, np.int64)
@@ -300,11 +352,14 @@ class CameraSampleShader:
             np.require(self.tracer.offset_at(position), np.float64, ("C", "W")),
             np.require(wi, np.float64, ("C", "W")), contrib, origins, dirs, index)
         blocked = self.tracer.occluded(origins[:m], dirs[:m])
-        light_samples_compiled.add_unblocked_kernel(total, contrib, index[:m], blocked)
+        control = np.zeros(n, np.bool_) if control is None else control
+        light_samples_compiled.add_light_kernel(total, contrib, index[:m], blocked, control,
+                                                np.zeros((n, 3)) if lost is None else lost)
         for total2, part, tracer in also:
-            light_samples_compiled.add_unblocked_kernel(
+            light_samples_compiled.add_light_kernel(
                 total2, np.require(part, np.float64, ("C", "W")), index[:m],
-                blocked if tracer is None else tracer.occluded(origins[:m], dirs[:m]))
+                blocked if tracer is None else tracer.occluded(origins[:m], dirs[:m]), control,
+                np.zeros((n, 3)))
         return int(m)
 
     def _visible(self, position, ng, wi, contrib, kind=RAY_SHADOW, tracer=None):

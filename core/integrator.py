@@ -16,6 +16,7 @@ import numpy as np
 from .adaptive_sampling import AdaptiveSampling
 from .camera_samples import CameraSampleShader
 from .film import Film
+from .irradiance import takes_control
 from .render_passes import SHADED, requested
 from .plan import RenderPlan, plan_render
 from .render_stats import RenderStats
@@ -42,8 +43,11 @@ class Renderer:
         self.scene, self.settings = plan.scene, plan.settings
         self.tracer, self.environment, self.strategy = plan.tracer, plan.environment, plan.strategy
         self.film: Optional[Film] = None
+        # the last render's pixels that took the irradiance control variate (H, W)
+        self.controlled: Optional[np.ndarray] = None
         self.shader = CameraSampleShader(plan.scene, plan.settings, plan.tracer,
-                                         plan.environment, plan.strategy, plan.region_plan)
+                                         plan.environment, plan.strategy, plan.region_plan,
+                                         plan.irradiance)
         self.shade = self.shader.shade
         self.params_table = self.shader.params_table
 
@@ -68,7 +72,8 @@ class Renderer:
         rx0, ry0, rx1, ry1 = window
         if not (0 <= rx0 < rx1 <= W and 0 <= ry0 < ry1 <= H):
             raise ValueError(f"render region {region} is not inside the {W}x{H} frame")
-        names = requested(passes)
+        control = self.plan.irradiance is not None
+        names = requested(tuple(passes) + (("sky known", "sky blocked") if control else ()))
         shaded = tuple(n for n in names if n in SHADED)
         film = self.film = Film(H, W, (slice(ry0, ry1), slice(rx0, rx1)),
                                 st.transparent_background, names)
@@ -82,6 +87,8 @@ class Renderer:
         # the pixels that take the next pass's samples; changed only between passes
         sampling = np.zeros((H, W), bool)
         sampling[ry0:ry1, rx0:rx1] = True
+        # the pixels whose Lambert points take the control variate; changed between passes
+        controlled = np.zeros((H, W), bool)
 
         def shade_tile(tile, s0: int, count: int) -> None:
             x0, y0, x1, y1 = tile
@@ -93,7 +100,8 @@ class Renderer:
             pids = np.repeat(pid, count)
             sidx = np.tile(np.arange(s0, s0 + count), pid.size)
             value, albedo, normal, coverage, cams, shadows, extra = self.shade(
-                pids, sidx, passes=shaded)
+                pids, sidx, passes=shaded,
+                controlled=np.repeat(controlled[rows, cols], count) if control else None)
             shape = (pid.size, count, 3)
             film.add(rows, cols, value.reshape(shape), albedo.reshape(shape),
                      normal.reshape(shape), coverage.reshape(shape[:2]),
@@ -103,6 +111,9 @@ class Renderer:
                 counters["shadow_rays"] += shadows
 
         def pass_done(samples: int, passes: int, elapsed: float) -> bool:
+            if control:     # from the passes so far: a pass never chooses its own estimator
+                controlled[:] = takes_control(film.passes.values["sky known"],
+                                              film.passes.values["sky blocked"])
             if adaptive is not None:
                 win = (slice(ry0, ry1), slice(rx0, rx1))
                 sampling[win] &= adaptive.still_sampling(
@@ -123,9 +134,13 @@ class Renderer:
             "threshold": adaptive.threshold, "min_samples": adaptive.min_samples,
             "converged": float(1.0 - sampling[ry0:ry1, rx0:rx1].mean()),
             "ended_converged": bool(outcome.converged)}
-        return self._result(film, outcome, counters, report)
+        self.controlled = controlled
+        control_report = None if not control else {
+            "pixels": float(controlled[ry0:ry1, rx0:rx1].mean())}
+        return self._result(film, outcome, counters, report, control_report)
 
-    def _result(self, film: Film, outcome, counters: dict, adaptive=None) -> RenderResult:
+    def _result(self, film: Film, outcome, counters: dict, adaptive=None,
+                control=None) -> RenderResult:
         H, W = film.count.shape
         elapsed = outcome.seconds
         count = film.window_counts()
@@ -151,7 +166,8 @@ class Renderer:
             precompute=dict(self.plan.precompute),
             warnings=list(self.scene.warnings),
             settings=self.settings.to_json(),
-            adaptive=adaptive)
+            adaptive=adaptive,
+            irradiance_control=control)
         passes = ({} if film.passes is None else
                   film.passes.images(film.count, self.settings.samples or int(count.max())))
         return RenderResult(film.rgba(), film.variance_of_mean().astype(np.float32),

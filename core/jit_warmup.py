@@ -26,6 +26,7 @@ def compile_all() -> str:
 
     from . import brdf, jit, sobol
     from .environment import Environment
+    from .irradiance import Irradiance
     from .scene import DIFFUSE, GLOSSY, PRINCIPLED, World
 
     if jit.UNAVAILABLE:
@@ -47,6 +48,7 @@ def compile_all() -> str:
         env.radiance(rng.normal(size=(n, 3)))
         wi, _ = env.sampler.sample(rng.random((n, 2)))
         env.sampler.pdf(wi)
+        Irradiance(env)(rng.normal(size=(n, 3)))
         keys = sobol.pixel_keys(1, np.arange(n))
         sobol.pattern(keys, np.arange(n), 0, 4)
         _regions(env, params, normals[:, 0], rng)
@@ -98,8 +100,8 @@ def _light_samples(rng, n: int, k: int) -> None:
     index = np.empty(n * k, np.int64)
     m = ls.shadow_rays_kernel(rng.random((n, 3)), rng.normal(size=(n, 3)), rng.random(n), wi,
                               out.reshape(n, k, 3), origins, dirs, index)
-    ls.add_unblocked_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
-                            np.zeros(m, bool))
+    ls.add_light_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
+                        np.zeros(m, bool), rng.random(n) < 0.5, np.zeros((n, 3)))
 
 
 def _visibility_rays(rng, n: int) -> None:

@@ -69,18 +69,28 @@ def shadow_rays_kernel(position, ng, offsets, wi, contrib, origins, dirs, index)
 
 
 @jit.kernel
-def add_unblocked_kernel(total, contrib, index, blocked):
+def add_light_kernel(total, contrib, index, blocked, control, lost):
     """total (n, 3) += the mean over its K light samples of contrib (n, K, 3), the samples
-    index[r] (flat) counted where their ray r is not blocked."""
+    index[r] (flat) counted where their ray r is not blocked; on the points where
+    control (n,) is set, minus those whose ray is blocked instead (the irradiance control
+    variate adds their unshadowed light apart). lost (n, 3) += the mean of the blocked
+    ones, on every point."""
     K = contrib.shape[1]
     n = total.shape[0]
     acc = np.zeros((n, 3))
+    gone = np.zeros((n, 3))
     for r in range(index.shape[0]):
-        if blocked[r]:
-            continue
         i, j = index[r] // K, index[r] % K
-        for c in range(3):
-            acc[i, c] += contrib[i, j, c]
+        if blocked[r]:
+            for c in range(3):
+                gone[i, c] += contrib[i, j, c]
+            if control[i]:
+                for c in range(3):
+                    acc[i, c] -= contrib[i, j, c]
+        elif not control[i]:
+            for c in range(3):
+                acc[i, c] += contrib[i, j, c]
     for i in range(n):
         for c in range(3):
             total[i, c] += acc[i, c] / K
+            lost[i, c] += gone[i, c] / K

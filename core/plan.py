@@ -18,12 +18,15 @@ import dataclasses
 import time
 from typing import Callable, Optional
 
+import numpy as np
+
 from . import jit, strategy_choice
 from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
 from .convolution_maps import minimum_alpha
 from .environment import Environment
+from .irradiance import Irradiance, takes_control
 from .memory_budget import check_fits
 from .precompute_cache import PrecomputeCache
 from .region_plan import RegionPlan, build_region_plan, lobes_in_use
@@ -59,6 +62,8 @@ class RenderPlan:
     # the precompute cache's folder (None when off), the region plan's bytes and the
     # visibility pre-pass's report (points, rays, blocked share, ...)
     precompute: dict
+    # the sky's irradiance, the control variate of Lambert points (core/irradiance.py)
+    irradiance: Optional[Irradiance] = None
 
 
 def _strategy_for(scene: Scene, environment: Environment, name: str):
@@ -107,6 +112,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
             environment.sampler         # built here, so its time is this stage's
             stage.built = "environment lookup and importance sampling tables"
     check_cancel(should_stop)
+    irradiance = _irradiance(scene, environment, st, log)
 
     name, not_regions = _strategy_for(scene, environment, st.strategy)
     region_plan = visibility = None
@@ -146,7 +152,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         candidates = [strategy] + ([make_strategy("mis", environment, st, suns=scene.suns)]
                                    if auto else [])
         strategy = _pilot_choice(scene, st, tracer, environment, region_plan, candidates,
-                                 counts, log, should_stop)
+                                 counts, log, should_stop, irradiance)
         if strategy.name != "regions":
             # the render shades without region tables: no chunking for them, and the
             # maps and the visibility cache need not stay in memory
@@ -154,11 +160,28 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     precompute["cache"] = [dict(c, stage=s.name) for s in log.stages for c in (s.cache or [])]
     check_cancel(should_stop)
     return RenderPlan(scene, st, tracer, environment, strategy, region_plan, visibility, log,
-                      precompute)
+                      precompute, irradiance)
+
+
+def _irradiance(scene, environment, st, log: BuildLog) -> Optional[Irradiance]:
+    """The sky's irradiance for the Lambert points' control variate, or None."""
+    with log.stage("irradiance") as stage:
+        if not st.use_irradiance_control:
+            stage.skipped = "known sky light: turned off"
+            return None
+        if scene.triangle_count == 0:
+            stage.skipped = "known sky light: no surfaces"
+            return None
+        if not Irradiance.available(environment):
+            stage.skipped = ("known sky light: the World's Mapping is not a rotation, so a "
+                             "normal cannot be turned into its space")
+            return None
+        stage.built = "known sky light: the irradiance of the World and the suns"
+        return Irradiance(environment, scene.suns)
 
 
 def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, counts: tuple,
-                  log: BuildLog, should_stop):
+                  log: BuildLog, should_stop, irradiance=None):
     """The pilot's choice among `strategies` and of the light samples per camera sample
     among `counts` (core/strategy_choice.py)."""
     triangles = 0 if region_plan is None else region_plan.tessellation.triangles.shape[0]
@@ -169,13 +192,19 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
         return lambda k: strategy_choice.relative_cost(strategy.name, triangles, tables, k,
                                                        len(strategy.techniques))
     candidates = [strategy_choice.Candidate(s, cost_of(s)) for s in strategies]
-    shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan)
+    shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan,
+                                irradiance)
+
+    decided = {}
 
     def shade(strategy, light_samples, pixel_ids, sample_idx, seed):
         check_cancel(should_stop)
         shader.strategy = strategy
         strategy.light_samples = light_samples
-        return shader.shade(pixel_ids, sample_idx, seed=seed)[0]
+        if irradiance is not None and "controlled" not in decided:
+            decided["controlled"] = _pilot_control(shader, pixel_ids, sample_idx, seed)
+        return shader.shade(pixel_ids, sample_idx, seed=seed,
+                            controlled=decided.get("controlled"))[0]
     with log.stage("strategy_choice") as stage:
         best, why = strategy_choice.choose(candidates, shade, scene.camera.width,
                                            scene.camera.height, light_samples=counts)
@@ -187,6 +216,18 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
                          for c in candidates}
     best.strategy.light_samples = best.light_samples
     return best.strategy
+
+
+def _pilot_control(shader, pixel_ids, sample_idx, seed) -> np.ndarray:
+    """Which pilot samples take the irradiance control variate: as a render decides it
+    after its first pass (core/integrator.py), from a pass of the pilot's own at another
+    seed, so that the pilot measures the variance the render will have."""
+    extra = shader.shade(pixel_ids, sample_idx, seed=seed + len(strategy_choice.PILOT_SEEDS),
+                         passes=("sky known", "sky blocked"))[6]
+    _, inverse = np.unique(pixel_ids, return_inverse=True)
+    known, lost = (np.stack([np.bincount(inverse, extra[n][:, c]) for c in range(3)], axis=1)
+                   for n in ("sky known", "sky blocked"))
+    return takes_control(known, lost)[inverse]
 
 
 def _visibility_cache(tracer, scene, environment, st, uses_weights: bool,

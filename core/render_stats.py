@@ -35,6 +35,9 @@ class RenderStats:
     # stopped before the sample count, "ended_converged": every pixel had, so the render
     # ended before its count or time limit}; None when adaptive sampling is off
     adaptive: Optional[dict] = None
+    # {"pixels": share of the window's pixels whose Lambert points took the irradiance
+    # control variate at the end}; None when it is off (core/integrator.py)
+    irradiance_control: Optional[dict] = None
 
     @property
     def built(self) -> list[str]:

@@ -164,6 +164,11 @@ SETTINGS: tuple[Setting, ...] = (
             "Stop sampling the pixels whose noise is below the threshold, so that the time "
             "goes where the image is still noisy (as Cycles' Noise Threshold)",
             cli="--adaptive-sampling", blender="tessera.use_adaptive_sampling"),
+    Setting("use_irradiance_control", "bool", True, "Sampling", "Known Sky Light",
+            "On Lambert surfaces, start from the sky's irradiance (known from the World "
+            "and the suns) and let the light samples find only what is blocked: no noise "
+            "where nothing is in the way",
+            cli="--irradiance-control", blender="tessera.use_irradiance_control"),
     Setting("adaptive_threshold", "float", 0.01, "Sampling", "Noise Threshold",
             "A pixel stops once its noise (standard error over the square root of its "
             "value, summed over RGB, as Cycles measures it) and its neighbours' is below "

@@ -384,8 +384,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     from pathlib import Path
     from tessera.addon import export
     from tessera.core import (brdf_compiled, convolution_maps_compiled, environment_compiled,
-                              jit_warmup, light_samples_compiled, region_sampler_compiled,
-                              sobol_compiled, tessellation_compiled,
+                              irradiance_compiled, jit_warmup, light_samples_compiled,
+                              region_sampler_compiled, sobol_compiled, tessellation_compiled,
                               visibility_prepass_compiled)
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
@@ -396,7 +396,7 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
                                        region_sampler_compiled, tessellation_compiled,
                                        light_samples_compiled, convolution_maps_compiled,
-                                       visibility_prepass_compiled)
+                                       visibility_prepass_compiled, irradiance_compiled)
                for n in dir(m) if n.endswith("_kernel")]
     before = {k: len(k.signatures) for k in kernels}
     blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
@@ -465,6 +465,15 @@ def test_shadow_rays_and_their_sum_match_numpy():
                            wi.reshape(-1, 3), contrib.reshape(-1, 3))
     np.testing.assert_allclose(total, seen.reshape(n, k, 3).mean(axis=1), rtol=1e-12, atol=1e-15)
     assert rays == np.count_nonzero(contrib.any(axis=-1))
+    # with the irradiance control variate on some points: minus the blocked ones there,
+    # and the blocked ones' mean everywhere
+    from tessera.core.camera_samples import _light
+    control = rng.random(n) < 0.5
+    total, lost = np.zeros((n, 3)), np.zeros((n, 3))
+    shader._add_visible_compiled(total, position, ng, wi, contrib, (), control, lost)
+    np.testing.assert_allclose(total, _light(seen, contrib, control), rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(lost, (contrib - seen.reshape(n, k, 3)).mean(axis=1),
+                               rtol=1e-12, atol=1e-15)
     # some rays were blocked by the sphere and some escaped: both branches were taken
     blocked = contrib.any(axis=-1).reshape(-1) & ~seen.any(axis=-1)
     assert blocked.any() and seen.any()
