@@ -15,7 +15,7 @@ instead), and read per point:
   vectors and read exactly per point: a sun's term has a kink at its terminator, which
   an interpolated table would blur;
 - the rest is tabulated on a grid of normals (GRID_ROWS x GRID_COLUMNS over θ, φ) and
-  read bilinearly: without the suns it is smooth.
+  read by a bicubic (Catmull-Rom): without the suns it is smooth.
 
 Texels are taken as constant over their solid angle, as Environment.integral does: the
 bilinear lookup differs from that only within half a texel of the poles. Test: the table
@@ -62,7 +62,7 @@ class Irradiance:
             top = order[power[order] > BRIGHT_SHARE * max(power.sum(), 1e-300)]
             bright = cells[top]
             rest = np.delete(cells, top, axis=0)
-            self._grid = _grid(rest)
+            self._grid = _padded(_grid(rest))
         # the world's bright cells are in map space, the suns in world space: turn the
         # suns into map space too, so one normal serves both
         if vectors:
@@ -93,7 +93,7 @@ class Irradiance:
             m = n
         else:
             m = self.environment.to_map(n)
-            out += _bilinear(self._grid, m)
+            out += _bicubic(self._grid, m)
         if self._bright is not None:
             # (n, 3C): cell by cell, its three channels' max(0, n·v)
             dots = np.maximum(m @ self._bright, 0.0)
@@ -151,18 +151,41 @@ def _grid(cells: np.ndarray) -> np.ndarray:
     return out.reshape(GRID_ROWS, GRID_COLUMNS, 3)
 
 
-def _bilinear(grid: np.ndarray, m: np.ndarray) -> np.ndarray:
-    """The grid at map-space unit normals m (n, 3), bilinear in θ and φ."""
+def _padded(grid: np.ndarray) -> np.ndarray:
+    """(R + 2, C + 3, 3): the grid with a row beyond each pole (the row next to it, half
+    a turn round: θ -> -θ is φ -> φ + π there) and its columns wrapped, one before and two
+    after, so that every 4 x 4 neighbourhood of a cell can be read without a test."""
+    C = grid.shape[1]
+    rows = np.concatenate([np.roll(grid[1:2], C // 2, axis=1), grid,
+                           np.roll(grid[-2:-1], C // 2, axis=1)])
+    return np.ascontiguousarray(np.concatenate([rows[:, -1:], rows, rows[:, :2]], axis=1))
+
+
+def _catmull_rom(t: np.ndarray) -> np.ndarray:
+    """(n, 4) the Catmull-Rom weights of the four nodes around a point t in [0, 1)."""
+    t2, t3 = t * t, t * t * t
+    return np.stack([-0.5 * t3 + t2 - 0.5 * t, 1.5 * t3 - 2.5 * t2 + 1.0,
+                     -1.5 * t3 + 2.0 * t2 + 0.5 * t, 0.5 * t3 - 0.5 * t2], axis=-1)
+
+
+def _bicubic(padded: np.ndarray, m: np.ndarray) -> np.ndarray:
+    """The grid (padded by _padded) at map-space unit normals m (n, 3), Catmull-Rom in θ
+    and φ: E without the bright cells is smooth, and a cubic's error falls as the
+    fourth power of the spacing (a third of the bilinear one's at this grid)."""
+    R, C = padded.shape[0] - 2, padded.shape[1] - 3
     theta = np.arccos(np.clip(m[:, 2], -1.0, 1.0))
     phi = np.arctan2(m[:, 1], m[:, 0]) % (2 * np.pi)
-    y = theta / np.pi * (GRID_ROWS - 1)
-    x = phi / (2 * np.pi) * GRID_COLUMNS
-    y0 = np.minimum(y.astype(np.int64), GRID_ROWS - 2)
-    x0 = x.astype(np.int64) % GRID_COLUMNS
-    x1 = (x0 + 1) % GRID_COLUMNS
-    fy, fx = (y - y0)[:, None], (x - np.floor(x))[:, None]
-    return ((1 - fy) * ((1 - fx) * grid[y0, x0] + fx * grid[y0, x1])
-            + fy * ((1 - fx) * grid[y0 + 1, x0] + fx * grid[y0 + 1, x1]))
+    y = theta / np.pi * (R - 1)
+    x = phi / (2 * np.pi) * C
+    y0 = np.minimum(y.astype(np.int64), R - 2)
+    x0 = x.astype(np.int64)
+    wy, wx = _catmull_rom(y - y0), _catmull_rom(x - x0)
+    x0 = x0 % C
+    out = np.zeros((m.shape[0], 3))
+    for a in range(4):
+        for b in range(4):
+            out += (wy[:, a] * wx[:, b])[:, None] * padded[y0 + a, x0 + b]
+    return out
 
 
 def _turn_to_map(environment, vectors: np.ndarray) -> np.ndarray:

@@ -44,8 +44,12 @@ def test_irradiance_matches_the_sum_over_every_texel(world):
     ref = texel_sum(env, n)
     got = Irradiance(env)(n)
     rel = np.abs(got - ref).sum(axis=1) / ref.sum(axis=1)
-    # measured: median 3-5e-4, worst 4-9e-3 (normals whose horizon cuts a bright band)
-    assert np.median(rel) < 1e-3 and rel.max() < 1.5e-2, (np.median(rel), rel.max())
+    # measured (2026-12-22, bicubic grid): median 1.3-1.7e-4, 95th percentile 0.8-1.2e-3,
+    # worst 3-10e-3 (normals whose horizon cuts a sun's glow); bilinear had 3.5e-4 to
+    # 7.5e-4 and 2.7-3.0e-3
+    p95 = np.quantile(rel, 0.95)
+    assert np.median(rel) < 4e-4 and p95 < 2e-3 and rel.max() < 1.5e-2, (np.median(rel), p95,
+                                                                         rel.max())
 
 
 def test_a_constant_world_and_a_sun_cone():
