@@ -14,6 +14,7 @@ import numpy as np
 
 from . import brdf, jit, light_samples_compiled, rng
 from .camera import clip_lengths, generate_rays
+from .color import luminance
 from .frames import any3, dot3, norm3, weighted_corners
 from .cutouts import RAY_PATH, Cutouts
 from .environment import Environment
@@ -224,14 +225,17 @@ class CameraSampleShader:
                 if eligible is not None:
                     # what the control variate knows, and what the light samples found
                     # blocked of it: the share that decides where it is used
+                    # a sample's light never below 0 (more found blocked than there is:
+                    # a few bright samples' weights), as no pixel of Cycles' is; the bias
+                    # this leaves is measured in tests/test_irradiance.py
                     rows = np.arange(part.start, part.stop)[control]
                     for sums in (total, diffuse, free):
                         if sums is not None:
-                            sums[rows] += known[control]
+                            sums[rows] = np.maximum(sums[rows] + known[control], 0.0)
                     if "sky known" in extra:
                         at = h[part][eligible]
-                        extra["sky known"][at] = known[eligible]
-                        extra["sky blocked"][at] = lost[eligible]
+                        extra["sky known"][at, 0] = luminance(known[eligible])
+                        extra["sky blocked"][at, 0] = luminance(lost[eligible])
                 for sun in self.sky.delta_suns:
                     # no direction sampler hits a delta light: its term, exactly, once
                     wi = np.broadcast_to(sun.direction, (len(points), 1, 3))

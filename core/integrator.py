@@ -112,8 +112,8 @@ class Renderer:
 
         def pass_done(samples: int, passes: int, elapsed: float) -> bool:
             if control:     # from the passes so far: a pass never chooses its own estimator
-                controlled[:] = takes_control(film.passes.values["sky known"],
-                                              film.passes.values["sky blocked"])
+                controlled[:] = takes_control(film.passes.values["sky known"][..., 0],
+                                              film.passes.values["sky blocked"][..., 0])
             if adaptive is not None:
                 win = (slice(ry0, ry1), slice(rx0, rx1))
                 sampling[win] &= adaptive.still_sampling(

@@ -26,7 +26,6 @@ from __future__ import annotations
 import numpy as np
 
 from . import irradiance_compiled, jit
-from .color import luminance
 from .frames import safe_normalize
 
 CELL_DEGREES = 2.8
@@ -102,11 +101,12 @@ class Irradiance:
 
 
 def takes_control(known: np.ndarray, blocked: np.ndarray) -> np.ndarray:
-    """(...,) bool: where a pixel's Lambert points should take the control variate, from
-    the means (..., 3) of their unshadowed light and of the part their light samples found
-    blocked. The caller decides from other samples than those it applies to (a pixel's
-    earlier passes), so that no sample chooses its own estimator."""
-    return luminance(blocked) < CONTROL_BELOW_BLOCKED_SHARE * luminance(known)
+    """bool, the shape of the inputs: where a pixel's Lambert points should take the
+    control variate, from the luminances of their unshadowed light and of the part their
+    light samples found blocked (sums or means over the same samples). The caller decides
+    from other samples than those it applies to (a pixel's earlier passes), so that no
+    sample chooses its own estimator."""
+    return blocked < CONTROL_BELOW_BLOCKED_SHARE * known
 
 
 def _cell_vectors(environment) -> np.ndarray:

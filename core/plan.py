@@ -225,8 +225,7 @@ def _pilot_control(shader, pixel_ids, sample_idx, seed) -> np.ndarray:
     extra = shader.shade(pixel_ids, sample_idx, seed=seed + len(strategy_choice.PILOT_SEEDS),
                          passes=("sky known", "sky blocked"))[6]
     _, inverse = np.unique(pixel_ids, return_inverse=True)
-    known, lost = (np.stack([np.bincount(inverse, extra[n][:, c]) for c in range(3)], axis=1)
-                   for n in ("sky known", "sky blocked"))
+    known, lost = (np.bincount(inverse, extra[n][:, 0]) for n in ("sky known", "sky blocked"))
     return takes_control(known, lost)[inverse]
 
 

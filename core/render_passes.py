@@ -67,10 +67,11 @@ PASSES = {p.name: p for p in (
     PassSpec("Shadow Catcher", "RGB", "COLOR", ratio_of=("catcher light", "catcher free light")),
     PassSpec("catcher light", "RGB", "COLOR", internal=True),
     PassSpec("catcher free light", "RGB", "COLOR", internal=True),
-    # on Lambert points, the sky's unshadowed light and the part the light samples found
-    # blocked: where the irradiance control variate pays (core/integrator.py)
-    PassSpec("sky known", "RGB", "COLOR", internal=True),
-    PassSpec("sky blocked", "RGB", "COLOR", internal=True),
+    # on Lambert points, the luminance of the sky's unshadowed light and of the part the
+    # light samples found blocked: where the irradiance control variate pays
+    # (core/integrator.py)
+    PassSpec("sky known", "X", "VALUE", internal=True),
+    PassSpec("sky blocked", "X", "VALUE", internal=True),
 )}
 # what the camera samples compute (the sample count is the film's own, a ratio its parts')
 SHADED = tuple(n for n, p in PASSES.items() if n != "Debug Sample Count" and not p.ratio_of)

@@ -102,7 +102,11 @@ def _synthetic():
 
 
 def _render(scene, **settings):
-    settings = RenderSettings(samples=2, threads=1, use_precompute_cache=False, **settings)
+    # the irradiance control variate (session 14) changes what a Lambert point's samples
+    # add, not which numbers they draw: with it off the pinned values still hold, which
+    # shows that nothing else moved; tests/test_irradiance.py holds it against them
+    settings = RenderSettings(samples=2, threads=1, use_precompute_cache=False,
+                              use_irradiance_control=False, **settings)
     return Renderer(plan_render(scene, settings)).render()
 
 
