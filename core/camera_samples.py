@@ -253,13 +253,13 @@ class CameraSampleShader:
                 if eligible is not None:
                     # what the control variate knows, and what the light samples found
                     # blocked of it: the share that decides where it is used
-                    # a sample's light never below 0 (more found blocked than there is:
-                    # a few bright samples' weights), as no pixel of Cycles' is; the bias
-                    # this leaves is measured in tests/test_irradiance.py
+                    # (a sample may then come out below 0, more found blocked than there
+                    # is: the film's image is clamped, not the sample, which would bias
+                    # every pixel whose samples spread across 0)
                     rows = np.arange(part.start, part.stop)[control]
                     for sums in (total, diffuse, free):
                         if sums is not None:
-                            sums[rows] = np.maximum(sums[rows] + known[control], 0.0)
+                            sums[rows] += known[control]
                     if "sky known" in extra:
                         at = h[part][eligible]
                         extra["sky known"][at, 0] = luminance(known[eligible])

@@ -59,9 +59,12 @@ class Film:
 
     def rgba(self) -> np.ndarray:
         """The image so far, (H, W, 4) float32; alpha is the mean of the samples' (0 where
-        the world shows through a transparent film, or a holdout)."""
+        the world shows through a transparent film, or a holdout). Never below 0: a
+        sample of the irradiance control variate can be (core/camera_samples.py), and a
+        pixel of few of them with it, as no pixel of Cycles' is; the mean itself is kept
+        as it is, unbiased, for the samples still to come."""
         rgba = np.empty(self.mean.shape[:2] + (4,), np.float32)
-        rgba[..., :3] = self.mean
+        rgba[..., :3] = np.maximum(self.mean, 0.0)
         rgba[..., 3] = self.coverage     # each sample's alpha (core/camera_samples.py)
         return rgba
 

@@ -131,6 +131,8 @@ class PassFilm:
                 img = divide_even_color(self.values[name], self.values[spec.divided_by])
             else:
                 img = self.values[name]
+            if spec.kind == "COLOR":    # never below 0, as Film.rgba
+                img = np.maximum(img, 0.0)
             out[name] = np.ascontiguousarray(img, np.float32)
         return out
 
