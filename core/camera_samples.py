@@ -54,35 +54,14 @@ def _where_seen(seen: np.ndarray, part: np.ndarray) -> np.ndarray:
     return np.where(any3(seen.reshape(-1, 3))[:, None], part.reshape(-1, 3), 0.0).reshape(shape)
 
 
-def _light(seen: np.ndarray, known_part: np.ndarray, control) -> np.ndarray:
+def _light(seen: np.ndarray, contrib: np.ndarray, control) -> np.ndarray:
     """(n, 3) the mean over K light samples of what they add: the visible contributions
-    seen (n * K, 3), on `control` points (n,) minus their part known_part (n, K, 3)
-    whether seen or not (that part's unshadowed light is added apart)."""
-    seen = seen.reshape(known_part.shape)
+    seen (n * K, 3), or on `control` points (n,) minus the blocked ones, contrib (n, K, 3)
+    (their known unshadowed light is added apart)."""
+    seen = seen.reshape(contrib.shape)
     if control is not None:
-        seen = np.where(control[:, None, None], seen - known_part, seen)
+        seen = np.where(control[:, None, None], seen - contrib, seen)
     return seen.mean(axis=1)
-
-
-def _lambert_part(points, wi, contrib, f) -> np.ndarray:
-    """(n, K, 3) the Lambert lobe's part of light samples' contributions contrib along
-    wi, from f (n, K, 3), the BSDF's f cos there: contrib times the lobe's share of f."""
-    lo = points.bsdf
-    n, diffuse, on = lo.n[:, 0], lo.diffuse[:, 0], lo.diffuse_on[:, 0]
-    if jit.enabled:
-        out = np.empty(contrib.shape)
-        light_samples_compiled.lambert_part_kernel(
-            *(np.require(np.broadcast_to(a, shape), dtype, ("C", "W")) for a, shape, dtype in (
-                (n, n.shape, np.float64), (diffuse, n.shape, np.float64),
-                (on, on.shape, np.bool_), (wi, wi.shape, np.float64),
-                (f, contrib.shape, np.float64), (contrib, contrib.shape, np.float64))), out)
-        return out
-    with np.errstate(all="ignore"):
-        length = norm3(wi)
-        cos = np.where(on[:, None] & (length > 0), dot3(n[:, None], wi) / length, 0.0)
-        lobe = diffuse[:, None] * (np.maximum(cos, 0.0) / np.pi)[..., None]
-        share = np.where((cos > 0)[..., None] & (f > 0), lobe / np.where(f > 0, f, 1.0), 0.0)
-    return contrib * np.minimum(share, 1.0)
 
 
 def _first_of_each_pixel(pixel_of: np.ndarray) -> np.ndarray:
@@ -207,7 +186,7 @@ class CameraSampleShader:
                                        unbent=None if ns is smooth else smooth[part])
                 if share:
                     points.table_of = _first_of_each_pixel(pixel_ids[h[part]])
-                eligible, control, known, mixed = self._controlled(
+                eligible, control, known = self._controlled(
                     points, None if controlled is None else controlled[h[part]])
                 lost = None if eligible is None else np.zeros((len(points), 3))
                 # each technique's own block of dimensions, only as many as it reads
@@ -220,35 +199,28 @@ class CameraSampleShader:
                 if not fused:
                     origin = np.repeat(position[part], k, axis=0)
                     normal_g = np.repeat(ng[part], k, axis=0)
-                for tech, (wi, contrib, *f) in zip(
-                        self.strategy.techniques,
-                        estimate(self.strategy, points, self.sky, u_dir, values=mixed)):
+                for tech, (wi, contrib) in zip(self.strategy.techniques,
+                                               estimate(self.strategy, points, self.sky, u_dir)):
                     lambert = None if diffuse is None else _diffuse_part(points, wi, contrib)
-                    # what the control variate knows of each sample: all of a Lambert
-                    # point's, the Lambert lobe's share of a point with a glossy lobe too
-                    known_part = _lambert_part(points, wi, contrib, f[0]) if mixed else contrib
                     if fused:
-                        also = ([] if lambert is None else [(diffuse[part], lambert, lambert,
-                                                             None)]) + (
-                            [] if free is None else [(free[part], contrib, known_part,
-                                                      catchers)])
+                        also = ([] if lambert is None else [(diffuse[part], lambert, None)]) + (
+                            [] if free is None else [(free[part], contrib, catchers)])
                         shadow_rays += self._add_visible_compiled(
                             total[part], position[part], ng[part], wi, contrib, also, control,
-                            lost, known_part)
+                            lost)
                         continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
-                    total[part] += _light(seen, known_part, control)
+                    total[part] += _light(seen, contrib, control)
                     if lost is not None:
-                        lost += (known_part - _where_seen(seen, known_part).reshape(
-                            known_part.shape)).mean(axis=1)
+                        lost += (contrib - seen.reshape(contrib.shape)).mean(axis=1)
                     if lambert is not None:
                         diffuse[part] += _light(_where_seen(seen, lambert), lambert, control)
                     if free is not None:
                         free[part] += _light(self._visible(origin, normal_g, wi.reshape(-1, 3),
                                                            contrib.reshape(-1, 3), kind, catchers),
-                                             known_part, control)
+                                             contrib, control)
                     shadow_rays += int(np.count_nonzero(any3(contrib)))
                 if eligible is not None:
                     # what the control variate knows, and what the light samples found
@@ -349,33 +321,31 @@ class CameraSampleShader:
         return [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
 
     def _controlled(self, points, allowed):
-        """(eligible, control, known, mixed), or Nones and False: the points the
-        irradiance control variate can serve (n,) bool (a Lambert lobe, unbent: a normal
-        map's bump shadowing is not in E), those of them it serves (also `allowed`, (n,)
-        bool or None: none), the Lambert lobe's unshadowed light E(n) ρ / π (n, 3), 0
-        elsewhere, and whether any it can serve has a glossy lobe beside it (its known
-        part is then the Lambert lobe's share, which the decision weighs too)."""
+        """(eligible, control, known), or Nones: the points the irradiance control
+        variate can serve (n,) bool (Lambert alone and unbent: a normal map's bump
+        shadowing is not in E), those of them it serves (also `allowed`, (n,) bool or
+        None: none), and their unshadowed light E(n) ρ / π (n, 3), 0 elsewhere."""
         if self.irradiance is None:
-            return None, None, None, False
+            return None, None, None
         lo = points.bsdf
-        eligible = lo.diffuse_on[:, 0] & (lo.diffuse[:, 0] > 0).any(axis=-1)
+        eligible = lo.diffuse_on[:, 0] & ~lo.spec_on[:, 0]
         if lo.unbent is not None or not eligible.any():
-            return None, None, None, False
+            return None, None, None
         known = np.zeros((len(points), 3))
         known[eligible] = (lo.diffuse[eligible, 0] * self.irradiance(lo.n[eligible, 0])
                            * (1.0 / np.pi))
         control = eligible & (False if allowed is None else allowed)
-        return eligible, control, known, bool((eligible & lo.spec_on[:, 0]).any())
+        return eligible, control, known
 
     def _add_visible_compiled(self, total, position, ng, wi, contrib, also=(),
-                              control=None, lost=None, known_part=None) -> int:
+                              control=None, lost=None) -> int:
         """total (n, 3) += the mean over the K light samples of contrib (n, K, 3) where the
         shadow ray along wi (n, K, 3) escapes, by light_samples_compiled's kernels (no
-        cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3), its known
-        part, tracer) each, a part of contrib added into total2 where the same shadow rays
-        escape `tracer`'s geometry (None: the scene's). `control` (n,) bool: on those
-        points known_part (n, K, 3; None: contrib) is taken away, seen or not (_light);
-        `lost` (n, 3) += the mean of known_part where blocked."""
+        cut-outs); returns the rays traced. `also`: (total2, part (n, K, 3), tracer) each,
+        a part of contrib added into total2 where the same shadow rays escape `tracer`'s
+        geometry (None: the scene's). `control` (n,) bool: on those points the blocked
+        contributions are taken away instead (_light); `lost` (n, 3) += the blocked ones'
+        mean."""
         n, K = wi.shape[:2]
         origins, dirs = np.empty((n * K, 3), np.float32), np.empty((n * K, 3), np.float32)
         index = np.empty(n * K, np.int64)
@@ -387,15 +357,11 @@ class CameraSampleShader:
             np.require(wi, np.float64, ("C", "W")), contrib, origins, dirs, index)
         blocked = self.tracer.occluded(origins[:m], dirs[:m])
         control = np.zeros(n, np.bool_) if control is None else control
-        known_part = contrib if known_part is None else np.require(known_part, np.float64,
-                                                                   ("C", "W"))
-        light_samples_compiled.add_light_kernel(total, contrib, known_part, index[:m], blocked,
-                                                control, np.zeros((n, 3)) if lost is None
-                                                else lost)
-        for total2, part, known2, tracer in also:
-            part = np.require(part, np.float64, ("C", "W"))
+        light_samples_compiled.add_light_kernel(total, contrib, index[:m], blocked, control,
+                                                np.zeros((n, 3)) if lost is None else lost)
+        for total2, part, tracer in also:
             light_samples_compiled.add_light_kernel(
-                total2, part, np.require(known2, np.float64, ("C", "W")), index[:m],
+                total2, np.require(part, np.float64, ("C", "W")), index[:m],
                 blocked if tracer is None else tracer.occluded(origins[:m], dirs[:m]), control,
                 np.zeros((n, 3)))
         return int(m)

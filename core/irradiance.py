@@ -3,9 +3,7 @@ of normal n receives from the World and the suns' cones, known before any ray is
 
 It is the control variate of core/camera_samples.py: on a Lambert point the light is
 E(n)·ρ/π minus what the shadow rays find blocked, so an unshadowed point has no variance
-left from its light samples, only from its camera ray (with a glossy lobe beside it, the
-Lambert lobe's share of each sample is taken away instead, and the glossy light stays
-sampled).
+left from its light samples, only from its camera ray.
 
 E is built once per world, in map space (a rotation of the Mapping node turns the normal
 instead), and read per point:

@@ -100,10 +100,8 @@ def _light_samples(rng, n: int, k: int) -> None:
     index = np.empty(n * k, np.int64)
     m = ls.shadow_rays_kernel(rng.random((n, 3)), rng.normal(size=(n, 3)), rng.random(n), wi,
                               out.reshape(n, k, 3), origins, dirs, index)
-    ls.add_light_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), out.reshape(n, k, 3),
-                        index[:m], np.zeros(m, bool), rng.random(n) < 0.5, np.zeros((n, 3)))
-    ls.lambert_part_kernel(rng.normal(size=(n, 3)), rng.random((n, 3)), rng.random(n) < 0.5,
-                           wi, rng.random((n, k, 3)), out.reshape(n, k, 3), np.empty((n, k, 3)))
+    ls.add_light_kernel(np.zeros((n, 3)), out.reshape(n, k, 3), index[:m],
+                        np.zeros(m, bool), rng.random(n) < 0.5, np.zeros((n, 3)))
 
 
 def _visibility_rays(rng, n: int) -> None:

@@ -7,8 +7,6 @@ tests/test_compiled.py holds the two together.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from . import jit
@@ -71,12 +69,12 @@ def shadow_rays_kernel(position, ng, offsets, wi, contrib, origins, dirs, index)
 
 
 @jit.kernel
-def add_light_kernel(total, contrib, known_part, index, blocked, control, lost):
+def add_light_kernel(total, contrib, index, blocked, control, lost):
     """total (n, 3) += the mean over its K light samples of contrib (n, K, 3), the samples
     index[r] (flat) counted where their ray r is not blocked; on the points where
-    control (n,) is set, minus their part known_part (n, K, 3) too, blocked or not (the
-    irradiance control variate adds that part's unshadowed light apart). lost (n, 3) +=
-    the mean of known_part where blocked, on every point."""
+    control (n,) is set, minus those whose ray is blocked instead (the irradiance control
+    variate adds their unshadowed light apart). lost (n, 3) += the mean of the blocked
+    ones, on every point."""
     K = contrib.shape[1]
     n = total.shape[0]
     acc = np.zeros((n, 3))
@@ -85,33 +83,14 @@ def add_light_kernel(total, contrib, known_part, index, blocked, control, lost):
         i, j = index[r] // K, index[r] % K
         if blocked[r]:
             for c in range(3):
-                gone[i, c] += known_part[i, j, c]
-        else:
+                gone[i, c] += contrib[i, j, c]
+            if control[i]:
+                for c in range(3):
+                    acc[i, c] -= contrib[i, j, c]
+        elif not control[i]:
             for c in range(3):
                 acc[i, c] += contrib[i, j, c]
-        if control[i]:
-            for c in range(3):
-                acc[i, c] -= known_part[i, j, c]
     for i in range(n):
         for c in range(3):
             total[i, c] += acc[i, c] / K
             lost[i, c] += gone[i, c] / K
-
-
-@jit.kernel
-def lambert_part_kernel(normal, diffuse, diffuse_on, wi, f, contrib, out):
-    """out (n, K, 3) = the Lambert lobe's part of contrib (n, K, 3): contrib times the
-    lobe's share of f (n, K, 3), the BSDF's f cos at wi, channel by channel (at most 1);
-    the lobe is diffuse (n, 3) x max(0, normal · wi) / π where diffuse_on (n,)."""
-    for i in range(wi.shape[0]):
-        for j in range(wi.shape[1]):
-            dx, dy, dz = wi[i, j, 0], wi[i, j, 1], wi[i, j, 2]
-            length = math.sqrt(dx * dx + dy * dy + dz * dz)
-            cos = 0.0
-            if length > 0.0 and diffuse_on[i]:
-                cos = (normal[i, 0] * dx + normal[i, 1] * dy + normal[i, 2] * dz) / length
-            for c in range(3):
-                x = 0.0
-                if cos > 0.0 and f[i, j, c] > 0.0:
-                    x = contrib[i, j, c] * min(diffuse[i, c] * cos / math.pi / f[i, j, c], 1.0)
-                out[i, j, c] = x

@@ -230,9 +230,8 @@ def _strategy_named(name: str, environment, settings, region_plan, visibility) -
     raise ValueError(f"unknown strategy {name!r}; choose one of {', '.join(STRATEGIES)}")
 
 
-def estimate(strategy: Strategy, points: ShadingPoints, environment, u, values=False):
-    """Per technique: directions (n, k, 3) and unoccluded contributions (n, k, 3), and
-    with `values` the BSDF's f cos at the directions (n, k, 3) too.
+def estimate(strategy: Strategy, points: ShadingPoints, environment, u):
+    """Per technique: directions (n, k, 3) and unoccluded contributions (n, k, 3).
 
     u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms, or one (n, k, dims) array
     per technique (its technique_dims() dimensions, as camera_samples draws them).
@@ -250,15 +249,14 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u, values=F
         pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
         radiance = environment.radiance(s.wi)
         if jit.enabled and s.wi.ndim == 3:
-            out.append((s.wi, _contribution_compiled(strategy, f, radiance, pdfs, i))
-                       + ((f,) if values else ()))
+            out.append((s.wi, _contribution_compiled(strategy, f, radiance, pdfs, i)))
             continue
         w = strategy.mis_weight(s.pdf, pdfs)
         scale = np.where(s.pdf > 0, w / np.where(s.pdf > 0, s.pdf, 1.0), 0.0)
         # a zero weight must not meet an overflowing radiance (0 * inf = NaN)
         with np.errstate(invalid="ignore", over="ignore"):
             c = np.where((scale > 0)[..., None], f * radiance * scale[..., None], 0.0)
-        out.append((s.wi, np.where(np.isfinite(c), c, 0.0)) + ((f,) if values else ()))
+        out.append((s.wi, np.where(np.isfinite(c), c, 0.0)))
     return out
 
 

@@ -465,9 +465,6 @@ def test_shadow_rays_and_their_sum_match_numpy():
                            wi.reshape(-1, 3), contrib.reshape(-1, 3))
     np.testing.assert_allclose(total, seen.reshape(n, k, 3).mean(axis=1), rtol=1e-12, atol=1e-15)
     assert rays == np.count_nonzero(contrib.any(axis=-1))
-    # some rays were blocked by the sphere and some escaped: both branches were taken
-    blocked = contrib.any(axis=-1).reshape(-1) & ~seen.any(axis=-1)
-    assert blocked.any() and seen.any()
     # with the irradiance control variate on some points: minus the blocked ones there,
     # and the blocked ones' mean everywhere
     from tessera.core.camera_samples import _light
@@ -477,36 +474,6 @@ def test_shadow_rays_and_their_sum_match_numpy():
     np.testing.assert_allclose(total, _light(seen, contrib, control), rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(lost, (contrib - seen.reshape(n, k, 3)).mean(axis=1),
                                rtol=1e-12, atol=1e-15)
-    # and with a known part that is a share of each contribution (a Lambert lobe beside
-    # a glossy one)
-    from tessera.core.camera_samples import _where_seen
-    part = contrib * rng.random((n, k, 1))
-    total, lost = np.zeros((n, 3)), np.zeros((n, 3))
-    shader._add_visible_compiled(total, position, ng, wi, contrib, (), control, lost, part)
-    np.testing.assert_allclose(total, _light(seen, part, control), rtol=1e-12, atol=1e-15)
-    np.testing.assert_allclose(lost, (part - _where_seen(seen, part).reshape(n, k, 3)).mean(axis=1),
-                               rtol=1e-12, atol=1e-15)
-
-
-def test_lambert_part_matches_numpy(both):
-    # the Lambert lobe's share of light samples' contributions: below the horizon, a
-    # lobe turned off, f of 0 and a share above 1 (clamped) all reached
-    from tessera.core.camera_samples import _lambert_part
-    from tessera.core.shading import ShadingPoints
-    rng = np.random.default_rng(12)
-    n, k = 200, 4
-    params = brdf.SurfaceParams(kind=np.array([PRINCIPLED, DIFFUSE] * (n // 2)),
-                                base_color=rng.random((n, 3)), roughness=rng.random(n),
-                                metallic=rng.random(n) * (rng.random(n) < 0.5),
-                                ior=np.full(n, 1.5)).expand()
-    normals = rng.normal(size=(n, 3))
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-    wo = normals + 0.5 * rng.normal(size=(n, 3))
-    points = ShadingPoints(np.zeros((n, 3)), normals, normals, wo, params, np.arange(n))
-    wi = rng.normal(size=(n, k, 3))
-    f = points.eval_pdf(wi)[0] * (rng.random((n, k, 1)) < 0.9)
-    f[0, 0] = 1e-9                              # the lobe's value above f: share 1
-    contrib = rng.random((n, k, 3))
-    on, off = both(lambda: _lambert_part(points, wi, contrib, f))
-    np.testing.assert_allclose(on, off, rtol=1e-12, atol=1e-15)
-    assert (on <= contrib + 1e-15).all() and (on == 0).any() and (on > 0).any()
+    # some rays were blocked by the sphere and some escaped: both branches were taken
+    blocked = contrib.any(axis=-1).reshape(-1) & ~seen.any(axis=-1)
+    assert blocked.any() and seen.any()

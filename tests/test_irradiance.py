@@ -11,7 +11,7 @@ from tessera.core import jit
 from tessera.core.integrator import Renderer
 from tessera.core.irradiance import Irradiance
 from tessera.core.plan import plan_render
-from tessera.core.scene import DIFFUSE, GLOSSY, PRINCIPLED, World
+from tessera.core.scene import DIFFUSE, GLOSSY, World
 from tessera.core.settings import RenderSettings
 from tessera.core.sun import Sun
 
@@ -110,21 +110,14 @@ def test_an_unshadowed_lambert_point_has_no_noise_left():
     assert on.std(axis=0).max() < 0.25 * off.std(axis=0).min()
 
 
-PRINCIPLED_PAIR = [dict(name="ball", kind=PRINCIPLED, base_color=(0.8, 0.5, 0.3), roughness=0.4),
-                   dict(name="ground", kind=PRINCIPLED, base_color=(0.5, 0.5, 0.5),
-                        roughness=0.6)]
-
-
-@pytest.mark.parametrize("strategy,materials", [("mis", None), ("regions", None),
-                                                ("mis", "principled")])
-def test_the_control_variate_adds_no_bias(strategy, materials):
+@pytest.mark.parametrize("strategy", ["mis", "regions"])
+def test_the_control_variate_adds_no_bias(strategy):
     # the same seeds with and without: the two estimates share their light samples, so
     # their difference is E minus its estimate on the controlled points, and its mean is
-    # the table's error; a 1 % error in E fails this. On Principled surfaces it knows the
-    # diffuse lobe's light only: the glossy one's stays sampled
+    # the table's error; a 1 % error in E fails this
     image = sun_sky_image(width=256, height=128)
     world = World(color=np.zeros(3, np.float32), image=image)
-    scene = _sphere_on_ground(world, materials=PRINCIPLED_PAIR if materials else None)
+    scene = _sphere_on_ground(world)
     base = dict(samples=24, strategy=strategy, light_samples=2, use_precompute_cache=False,
                 use_adaptive_sampling=False)
     off = Renderer(plan_render(scene, RenderSettings(use_irradiance_control=False, **base))).render()
