@@ -8,7 +8,6 @@ Whatever Tessera cannot render is approximated and reported once in `scene.warni
 """
 from __future__ import annotations
 
-import dataclasses
 import os
 import warnings
 
@@ -437,12 +436,8 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps
 
 def _object_space_normals(graph) -> bool:
     """A material's normal graph holds an object-space Normal Map."""
-    if graph is None:
-        return False
-    if isinstance(graph, shader_graph.NormalMap) and graph.space.endswith("OBJECT"):
-        return True
-    return any(_object_space_normals(v) for v in vars(graph).values()
-               if dataclasses.is_dataclass(v))
+    return graph is not None and shader_graph.contains(graph, lambda g: isinstance(
+        g, shader_graph.NormalMap) and g.space.endswith("OBJECT"))
 
 
 def _texspace(obj):

@@ -42,14 +42,9 @@ def image_data(image, owner: str, log, sequence_number=None):
     image.pixels.foreach_get(buf)
     # Blender stores rows bottom first; core wants row 0 at the top.
     px = buf.reshape(h, w, channels)[::-1]
-    cs = image.colorspace_settings
     # Float buffers are converted to scene linear when Blender loads them; byte buffers
     # come back as stored (value / 255), still in the image's colour space.
-    if image.is_float or _linear(image):
-        return _channels(px), False
-    if cs.name == "sRGB":
-        return _channels(px), True
-    return _to_scene_linear(_channels(px), cs.name, image, owner), False
+    return _decoded(_channels(px), image, owner, image.is_float, float_is_linear=True)
 
 
 def udim_tiles(image, owner: str, log) -> dict:
@@ -100,12 +95,7 @@ def file_data(path: str, image, owner: str):
         raise SceneError(f"{owner}: image {image.name!r} could not be read ({path})")
     px = _channels(np.asarray(buf.get_pixels(oiio.FLOAT), np.float32))
     is_float = buf.spec().format.basetype in (oiio.FLOAT, oiio.HALF, oiio.DOUBLE)
-    name = image.colorspace_settings.name
-    if _linear(image):
-        return px, False
-    if name == "sRGB" and not is_float:
-        return px, True
-    return _to_scene_linear(px, name, image, owner), False
+    return _decoded(px, image, owner, is_float, float_is_linear=False)
 
 
 def image_path(image) -> str:
@@ -113,6 +103,18 @@ def image_path(image) -> str:
         return "<packed>"
     return os.path.normpath(bpy.path.abspath(image.filepath, library=image.library)) \
         if image.filepath else "<no path>"
+
+
+def _decoded(px: np.ndarray, image, owner: str, is_float: bool, float_is_linear: bool):
+    """(pixels, sRGB-encoded) of pixels stored in `image`'s colour space: as they are
+    when linear (or float and already converted, `float_is_linear`), left encoded for an
+    8-bit sRGB image (Cycles interpolates before decoding), else converted."""
+    name = image.colorspace_settings.name
+    if _linear(image) or (is_float and float_is_linear):
+        return px, False
+    if name == "sRGB" and not is_float:
+        return px, True
+    return _to_scene_linear(px, name, image, owner), False
 
 
 def _to_scene_linear(px: np.ndarray, name: str, image, owner: str) -> np.ndarray:

@@ -69,7 +69,7 @@ class Irradiance:
             if environment.image is not None:
                 suns_map = _turn_to_map(environment, suns_map)
             bright = np.concatenate([bright, suns_map])
-        self._bright = bright.reshape(-1, 3).T.copy() if bright.size else None   # (3, 3C)
+        self._bright = np.ascontiguousarray(bright.reshape(-1, 3).T)         # (3, 3C)
 
     @staticmethod
     def available(environment) -> bool:
@@ -84,7 +84,7 @@ class Irradiance:
             matrix, _, identity = self.environment.mapping
             irradiance_compiled.lookup_kernel(
                 np.ascontiguousarray(n), np.ascontiguousarray(matrix, np.float64), identity,
-                self._grid, np.zeros((3, 0)) if self._bright is None else self._bright, out)
+                self._grid, self._bright, out)
             return out
         out = np.zeros((n.shape[0], 3))
         if self._constant is not None:
@@ -93,11 +93,9 @@ class Irradiance:
         else:
             m = self.environment.to_map(n)
             out += _bicubic(self._grid, m)
-        if self._bright is not None:
-            # (n, 3C): cell by cell, its three channels' max(0, n·v)
-            dots = np.maximum(m @ self._bright, 0.0)
-            out += dots.reshape(n.shape[0], -1, 3).sum(axis=1)
-        return out
+        # (n, 3C): cell by cell, its three channels' max(0, n·v)
+        dots = np.maximum(m @ self._bright, 0.0)
+        return out + dots.reshape(n.shape[0], self._bright.shape[1] // 3, 3).sum(axis=1)
 
 
 def takes_control(known: np.ndarray, blocked: np.ndarray) -> np.ndarray:

@@ -29,7 +29,7 @@ from .environment import Environment
 from .irradiance import Irradiance, takes_control
 from .memory_budget import check_fits
 from .precompute_cache import PrecomputeCache
-from .region_plan import RegionPlan, build_region_plan, lobes_in_use
+from .region_plan import RegionPlan, build_region_plan, diffuse_in_use, lobes_in_use
 from .scene import Scene
 from .strategies import Strategy, make_strategy
 from .tracing import Tracer
@@ -171,6 +171,9 @@ def _irradiance(scene, environment, st, log: BuildLog) -> Optional[Irradiance]:
             return None
         if scene.triangle_count == 0:
             stage.skipped = "known sky light: no surfaces"
+            return None
+        if not diffuse_in_use(scene.materials, scene.material_ids):
+            stage.skipped = "known sky light: no material has a diffuse lobe"
             return None
         if not Irradiance.available(environment):
             stage.skipped = ("known sky light: the World's Mapping is not a rotation, so a "

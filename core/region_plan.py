@@ -29,6 +29,19 @@ LEVEL_MERGE_RATIO = 1.1
 TEXTURE_QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
 
 
+def diffuse_in_use(materials: Materials, material_ids: np.ndarray) -> bool:
+    """Whether any material the triangles use can have a Lambert lobe (lobes_in_use's
+    test, without its roughness levels)."""
+    used = np.unique(np.asarray(material_ids, np.int64))
+    return bool(used.size) and _has_diffuse(brdf.SurfaceParams.from_materials(materials, used))
+
+
+def _has_diffuse(p) -> bool:
+    kind = np.asarray(p.kind)
+    metallic = np.nan_to_num(np.asarray(p.metallic, np.float64))
+    return bool(np.any((kind != GLOSSY) & (metallic < 1.0 - brdf.WEIGHT_CUTOFF)))
+
+
 def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: float,
                  textures: list = ()):
     """(needs a diffuse map, sorted alpha levels) for the materials the triangles use
@@ -50,9 +63,7 @@ def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: floa
         q.roughness = np.array([r for _, r in extra], np.float32)
         p = brdf.SurfaceParams(*(np.concatenate([a, b]) for a, b in
                                  zip(dataclasses.astuple(p), dataclasses.astuple(q))))
-    kind = np.asarray(p.kind)
-    metallic = np.nan_to_num(np.asarray(p.metallic, np.float64))
-    diffuse = bool(np.any((kind != GLOSSY) & (metallic < 1.0 - brdf.WEIGHT_CUTOFF)))
+    diffuse = _has_diffuse(p)
     # lobes sharper than the maps resolve are left to BSDF sampling (region_sampler)
     glossy = (np.asarray(p.has_specular) & ~np.asarray(p.is_delta)
               & (np.sqrt(p.alpha2) >= alpha_min))

@@ -351,9 +351,7 @@ class NormalMap:
         t, n = ctx.tangent, ctx.normal
         b = ctx.sign[:, None] * np.cross(n, t)
         normal = _unit(c[:, 0:1] * t + c[:, 1:2] * b + c[:, 2:3] * n, ctx.shading_normal)
-        # the points' shading normals face the viewer: a back face's map faces it too
-        flip = np.where((n * ctx.shading_normal).sum(-1) < 0, -1.0, 1.0)[:, None]
-        return normal * flip
+        return normal * _facing(ctx)
 
     def _object_or_world(self, ctx: Context) -> np.ndarray:
         c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
@@ -364,14 +362,19 @@ class NormalMap:
                 return ctx.shading_normal
             c = np.einsum("nji,nj->ni", ctx.world_to_object, c)
         s = ctx.shading_normal
-        normal = _unit(c, s)
-        # a back face (its shading normal turned toward the viewer) takes the map's opposite
-        if ctx.normal is not None:
-            normal = normal * np.where((ctx.normal * s).sum(-1) < 0, -1.0, 1.0)[:, None]
+        normal = _unit(c, s) * _facing(ctx)
         strength = max(float(self.strength), 0.0)
         if strength != 1.0:
             normal = _unit(s + (normal - s) * strength, s)
         return normal
+
+
+def _facing(ctx: Context) -> np.ndarray:
+    """(n, 1) -1 on back faces, else 1: the points' shading normals face the viewer (a
+    back face's was turned), so a normal map's normal must turn with them."""
+    if ctx.normal is None:
+        return np.ones((ctx.shading_normal.shape[0], 1))
+    return np.where((ctx.normal * ctx.shading_normal).sum(-1) < 0, -1.0, 1.0)[:, None]
 
 
 @dataclasses.dataclass
@@ -438,6 +441,12 @@ def interpolated(w: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return w[:, 0:1] * c[:, 0] + w[:, 1:2] * c[:, 1] + w[:, 2:3] * c[:, 2]
 
 
+def contains(node, test) -> bool:
+    """Whether `test` holds for the graph's node or any node under it."""
+    return test(node) or any(contains(v, test) for v in vars(node).values()
+                             if dataclasses.is_dataclass(v))
+
+
 def texture_indices(node) -> list:
     """The scene textures a graph reads."""
     if isinstance(node, Image):
@@ -502,16 +511,21 @@ class MaterialInputs:
                 else:
                     getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
             if "normal" in graphs:
-                if scene.tangents is not None:
+                # only what the graph reads: a tangent-space map its tangents, a Bump the
+                # UV map's surface gradients
+                normal_graph = graphs["normal"]
+                if scene.tangents is not None and contains(normal_graph, lambda g: isinstance(
+                        g, NormalMap) and g.space == "TANGENT"):
                     tangents = scene.tangents.take(tri, axis=0)
                     ctx.tangent = interpolated(w, tangents[..., :3])
                     ctx.sign = np.where(interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
-                if scene.uvs is not None:
+                if scene.uvs is not None and contains(normal_graph,
+                                                      lambda g: isinstance(g, Bump)):
                     ctx.grad_u, ctx.grad_v = uv_gradients(scene.positions.take(tri, axis=0),
                                                           scene.uvs.take(tri, axis=0))
                 ctx.normal = interpolated(w, scene.normals.take(tri, axis=0))
                 ctx.shading_normal = ns[sel]
-                bent = graphs["normal"].evaluate(ctx)
+                bent = normal_graph.evaluate(ctx)
                 specular = np.asarray(params.take(sel).has_specular)
                 if specular.any():
                     raised = valid_specular_normal(ng[sel], wo[sel], bent)

@@ -155,8 +155,10 @@ def test_a_pixel_mostly_in_shadow_keeps_the_plain_estimate():
 def test_glossy_points_and_turned_off_take_none():
     image = sun_sky_image(width=128, height=64)
     world = World(color=np.zeros(3, np.float32), image=image)
-    glossy = [dict(name="g", kind=GLOSSY, base_color=(0.8, 0.8, 0.8), roughness=0.3)] * 2
-    for materials, settings in ((glossy, {}), (None, {"use_irradiance_control": False})):
+    glossy = dict(name="g", kind=GLOSSY, base_color=(0.8, 0.8, 0.8), roughness=0.3)
+    ground = dict(name="ground", kind=DIFFUSE, base_color=(0.5, 0.5, 0.5))
+    for materials, settings in (([glossy, ground], {}), ([glossy] * 2, {}),
+                                (None, {"use_irradiance_control": False})):
         scene = _sphere_on_ground(world, materials=materials)
         renderer = Renderer(plan_render(scene, RenderSettings(
             samples=4, strategy="mis", use_precompute_cache=False, **settings)))
@@ -164,5 +166,9 @@ def test_glossy_points_and_turned_off_take_none():
         if materials is None:
             assert stats.irradiance_control is None
             assert "turned off" in " ".join(stats.skipped)
-        else:
-            assert stats.irradiance_control["pixels"] == 0.0
+        elif materials[1] is glossy:        # nothing to serve: not even built
+            assert stats.irradiance_control is None
+            assert "no material has a diffuse lobe" in " ".join(stats.skipped)
+        else:                               # the glossy ball's pixels take none
+            assert not renderer.controlled[12:18, 20:28].any()
+            assert stats.irradiance_control["pixels"] > 0.2
