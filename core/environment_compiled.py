@@ -77,12 +77,28 @@ def _to_world(x, y, z, q, rotated):
             x * q[0, 2] + y * q[1, 2] + z * q[2, 2])
 
 
+@jit.kernel(inline=True)
+def _first_above(edges, guide, bins, x):
+    """searchsorted(edges, x, side="right"), the search bounded by the cut-point table
+    guide (bins + 1,) of edges over [0, edges[-1]] (environment_sampler._first_above);
+    the whole table is searched where rounding put x outside its bin's bounds."""
+    n = edges.shape[0]
+    g = min(max(int(x * (bins / edges[n - 1])), 0), bins - 1) if edges[n - 1] > 0.0 else 0
+    lo, hi = guide[g], guide[g + 1]
+    if (lo > 0 and edges[lo - 1] > x) or (hi < n and edges[hi] <= x):
+        lo, hi = 0, n
+    return _upper_bound(edges, lo, hi, x)
+
+
 @jit.kernel
-def sample_kernel(u, nodes, prefix, row_cdf, z_edges, norm, q, rotated, wi, pdf):
+def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, norm, q,
+                  rotated, wi, pdf):
     """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,): nodes (H + 2, W)
-    float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64; q: the map's rotation to
-    world (rotated) or unused."""
+    float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64, with their cut-point
+    tables row_guide and column_guide (H + 2, G + 1) (environment_sampler._first_above);
+    q: the map's rotation to world (rotated) or unused."""
     H1, W = row_cdf.shape[0] - 1, nodes.shape[1]
+    G = column_guide.shape[1] - 1
     total = row_cdf[H1]
     below_total = np.nextafter(total, 0.0)
     for k in range(u.shape[0]):
@@ -90,14 +106,23 @@ def sample_kernel(u, nodes, prefix, row_cdf, z_edges, norm, q, rotated, wi, pdf)
         u0 = min(max(u0, 0.0), 1.0) if np.isfinite(u0) else 0.0
         u1 = min(max(u1, 0.0), 1.0) if np.isfinite(u1) else 0.0
         t1 = min(u1 * total, below_total)
-        r = min(max(_upper_bound(row_cdf, 0, H1 + 1, t1) - 1, 0), H1 - 1)
+        r = min(max(_first_above(row_cdf, row_guide, row_guide.shape[0] - 1, t1) - 1, 0),
+                H1 - 1)
         lo, hi = row_cdf[r], row_cdf[r + 1]
         fy = min(max((t1 - lo) / (hi - lo), 0.0), 1.0) if hi > lo else 0.0
         t = _linear_inverse(fy, prefix[r, W], prefix[r + 1, W])
         s = 1.0 - t
         end = s * prefix[r, W] + t * prefix[r + 1, W]
         target = min(u0 * end, np.nextafter(end, 0.0))
-        c, top = 0, W          # blend(c) <= target < blend(top)
+        # blend(c) <= target < blend(top). The blend's normalised sums are a mixture of
+        # its two rows', so the column lies between where each row alone would put u0:
+        # the rows' cut points bound it, if rounding agrees (else the whole row)
+        g = min(int(u0 * G), G - 1)
+        c = max(min(column_guide[r, g], column_guide[r + 1, g]) - 1, 0)
+        top = min(max(column_guide[r, g + 1], column_guide[r + 1, g + 1]), W)
+        if (s * prefix[r, c] + t * prefix[r + 1, c] > target
+                or s * prefix[r, top] + t * prefix[r + 1, top] <= target):
+            c, top = 0, W
         while c + 1 < top:
             mid = (c + top) >> 1
             if s * prefix[r, mid] + t * prefix[r + 1, mid] <= target:

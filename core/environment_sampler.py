@@ -108,6 +108,9 @@ class EnvironmentSampler:
         # pdf(d) = q(d) / norm: the row masses times the du -> dphi factor
         self.norm = self.total * 2 * np.pi / W
         self._row_of_cdf = IntervalIndex(self.row_cdf)
+        # the compiled sampler's cut-point tables: where each search starts and ends
+        self.row_guide = _first_above(self.row_cdf[None], 8 * (H + 1))[0]
+        self.column_guide = _first_above(self.prefix, max(1, W // 2))
         return True
 
     # -- sampling ----------------------------------------------------------------------
@@ -122,8 +125,9 @@ class EnvironmentSampler:
         if jit.enabled:
             wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
             environment_compiled.sample_kernel(
-                np.ascontiguousarray(u), self.nodes, self.prefix, self.row_cdf, self.z_edges,
-                self.norm, self._rotation, self._q is not None, wi, pdf)
+                np.ascontiguousarray(u), self.nodes, self.prefix, self.row_cdf,
+                self.row_guide, self.column_guide, self.z_edges, self.norm, self._rotation,
+                self._q is not None, wi, pdf)
             return wi.reshape(shape + (3,)), pdf.reshape(shape)
         W = self.shape[1]
         P, N = self.prefix, self.nodes
@@ -203,6 +207,21 @@ class EnvironmentSampler:
         left = (1 - t) * N[r, c] + t * N[r + 1, c]
         right = (1 - t) * N[r, c1] + t * N[r + 1, c1]
         return (1 - x) * left + x * right
+
+
+def _first_above(cumulative: np.ndarray, bins: int) -> np.ndarray:
+    """(rows, bins + 1) int32: per row of non-decreasing cumulative sums (rows, n), the
+    first index whose sum is above the fraction b / bins of the row's last, for each b
+    (n if none). A search for any value in bin b then lies between the entries b and b + 1
+    (environment_compiled checks that before it trusts them)."""
+    rows, n = cumulative.shape
+    last = cumulative[:, -1:]
+    share = np.divide(cumulative, last, out=np.zeros_like(cumulative), where=last > 0)
+    # each row's shares offset by 2 per row: one increasing array, one search
+    offset = 2.0 * np.arange(rows)[:, None]
+    at = np.searchsorted((share + offset).ravel(),
+                         (np.arange(bins + 1) / bins + offset).ravel(), side="right")
+    return (at.reshape(rows, bins + 1) - n * np.arange(rows)[:, None]).astype(np.int32)
 
 
 def _linear_inverse(xi, a, b):

@@ -54,23 +54,28 @@ def pattern_kernel(keys, index, first_dim, count, set_size, reversed_sobol, out)
     """sobol._pattern_numpy into out (n, K, count) for index (n, K) uint32;
     reversed_sobol: sobol._REVERSED_SOBOL_BYTES."""
     n, K = index.shape
-    seeds = np.empty(1 + set_size, np.uint64)
+    first_set = first_dim // set_size
+    sets = (first_dim + count - 1) // set_size - first_set + 1
+    # a pixel's seeds depend on its key and the set only: hashed once for its K points
+    seeds = np.empty((sets, 1 + set_size), np.uint64)
     for p in range(n):
+        for s in range(sets):
+            k = _k_mix64(keys[p] ^ (_K_SET * np.uint64(first_set + s + 1)))
+            for i in range(1 + set_size):
+                k = _k_mix64(k + _K_GOLDEN)
+                seeds[s, i] = k >> _K_32
         for kk in range(K):
             reversed_index = _k_reverse32(np.uint64(index[p, kk]))
             shuffled = np.uint64(0)
             for d in range(first_dim, first_dim + count):
                 set_index = d // set_size
                 component = d - set_index * set_size
+                s = set_index - first_set
                 if d == first_dim or component == 0:
-                    k = _k_mix64(keys[p] ^ (_K_SET * np.uint64(set_index + 1)))
-                    for i in range(1 + set_size):
-                        k = _k_mix64(k + _K_GOLDEN)
-                        seeds[i] = k >> _K_32
-                    shuffled = _k_lk_permutation(reversed_index, seeds[0])
+                    shuffled = _k_lk_permutation(reversed_index, seeds[s, 0])
                 x = np.uint64(0)
                 for b in range(4):
                     x ^= np.uint64(reversed_sobol[component, b,
                                                   (shuffled >> np.uint64(8 * b)) & _K_BYTE])
-                x = _k_reverse32(_k_lk_permutation(x, seeds[1 + component]))
+                x = _k_reverse32(_k_lk_permutation(x, seeds[s, 1 + component]))
                 out[p, kk, d - first_dim] = np.float64(x) * TO_UNIT

@@ -145,6 +145,36 @@ def test_environment_sampler_matches_numpy(both, mapping):
     np.testing.assert_allclose(sampler.pdf(wi1), pdf1, rtol=1e-6)
 
 
+@pytest.mark.parametrize("floor", [1e-3, 0.0])
+def test_environment_sampler_cut_points_change_no_draw(floor):
+    # the sampler's searches start from cut-point tables: every draw is the one the
+    # whole-row searches give, bit for bit, on a map with a sun, black stripes (runs of
+    # equal sums) and numbers on and beside the tables' bin edges
+    from tessera.core import environment_compiled
+    from tessera.core.environment_sampler import EnvironmentSampler, _first_above
+    image = sun_map(48, 96, row=10, col=70, k=1e6)
+    image[:, 20:45] = 0.0
+    image[30:34] = 0.0
+    sampler = EnvironmentSampler(env_of(image), floor=floor)
+    edges = np.arange(sampler.column_guide.shape[1]) / (sampler.column_guide.shape[1] - 1)
+    rows = np.arange(sampler.row_guide.size) / (sampler.row_guide.size - 1)
+    u = np.random.default_rng(3).random((6000, 2))
+    u[:edges.size, 0] = edges
+    u[edges.size:2 * edges.size, 0] = np.nextafter(edges, -1).clip(0)
+    u[:rows.size, 1] = rows
+    u[rows.size:2 * rows.size, 1] = np.nextafter(rows, 2).clip(0, 1)
+
+    def draw(row_guide, column_guide):
+        wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
+        environment_compiled.sample_kernel(
+            u, sampler.nodes, sampler.prefix, sampler.row_cdf, row_guide, column_guide,
+            sampler.z_edges, sampler.norm, sampler._rotation, False, wi, pdf)
+        return wi, pdf
+    guided = draw(sampler.row_guide, sampler.column_guide)
+    whole = draw(_first_above(sampler.row_cdf[None], 1)[0], _first_above(sampler.prefix, 1))
+    assert np.array_equal(guided[0], whole[0]) and np.array_equal(guided[1], whole[1])
+
+
 @pytest.mark.parametrize("width, max_cells", [(64, 4096 * 2048), (96, 24 * 12), (50, 4096 * 2048)])
 def test_environment_pdf_matches_numpy_on_and_beside_its_cell_edges(both, width, max_cells):
     # the kernel finds a direction's cell from its angles: on every cell edge, and a hair
