@@ -91,9 +91,9 @@ def export_scene(depsgraph, disk=None) -> Scene:
            if any(t.coordinates != "UV" for t in materials.textures)
            or any(_object_space_normals(r.get("graphs", {}).get("normal"))
                   for r in materials.rows) else {}),
-        tangents=(_concat(tangents, (0, 3, 4), np.float32)
-                  if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
-                  else None),
+        **(_tangent_sets(tangents)
+           if any(g.get("normal") for g in (r.get("graphs", {}) for r in materials.rows))
+           else {}),
         textures=materials.textures,
         # every object seen by the camera, casting shadows, no holdout: nothing to store
         ray_flags=None if (flags == RAY_DEFAULT).all() else flags)
@@ -233,8 +233,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
             ray_flags.append(flags)
             normals.append(nrm)
             uvs.append(uv)
-            # triangles without tangents get zero ones (no normal map reads them)
-            tangents.append(np.zeros(pos.shape[:2] + (4,), np.float32) if tan is None else tan)
+            tangents.append((tan, pos.shape[0]))
             material_ids.append(ids)
             # a chunk holds its instances one after another, the same triangle count each
             object_ids.append(np.repeat(np.arange(len(names), len(names) + len(labels)),
@@ -299,24 +298,24 @@ class _Group:
                 if mirror.any():
                     uv[key] = uv[key].copy()
                     uv[key][mirror] = uv[key][mirror][:, :, [0, 2, 1]]
-            tan = None
-            if local_tan is not None:
+            tan = {}
+            for key, corner_tan in (local_tan or {}).items():
                 # tangents are directions (M t); a mirror flips the bitangent's handedness
-                tan = np.empty((len(sel),) + local_tan.shape)
+                t = tan[key] = np.empty((len(sel),) + corner_tan.shape)
                 # unit length, as in object space where Cycles applies the map (exact for
                 # rotations and uniform scales)
-                t_world = np.einsum("nij,tcj->ntci", m3, local_tan[..., :3])
-                tan[..., :3] = t_world / np.maximum(
+                t_world = np.einsum("nij,tcj->ntci", m3, corner_tan[..., :3])
+                t[..., :3] = t_world / np.maximum(
                     np.linalg.norm(t_world, axis=-1, keepdims=True), 1e-30)
-                tan[..., 3] = local_tan[None, ..., 3] * np.where(mirror, -1.0, 1.0)[:, None, None]
+                t[..., 3] = corner_tan[None, ..., 3] * np.where(mirror, -1.0, 1.0)[:, None, None]
                 if mirror.any():
-                    tan[mirror] = tan[mirror][:, :, [0, 2, 1]]
+                    t[mirror] = t[mirror][:, :, [0, 2, 1]]
             yield (pos.reshape(-1, 3, 3).astype(np.float32),
                    nrm.reshape(-1, 3, 3).astype(np.float32),
                    ids.reshape(-1).astype(np.int32),
                    [(self.labels[i], m[i]) for i in sel],
                    {k: v.reshape(-1, 3, 2).astype(np.float32) for k, v in uv.items()},
-                   None if tan is None else tan.reshape(-1, 3, 4).astype(np.float32),
+                   {k: v.reshape(-1, 3, 4).astype(np.float32) for k, v in tan.items()},
                    np.repeat(np.array([slots[self.slots[i]][1] for i in sel], np.uint8),
                              t_count))
 
@@ -354,10 +353,10 @@ def _geometry_key(obj):
 def _local_geometry(obj, log):
     """(T,3,3) float64 positions and normals in object space, (T,) slot indices."""
     if obj.type == "MESH":
-        return _mesh_arrays(obj.data, _needs_tangents(obj), obj.name, log, _named_uv_maps(obj))
+        return _mesh_arrays(obj.data, _tangent_maps(obj), obj.name, log, _named_uv_maps(obj))
     mesh = obj.to_mesh()
     try:
-        return (_mesh_arrays(mesh, _needs_tangents(obj), obj.name, log, _named_uv_maps(obj))
+        return (_mesh_arrays(mesh, _tangent_maps(obj), obj.name, log, _named_uv_maps(obj))
                 if mesh is not None else _empty_geometry())
     finally:
         obj.to_mesh_clear()
@@ -368,13 +367,15 @@ def _empty_geometry():
             {"": np.zeros((0, 3, 2))}, None)
 
 
-def _needs_tangents(obj) -> bool:
-    """A material of the object has a Normal Map node (which reads the UV map's tangents)."""
+def _tangent_maps(obj) -> set:
+    """The UV maps whose tangents the object's materials' Normal Map nodes read ("": the
+    render UV map; an object-space map reads none, but is counted all the same)."""
+    names = set()
     for slot in obj.material_slots:
         tree = slot.material.node_tree if slot.material is not None else None
-        if tree is not None and any(n.type == "NORMAL_MAP" for n in tree.nodes):
-            return True
-    return False
+        if tree is not None:
+            names |= {n.uv_map for n in tree.nodes if n.type == "NORMAL_MAP"}
+    return names
 
 
 def _named_uv_maps(obj) -> set:
@@ -387,9 +388,10 @@ def _named_uv_maps(obj) -> set:
     return names
 
 
-def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps=()):
+def _mesh_arrays(mesh, tangent_maps=(), name: str = "", log=None, uv_maps=()):
     """(T,3,3) object-space positions and normals, (T,) slot indices, {"": the render UV
-    map, name: each of `uv_maps`} (T,3,2) per corner, and the tangents or None."""
+    map, name: each of `uv_maps`} (T,3,2) per corner, and {"" or a name of `tangent_maps`:
+    (T,3,4) that UV map's tangents} (None: no tangents)."""
     tris = mesh.loop_triangles
     n = len(tris)
     if n == 0:
@@ -417,21 +419,24 @@ def _mesh_arrays(mesh, tangents: bool = False, name: str = "", log=None, uv_maps
         uv_layer.uv.foreach_get("vector", flat)
         return flat.reshape(-1, 2)[loops].reshape(n, 3, 2)
     uv = {"": corners(layer), **{m: corners(mesh.uv_layers.get(m)) for m in uv_maps}}
-    tan = None
-    if tangents and layer is not None:
-        # MikkTSpace tangents of the render UV map, per corner, with the bitangent's sign
+    tan = {}
+    for key in sorted(tangent_maps):
+        # MikkTSpace tangents of the UV map, per corner, with the bitangent's sign
+        uv_layer = layer if key == "" else mesh.uv_layers.get(key)
+        if uv_layer is None:        # no such map: the Normal Map leaves the normal as is
+            continue
         try:
-            mesh.calc_tangents(uvmap=layer.name)
+            mesh.calc_tangents(uvmap=uv_layer.name)
         except RuntimeError as exc:         # n-gons: Blender computes tangents for tris/quads
             log(f"object {name!r}: no tangents for its normal map ({str(exc).strip()}): "
                 "the normal map is ignored")
-        else:
-            t = np.empty(3 * len(mesh.loops), np.float32)
-            mesh.loops.foreach_get("tangent", t)
-            sign = np.empty(len(mesh.loops), np.float32)
-            mesh.loops.foreach_get("bitangent_sign", sign)
-            tan = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
-    return pos, nrm, slots, uv, tan
+            break
+        t = np.empty(3 * len(mesh.loops), np.float32)
+        mesh.loops.foreach_get("tangent", t)
+        sign = np.empty(len(mesh.loops), np.float32)
+        mesh.loops.foreach_get("bitangent_sign", sign)
+        tan[key] = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
+    return pos, nrm, slots, uv, tan or None
 
 
 def _object_space_normals(graph) -> bool:
@@ -465,6 +470,18 @@ def _named_uv_sets(chunks: list) -> dict:
     names = sorted({k for c in chunks for k in c if k})
     return {name: _concat([c.get(name, np.zeros_like(c[""])) for c in chunks], (0, 3, 2),
                           np.float32) for name in names}
+
+
+def _tangent_sets(chunks: list) -> dict:
+    """Scene's tangents (the render UV map's) and tangent_sets (the named maps') over
+    every chunk ({UV map: (T,3,4)}, its triangle count) of triangles; zero where a chunk
+    has none (no Normal Map of its materials reads them)."""
+    def over_chunks(name):
+        return _concat([c.get(name, np.zeros((c_len, 3, 4), np.float32))
+                        for c, c_len in chunks], (0, 3, 4), np.float32)
+    names = sorted({k for c, _ in chunks for k in c if k})
+    return {"tangents": over_chunks(""),
+            "tangent_sets": {name: over_chunks(name) for name in names}}
 
 
 def _concat(parts: list, empty_shape, dtype) -> np.ndarray:
@@ -752,13 +769,11 @@ def _socket_graph(mat_name: str, sock, table, log):
                 raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
             return shader_graph.NormalMap(inp("Color"), float(strength.default_value),
                                           node.space)
-        if node.uv_map:
-            log(f"material {mat_name!r}: Normal Map {node.name!r} ({node.uv_map!r}): the "
-                "active render UV map's tangents are used")
         strength = node.inputs["Strength"]
         if follow(strength) is not None:
             raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
-        return shader_graph.NormalMap(inp("Color"), float(strength.default_value))
+        return shader_graph.NormalMap(inp("Color"), float(strength.default_value),
+                                      uv_map=node.uv_map)
     if t == "BUMP":
         normal = node.inputs.get("Normal")
         if normal is not None and follow(normal) is not None:

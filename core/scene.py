@@ -182,6 +182,8 @@ class Scene:
     uv_sets: dict = dataclasses.field(default_factory=dict)
     # (T, 3, 4) float32 per corner: the UV map's tangent (world space) and bitangent sign
     tangents: Optional[np.ndarray] = None
+    # {name: (T, 3, 4) float32} the same of the UV maps that Normal Map nodes name
+    tangent_sets: dict = dataclasses.field(default_factory=dict)
     # (T,) uint8 ray visibility of each triangle's object (RAY_* bits); None: all visible
     ray_flags: Optional[np.ndarray] = None
     textures: list = dataclasses.field(default_factory=list)     # core.texture.ImageTexture
@@ -228,6 +230,9 @@ class Scene:
                    for name, v in dict(self.uv_sets or {}).items()}
         flags = _per_triangle(self.ray_flags, "ray_flags", (T,), np.uint8)
         tangents = _per_triangle(self.tangents, "tangents", (T, 3, 4), np.float32)
+        tangent_sets = {name: _per_triangle(v, f"tangents of UV map {name!r}", (T, 3, 4),
+                                            np.float32)
+                        for name, v in dict(self.tangent_sets or {}).items()}
         oids = self.object_ids
         if oids is not None:
             oids = np.asarray(oids, np.int32).reshape(-1)
@@ -273,6 +278,8 @@ class Scene:
                    for name, v in uv_sets.items()}
         if tangents is not None:
             tangents = np.nan_to_num(tangents[keep], nan=0.0, posinf=0.0, neginf=0.0)
+        tangent_sets = {name: np.nan_to_num(v[keep], nan=0.0, posinf=0.0, neginf=0.0)
+                        for name, v in tangent_sets.items()}
         if flags is not None:
             flags = flags[keep]
         face_n = (face_n / np.maximum(area2, 1e-300)[:, None]).astype(np.float32)
@@ -334,7 +341,7 @@ class Scene:
                                  f"{len(self.object_names)} objects")
             self.object_pass_index = index
         self.uvs, self.tangents, self.ray_flags = uvs, tangents, flags
-        self.uv_sets = uv_sets
+        self.uv_sets, self.tangent_sets = uv_sets, tangent_sets
         self.world = clean_world(self.world, warn)
         self.suns = clean_suns(list(self.suns), warn)
         cam = self.camera

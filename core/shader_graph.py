@@ -45,9 +45,9 @@ class Context:
     grad_v: np.ndarray | None = None
     # (n, 3, 3) world-to-object linear parts: an object-space normal n goes to M^T n
     world_to_object: np.ndarray | None = None
-    # for normal maps (world space): interpolated, unnormalised, as Cycles reads them
-    tangent: np.ndarray | None = None       # (n, 3) the UV map's tangent
-    sign: np.ndarray | None = None          # (n,) the bitangent's sign
+    # for normal maps (world space): {UV map name ("" the render one): (tangent (n, 3),
+    # the bitangent's sign (n,))}, interpolated, unnormalised, as Cycles reads them
+    tangents: dict = dataclasses.field(default_factory=dict)
     normal: np.ndarray | None = None        # (n, 3) the smooth normal
     shading_normal: np.ndarray | None = None  # (n, 3) unit, toward the viewer
 
@@ -339,17 +339,18 @@ class NormalMap:
     color: object
     strength: float = 1.0
     space: str = "TANGENT"     # or OBJECT, WORLD, BLENDER_OBJECT, BLENDER_WORLD
+    uv_map: str = ""           # tangent space: whose tangents ("" the render UV map's)
 
     def evaluate(self, ctx: Context) -> np.ndarray:
         if self.space != "TANGENT":
             return self._object_or_world(ctx)
-        if ctx.tangent is None:             # no UV map: no tangents to map in
+        if self.uv_map not in ctx.tangents:     # no such UV map: no tangents to map in
             return ctx.shading_normal
         c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
         s = max(float(self.strength), 0.0)
         c = np.stack([c[:, 0] * s, c[:, 1] * s, 1.0 + (c[:, 2] - 1.0) * min(s, 1.0)], axis=-1)
-        t, n = ctx.tangent, ctx.normal
-        b = ctx.sign[:, None] * np.cross(n, t)
+        (t, sign), n = ctx.tangents[self.uv_map], ctx.normal
+        b = sign[:, None] * np.cross(n, t)
         normal = _unit(c[:, 0:1] * t + c[:, 1:2] * b + c[:, 2:3] * n, ctx.shading_normal)
         return normal * _facing(ctx)
 
@@ -447,6 +448,15 @@ def contains(node, test) -> bool:
                              if dataclasses.is_dataclass(v))
 
 
+def tangent_maps(node) -> set:
+    """The UV maps ("" the render one) whose tangents the graph's tangent-space Normal
+    Maps read."""
+    if isinstance(node, NormalMap) and node.space == "TANGENT":
+        return {node.uv_map} | tangent_maps(node.color)
+    return set().union(*(tangent_maps(v) for v in vars(node).values()
+                         if dataclasses.is_dataclass(v)))
+
+
 def texture_indices(node) -> list:
     """The scene textures a graph reads."""
     if isinstance(node, Image):
@@ -514,11 +524,14 @@ class MaterialInputs:
                 # only what the graph reads: a tangent-space map its tangents, a Bump the
                 # UV map's surface gradients
                 normal_graph = graphs["normal"]
-                if scene.tangents is not None and contains(normal_graph, lambda g: isinstance(
-                        g, NormalMap) and g.space == "TANGENT"):
-                    tangents = scene.tangents.take(tri, axis=0)
-                    ctx.tangent = interpolated(w, tangents[..., :3])
-                    ctx.sign = np.where(interpolated(w, tangents[..., 3:])[:, 0] < 0, -1.0, 1.0)
+                for uv_map in tangent_maps(normal_graph):
+                    corners = (scene.tangents if uv_map == ""
+                               else (scene.tangent_sets or {}).get(uv_map))
+                    if corners is not None:
+                        corners = corners.take(tri, axis=0)
+                        ctx.tangents[uv_map] = (
+                            interpolated(w, corners[..., :3]),
+                            np.where(interpolated(w, corners[..., 3:])[:, 0] < 0, -1.0, 1.0))
                 if scene.uvs is not None and contains(normal_graph,
                                                       lambda g: isinstance(g, Bump)):
                     ctx.grad_u, ctx.grad_v = uv_gradients(scene.positions.take(tri, axis=0),

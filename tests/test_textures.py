@@ -510,6 +510,46 @@ def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader)
     assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
 
 
+def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
+    # the plane's second UV map is its first turned a quarter: the texture reads it, and
+    # the Normal Map names it, while the render UV map stays the first. The render UV
+    # map's tangents in its place turn every bent normal a quarter (tested to fail)
+    import dataclasses
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = normal_map_blend(tmp_path, 1.0, "principled")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    mesh = bpy.data.objects["Plane"].data
+    turned = mesh.uv_layers.new(name="Turned")
+    first = mesh.uv_layers["UVMap"]
+    for a, b in zip(first.uv, turned.uv):
+        u, v = a.vector
+        b.vector = (1.0 - v, u)
+    first.active_render = True
+    tree = bpy.data.materials["Tex"].node_tree
+    uv_node = tree.nodes.new("ShaderNodeUVMap")
+    uv_node.uv_map = "Turned"
+    tree.links.new(uv_node.outputs["UV"], tree.nodes["Mapping"].inputs["Vector"])
+    next(n for n in tree.nodes if n.type == "NORMAL_MAP").uv_map = "Turned"
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert set(scene.tangent_sets) == {"Turned"} and scene.tangents is not None
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
+    ours = render_scene(scene, settings).rgba[..., :3]
+    wrong = dataclasses.replace(scene, tangent_sets={"Turned": scene.tangents})
+    render_wrong = render_scene(wrong, settings).rgba[..., :3]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=512)[0][..., :3]
+    a, b, c = block_means(ours), block_means(cycles), block_means(render_wrong)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert rel.mean() < 0.02, rel.mean()
+    assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 3 * rel.mean()
+
+
 def without_input(scene, name):
     """A shallow copy of the scene whose materials lose their `name` graph (and, for
     alpha, their constant alpha too): the render the input is meant to change."""
