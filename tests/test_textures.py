@@ -550,6 +550,26 @@ def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
     assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 3 * rel.mean()
 
 
+def test_a_normal_map_naming_a_missing_uv_map_leaves_the_normal(tmp_path):
+    # as Cycles does (measured: its image then equals the one without the map)
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    path = normal_map_blend(tmp_path, 1.0, "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    next(n for n in tree.nodes if n.type == "NORMAL_MAP").uv_map = "Missing"
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert scene.tangent_sets == {} and "normal" in scene.materials.graphs[0]
+    # (the known sky light is off: it serves unbent points only, a different estimate)
+    settings = RenderSettings(samples=4, strategy="mis", seed=1, light_samples=2,
+                              use_irradiance_control=False)
+    ours = render_scene(scene, settings).rgba
+    plain = render_scene(without_input(scene, "normal"), settings).rgba
+    np.testing.assert_allclose(ours, plain, atol=1e-6)
+
+
 def without_input(scene, name):
     """A shallow copy of the scene whose materials lose their `name` graph (and, for
     alpha, their constant alpha too): the render the input is meant to change."""
