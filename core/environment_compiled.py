@@ -50,8 +50,15 @@ def radiance_kernel(dirs, matrix, location, identity, image, strength, out):
         fx, fy = u * W - 0.5, v * H - 0.5
         x0, y0 = np.floor(fx), np.floor(fy)
         tx, ty = np.float32(fx - x0), np.float32(fy - y0)
-        ix, iy = int(x0) % W, int(y0) % H
-        nix, niy = (ix + 1) % W, (iy + 1) % H
+        # u, v in [0, 1]: x0 in [-1, W - 1], y0 in [-1, H - 1]; wrapped without a modulo
+        # (four integer divisions were a third of the lookup)
+        ix, iy = int(x0), int(y0)
+        if ix < 0:
+            ix += W
+        if iy < 0:
+            iy += H
+        nix = ix + 1 if ix + 1 < W else 0
+        niy = iy + 1 if iy + 1 < H else 0
         r0, r1 = H - 1 - iy, H - 1 - niy        # Cycles counts rows from the bottom
         for c in range(3):
             bottom = (_F1 - tx) * image[r0, ix, c] + tx * image[r0, nix, c]
@@ -166,7 +173,9 @@ def pdf_kernel(wi, nodes, z_edges, norm, q, rotated, pdf):
         z0, z1 = z_edges[r], z_edges[r + 1]
         t = min(max((z0 - z) / (z0 - z1), 0.0), 1.0)
         uu = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
-        sc = (uu * W - 0.5) % W
+        sc = uu * W - 0.5           # in [-0.5, W - 0.5]: wrapped without a modulo
+        if sc < 0.0:
+            sc += W
         c = min(int(np.floor(sc)), W - 1)
         fx = min(max(sc - c, 0.0), 1.0)
         c1 = c + 1 if c + 1 < W else 0
