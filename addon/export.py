@@ -776,15 +776,14 @@ def _socket_graph(mat_name: str, sock, table, log):
                                       uv_map=node.uv_map)
     if t == "BUMP":
         normal = node.inputs.get("Normal")
-        if normal is not None and follow(normal) is not None:
-            raise _Unsupported(f"Bump {node.name!r} with a linked Normal")
+        normal = inp("Normal") if normal is not None and follow(normal) is not None else None
         values = {}
         for key in ("Strength", "Distance"):
             if follow(node.inputs[key]) is not None:
                 raise _Unsupported(f"Bump {node.name!r} with a linked {key}")
             values[key] = float(node.inputs[key].default_value)
         return shader_graph.Bump(inp("Height"), values["Strength"], values["Distance"],
-                                 bool(node.invert))
+                                 bool(node.invert), normal)
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
 
 

@@ -49,6 +49,7 @@ class Context:
     # the bitangent's sign (n,))}, interpolated, unnormalised, as Cycles reads them
     tangents: dict = dataclasses.field(default_factory=dict)
     normal: np.ndarray | None = None        # (n, 3) the smooth normal
+    geometric_normal: np.ndarray | None = None  # (n, 3) unit, on the shading normal's side
     shading_normal: np.ndarray | None = None  # (n, 3) unit, toward the viewer
 
     @property
@@ -382,18 +383,22 @@ def _facing(ctx: Context) -> np.ndarray:
 class Bump:
     """Bump, Cycles' svm_node_set_bump: the height at the hit and a filter width along
     each ray differential, |det| N - Distance sign(det) (the differences' surface
-    gradient). For a height smooth at that scale the differentials cancel, leaving
-    N' = normalize(N - Distance grad h), with grad h the height's gradient in the surface
-    (its UV derivatives, by central differences, through the UV map's surface
-    gradients); then mixed with N by Strength. Invert negates Distance."""
+    gradient, built from the differentials crossed with N). For a height smooth at that
+    scale the differentials cancel, leaving N' = normalize(N - Distance g'), where g is
+    the height's gradient in the surface (its UV derivatives, by central differences,
+    through the UV map's surface gradients) and g' = g - (g.N)/(Ng.N) Ng its projection
+    along the geometric normal Ng onto N's plane (g itself where N is Ng); then mixed
+    with N by Strength. N is the Normal input (another Normal Map or Bump) or the
+    shading normal. Invert negates Distance, and so does an N facing away from Ng."""
     height: object
     strength: float = 1.0
     distance: float = 1.0
     invert: bool = False
+    normal: object = None           # the graph of the Normal input, or None
     STEP = 1e-4                     # UV step of the differences
 
     def evaluate(self, ctx: Context) -> np.ndarray:
-        n = ctx.shading_normal
+        n = ctx.shading_normal if self.normal is None else self.normal.evaluate(ctx)
         if ctx.grad_u is None:
             return n
 
@@ -403,9 +408,16 @@ class Bump:
         h = self.STEP
         dh_du = (height(h, 0.0) - height(-h, 0.0)) / (2 * h)
         dh_dv = (height(0.0, h) - height(0.0, -h)) / (2 * h)
-        grad = dh_du[:, None] * ctx.grad_u + dh_dv[:, None] * ctx.grad_v
-        distance = -self.distance if self.invert else self.distance
-        bent = _unit(n - distance * np.nan_to_num(grad), n)
+        grad = np.nan_to_num(dh_du[:, None] * ctx.grad_u + dh_dv[:, None] * ctx.grad_v)
+        distance = np.full((n.shape[0], 1), -self.distance if self.invert else self.distance)
+        if ctx.geometric_normal is not None:
+            ng = ctx.geometric_normal
+            cos_n = (ng * n).sum(-1)
+            along = np.divide((grad * n).sum(-1), cos_n, out=np.zeros_like(cos_n),
+                              where=np.abs(cos_n) > 1e-6)
+            grad = grad - along[:, None] * ng
+            distance = np.where(cos_n[:, None] < 0, -distance, distance)
+        bent = _unit(n - distance * grad, n)
         s = max(float(self.strength), 0.0)
         return _unit(s * bent + (1.0 - s) * n, n)
 
@@ -537,6 +549,7 @@ class MaterialInputs:
                     ctx.grad_u, ctx.grad_v = uv_gradients(scene.positions.take(tri, axis=0),
                                                           scene.uvs.take(tri, axis=0))
                 ctx.normal = interpolated(w, scene.normals.take(tri, axis=0))
+                ctx.geometric_normal = ng[sel]
                 ctx.shading_normal = ns[sel]
                 bent = normal_graph.evaluate(ctx)
                 specular = np.asarray(params.take(sel).has_specular)

@@ -297,6 +297,37 @@ def test_a_bump_node_agrees_with_cycles(tmp_path, distance, strength, invert):
     assert cycles.std() > 0.05 * cycles.mean()          # the bumps show
 
 
+def test_a_bump_over_a_normal_map_agrees_with_cycles(tmp_path):
+    # the common PBR chain: a tangent-space Normal Map into a Bump's Normal, the Bump's
+    # height another image (through a Mapping), on a turned and scaled plane under the
+    # forest HDRI. The Bump bends the normal map's normal, not the surface's: with the
+    # Normal input dropped the image is measurably different from Cycles'
+    import copy
+    import dataclasses
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    path = normal_map_blend(tmp_path, 1.0, "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_DIFFUSE")
+    bump = nodes.new("ShaderNodeBump")
+    bump.inputs["Distance"].default_value, bump.inputs["Strength"].default_value = 0.05, 0.8
+    links.new(nodes["Image Texture"].outputs["Color"], bump.inputs["Height"])
+    links.new(next(n for n in nodes if n.type == "NORMAL_MAP").outputs["Normal"],
+              bump.inputs["Normal"])
+    scene, cycles = shade_normals_with_forest(path, tree, bsdf, bump.outputs["Normal"])
+    graph = scene.materials.graphs[0]["normal"]
+    assert graph.normal is not None and scene.tangents is not None
+    flat = copy.copy(scene)
+    flat.materials = copy.copy(scene.materials)
+    flat.materials.graphs = [{"normal": dataclasses.replace(graph, normal=None)}]
+    plain = block_means(render_scene(flat, RenderSettings(samples=32, strategy="mis", seed=1))
+                        .rgba[..., :3])
+    assert (np.abs(plain - cycles) / np.maximum(cycles, 0.02)).mean() > 0.03
+
+
 @pytest.mark.parametrize("space", ["WORLD", "OBJECT", "BLENDER_OBJECT"])
 def test_object_and_world_space_normal_maps_agree_with_cycles(tmp_path, space):
     # a normal map of directions near +z (near -z for the Blender variants, which negate
