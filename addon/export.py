@@ -435,7 +435,8 @@ def _mesh_arrays(mesh, tangent_maps=(), name: str = "", log=None, uv_maps=()):
         mesh.loops.foreach_get("tangent", t)
         sign = np.empty(len(mesh.loops), np.float32)
         mesh.loops.foreach_get("bitangent_sign", sign)
-        tan[key] = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops].reshape(n, 3, 4)
+        corner = np.concatenate([t.reshape(-1, 3), sign[:, None]], axis=1)[loops]
+        tan[key] = corner.reshape(n, 3, 4)
     return pos, nrm, slots, uv, tan or None
 
 

@@ -51,7 +51,7 @@ def radiance_kernel(dirs, matrix, location, identity, image, strength, out):
         x0, y0 = np.floor(fx), np.floor(fy)
         tx, ty = np.float32(fx - x0), np.float32(fy - y0)
         # u, v in [0, 1]: x0 in [-1, W - 1], y0 in [-1, H - 1]; wrapped without a modulo
-        # (four integer divisions were a third of the lookup)
+        # (the four integer divisions took about a tenth of the lookup)
         ix, iy = int(x0), int(y0)
         if ix < 0:
             ix += W
@@ -85,7 +85,7 @@ def _to_world(x, y, z, q, rotated):
 
 
 @jit.kernel(inline=True)
-def _first_above(edges, guide, bins, x):
+def _upper_bound_guided(edges, guide, bins, x):
     """searchsorted(edges, x, side="right"), the search bounded by the cut-point table
     guide (bins + 1,) of edges over [0, edges[-1]] (environment_sampler._first_above);
     the whole table is searched where rounding put x outside its bin's bounds."""
@@ -102,8 +102,9 @@ def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, n
                   rotated, wi, pdf):
     """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,): nodes (H + 2, W)
     float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64, with their cut-point
-    tables row_guide and column_guide (H + 2, G + 1) (environment_sampler._first_above);
-    q: the map's rotation to world (rotated) or unused."""
+    tables row_guide (B + 1,) and column_guide (H + 2, G + 1)
+    (environment_sampler._first_above); q: the map's rotation to world (rotated) or
+    unused."""
     H1, W = row_cdf.shape[0] - 1, nodes.shape[1]
     G = column_guide.shape[1] - 1
     total = row_cdf[H1]
@@ -113,8 +114,8 @@ def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, n
         u0 = min(max(u0, 0.0), 1.0) if np.isfinite(u0) else 0.0
         u1 = min(max(u1, 0.0), 1.0) if np.isfinite(u1) else 0.0
         t1 = min(u1 * total, below_total)
-        r = min(max(_first_above(row_cdf, row_guide, row_guide.shape[0] - 1, t1) - 1, 0),
-                H1 - 1)
+        r = _upper_bound_guided(row_cdf, row_guide, row_guide.shape[0] - 1, t1)
+        r = min(max(r - 1, 0), H1 - 1)
         lo, hi = row_cdf[r], row_cdf[r + 1]
         fy = min(max((t1 - lo) / (hi - lo), 0.0), 1.0) if hi > lo else 0.0
         t = _linear_inverse(fy, prefix[r, W], prefix[r + 1, W])

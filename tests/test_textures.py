@@ -521,24 +521,28 @@ def normal_map_blend(tmp_path, strength, shader):
 @pytest.mark.parametrize("strength, shader", [(1.0, "principled"), (0.6, "diffuse")])
 def test_tangent_space_normal_map_agrees_with_cycles(tmp_path, strength, shader):
     from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     path = normal_map_blend(tmp_path, strength, shader)
     scene = export.export_file(path)
     assert "normal" in scene.materials.graphs[0] and scene.tangents is not None
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
-    flat = without_input(scene, "normal")
-    plain = render_scene(flat, RenderSettings(samples=32, strategy="mis", seed=1)).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=512)[0][..., :3]
-    a, b, c = block_means(ours), block_means(cycles), block_means(plain)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.02, rel.mean()
+    rel, plain = differences_from_cycles(path, scene, without_input(scene, "normal"))
+    assert rel < 0.02, rel
     # and the map matters: without it the image is measurably different
-    assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 5 * rel.mean()
+    assert plain > 5 * rel
+
+
+def differences_from_cycles(path, *scenes) -> list:
+    """Each scene's mean relative 8 x 8 block difference from Cycles' render of `path`
+    (Tessera at 128 spp, Cycles at 512)."""
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
+    ours = [block_means(render_scene(s, settings).rgba[..., :3]) for s in scenes]
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = block_means(render_cycles(samples=512)[0][..., :3])
+    return [float((np.abs(a - cycles) / np.maximum(cycles, 0.02)).mean()) for a in ours]
 
 
 def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
@@ -547,10 +551,6 @@ def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
     # map's tangents in its place turn every bent normal a quarter (tested to fail)
     import dataclasses
     from tessera.addon import export
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.metrics import block_means
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     path = normal_map_blend(tmp_path, 1.0, "principled")
     bpy.ops.wm.open_mainfile(filepath=path)
     mesh = bpy.data.objects["Plane"].data
@@ -569,16 +569,10 @@ def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
     scene = export.export_file(path)
     assert set(scene.tangent_sets) == {"Turned"} and scene.tangents is not None
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
-    ours = render_scene(scene, settings).rgba[..., :3]
-    wrong = dataclasses.replace(scene, tangent_sets={"Turned": scene.tangents})
-    render_wrong = render_scene(wrong, settings).rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=512)[0][..., :3]
-    a, b, c = block_means(ours), block_means(cycles), block_means(render_wrong)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert rel.mean() < 0.02, rel.mean()
-    assert (np.abs(c - b) / np.maximum(b, 0.02)).mean() > 3 * rel.mean()
+    rel, wrong = differences_from_cycles(
+        path, scene, dataclasses.replace(scene, tangent_sets={"Turned": scene.tangents}))
+    assert rel < 0.02, rel
+    assert wrong > 3 * rel
 
 
 def test_a_normal_map_naming_a_missing_uv_map_leaves_the_normal(tmp_path):
