@@ -224,22 +224,30 @@ def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, 
     assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
 
 
+def read_through_second_uv_map(name: str, scale: float):
+    """Give the open file's Plane a second UV map, `name`: its first turned a quarter and
+    scaled by `scale`; the Tex material's texture reads it through a UV Map node, the
+    render UV map stays the first. Returns the material's node tree."""
+    mesh = bpy.data.objects["Plane"].data
+    second = mesh.uv_layers.new(name=name)
+    first = mesh.uv_layers["UVMap"]
+    for a, b in zip(first.uv, second.uv):
+        u, v = a.vector
+        b.vector = (scale * (1.0 - v), scale * u)
+    first.active_render = True
+    tree = bpy.data.materials["Tex"].node_tree
+    uv_node = tree.nodes.new("ShaderNodeUVMap")
+    uv_node.uv_map = name
+    tree.links.new(uv_node.outputs["UV"], tree.nodes["Mapping"].inputs["Vector"])
+    return tree
+
+
 def test_a_uv_map_node_reads_its_named_map_as_in_cycles(tmp_path):
     # the plane's second UV map is its first turned a quarter and halved; the texture
     # reads it through a UV Map node, while the render UV map stays the first
     path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
     bpy.ops.wm.open_mainfile(filepath=path)
-    mesh = bpy.data.objects["Plane"].data
-    second = mesh.uv_layers.new(name="Second")
-    first = mesh.uv_layers["UVMap"]
-    for a, b in zip(first.uv, second.uv):
-        u, v = a.vector
-        b.vector = (0.5 * (1.0 - v), 0.5 * u)
-    first.active_render = True
-    tree = bpy.data.materials["Tex"].node_tree
-    uv_node = tree.nodes.new("ShaderNodeUVMap")
-    uv_node.uv_map = "Second"
-    tree.links.new(uv_node.outputs["UV"], tree.nodes["Mapping"].inputs["Vector"])
+    read_through_second_uv_map("Second", 0.5)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene, _ = assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
     assert scene.textures[0].uv_map == "Second" and set(scene.uv_sets) == {"Second"}
@@ -553,17 +561,7 @@ def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
     from tessera.addon import export
     path = normal_map_blend(tmp_path, 1.0, "principled")
     bpy.ops.wm.open_mainfile(filepath=path)
-    mesh = bpy.data.objects["Plane"].data
-    turned = mesh.uv_layers.new(name="Turned")
-    first = mesh.uv_layers["UVMap"]
-    for a, b in zip(first.uv, turned.uv):
-        u, v = a.vector
-        b.vector = (1.0 - v, u)
-    first.active_render = True
-    tree = bpy.data.materials["Tex"].node_tree
-    uv_node = tree.nodes.new("ShaderNodeUVMap")
-    uv_node.uv_map = "Turned"
-    tree.links.new(uv_node.outputs["UV"], tree.nodes["Mapping"].inputs["Vector"])
+    tree = read_through_second_uv_map("Turned", 1.0)
     next(n for n in tree.nodes if n.type == "NORMAL_MAP").uv_map = "Turned"
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene = export.export_file(path)
