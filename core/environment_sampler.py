@@ -209,19 +209,25 @@ class EnvironmentSampler:
         return (1 - x) * left + x * right
 
 
-def _first_above(cumulative: np.ndarray, bins: int) -> np.ndarray:
+def _first_above(cumulative: np.ndarray, bins: int, block: int = 128) -> np.ndarray:
     """(rows, bins + 1) int32: per row of non-decreasing cumulative sums (rows, n), the
     first index whose sum is above the fraction b / bins of the row's last, for each b
     (n if none). A search for any value in bin b then lies between the entries b and b + 1
     (environment_compiled checks that before it trusts them)."""
     rows, n = cumulative.shape
-    last = cumulative[:, -1:]
-    share = np.divide(cumulative, last, out=np.zeros_like(cumulative), where=last > 0)
-    # each row's shares offset by 2 per row: one increasing array, one search
-    offset = 2.0 * np.arange(rows)[:, None]
-    at = np.searchsorted((share + offset).ravel(),
-                         (np.arange(bins + 1) / bins + offset).ravel(), side="right")
-    return (at.reshape(rows, bins + 1) - n * np.arange(rows)[:, None]).astype(np.int32)
+    out = np.empty((rows, bins + 1), np.int32)
+    # a sum is at or below b / bins from b = ceil(share * bins) on: count them per bin and
+    # row, `block` rows at a time (small temporaries: a 4K map's whole-table ones cost
+    # more in fresh pages than in arithmetic)
+    for start in range(0, rows, block):
+        part = cumulative[start:start + block]
+        last = part[:, -1:]
+        share = np.divide(part, last, out=np.zeros_like(part), where=last > 0)
+        first_bin = np.minimum(np.ceil(share * bins), bins + 1).astype(np.int64)
+        first_bin += (bins + 2) * np.arange(part.shape[0])[:, None]
+        counts = np.bincount(first_bin.ravel(), minlength=part.shape[0] * (bins + 2))
+        np.cumsum(counts.reshape(-1, bins + 2)[:, :bins + 1], axis=1, out=out[start:start + block])
+    return out
 
 
 def _linear_inverse(xi, a, b):
