@@ -368,13 +368,14 @@ def _empty_geometry():
 
 
 def _tangent_maps(obj) -> set:
-    """The UV maps whose tangents the object's materials' Normal Map nodes read ("": the
-    render UV map; an object-space map reads none, but is counted all the same)."""
+    """The UV maps whose tangents the object's materials' tangent-space Normal Map nodes
+    read ("": the render UV map); MikkTSpace is computed for those only."""
     names = set()
     for slot in obj.material_slots:
         tree = slot.material.node_tree if slot.material is not None else None
         if tree is not None:
-            names |= {n.uv_map for n in tree.nodes if n.type == "NORMAL_MAP"}
+            names |= {n.uv_map for n in tree.nodes
+                      if n.type == "NORMAL_MAP" and n.space == "TANGENT"}
     return names
 
 

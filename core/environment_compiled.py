@@ -87,8 +87,8 @@ def _to_world(x, y, z, q, rotated):
 @jit.kernel(inline=True)
 def _upper_bound_guided(edges, guide, bins, x):
     """searchsorted(edges, x, side="right"), the search bounded by the cut-point table
-    guide (bins + 1,) of edges over [0, edges[-1]] (environment_sampler._first_above);
-    the whole table is searched where rounding put x outside its bin's bounds."""
+    guide (bins + 1,) of edges over [0, edges[-1]] (IntervalIndex.first_above); the whole
+    table is searched where rounding put x outside its bin's bounds."""
     n = edges.shape[0]
     g = min(max(int(x * (bins / edges[n - 1])), 0), bins - 1) if edges[n - 1] > 0.0 else 0
     lo, hi = guide[g], guide[g + 1]
@@ -102,7 +102,7 @@ def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, n
                   rotated, wi, pdf):
     """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,): nodes (H + 2, W)
     float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64, with their cut-point
-    tables row_guide (B + 1,) and column_guide (H + 2, G + 1)
+    tables row_guide (B + 1,) (IntervalIndex.first_above) and column_guide (H + 2, G + 1)
     (environment_sampler._first_above); q: the map's rotation to world (rotated) or
     unused."""
     H1, W = row_cdf.shape[0] - 1, nodes.shape[1]

@@ -108,8 +108,9 @@ class EnvironmentSampler:
         # pdf(d) = q(d) / norm: the row masses times the du -> dphi factor
         self.norm = self.total * 2 * np.pi / W
         self._row_of_cdf = IntervalIndex(self.row_cdf)
-        # the compiled sampler's cut-point tables: where each search starts and ends
-        self.row_guide = _first_above(self.row_cdf[None], 8 * (H + 1))[0]
+        # the compiled sampler's cut-point tables, where each search starts and ends: the
+        # rows' are the interval index's own
+        self.row_guide = self._row_of_cdf.first_above
         self.column_guide = _first_above(self.prefix, max(1, W // 2))
         return True
 

@@ -24,7 +24,11 @@ class IntervalIndex:
         self._scale = bins / (hi - self._lo) if hi > self._lo else 0.0
         self._bins = bins
         left = self._lo + np.arange(bins + 1) / self._scale if self._scale else np.full(bins + 1, self._lo)
-        cell = np.searchsorted(e, left, side="right") - 1
+        above = np.searchsorted(e, left, side="right")
+        # per bin edge, the first edge above it: a search for a value in bin b lies in
+        # first_above[b:b + 2] (the compiled environment sampler starts its row search here)
+        self.first_above = above.astype(np.int32)
+        cell = above - 1
         # the guide holds the interval just before the one at the bin's left end: rounding
         # of (x - lo) * scale may put x one bin off, which the three comparisons absorb
         self._start = np.maximum(cell[:-1] - 1, 0).astype(np.int64)

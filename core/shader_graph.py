@@ -409,14 +409,14 @@ class Bump:
         dh_du = (height(h, 0.0) - height(-h, 0.0)) / (2 * h)
         dh_dv = (height(0.0, h) - height(0.0, -h)) / (2 * h)
         grad = np.nan_to_num(dh_du[:, None] * ctx.grad_u + dh_dv[:, None] * ctx.grad_v)
-        distance = np.full((n.shape[0], 1), -self.distance if self.invert else self.distance)
         if ctx.geometric_normal is not None:
             ng = ctx.geometric_normal
             cos_n = (ng * n).sum(-1)
             along = np.divide((grad * n).sum(-1), cos_n, out=np.zeros_like(cos_n),
                               where=np.abs(cos_n) > 1e-6)
-            grad = grad - along[:, None] * ng
-            distance = np.where(cos_n[:, None] < 0, -distance, distance)
+            # sign(det): an N facing away from Ng turns the bump around
+            grad = (grad - along[:, None] * ng) * np.where(cos_n < 0, -1.0, 1.0)[:, None]
+        distance = -self.distance if self.invert else self.distance
         bent = _unit(n - distance * grad, n)
         s = max(float(self.strength), 0.0)
         return _unit(s * bent + (1.0 - s) * n, n)
