@@ -21,7 +21,7 @@ from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_CATCHER, 
 from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
-from ..core.brdf import ior_with_specular_level
+from ..core.ior import ior_with_specular_level
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -643,7 +643,8 @@ class _Unsupported(Exception):
 # BSDF input -> the graph it feeds, per shader
 _GRAPH_INPUTS = {
     "BSDF_PRINCIPLED": {"Base Color": "base_color", "Roughness": "roughness",
-                        "Metallic": "metallic", "Normal": "normal", "Alpha": "alpha"},
+                        "Metallic": "metallic", "Specular IOR Level": "specular_level",
+                        "Normal": "normal", "Alpha": "alpha"},
     "BSDF_DIFFUSE": {"Color": "base_color", "Normal": "normal"},
     "BSDF_GLOSSY": {"Color": "base_color", "Roughness": "roughness", "Normal": "normal"},
 }
@@ -922,8 +923,8 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
         "Specular Tint": ((1.0, 1.0, 1.0, 1.0), "specular tint"),
         "Diffuse Roughness": (0.0, "diffuse roughness"),
     }
-    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR", "Alpha"] + common,
-                log, textured)
+    v = _inputs(name, node, ["Base Color", "Roughness", "Metallic", "IOR", "Alpha",
+                             "Specular IOR Level"] + common, log, textured)
     v.update({k: x for k, x in folded.items() if x is not None})
     ignored = []
     for sock_name, (default, label) in features.items():
@@ -936,14 +937,11 @@ def _material_row(mat, log, table: "_MaterialTable") -> dict:
                    or not np.allclose(np.asarray(value, float), np.asarray(default, float)))
         if differs:
             ignored.append(label)
-    # Specular IOR Level scales the dielectric layer's F0, i.e. changes its IOR (a constant
-    # level; a linked one is read at its default)
-    level = node.inputs.get("Specular IOR Level")
+    # Specular IOR Level scales the dielectric layer's F0, i.e. changes its IOR: a textured
+    # level per point (shader_graph), the IOR kept here as it is for that
     ior = v["IOR"]
-    if level is not None and follow(level) is not None:
-        ignored.append("linked specular IOR level")
-    elif level is not None:
-        ior = ior_with_specular_level(ior, float(level.default_value))
+    if "specular_level" not in graphs and "Specular IOR Level" in v:
+        ior = ior_with_specular_level(ior, _as_value(v["Specular IOR Level"]))
     if ignored:
         log(f"material {name!r}: Principled BSDF {', '.join(ignored)} not supported, ignored")
     if node.distribution != "GGX":

@@ -64,6 +64,7 @@ import numpy as np
 
 from . import brdf_compiled, jit
 from .frames import dot, frame_from_normal, reflect, safe_normalize, to_local, to_world
+from .ior import f0_from_ior, ior_from_f0
 from .scene import DIFFUSE, GLOSSY, PRINCIPLED
 
 ROUGHNESS_SQ_THRESH = 2e-10   # Cycles BSDF_ROUGHNESS_SQ_THRESH on alpha_x * alpha_y
@@ -165,26 +166,6 @@ def fresnel_dielectric(cos_i: np.ndarray, ior: np.ndarray) -> np.ndarray:
     rs = np.divide(c - eta_cos_t, ds, out=np.ones_like(ds), where=ds > 0)
     rp = np.divide(eta * c - cos_t, dp, out=np.ones_like(dp), where=dp > 0)
     return np.where(tir, 1.0, 0.5 * (rs * rs + rp * rp))
-
-
-def f0_from_ior(ior: np.ndarray) -> np.ndarray:
-    ior = np.asarray(ior, np.float64)
-    return ((ior - 1.0) / (ior + 1.0)) ** 2
-
-
-def ior_from_f0(f0: np.ndarray) -> np.ndarray:
-    s = np.sqrt(np.clip(f0, 0.0, 0.99))
-    return (1.0 + s) / (1.0 - s)
-
-
-def ior_with_specular_level(ior: float, level: float) -> float:
-    """The IOR a Principled BSDF's dielectric layer takes at Specular IOR Level `level`:
-    Cycles scales its F0 by 2 x level and turns it back into an IOR (0.5 keeps it; 0
-    leaves no specular layer)."""
-    if level == 0.5 or not np.isfinite(level):
-        return float(ior)
-    eta = float(ior_from_f0(float(f0_from_ior(ior)) * 2.0 * max(level, 0.0)))
-    return 1.0 / eta if ior < 1.0 else eta
 
 
 def fresnel_principled_dielectric(cos_i, ior) -> np.ndarray:

@@ -1,9 +1,9 @@
 """Material inputs that vary over a surface: small node graphs evaluated per shading point.
 
-The exporter turns what feeds a BSDF's Base Color, Roughness or Metallic (an Image
-Texture, and the colour and maths nodes artists put between it and the shader) into a
-tree of these nodes; `evaluate` runs it over a batch of points, vectorised, with Cycles'
-formulas (kernel/svm). A colour is (n, 3), a value (n,); a colour read as a value is its
+The exporter turns what feeds a BSDF's Base Color, Roughness, Metallic, Specular IOR
+Level, Alpha or Normal (an Image Texture, and the colour and maths nodes artists put
+between it and the shader) into a tree of these nodes; `evaluate` runs it over a batch
+of points, vectorised, with Cycles' formulas (kernel/svm). A colour is (n, 3), a value (n,); a colour read as a value is its
 luminance (Cycles' rgb_to_gray, Rec.709 scene linear), a value read as a colour is grey.
 
 `MaterialInputs.apply` writes the results into the per-point SurfaceParams.
@@ -14,6 +14,7 @@ import dataclasses
 
 import numpy as np
 
+from .ior import ior_with_specular_level
 from .color import luminance
 from .frames import valid_specular_normal
 
@@ -511,9 +512,9 @@ class MaterialInputs:
 
     def apply(self, params, material_of: np.ndarray, triangles: np.ndarray, bary: np.ndarray,
               scene, ns: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
-        """Overwrite params' base_color / roughness / metallic (arrays over the points) where
-        the points' materials (material_of, (n,)) have graphs; return the shading normals
-        (n, 3), bent where a normal map says (and, for a specular lobe, raised so that the
+        """Overwrite params' base_color / roughness / metallic / ior (arrays over the points)
+        where the points' materials (material_of, (n,)) have graphs; return the shading
+        normals (n, 3), bent where a normal map says (and, for a specular lobe, raised so that the
         view's reflection leaves the surface, as Cycles' Bump Map Correction does; a
         Principled diffuse lobe then shares that normal). UV (0, 0) without a UV map."""
         out_ns = ns
@@ -530,6 +531,9 @@ class MaterialInputs:
                 value = node.evaluate(ctx)
                 if name == "base_color":
                     params.base_color[sel] = np.maximum(np.nan_to_num(as_color(value)), 0.0)
+                elif name == "specular_level":      # the material's IOR at this level
+                    params.ior[sel] = ior_with_specular_level(params.ior[sel],
+                                                              np.nan_to_num(as_value(value)))
                 else:
                     getattr(params, name)[sel] = np.clip(np.nan_to_num(as_value(value)), 0.0, 1.0)
             if "normal" in graphs:

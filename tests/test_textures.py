@@ -428,6 +428,18 @@ def _chain_metallic(nodes, links, tex, bsdf):
     links.new(math_node.outputs[0], bsdf.inputs["Metallic"])
 
 
+def _chain_specular_level(nodes, links, tex, bsdf):
+    # a specular map (non-colour) remapped to levels 0.7-1.0 on a black plastic: its F0
+    # 1.4-2x the default's, so that a level read at its default 0.5 is far off
+    tex.image.colorspace_settings.name = "Non-Color"
+    bsdf.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1)
+    bsdf.inputs["Roughness"].default_value = 0.3
+    mr = nodes.new("ShaderNodeMapRange")
+    mr.inputs["To Min"].default_value, mr.inputs["To Max"].default_value = 0.7, 1.0
+    links.new(tex.outputs["Color"], mr.inputs["Value"])
+    links.new(mr.outputs["Result"], bsdf.inputs["Specular IOR Level"])
+
+
 def _chain_hsv(nodes, links, tex, bsdf):
     hsv = nodes.new("ShaderNodeHueSaturation")
     hsv.inputs["Hue"].default_value, hsv.inputs["Saturation"].default_value = 0.65, 1.4
@@ -439,7 +451,7 @@ def _chain_hsv(nodes, links, tex, bsdf):
 CHAINS = {"mix-multiply": _chain_mix, "invert-gamma-contrast": _chain_adjust,
           "hue-saturation-value": _chain_hsv,
           "bw-color-ramp": _chain_ramp, "roughness-map": _chain_roughness,
-          "metallic-mask": _chain_metallic}
+          "metallic-mask": _chain_metallic, "specular-level": _chain_specular_level}
 
 
 def studio_lit(path):
