@@ -767,27 +767,24 @@ def _socket_graph(mat_name: str, sock, table, log):
                                                inp("Fac"), inp("Color"))
     if t == "NORMAL_MAP":
         if node.space != "TANGENT":
-            strength = node.inputs["Strength"]
-            if follow(strength) is not None:
-                raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
-            return shader_graph.NormalMap(inp("Color"), float(strength.default_value),
+            return shader_graph.NormalMap(inp("Color"), _number_or_graph(inp("Strength")),
                                           node.space)
-        strength = node.inputs["Strength"]
-        if follow(strength) is not None:
-            raise _Unsupported(f"Normal Map {node.name!r} with a linked Strength")
-        return shader_graph.NormalMap(inp("Color"), float(strength.default_value),
+        return shader_graph.NormalMap(inp("Color"), _number_or_graph(inp("Strength")),
                                       uv_map=node.uv_map)
     if t == "BUMP":
         normal = node.inputs.get("Normal")
         normal = inp("Normal") if normal is not None and follow(normal) is not None else None
-        values = {}
-        for key in ("Strength", "Distance"):
-            if follow(node.inputs[key]) is not None:
-                raise _Unsupported(f"Bump {node.name!r} with a linked {key}")
-            values[key] = float(node.inputs[key].default_value)
-        return shader_graph.Bump(inp("Height"), values["Strength"], values["Distance"],
-                                 bool(node.invert), normal)
+        return shader_graph.Bump(inp("Height"), _number_or_graph(inp("Strength")),
+                                 _number_or_graph(inp("Distance")), bool(node.invert), normal)
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
+
+
+def _number_or_graph(graph):
+    """A value input as a number where nothing varies it (a default or a folded chain),
+    else its graph."""
+    if shader_graph.texture_indices(graph):
+        return graph
+    return float(shader_graph.values_of(graph, shader_graph.Context(np.zeros((1, 2)), []))[0])
 
 
 def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:

@@ -69,6 +69,13 @@ class Context:
         return self.uv_sets[name] if name and name in self.uv_sets else self.uv
 
 
+def values_of(x, ctx: Context) -> np.ndarray:
+    """(n,) a value input at the points: a number shared by all, or a graph's values."""
+    if isinstance(x, (int, float)):
+        return np.full(ctx.n, float(x))
+    return as_value(x.evaluate(ctx))
+
+
 @dataclasses.dataclass
 class Constant:
     value: tuple                    # 1 value or an RGB triple
@@ -337,9 +344,9 @@ class NormalMap:
     x and y scaled by Strength (z toward 1 below strength 1), in the (tangent,
     sign * normal x tangent, normal) frame. Object and World space: 2c - 1 itself (the
     Blender variants negate y and z), an object's turned into the world as normals are,
-    then mixed with the shading normal by Strength."""
+    then mixed with the shading normal by Strength (a number, or a graph read per point)."""
     color: object
-    strength: float = 1.0
+    strength: object = 1.0
     space: str = "TANGENT"     # or OBJECT, WORLD, BLENDER_OBJECT, BLENDER_WORLD
     uv_map: str = ""           # tangent space: whose tangents ("" the render UV map's)
 
@@ -349,8 +356,9 @@ class NormalMap:
         if self.uv_map not in ctx.tangents:     # no such UV map: no tangents to map in
             return ctx.shading_normal
         c = 2.0 * as_color(self.color.evaluate(ctx)) - 1.0
-        s = max(float(self.strength), 0.0)
-        c = np.stack([c[:, 0] * s, c[:, 1] * s, 1.0 + (c[:, 2] - 1.0) * min(s, 1.0)], axis=-1)
+        s = np.maximum(values_of(self.strength, ctx), 0.0)
+        c = np.stack([c[:, 0] * s, c[:, 1] * s, 1.0 + (c[:, 2] - 1.0) * np.minimum(s, 1.0)],
+                     axis=-1)
         (t, sign), n = ctx.tangents[self.uv_map], ctx.normal
         b = sign[:, None] * np.cross(n, t)
         normal = _unit(c[:, 0:1] * t + c[:, 1:2] * b + c[:, 2:3] * n, ctx.shading_normal)
@@ -366,10 +374,8 @@ class NormalMap:
             c = np.einsum("nji,nj->ni", ctx.world_to_object, c)
         s = ctx.shading_normal
         normal = _unit(c, s) * _facing(ctx)
-        strength = max(float(self.strength), 0.0)
-        if strength != 1.0:
-            normal = _unit(s + (normal - s) * strength, s)
-        return normal
+        strength = np.maximum(values_of(self.strength, ctx), 0.0)[:, None]
+        return np.where(strength != 1.0, _unit(s + (normal - s) * strength, s), normal)
 
 
 def _facing(ctx: Context) -> np.ndarray:
@@ -390,10 +396,11 @@ class Bump:
     through the UV map's surface gradients) and g' = g - (g.N)/(Ng.N) Ng its projection
     along the geometric normal Ng onto N's plane (g itself where N is Ng); then mixed
     with N by Strength. N is the Normal input (another Normal Map or Bump) or the
-    shading normal. Invert negates Distance, and so does an N facing away from Ng."""
+    shading normal. Invert negates Distance, and so does an N facing away from Ng.
+    Strength and Distance are numbers or graphs read at the point itself."""
     height: object
-    strength: float = 1.0
-    distance: float = 1.0
+    strength: object = 1.0
+    distance: object = 1.0
     invert: bool = False
     normal: object = None           # the graph of the Normal input, or None
     STEP = 1e-4                     # UV step of the differences
@@ -417,9 +424,9 @@ class Bump:
                               where=np.abs(cos_n) > 1e-6)
             # sign(det): an N facing away from Ng turns the bump around
             grad = (grad - along[:, None] * ng) * np.where(cos_n < 0, -1.0, 1.0)[:, None]
-        distance = -self.distance if self.invert else self.distance
+        distance = values_of(self.distance, ctx)[:, None] * (-1.0 if self.invert else 1.0)
         bent = _unit(n - distance * grad, n)
-        s = max(float(self.strength), 0.0)
+        s = np.maximum(values_of(self.strength, ctx), 0.0)[:, None]
         return _unit(s * bent + (1.0 - s) * n, n)
 
 

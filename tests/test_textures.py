@@ -585,6 +585,71 @@ def test_a_normal_map_reads_the_tangents_of_the_uv_map_it_names(tmp_path):
     assert wrong > 3 * rel
 
 
+def with_normal_graph(scene, **changes):
+    """A shallow copy of the scene whose first material's normal graph has `changes`."""
+    import copy
+    import dataclasses
+    out = copy.copy(scene)
+    out.materials = copy.copy(scene.materials)
+    graphs = dict(scene.materials.graphs[0])
+    graphs["normal"] = dataclasses.replace(graphs["normal"], **changes)
+    out.materials.graphs = [graphs] + list(scene.materials.graphs[1:])
+    return out
+
+
+def remapped(tree, source, low: float, high: float):
+    """A Map Range node taking `source` (a texture's Color) to [low, high]; its Result."""
+    mr = tree.nodes.new("ShaderNodeMapRange")
+    mr.inputs["To Min"].default_value, mr.inputs["To Max"].default_value = low, high
+    tree.links.new(source, mr.inputs["Value"])
+    return mr.outputs["Result"]
+
+
+def test_a_textured_normal_map_strength_agrees_with_cycles(tmp_path):
+    # the ridges' normal map at a strength from the random texture, 0-2 per texel; the
+    # same map at its mean strength 1 is measurably different
+    from tessera.addon import export
+    path = normal_map_blend(tmp_path, 1.0, "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nmap = next(n for n in tree.nodes if n.type == "NORMAL_MAP")
+    tree.links.new(remapped(tree, tree.nodes["Image Texture"].outputs["Color"], 0.0, 2.0),
+                   nmap.inputs["Strength"])
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    assert not isinstance(scene.materials.graphs[0]["normal"].strength, float)
+    rel, constant = differences_from_cycles(path, scene, with_normal_graph(scene, strength=1.0))
+    assert rel < 0.02, rel
+    assert constant > 3 * rel, (constant, rel)
+
+
+def test_a_bump_with_textured_strength_and_distance_agrees_with_cycles(tmp_path):
+    # the ridges' image as a Bump's height, its Distance (0-0.2) and Strength (0.3-1)
+    # from the random texture; at their mean values the image is measurably different
+    from tessera.addon import export
+    path = normal_map_blend(tmp_path, 1.0, "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    nodes, links = tree.nodes, tree.links
+    nmap = next(n for n in nodes if n.type == "NORMAL_MAP")
+    bump = nodes.new("ShaderNodeBump")
+    links.new(nmap.inputs["Color"].links[0].from_socket, bump.inputs["Height"])
+    random_texels = nodes["Image Texture"].outputs["Color"]
+    links.new(remapped(tree, random_texels, 0.0, 0.2), bump.inputs["Distance"])
+    links.new(remapped(tree, random_texels, 0.3, 1.0), bump.inputs["Strength"])
+    links.new(bump.outputs["Normal"], next(n for n in nodes if n.type == "BSDF_DIFFUSE").inputs["Normal"])
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    graph = scene.materials.graphs[0]["normal"]
+    assert not isinstance(graph.distance, float) and not isinstance(graph.strength, float)
+    rel, constant = differences_from_cycles(
+        path, scene, with_normal_graph(scene, distance=0.1, strength=0.65))
+    assert rel < 0.02, rel
+    assert constant > 3 * rel, (constant, rel)
+
+
 def test_a_normal_map_naming_a_missing_uv_map_leaves_the_normal(tmp_path):
     # as Cycles does (measured: its image then equals the one without the map)
     from tessera.addon import export
