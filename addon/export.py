@@ -22,6 +22,7 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
+from ..core.procedural import NoiseTexture
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -564,7 +565,8 @@ class _MaterialTable:
         self.frame = frame                  # the scene's frame, for image sequences
         self.rows: list[dict] = []
         self._index: dict = {}
-        self.textures: list = []            # core.texture.ImageTexture, shared by rows
+        # core.texture.ImageTexture / TiledTexture, core.procedural.NoiseTexture, shared
+        self.textures: list = []
         self._texture_index: dict = {}
         self._images: dict = {}             # image -> its pixels, read once per export
 
@@ -707,7 +709,10 @@ def _socket_graph(mat_name: str, sock, table, log):
             raise _Unsupported(f"Image Texture {node.name!r} output {out.name!r}")
         if node.image is None:
             raise _Unsupported(f"Image Texture {node.name!r} has no image")
-        return shader_graph.Image(_image_texture(mat_name, node, table, log), out.name)
+        return shader_graph.Texture(_image_texture(mat_name, node, table, log), out.name)
+    if t == "TEX_NOISE":
+        return shader_graph.Texture(_noise_texture(mat_name, node, table, log),
+                                    "Color" if out.name == "Color" else "Fac")
     if t == "RGB":
         return shader_graph.Constant(tuple(float(x) for x in out.default_value[:3]))
     if t == "VALUE":
@@ -790,6 +795,7 @@ def _number_or_graph(graph):
 def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     """Index in the scene's textures of an Image Texture node (its image read once)."""
     owner = f"material {mat_name!r}"
+    _report_texture_mapping(owner, node, log)
     if node.projection != "FLAT":
         log(f"{owner}: Image Texture {node.name!r} {node.projection} projection is read as FLAT")
     # Smart is Cubic in Cycles' CPU kernel (it picks by magnification only under OSL)
@@ -821,14 +827,47 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     return table.texture_id(key, make)
 
 
-def _uv_mapping(owner: str, tex, log):
+def _noise_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
+    """Index in the scene's textures of a Noise Texture node (its inputs other than the
+    Vector constant)."""
+    owner = f"material {mat_name!r}"
+    values = {}
+    for sock in node.inputs:
+        if sock.identifier == "Vector" or not sock.enabled:
+            continue
+        if follow(sock) is not None:
+            raise _Unsupported(f"Noise Texture {node.name!r} with a linked {sock.name}")
+        values[sock.identifier.lower()] = float(sock.default_value)
+    _report_texture_mapping(owner, node, log)
+    rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log, "Generated")
+    settings = dict(dimensions=int(node.noise_dimensions[0]), noise_type=node.noise_type,
+                    normalize=bool(node.normalize), **values)
+    key = ("noise", tuple(sorted(settings.items())), rotation.tobytes(), scale.tobytes(),
+           location.tobytes(), uv_map, coordinates)
+    return table.texture_id(key, lambda: NoiseTexture(
+        **settings, rotation=rotation, mapping_scale=scale, location=location,
+        name=node.name, uv_map=uv_map, coordinates=coordinates))
+
+
+def _report_texture_mapping(owner: str, node, log) -> None:
+    """A texture node's own mapping (its sidebar's Texture Mapping) is not read."""
+    m = node.texture_mapping
+    if (any(m.translation) or any(m.rotation) or tuple(m.scale) != (1.0, 1.0, 1.0)
+            or (m.mapping_x, m.mapping_y, m.mapping_z) != ("X", "Y", "Z")
+            or m.use_min or m.use_max):
+        log(f"{owner}: the Texture Mapping of {node.name!r} (node sidebar) is ignored; "
+            "a Mapping node is read")
+
+
+def _uv_mapping(owner: str, tex, log, default: str = "UV"):
     """Rotation, scale and location (POINT form) of the texture's Vector, the UV map it
     reads ("": the render one, else a UV Map node's) and its coordinates ("UV", or a
-    Texture Coordinate's "Object" or "Generated"), optionally through a Mapping node."""
+    Texture Coordinate's "Object" or "Generated"; `default` where the Vector is
+    unlinked), optionally through a Mapping node."""
     eye, ones, zeros = np.eye(3), np.ones(3), np.zeros(3)
     src = follow(tex.inputs["Vector"])
     if src is None:
-        return eye, ones, zeros, "", "UV"
+        return eye, ones, zeros, "", default
     node, sock = src
     mapping, uv_map, coordinates = None, "", "UV"
     if node.type == "MAPPING" and not node.mute:

@@ -86,15 +86,20 @@ class Constant:
 
 
 @dataclasses.dataclass
-class Image:
+class Texture:
+    """An output of one of the scene's textures: an image's Color or Alpha, or a
+    procedural texture's (core/procedural.py) Color or Fac."""
     texture: int                    # index into the scene's textures
-    output: str = "Color"           # or "Alpha"
+    output: str = "Color"           # or "Alpha", "Fac"
 
     def evaluate(self, ctx: Context) -> np.ndarray:
         tex = ctx.textures[self.texture]
+        vectors = ctx.uv_of(tex)
         if self.output == "Alpha":
-            return tex.lookup_alpha(ctx.uv_of(tex)).astype(np.float64)
-        return tex.lookup(ctx.uv_of(tex)).astype(np.float64)
+            return tex.lookup_alpha(vectors).astype(np.float64)
+        if self.output == "Fac":
+            return tex.lookup_value(vectors).astype(np.float64)
+        return tex.lookup(vectors).astype(np.float64)
 
 
 @dataclasses.dataclass
@@ -479,7 +484,7 @@ def tangent_maps(node) -> set:
 
 def texture_indices(node) -> list:
     """The scene textures a graph reads."""
-    if isinstance(node, Image):
+    if isinstance(node, Texture):
         return [node.texture]
     return [t for v in vars(node).values() if dataclasses.is_dataclass(v)
             for t in texture_indices(v)]

@@ -197,10 +197,16 @@ def _vectors(uv: np.ndarray) -> np.ndarray:
     return np.concatenate([uv, np.zeros((uv.shape[0], 1))], axis=1)
 
 
+def mapped_vectors(uv: np.ndarray, rotation, scale, location) -> np.ndarray:
+    """(n, 3) float64 texture vectors after a Mapping node (POINT: R (v * scale) +
+    location)."""
+    p = _vectors(uv) * scale
+    return p @ np.asarray(rotation, np.float64).T + location
+
+
 def _mapped(texture, uv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(u, v) float64 after the texture's Mapping node (POINT: R (v * scale) + location)."""
-    p = _vectors(uv) * texture.scale
-    p = p @ np.asarray(texture.rotation, np.float64).T + texture.location
+    """(u, v) float64 after the texture's Mapping node."""
+    p = mapped_vectors(uv, texture.rotation, texture.scale, texture.location)
     return p[:, 0], p[:, 1]
 
 

@@ -1,0 +1,172 @@
+"""Procedural textures: Cycles' Noise Texture, value for value against Blender's own
+evaluation of the node (Geometry Nodes runs the same noise as Cycles), and on materials
+against Cycles' renders."""
+import itertools
+import math
+
+import bpy
+import numpy as np
+import pytest
+
+from tessera.core.procedural import NOISE_TYPES, NoiseTexture
+
+DIMENSIONS = ("1D", "2D", "3D", "4D")
+
+
+def blender_noise(points: np.ndarray, node_settings: dict, inputs: dict):
+    """(Fac (n,), Color (n, 3)) of a Noise Texture node at `points`, evaluated by Blender's
+    Geometry Nodes on a point cloud."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    mesh = bpy.data.meshes.new("points")
+    mesh.from_pydata(points.tolist(), [], [])
+    obj = bpy.data.objects.new("points", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    tree = bpy.data.node_groups.new("noise", "GeometryNodeTree")
+    tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
+    tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
+    nodes, links = tree.nodes, tree.links
+    noise = nodes.new("ShaderNodeTexNoise")
+    for key, value in node_settings.items():
+        setattr(noise, key, value)
+    for key, value in inputs.items():
+        next(s for s in noise.inputs if s.identifier == key).default_value = value
+    links.new(nodes.new("GeometryNodeInputPosition").outputs[0],
+              next(s for s in noise.inputs if s.identifier == "Vector"))
+    geometry = nodes.new("NodeGroupInput").outputs[0]
+    for name, output, kind in (("fac", noise.outputs[0], "FLOAT"),
+                               ("col", noise.outputs["Color"], "FLOAT_VECTOR")):
+        store = nodes.new("GeometryNodeStoreNamedAttribute")
+        store.data_type = kind
+        store.inputs["Name"].default_value = name
+        links.new(geometry, store.inputs["Geometry"])
+        links.new(output, store.inputs["Value"])
+        geometry = store.outputs[0]
+    links.new(geometry, nodes.new("NodeGroupOutput").inputs[0])
+    obj.modifiers.new("noise", "NODES").node_group = tree
+    evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
+    fac = np.array([a.value for a in evaluated.attributes["fac"].data])
+    color = np.array([a.vector[:] for a in evaluated.attributes["col"].data])
+    return fac, color
+
+
+CASES = list(itertools.product(DIMENSIONS, sorted(NOISE_TYPES)))
+
+
+@pytest.mark.parametrize("dimensions,noise_type", CASES)
+def test_noise_texture_equals_blenders_own(dimensions, noise_type):
+    # points on both sides of zero (negative lattice corners hash differently), a
+    # fractional detail (the last octave blended in), distortion, and the seeded colour
+    rng = np.random.default_rng(3)
+    points = rng.random((400, 3)) * 4.0 - 2.0
+    for normalize, detail, distortion in ((True, 2.0, 0.0), (False, 3.4, 0.7)):
+        inputs = dict(Scale=3.3, Detail=detail, Roughness=0.6, Lacunarity=2.2,
+                      Distortion=distortion, W=0.37, Offset=0.4, Gain=1.3)
+        fac, color = blender_noise(points, dict(noise_dimensions=dimensions,
+                                                noise_type=noise_type, normalize=normalize),
+                                   inputs)
+        texture = NoiseTexture(dimensions=int(dimensions[0]), noise_type=noise_type,
+                               normalize=normalize, **{k.lower(): v for k, v in inputs.items()})
+        # float32 in Blender, float64 here: agreement to float32 rounding of the domain
+        scale = max(np.abs(color).max(), 1e-3)
+        np.testing.assert_allclose(texture.lookup_value(points), fac, rtol=0, atol=1e-3 * scale)
+        np.testing.assert_allclose(texture.lookup(points), color, rtol=0, atol=1e-3 * scale)
+        if dimensions != "1D":                      # (1D reads W alone, one value)
+            assert color.std() > 0.01 * scale      # the noise varies over the points
+
+
+def noise_plane_blend(tmp_path, wire):
+    """The textured plane (Principled), its image texture unlinked; `wire(tree, bsdf)`
+    adds the noise; lit by the studio HDRI."""
+    from test_textures import studio_lit, textured_plane_blend
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "principled")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    tree = bpy.data.materials["Tex"].node_tree
+    bsdf = next(n for n in tree.nodes if n.type == "BSDF_PRINCIPLED")
+    image = tree.nodes["Image Texture"]
+    for link in list(image.outputs["Color"].links):
+        tree.links.remove(link)
+    wire(tree, bsdf)
+    return studio_lit(path)
+
+
+def _generated_colour_and_roughness(tree, bsdf):
+    # the default Vector (Generated), Color on the base colour and Fac on roughness
+    noise = tree.nodes.new("ShaderNodeTexNoise")
+    noise.inputs["Scale"].default_value, noise.inputs["Detail"].default_value = 4.0, 3.5
+    noise.inputs["Distortion"].default_value = 0.3
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    tree.links.new(noise.outputs[0], bsdf.inputs["Roughness"])
+
+
+def _uv_mapped_2d(tree, bsdf):
+    # 2D noise on the UV map through the plane's Mapping node, into the base colour
+    noise = tree.nodes.new("ShaderNodeTexNoise")
+    noise.noise_dimensions = "2D"
+    noise.inputs["Scale"].default_value = 6.0
+    tree.links.new(tree.nodes["Mapping"].outputs["Vector"], noise.inputs["Vector"])
+    tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _object_ridged_metal(tree, bsdf):
+    # ridged multifractal on Object coordinates, thresholded into a metallic mask
+    noise = tree.nodes.new("ShaderNodeTexNoise")
+    noise.noise_type = "RIDGED_MULTIFRACTAL"
+    noise.inputs["Scale"].default_value = 2.5
+    coords = tree.nodes["Texture Coordinate"]
+    tree.links.new(coords.outputs["Object"], noise.inputs["Vector"])
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[1].position = 0.3, 0.6
+    tree.links.new(noise.outputs[0], ramp.inputs["Fac"])
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Metallic"])
+    bsdf.inputs["Base Color"].default_value = (0.9, 0.6, 0.3, 1.0)
+    bsdf.inputs["Roughness"].default_value = 0.3
+
+
+WIRINGS = {"generated-colour-roughness": _generated_colour_and_roughness,
+           "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal}
+
+
+@pytest.mark.parametrize("wiring", list(WIRINGS))
+def test_noise_on_a_material_agrees_with_cycles(tmp_path, wiring):
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = noise_plane_blend(tmp_path, WIRINGS[wiring])
+    scene = export.export_file(path)
+    assert any(isinstance(t, NoiseTexture) for t in scene.textures)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
+    ours = block_means(render_scene(scene, settings).rgba[..., :3])
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = block_means(render_cycles(samples=512)[0][..., :3])
+    assert cycles.std() > 0.05 * cycles.mean()          # the noise shows
+    assert abs(ours.mean() / cycles.mean() - 1) < 0.01
+    rel = np.abs(ours - cycles) / np.maximum(cycles, 0.02)
+    assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
+
+
+def test_a_noise_texture_with_a_linked_input_is_reported(tmp_path):
+    # a Scale fed by another node is not read: the base colour keeps its value, said once
+    from tessera.addon import export
+
+    def wire(tree, bsdf):
+        noise = tree.nodes.new("ShaderNodeTexNoise")
+        tree.links.new(tree.nodes.new("ShaderNodeValue").outputs[0], noise.inputs["Scale"])
+        tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    scene = export.export_file(noise_plane_blend(tmp_path, wire))
+    said = [w for w in scene.warnings if "linked Scale" in w]
+    assert len(said) == 1 and "Base Color" in said[0], scene.warnings
+    assert not scene.textures and not scene.materials.graphs[0]
+
+
+def test_noise_texture_rejects_what_the_node_cannot_be():
+    with pytest.raises(ValueError, match="5D"):
+        NoiseTexture(dimensions=5)
+    # Cycles clamps Detail to 0-15 and Roughness to >= 0 before evaluating
+    t = NoiseTexture(detail=40.0, roughness=-1.0)
+    assert t.detail == 15.0 and t.roughness == 0.0
+    v = t.lookup_value(np.array([[0.3, 0.2, 0.1], [1e30, -1e30, 5.0]]))
+    assert np.isfinite(v).all()
+    assert math.isfinite(float(NoiseTexture().lookup_value(np.zeros((1, 3)))[0]))
