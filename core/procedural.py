@@ -12,11 +12,14 @@ import dataclasses
 
 import numpy as np
 
-from . import noise
+from . import jit, noise, noise_compiled
 from .texture import mapped_vectors
 
-NOISE_TYPES = {"FBM", "MULTIFRACTAL", "HYBRID_MULTIFRACTAL", "RIDGED_MULTIFRACTAL",
-               "HETERO_TERRAIN"}
+_KIND = {"FBM": noise_compiled.FBM, "MULTIFRACTAL": noise_compiled.MULTIFRACTAL,
+         "HYBRID_MULTIFRACTAL": noise_compiled.HYBRID_MULTIFRACTAL,
+         "RIDGED_MULTIFRACTAL": noise_compiled.RIDGED_MULTIFRACTAL,
+         "HETERO_TERRAIN": noise_compiled.HETERO_TERRAIN}
+NOISE_TYPES = set(_KIND)
 
 
 def _random_offset(seed: float, dimensions: int) -> np.ndarray:
@@ -76,25 +79,42 @@ class NoiseTexture:
             return noise.hybrid_multi_fractal(*args, self.offset, self.gain)
         return noise.ridged_multi_fractal(*args, self.offset, self.gain)
 
-    def _distorted(self, vectors: np.ndarray) -> np.ndarray:
-        p = self._points(vectors)
-        d = self.dimensions
+    def _evaluate(self, vectors: np.ndarray, color: bool) -> np.ndarray:
+        """Fac (n,), or with `color` the Color (n, 3): Fac and the noise at two seeded
+        shifts (the seeds after the distortion's d)."""
+        p, d = self._points(vectors), self.dimensions
+        if jit.enabled:
+            return self._compiled(p, color)
         if self.distortion != 0.0:
             shift = [noise.snoise(p + _random_offset(float(k), d)) * self.distortion
                      for k in range(d)]
             p = p + np.stack(shift, axis=-1)
-        return p
+        if not color:
+            return self._select(p)
+        return np.stack([self._select(p)] + [self._select(p + _random_offset(float(d + k), d))
+                                             for k in range(2)], axis=-1)
+
+    def _compiled(self, p: np.ndarray, color: bool) -> np.ndarray:
+        n, d = p.shape
+        padded = np.zeros((n, 4))
+        padded[:, :d] = p
+        seeds = np.zeros((d + 2, 4))
+        for k in range(d + 2):
+            seeds[k, :d] = _random_offset(float(k), d)
+        out = np.empty((n, 3))
+        noise_compiled.noise_kernel(padded, int(d), int(_KIND[self.noise_type]), float(self.detail),
+                                    float(self.roughness), float(self.lacunarity),
+                                    float(self.offset), float(self.gain), bool(self.normalize),
+                                    float(self.distortion), seeds, bool(color), out)
+        return out if color else out[:, 0]
 
     def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
         """The Fac output (n,)."""
-        return self._select(self._distorted(vectors))
+        return self._evaluate(vectors, color=False)
 
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
-        """The Color output (n, 3): Fac and the noise at two seeded shifts."""
-        p = self._distorted(vectors)
-        d = self.dimensions     # the seeds after the distortion's d
-        return np.stack([self._select(p)] + [self._select(p + _random_offset(float(d + k), d))
-                                             for k in range(2)], axis=-1)
+        """The Color output (n, 3)."""
+        return self._evaluate(vectors, color=True)
 
     def lookup_alpha(self, vectors: np.ndarray) -> np.ndarray:
         return np.ones(np.asarray(vectors).shape[0])

@@ -16,7 +16,7 @@ import numpy as np
 
 from .ior import ior_with_specular_level
 from .color import luminance
-from .frames import valid_specular_normal
+from .frames import frame_from_normal, valid_specular_normal
 
 MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
               "DARKEN", "LIGHTEN", "OVERLAY")
@@ -41,9 +41,12 @@ class Context:
     # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known
     object_coords: np.ndarray | None = None
     generated: np.ndarray | None = None
-    # for bump (world space): the surface gradients of the render UV map's u and v
+    # for bump (world space): the surface gradients of the render UV map's u and v (on a
+    # mesh without UVs, an orthonormal tangent pair standing in for them)
     grad_u: np.ndarray | None = None
     grad_v: np.ndarray | None = None
+    # (n, 3) d(Generated)/d(Object): 1 / (2 x the texture space's size), where known
+    generated_scale: np.ndarray | None = None
     # (n, 3, 3) world-to-object linear parts: an object-space normal n goes to M^T n
     world_to_object: np.ndarray | None = None
     # for normal maps (world space): {UV map name ("" the render one): (tangent (n, 3),
@@ -402,7 +405,9 @@ class Bump:
     along the geometric normal Ng onto N's plane (g itself where N is Ng); then mixed
     with N by Strength. N is the Normal input (another Normal Map or Bump) or the
     shading normal. Invert negates Distance, and so does an N facing away from Ng.
-    Strength and Distance are numbers or graphs read at the point itself."""
+    Strength and Distance are numbers or graphs read at the point itself. A UV step
+    moves the point on the surface too (along the UVs' dual tangents), so that heights
+    on Object or Generated coordinates (procedural textures) bump as well."""
     height: object
     strength: object = 1.0
     distance: object = 1.0
@@ -415,8 +420,15 @@ class Bump:
         if ctx.grad_u is None:
             return n
 
+        along_u, along_v = _dual_tangents(ctx.grad_u, ctx.grad_v)
+
         def height(du: float, dv: float) -> np.ndarray:
             moved = dataclasses.replace(ctx, uv=ctx.uv + np.array([du, dv]))
+            if ctx.object_coords is not None and ctx.world_to_object is not None:
+                step = np.einsum("nij,nj->ni", ctx.world_to_object, du * along_u + dv * along_v)
+                moved.object_coords = ctx.object_coords + step
+                if ctx.generated is not None and ctx.generated_scale is not None:
+                    moved.generated = ctx.generated + step * ctx.generated_scale
             return as_value(self.height.evaluate(moved))
         h = self.STEP
         dh_du = (height(h, 0.0) - height(-h, 0.0)) / (2 * h)
@@ -433,6 +445,29 @@ class Bump:
         bent = _unit(n - distance * grad, n)
         s = np.maximum(values_of(self.strength, ctx), 0.0)[:, None]
         return _unit(s * bent + (1.0 - s) * n, n)
+
+
+def _dual_tangents(grad_u: np.ndarray, grad_v: np.ndarray):
+    """The surface vectors (n, 3) along which u alone and v alone change by 1: the dual
+    basis of the two gradients in their plane (0 where they are parallel)."""
+    a, b, c = (grad_u * grad_u).sum(-1), (grad_u * grad_v).sum(-1), (grad_v * grad_v).sum(-1)
+    det = a * c - b * b
+    ok = det > 1e-300
+    inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)[:, None]
+    return ((c[:, None] * grad_u - b[:, None] * grad_v) * inv,
+            (a[:, None] * grad_v - b[:, None] * grad_u) * inv)
+
+
+def bump_gradients(scene, tri: np.ndarray, ng: np.ndarray):
+    """What a Bump steps along at points on triangles `tri`: the render UV map's surface
+    gradients, and where a triangle has no UV area (or the mesh no UVs) an orthonormal
+    tangent pair of the plane of ng, so that a height on 3D coordinates still bumps."""
+    t, b = frame_from_normal(ng)
+    if scene.uvs is None:
+        return t, b
+    gu, gv = uv_gradients(scene.positions.take(tri, axis=0), scene.uvs.take(tri, axis=0))
+    flat = ~((gu != 0).any(-1) | (gv != 0).any(-1))[:, None]
+    return np.where(flat, t, gu), np.where(flat, b, gv)
 
 
 def uv_gradients(corners: np.ndarray, uvs: np.ndarray):
@@ -508,7 +543,8 @@ def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Con
         ctx.object_coords = np.einsum("nij,nj->ni", m[:, :, :3], world) + m[:, :, 3]
         location, size = scene.object_texspace[obj, 0], scene.object_texspace[obj, 1]
         size = np.where(size != 0, size, 1.0)
-        ctx.generated = (ctx.object_coords - location + size) / (2.0 * size)
+        ctx.generated_scale = 1.0 / (2.0 * size)
+        ctx.generated = (ctx.object_coords - location + size) * ctx.generated_scale
     return ctx
 
 
@@ -560,10 +596,8 @@ class MaterialInputs:
                         ctx.tangents[uv_map] = (
                             interpolated(w, corners[..., :3]),
                             np.where(interpolated(w, corners[..., 3:])[:, 0] < 0, -1.0, 1.0))
-                if scene.uvs is not None and contains(normal_graph,
-                                                      lambda g: isinstance(g, Bump)):
-                    ctx.grad_u, ctx.grad_v = uv_gradients(scene.positions.take(tri, axis=0),
-                                                          scene.uvs.take(tri, axis=0))
+                if contains(normal_graph, lambda g: isinstance(g, Bump)):
+                    ctx.grad_u, ctx.grad_v = bump_gradients(scene, tri, ng[sel])
                 ctx.normal = interpolated(w, scene.normals.take(tri, axis=0))
                 ctx.geometric_normal = ng[sel]
                 ctx.shading_normal = ns[sel]

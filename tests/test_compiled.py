@@ -507,3 +507,25 @@ def test_shadow_rays_and_their_sum_match_numpy():
     # some rays were blocked by the sphere and some escaped: both branches were taken
     blocked = contrib.any(axis=-1).reshape(-1) & ~seen.any(axis=-1)
     assert blocked.any() and seen.any()
+
+
+# -- procedural noise --------------------------------------------------------------------
+@pytest.mark.parametrize("dimensions", [1, 2, 3, 4])
+def test_noise_texture_matches_numpy(both, dimensions):
+    # every fractal, a fractional detail, distortion and the colour; points on both sides
+    # of zero, far out (the 1e5 wrap) and not finite
+    from tessera.core.procedural import NOISE_TYPES, NoiseTexture
+    rng = np.random.default_rng(dimensions)
+    points = rng.normal(scale=3.0, size=(3000, 3))
+    points[:5] = [[1e7, -3e6, 0.5], [0.0, 0.0, 0.0], [-1.0, -2.0, -3.0], [np.inf, 0, 0],
+                  [np.nan, 1.0, 2.0]]
+    for kind in sorted(NOISE_TYPES):
+        for detail, distortion in ((0.0, 0.0), (3.6, 0.8)):
+            texture = NoiseTexture(dimensions=dimensions, noise_type=kind, detail=detail,
+                                   distortion=distortion, w=0.7, offset=0.6, gain=1.4,
+                                   normalize=kind == "FBM" and detail > 0)
+            for lookup in (texture.lookup_value, texture.lookup):
+                on, off = both(lambda: lookup(points))
+                finite = np.isfinite(off).all(axis=-1) if off.ndim == 2 else np.isfinite(off)
+                assert finite[5:].all()
+                np.testing.assert_allclose(on[finite], off[finite], rtol=1e-9, atol=1e-9)

@@ -147,6 +147,46 @@ def test_noise_on_a_material_agrees_with_cycles(tmp_path, wiring):
     assert rel.mean() < 0.01 and rel.max() < 0.04, (rel.mean(), rel.max())
 
 
+@pytest.mark.parametrize("coordinates,uv_map", [("Generated", True), ("Object", True),
+                                                 ("Generated", False)])
+def test_a_bump_over_noise_agrees_with_cycles(tmp_path, coordinates, uv_map):
+    # a noise height on 3D coordinates bumps along the surface, with or without a UV map
+    # (none: a tangent pair stands in for the UVs' gradients); unbumped it is far off
+    import copy
+    from tessera.addon import export
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.metrics import block_means
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+
+    def wire(tree, bsdf):
+        noise, bump = tree.nodes.new("ShaderNodeTexNoise"), tree.nodes.new("ShaderNodeBump")
+        noise.inputs["Scale"].default_value, bump.inputs["Distance"].default_value = 3.0, 0.1
+        tree.links.new(tree.nodes["Texture Coordinate"].outputs[coordinates], noise.inputs["Vector"])
+        tree.links.new(noise.outputs[0], bump.inputs["Height"])
+        tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+        bsdf.inputs["Roughness"].default_value = 0.3
+    path = noise_plane_blend(tmp_path, wire)
+    if not uv_map:
+        bpy.ops.wm.open_mainfile(filepath=path)
+        mesh = bpy.data.objects["Plane"].data
+        mesh.uv_layers.remove(mesh.uv_layers[0])
+        bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    flat = copy.copy(scene)
+    flat.materials = copy.copy(scene.materials)
+    flat.materials.graphs = [{}]
+    settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
+    ours, plain = (block_means(render_scene(s, settings).rgba[..., :3]) for s in (scene, flat))
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = block_means(render_cycles(samples=512)[0][..., :3])
+    rel, rel_flat = (float((np.abs(x - cycles) / np.maximum(cycles, 0.02)).mean())
+                     for x in (ours, plain))
+    assert rel < 0.01, rel
+    assert rel_flat > 5 * rel, (rel_flat, rel)
+
+
 def test_a_noise_texture_with_a_linked_input_is_reported(tmp_path):
     # a Scale fed by another node is not read: the base colour keeps its value, said once
     from tessera.addon import export
