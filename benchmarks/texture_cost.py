@@ -6,7 +6,8 @@ the same scene with its textures taken off (constant colours), side by side in o
 
 The render rows time `Renderer.render()` only (the plan is built once per variant, the
 variants taking turns); issue 14 asks for a textured render within 1.3x the untextured one.
-The lookup rows time `ImageTexture.lookup` on 1 M random UVs of a 1024 x 1024 texture.
+The lookup rows time `ImageTexture.lookup` on 1 M random UVs of a 1024 x 1024 texture,
+and the Noise Texture's outputs on 256 K random points.
 """
 from __future__ import annotations
 
@@ -58,6 +59,23 @@ def lookup_rows(repeats: int) -> list:
                 times.append(time.perf_counter() - t0)
             rows.append([f"lookup {interpolation}{' sRGB' if srgb else ''}",
                          f"{statistics.median(times) / uv.shape[0] * 1e9:.0f} ns / point"])
+    from tessera.core import jit
+    from tessera.core.procedural import NoiseTexture
+    jit.prepare_render()
+    vectors = rng.random((1 << 18, 3)) * 4 - 2
+    for label, texture in (("3D, detail 2", NoiseTexture()),
+                           ("3D, detail 5, distortion", NoiseTexture(detail=5, distortion=0.4)),
+                           ("2D, detail 2", NoiseTexture(dimensions=2)),
+                           ("4D, detail 2", NoiseTexture(dimensions=4))):
+        for output, lookup in (("Fac", texture.lookup_value), ("Color", texture.lookup)):
+            times = []
+            for _ in range(repeats):
+                t0 = time.perf_counter()
+                lookup(vectors)
+                times.append(time.perf_counter() - t0)
+            rows.append([f"noise {label}, {output}"
+                         + ("" if jit.enabled else " (NumPy: kernels not compiled)"),
+                         f"{statistics.median(times) / vectors.shape[0] * 1e9:.0f} ns / point"])
     return rows
 
 
@@ -91,7 +109,7 @@ def main() -> int:
     rows.append(["textured / untextured", f"{med['textured'] / med['untextured']:.3f}x", ""])
     print_table(["render", "time", "camera samples/s"], rows)
     print()
-    print_table(["texture lookup (1 M UVs, 1024x1024)", "cost"], lookup_rows(args.repeats))
+    print_table(["texture lookup (images: 1 M UVs, 1024x1024)", "cost"], lookup_rows(args.repeats))
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")

@@ -55,6 +55,9 @@ class Context:
     normal: np.ndarray | None = None        # (n, 3) the smooth normal
     geometric_normal: np.ndarray | None = None  # (n, 3) unit, on the shading normal's side
     shading_normal: np.ndarray | None = None  # (n, 3) unit, toward the viewer
+    # {(texture, output): values} read at these points: the graphs of one material share
+    # a texture's outputs (a noise on colour, roughness and bump is evaluated once)
+    memo: dict = dataclasses.field(default_factory=dict)
 
     @property
     def n(self) -> int:
@@ -96,13 +99,18 @@ class Texture:
     output: str = "Color"           # or "Alpha", "Fac"
 
     def evaluate(self, ctx: Context) -> np.ndarray:
-        tex = ctx.textures[self.texture]
-        vectors = ctx.uv_of(tex)
-        if self.output == "Alpha":
-            return tex.lookup_alpha(vectors).astype(np.float64)
-        if self.output == "Fac":
-            return tex.lookup_value(vectors).astype(np.float64)
-        return tex.lookup(vectors).astype(np.float64)
+        key = (self.texture, self.output)
+        if key not in ctx.memo:
+            tex = ctx.textures[self.texture]
+            vectors = ctx.uv_of(tex)
+            if self.output == "Alpha":
+                values = tex.lookup_alpha(vectors)
+            elif self.output == "Fac":
+                values = tex.lookup_value(vectors)
+            else:
+                values = tex.lookup(vectors)
+            ctx.memo[key] = values.astype(np.float64)   # (never changed in place)
+        return ctx.memo[key]
 
 
 @dataclasses.dataclass
@@ -423,16 +431,18 @@ class Bump:
         along_u, along_v = _dual_tangents(ctx.grad_u, ctx.grad_v)
 
         def height(du: float, dv: float) -> np.ndarray:
-            moved = dataclasses.replace(ctx, uv=ctx.uv + np.array([du, dv]))
+            moved = dataclasses.replace(ctx, uv=ctx.uv + np.array([du, dv]), memo={})
             if ctx.object_coords is not None and ctx.world_to_object is not None:
                 step = np.einsum("nij,nj->ni", ctx.world_to_object, du * along_u + dv * along_v)
                 moved.object_coords = ctx.object_coords + step
                 if ctx.generated is not None and ctx.generated_scale is not None:
                     moved.generated = ctx.generated + step * ctx.generated_scale
             return as_value(self.height.evaluate(moved))
+        # forward differences, as Cycles' (its centre read once for all the graphs)
         h = self.STEP
-        dh_du = (height(h, 0.0) - height(-h, 0.0)) / (2 * h)
-        dh_dv = (height(0.0, h) - height(0.0, -h)) / (2 * h)
+        centre = as_value(self.height.evaluate(ctx))
+        dh_du = (height(h, 0.0) - centre) / h
+        dh_dv = (height(0.0, h) - centre) / h
         grad = np.nan_to_num(dh_du[:, None] * ctx.grad_u + dh_dv[:, None] * ctx.grad_v)
         if ctx.geometric_normal is not None:
             ng = ctx.geometric_normal

@@ -3,10 +3,10 @@
     python sample_blends/make_samples.py [OUTDIR] [--scenes NAME ...]
         (default: this directory, every scene)
 
-The first eight (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world,
-leaf_cutout) are 320x240 test scenes (sun_lamp adds a sun lamp to its HDRI; textured has
-image textures on colour, roughness and normals; sky_world a Sky Texture world;
-leaf_cutout alpha cut-outs); the
+The first nine (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world,
+leaf_cutout, procedural) are 320x240 test scenes (sun_lamp adds a sun lamp to its HDRI;
+textured has image textures on colour, roughness and normals; sky_world a Sky Texture
+world; leaf_cutout alpha cut-outs; procedural Noise Textures, a bump among them); the
 benchmark scenes (metal_sun, window_room, character, clutter) are 640x480, with 10k-200k
 triangles, for what users light with HDRIs (benchmarks/equal_time.py).
 
@@ -389,6 +389,51 @@ def textured(outdir):
     return save(outdir, "textured")
 
 
+def procedural(outdir):
+    """Noise Textures, no image: a sphere of veined stone (3D noise with distortion
+    through a Color Ramp on the base colour, its Fac on roughness and, through a Bump, on
+    the normal, all on Generated coordinates) on a ground whose colour mixes two greens
+    by a 2D noise over its UV map."""
+    scene = new_file("procedural")
+    hdri_world(scene, "forest")
+    stone = material("NoiseStone", "principled", Metallic=0.0, IOR=1.5)
+    nodes, links = stone.node_tree.nodes, stone.node_tree.links
+    bsdf = next(n for n in nodes if n.type == "BSDF_PRINCIPLED")
+    noise = nodes.new("ShaderNodeTexNoise")
+    noise.inputs["Scale"].default_value, noise.inputs["Detail"].default_value = 3.0, 5.0
+    noise.inputs["Roughness"].default_value = 0.55
+    noise.inputs["Distortion"].default_value = 0.4
+    ramp = nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].position, ramp.color_ramp.elements[0].color = 0.35, rgba(0.08, 0.06, 0.05)
+    ramp.color_ramp.elements[1].position, ramp.color_ramp.elements[1].color = 0.65, rgba(0.85, 0.75, 0.6)
+    links.new(noise.outputs[0], ramp.inputs["Fac"])
+    links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+    remap = nodes.new("ShaderNodeMapRange")
+    remap.inputs["To Min"].default_value, remap.inputs["To Max"].default_value = 0.15, 0.6
+    links.new(noise.outputs[0], remap.inputs["Value"])
+    links.new(remap.outputs["Result"], bsdf.inputs["Roughness"])
+    bump = nodes.new("ShaderNodeBump")
+    bump.inputs["Strength"].default_value, bump.inputs["Distance"].default_value = 0.6, 0.05
+    links.new(noise.outputs[0], bump.inputs["Height"])
+    links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    uv_sphere("Stone", stone, segments=64, rings=32, radius=1.0, location=(0.0, 0.0, 1.0))
+    grass = material("NoiseGround", "diffuse")
+    nodes, links = grass.node_tree.nodes, grass.node_tree.links
+    patches = nodes.new("ShaderNodeTexNoise")
+    patches.noise_dimensions = "2D"
+    patches.inputs["Scale"].default_value = 8.0
+    coords = nodes.new("ShaderNodeTexCoord")
+    links.new(coords.outputs["UV"], patches.inputs["Vector"])
+    mix = nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.inputs["A"].default_value, mix.inputs["B"].default_value = rgba(0.1, 0.25, 0.05), rgba(0.35, 0.4, 0.15)
+    links.new(patches.outputs[0], mix.inputs["Factor"])
+    links.new(mix.outputs["Result"], next(n for n in nodes if n.type == "BSDF_DIFFUSE").inputs["Color"])
+    ground(grass, size=8.0)
+    camera(scene, (0.0, -5.0, 2.2), (0, 0, 0.8))
+    return save(outdir, "procedural")
+
+
 def sky_world(outdir):
     """A Sky Texture world (no HDRI: Tessera bakes it with Cycles) over a sphere and a
     Suzanne on a ground."""
@@ -617,7 +662,8 @@ def clutter(outdir):
     return save_clean(outdir, "clutter")
 
 
-SCENES = (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world, leaf_cutout)
+SCENES = (diffuse, glossy, occlusion, principled, sun_lamp, textured, sky_world, leaf_cutout,
+          procedural)
 BENCHMARK_SCENES = (metal_sun, window_room, character, clutter)
 
 

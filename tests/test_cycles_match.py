@@ -95,6 +95,14 @@ def test_converged_sample_scene_agrees_with_cycles(name, strategy):
     assert diff < 0.02, diff
 
 
+def test_the_procedural_sample_agrees_with_cycles():
+    # Noise Textures on colour, roughness (its levels in the region plan) and a bump
+    ours, cycles = converged_pair("procedural.blend", 128, 256)
+    assert np.isfinite(ours).all()
+    diff = block_relative_difference(ours, cycles)
+    assert diff < 0.01, diff
+
+
 def test_the_default_settings_converge_to_cycles():
     # `auto` and automatic light samples: whatever the pilots choose, the image is Cycles'
     # (16 camera samples at the 8-16 light samples they pick here: as many directions as

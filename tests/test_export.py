@@ -622,7 +622,7 @@ def test_8bit_srgb_image_is_linearised(tmp_path):
 # --------------------------------------------------------------------------- samples
 
 @pytest.mark.parametrize("name", ["diffuse", "glossy", "occlusion", "principled", "sun_lamp",
-                                  "textured", "sky_world", "leaf_cutout"])
+                                  "textured", "sky_world", "leaf_cutout", "procedural"])
 def test_sample_blends(name):
     path = os.path.join(SAMPLES, name + ".blend")
     assert os.path.getsize(path) < 4 * 1024 * 1024
@@ -649,6 +649,12 @@ def test_sample_blends(name):
     if name == "glossy":
         assert GLOSSY in scene.materials.kind
     assert len(scene.suns) == (name == "sun_lamp")
+    if name == "procedural":
+        # the stone's noise (one texture for colour, roughness and bump) and the ground's
+        assert [t.dimensions for t in scene.textures] == [3, 2]
+        graphs = [g for g in scene.materials.graphs if g]
+        assert sorted(sorted(g) for g in graphs) == [["base_color"],
+                                                     ["base_color", "normal", "roughness"]]
     if name == "textured":
         # the grid under two mappings (two textures, its pixels read once and shared),
         # and the cube's normal map
@@ -662,7 +668,7 @@ def test_sample_blends(name):
         leaf, = scene.textures
         assert leaf.has_alpha and (scene.materials.alpha == 1).all()
         assert any("alpha" in g for g in scene.materials.graphs)
-    if name not in ("textured", "leaf_cutout"):
+    if name not in ("textured", "leaf_cutout", "procedural"):
         assert not scene.textures
     if name == "sun_lamp":
         assert scene.suns[0].angle == pytest.approx(math.radians(0.53))
