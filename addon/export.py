@@ -22,7 +22,7 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
-from ..core.procedural import NoiseTexture
+from ..core.procedural import CheckerTexture, GradientTexture, NoiseTexture, WaveTexture
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -565,7 +565,7 @@ class _MaterialTable:
         self.frame = frame                  # the scene's frame, for image sequences
         self.rows: list[dict] = []
         self._index: dict = {}
-        # core.texture.ImageTexture / TiledTexture, core.procedural.NoiseTexture, shared
+        # core.texture.ImageTexture / TiledTexture, core.procedural's textures, shared
         self.textures: list = []
         self._texture_index: dict = {}
         self._images: dict = {}             # image -> its pixels, read once per export
@@ -710,8 +710,8 @@ def _socket_graph(mat_name: str, sock, table, log):
         if node.image is None:
             raise _Unsupported(f"Image Texture {node.name!r} has no image")
         return shader_graph.Texture(_image_texture(mat_name, node, table, log), out.name)
-    if t == "TEX_NOISE":
-        return shader_graph.Texture(_noise_texture(mat_name, node, table, log),
+    if t in _PROCEDURALS:
+        return shader_graph.Texture(_procedural_texture(mat_name, node, table, log),
                                     "Color" if out.name == "Color" else "Fac")
     if t == "RGB":
         return shader_graph.Constant(tuple(float(x) for x in out.default_value[:3]))
@@ -827,24 +827,39 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     return table.texture_id(key, make)
 
 
-def _noise_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
-    """Index in the scene's textures of a Noise Texture node (its inputs other than the
-    Vector constant)."""
+# procedural texture nodes: their core.procedural class and settings (node properties)
+_PROCEDURALS = {
+    "TEX_NOISE": (NoiseTexture, lambda n: dict(dimensions=int(n.noise_dimensions[0]),
+                                                noise_type=n.noise_type,
+                                                normalize=bool(n.normalize))),
+    "TEX_CHECKER": (CheckerTexture, lambda n: {}),
+    "TEX_GRADIENT": (GradientTexture, lambda n: dict(gradient_type=n.gradient_type)),
+    "TEX_WAVE": (WaveTexture, lambda n: dict(wave_type=n.wave_type,
+                                            bands_direction=n.bands_direction,
+                                            rings_direction=n.rings_direction,
+                                            wave_profile=n.wave_profile)),
+}
+
+
+def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
+    """Index in the scene's textures of a procedural texture node (its inputs other than
+    the Vector constant)."""
     owner = f"material {mat_name!r}"
-    values = {}
+    cls, properties = _PROCEDURALS[node.type]
+    settings = properties(node)
     for sock in node.inputs:
         if sock.identifier == "Vector" or not sock.enabled:
             continue
         if follow(sock) is not None:
-            raise _Unsupported(f"Noise Texture {node.name!r} with a linked {sock.name}")
-        values[sock.identifier.lower()] = float(sock.default_value)
+            raise _Unsupported(f"{node.bl_label} {node.name!r} with a linked {sock.name}")
+        v = sock.default_value
+        settings[sock.identifier.lower().replace(" ", "_")] = (
+            tuple(float(x) for x in v[:3]) if hasattr(v, "__len__") else float(v))
     _report_texture_mapping(owner, node, log)
     rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log, "Generated")
-    settings = dict(dimensions=int(node.noise_dimensions[0]), noise_type=node.noise_type,
-                    normalize=bool(node.normalize), **values)
-    key = ("noise", tuple(sorted(settings.items())), rotation.tobytes(), scale.tobytes(),
+    key = (node.type, tuple(sorted(settings.items())), rotation.tobytes(), scale.tobytes(),
            location.tobytes(), uv_map, coordinates)
-    return table.texture_id(key, lambda: NoiseTexture(
+    return table.texture_id(key, lambda: cls(
         **settings, rotation=rotation, mapping_scale=scale, location=location,
         name=node.name, uv_map=uv_map, coordinates=coordinates))
 

@@ -1,5 +1,5 @@
-"""Procedural textures as Cycles evaluates them: the Noise Texture node
-(kernel/svm/noisetex.h) over `core.noise`.
+"""Procedural textures as Cycles evaluates them (kernel/svm): Noise (noisetex.h, over
+`core.noise`), Checker (checker.h), Gradient (gradient.h) and Wave (wave.h).
 
 A procedural texture sits in the scene's texture list beside the images and reads its
 vectors the same way (the render UV map, a named one, or the Object or Generated
@@ -33,7 +33,31 @@ def _random_offset(seed: float, dimensions: int) -> np.ndarray:
 
 
 @dataclasses.dataclass
-class NoiseTexture:
+class Procedural:
+    """What every procedural texture has: the Mapping node in front of it and what its
+    Vector reads (Generated when unlinked, as in Cycles)."""
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    mapping_scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+    name: str = "procedural"
+    uv_map: str = ""
+    coordinates: str = "Generated"
+    has_alpha = False
+
+    def mapped(self, vectors: np.ndarray) -> np.ndarray:
+        """(n, 3) float64: the vectors through the Mapping node."""
+        return mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location)
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        """The Color output (n, 3); for textures whose colour is grey Fac."""
+        return np.repeat(self.lookup_value(vectors)[:, None], 3, axis=1)
+
+    def lookup_alpha(self, vectors: np.ndarray) -> np.ndarray:
+        return np.ones(np.asarray(vectors).shape[0])
+
+
+@dataclasses.dataclass
+class NoiseTexture(Procedural):
     dimensions: int = 3
     noise_type: str = "FBM"
     normalize: bool = True
@@ -45,13 +69,6 @@ class NoiseTexture:
     gain: float = 1.0
     distortion: float = 0.0
     w: float = 0.0
-    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
-    mapping_scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
-    location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
-    name: str = "noise"
-    uv_map: str = ""
-    coordinates: str = "Generated"    # Cycles' default for an unlinked Vector
-    has_alpha = False
 
     def __post_init__(self):
         if self.dimensions not in (1, 2, 3, 4) or self.noise_type not in NOISE_TYPES:
@@ -63,7 +80,7 @@ class NoiseTexture:
 
     def _points(self, vectors: np.ndarray) -> np.ndarray:
         """The noise's (n, d) domain points: the mapped vector (and W) times Scale."""
-        v = mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location) * self.scale
+        v = self.mapped(vectors) * self.scale
         w = np.full((v.shape[0], 1), self.w * self.scale)
         return {1: w, 2: v[:, :2], 3: v, 4: np.concatenate([v, w], axis=1)}[self.dimensions]
 
@@ -116,5 +133,93 @@ class NoiseTexture:
         """The Color output (n, 3)."""
         return self._evaluate(vectors, color=True)
 
-    def lookup_alpha(self, vectors: np.ndarray) -> np.ndarray:
-        return np.ones(np.asarray(vectors).shape[0])
+
+def _unit_bias(p: np.ndarray) -> np.ndarray:
+    """(p + 1e-6) x 0.999999: Cycles' nudge off integer coordinates (checker, wave)."""
+    return (p + 0.000001) * 0.999999
+
+
+@dataclasses.dataclass
+class CheckerTexture(Procedural):
+    color1: tuple = (0.8, 0.8, 0.8)
+    color2: tuple = (0.2, 0.2, 0.2)
+    scale: float = 5.0
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        cell = np.abs(np.floor(_unit_bias(self.mapped(vectors) * self.scale)))
+        odd = np.nan_to_num(cell).astype(np.int64) % 2
+        return ((odd[:, 0] == odd[:, 1]) == (odd[:, 2] == 1)).astype(np.float64)
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        f = self.lookup_value(vectors)[:, None]
+        return np.where(f == 1.0, np.asarray(self.color1, np.float64),
+                        np.asarray(self.color2, np.float64))
+
+
+GRADIENT_TYPES = ("LINEAR", "QUADRATIC", "EASING", "DIAGONAL", "SPHERICAL",
+                  "QUADRATIC_SPHERE", "RADIAL")
+
+
+@dataclasses.dataclass
+class GradientTexture(Procedural):
+    gradient_type: str = "LINEAR"
+
+    def __post_init__(self):
+        if self.gradient_type not in GRADIENT_TYPES:
+            raise ValueError(f"gradient texture {self.name!r}: type {self.gradient_type!r}")
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        p = self.mapped(vectors)
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        kind = self.gradient_type
+        if kind == "LINEAR":
+            f = x
+        elif kind == "QUADRATIC":
+            f = np.maximum(x, 0.0) ** 2
+        elif kind == "EASING":
+            r = np.clip(x, 0.0, 1.0)
+            f = 3.0 * r * r - 2.0 * r * r * r
+        elif kind == "DIAGONAL":
+            f = (x + y) * 0.5
+        elif kind == "RADIAL":
+            f = np.arctan2(y, x) / (2.0 * np.pi) + 0.5
+        else:   # biased so that a unit vector gives exactly 0
+            r = np.maximum(0.999999 - np.sqrt(x * x + y * y + z * z), 0.0)
+            f = r * r if kind == "QUADRATIC_SPHERE" else r
+        return np.clip(np.nan_to_num(f), 0.0, 1.0)
+
+
+@dataclasses.dataclass
+class WaveTexture(Procedural):
+    wave_type: str = "BANDS"            # or RINGS
+    bands_direction: str = "X"          # X, Y, Z, DIAGONAL
+    rings_direction: str = "X"          # X, Y, Z, SPHERICAL
+    wave_profile: str = "SIN"           # SIN, SAW, TRI
+    scale: float = 5.0
+    distortion: float = 0.0
+    detail: float = 2.0
+    detail_scale: float = 1.0
+    detail_roughness: float = 0.5
+    phase_offset: float = 0.0
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        p = _unit_bias(self.mapped(vectors) * self.scale)
+        if self.wave_type == "BANDS":
+            axis = {"X": 0, "Y": 1, "Z": 2}.get(self.bands_direction)
+            n = p[:, axis] * 20.0 if axis is not None else p.sum(-1) * 10.0
+        else:
+            keep = {"X": (0, 1, 1), "Y": (1, 0, 1), "Z": (1, 1, 0)}.get(self.rings_direction,
+                                                                        (1, 1, 1))
+            n = np.sqrt(((p * np.asarray(keep, np.float64)) ** 2).sum(-1)) * 20.0
+        n = n + self.phase_offset
+        if self.distortion != 0.0:
+            # Cycles' noise_fbm(p x detail scale, detail, detail roughness, 2, normalized)
+            fbm = NoiseTexture(detail=self.detail, roughness=self.detail_roughness,
+                               scale=self.detail_scale, coordinates="Object")
+            n = n + self.distortion * (fbm.lookup_value(p) * 2.0 - 1.0)
+        if self.wave_profile == "SIN":
+            return 0.5 + 0.5 * np.sin(n - np.pi / 2)
+        n = n / (2.0 * np.pi)
+        if self.wave_profile == "SAW":
+            return n - np.floor(n)
+        return np.abs(n - np.floor(n + 0.5)) * 2.0

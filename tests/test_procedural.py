@@ -1,6 +1,6 @@
-"""Procedural textures: Cycles' Noise Texture, value for value against Blender's own
-evaluation of the node (Geometry Nodes runs the same noise as Cycles), and on materials
-against Cycles' renders."""
+"""Procedural textures: Cycles' Noise, Checker, Gradient and Wave Textures, value for value
+against Blender's own evaluation of the nodes (Geometry Nodes runs the same code as
+Cycles), and on materials against Cycles' renders."""
 import itertools
 import math
 
@@ -8,33 +8,35 @@ import bpy
 import numpy as np
 import pytest
 
-from tessera.core.procedural import NOISE_TYPES, NoiseTexture
+from tessera.core.procedural import (GRADIENT_TYPES, NOISE_TYPES, CheckerTexture,
+                                     GradientTexture, NoiseTexture, WaveTexture)
 
 DIMENSIONS = ("1D", "2D", "3D", "4D")
 
 
-def blender_noise(points: np.ndarray, node_settings: dict, inputs: dict):
-    """(Fac (n,), Color (n, 3)) of a Noise Texture node at `points`, evaluated by Blender's
+def blender_texture(points: np.ndarray, node_type: str, node_settings: dict, inputs: dict):
+    """(Fac (n,), Color (n, 3)) of a texture node at `points`, evaluated by Blender's
     Geometry Nodes on a point cloud."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mesh = bpy.data.meshes.new("points")
     mesh.from_pydata(points.tolist(), [], [])
     obj = bpy.data.objects.new("points", mesh)
     bpy.context.scene.collection.objects.link(obj)
-    tree = bpy.data.node_groups.new("noise", "GeometryNodeTree")
+    tree = bpy.data.node_groups.new("texture", "GeometryNodeTree")
     tree.interface.new_socket("Geometry", in_out="INPUT", socket_type="NodeSocketGeometry")
     tree.interface.new_socket("Geometry", in_out="OUTPUT", socket_type="NodeSocketGeometry")
     nodes, links = tree.nodes, tree.links
-    noise = nodes.new("ShaderNodeTexNoise")
+    texture = nodes.new(node_type)
     for key, value in node_settings.items():
-        setattr(noise, key, value)
+        setattr(texture, key, value)
     for key, value in inputs.items():
-        next(s for s in noise.inputs if s.identifier == key).default_value = value
+        next(s for s in texture.inputs if s.identifier == key).default_value = value
     links.new(nodes.new("GeometryNodeInputPosition").outputs[0],
-              next(s for s in noise.inputs if s.identifier == "Vector"))
+              next(s for s in texture.inputs if s.identifier == "Vector"))
     geometry = nodes.new("NodeGroupInput").outputs[0]
-    for name, output, kind in (("fac", noise.outputs[0], "FLOAT"),
-                               ("col", noise.outputs["Color"], "FLOAT_VECTOR")):
+    fac_socket = next(s for s in texture.outputs if s.name in ("Fac", "Factor"))
+    for name, output, kind in (("fac", fac_socket, "FLOAT"),
+                               ("col", texture.outputs["Color"], "FLOAT_VECTOR")):
         store = nodes.new("GeometryNodeStoreNamedAttribute")
         store.data_type = kind
         store.inputs["Name"].default_value = name
@@ -42,7 +44,7 @@ def blender_noise(points: np.ndarray, node_settings: dict, inputs: dict):
         links.new(output, store.inputs["Value"])
         geometry = store.outputs[0]
     links.new(geometry, nodes.new("NodeGroupOutput").inputs[0])
-    obj.modifiers.new("noise", "NODES").node_group = tree
+    obj.modifiers.new("texture", "NODES").node_group = tree
     evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
     fac = np.array([a.value for a in evaluated.attributes["fac"].data])
     color = np.array([a.vector[:] for a in evaluated.attributes["col"].data])
@@ -61,9 +63,9 @@ def test_noise_texture_equals_blenders_own(dimensions, noise_type):
     for normalize, detail, distortion in ((True, 2.0, 0.0), (False, 3.4, 0.7)):
         inputs = dict(Scale=3.3, Detail=detail, Roughness=0.6, Lacunarity=2.2,
                       Distortion=distortion, W=0.37, Offset=0.4, Gain=1.3)
-        fac, color = blender_noise(points, dict(noise_dimensions=dimensions,
-                                                noise_type=noise_type, normalize=normalize),
-                                   inputs)
+        fac, color = blender_texture(points, "ShaderNodeTexNoise",
+                                     dict(noise_dimensions=dimensions, noise_type=noise_type,
+                                          normalize=normalize), inputs)
         texture = NoiseTexture(dimensions=int(dimensions[0]), noise_type=noise_type,
                                normalize=normalize, **{k.lower(): v for k, v in inputs.items()})
         # float32 in Blender, float64 here: agreement to float32 rounding of the domain
@@ -72,6 +74,42 @@ def test_noise_texture_equals_blenders_own(dimensions, noise_type):
         np.testing.assert_allclose(texture.lookup(points), color, rtol=0, atol=1e-3 * scale)
         if dimensions != "1D":                      # (1D reads W alone, one value)
             assert color.std() > 0.01 * scale      # the noise varies over the points
+
+
+OTHERS = [("checker", "ShaderNodeTexChecker", {},
+           dict(Color1=(0.9, 0.3, 0.1, 1.0), Color2=(0.1, 0.2, 0.7, 1.0), Scale=2.7),
+           lambda: CheckerTexture(color1=(0.9, 0.3, 0.1), color2=(0.1, 0.2, 0.7), scale=2.7))]
+OTHERS += [(f"gradient-{kind}", "ShaderNodeTexGradient", dict(gradient_type=kind), {},
+            lambda kind=kind: GradientTexture(gradient_type=kind)) for kind in GRADIENT_TYPES]
+OTHERS += [(f"wave-{wave}-{direction}-{profile}", "ShaderNodeTexWave",
+            dict(wave_type=wave, bands_direction=direction if wave == "BANDS" else "X",
+                 rings_direction=direction if wave == "RINGS" else "X", wave_profile=profile),
+            dict(Scale=1.7, Distortion=distortion, Detail=3.5, **{"Detail Scale": 1.3,
+                 "Detail Roughness": 0.6, "Phase Offset": 0.4}),
+            lambda wave=wave, direction=direction, profile=profile, distortion=distortion:
+            WaveTexture(wave_type=wave, bands_direction=direction if wave == "BANDS" else "X",
+                        rings_direction=direction if wave == "RINGS" else "X",
+                        wave_profile=profile, scale=1.7, distortion=distortion, detail=3.5,
+                        detail_scale=1.3, detail_roughness=0.6, phase_offset=0.4))
+            for wave, direction, profile, distortion in (
+                ("BANDS", "X", "SIN", 0.0), ("BANDS", "DIAGONAL", "SAW", 2.0),
+                ("BANDS", "Z", "TRI", 1.0), ("RINGS", "SPHERICAL", "SIN", 1.5),
+                ("RINGS", "Y", "TRI", 0.0))]
+
+
+@pytest.mark.parametrize("case", OTHERS, ids=[c[0] for c in OTHERS])
+def test_other_procedural_textures_equal_blenders_own(case):
+    _, node_type, settings, inputs, make = case
+    rng = np.random.default_rng(5)
+    points = rng.random((400, 3)) * 2.4 - 1.2
+    fac, color = blender_texture(points, node_type, settings, inputs)
+    texture = make()
+    ours_fac, ours_color = texture.lookup_value(points), texture.lookup(points)
+    # a point within float32 rounding of a cell's or band's edge may fall either side
+    agree = np.abs(ours_fac - fac) < 1e-4
+    assert agree.mean() > 0.99, agree.mean()
+    np.testing.assert_allclose(ours_color[agree], color[agree], atol=1e-4)
+    assert fac.std() > 0.05                             # the texture varies
 
 
 def noise_plane_blend(tmp_path, wire):
@@ -122,8 +160,28 @@ def _object_ridged_metal(tree, bsdf):
     bsdf.inputs["Roughness"].default_value = 0.3
 
 
+def _checker_colour(tree, bsdf):
+    checker = tree.nodes.new("ShaderNodeTexChecker")
+    checker.inputs["Scale"].default_value = 3.0
+    checker.inputs["Color1"].default_value = (0.8, 0.3, 0.1, 1.0)
+    tree.links.new(checker.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _wave_and_gradient(tree, bsdf):
+    # distorted spherical rings on the colour, a spherical gradient on Object coordinates
+    # into the roughness
+    wave, gradient = tree.nodes.new("ShaderNodeTexWave"), tree.nodes.new("ShaderNodeTexGradient")
+    wave.wave_type, wave.rings_direction = "RINGS", "SPHERICAL"
+    wave.inputs["Scale"].default_value, wave.inputs["Distortion"].default_value = 1.5, 3.0
+    gradient.gradient_type = "QUADRATIC_SPHERE"
+    tree.links.new(tree.nodes["Texture Coordinate"].outputs["Object"], gradient.inputs["Vector"])
+    tree.links.new(wave.outputs["Color"], bsdf.inputs["Base Color"])
+    tree.links.new(gradient.outputs[1], bsdf.inputs["Roughness"])
+
+
 WIRINGS = {"generated-colour-roughness": _generated_colour_and_roughness,
-           "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal}
+           "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal,
+           "checker": _checker_colour, "wave-and-gradient": _wave_and_gradient}
 
 
 @pytest.mark.parametrize("wiring", list(WIRINGS))
@@ -135,7 +193,7 @@ def test_noise_on_a_material_agrees_with_cycles(tmp_path, wiring):
     from support.cycles_reference import render_cycles
     path = noise_plane_blend(tmp_path, WIRINGS[wiring])
     scene = export.export_file(path)
-    assert any(isinstance(t, NoiseTexture) for t in scene.textures)
+    assert scene.textures and not any(hasattr(t, "pixels") for t in scene.textures)
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
     settings = RenderSettings(samples=128, strategy="mis", seed=1, light_samples=2)
     ours = block_means(render_scene(scene, settings).rgba[..., :3])
