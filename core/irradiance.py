@@ -27,6 +27,7 @@ import numpy as np
 
 from . import irradiance_compiled, jit
 from .frames import safe_normalize
+from .precompute_cache import content_key
 
 CELL_DEGREES = 2.8
 BRIGHT_SHARE = 2e-3         # of the whole power, for a cell to be read exactly
@@ -42,7 +43,9 @@ CONTROL_BELOW_BLOCKED_SHARE = 0.5
 class Irradiance:
     """E(n) of a core/environment.Environment plus the suns' cones (core/sun.py)."""
 
-    def __init__(self, environment, suns=()):
+    def __init__(self, environment, suns=(), disk=None):
+        """`disk`: a core.precompute_cache.PrecomputeCache for the World's tables (they
+        depend on its pixels, colour and strength only: map space)."""
         self.environment = environment
         self._constant = None
         vectors = []                            # (3 channels, 3) Σ P ω read exactly
@@ -54,14 +57,14 @@ class Irradiance:
             self._constant = np.pi * environment.color * environment.strength
             bright = np.zeros((0, 3, 3))
             self._grid = None
+        elif disk is None:
+            bright, self._grid = _world_tables(environment)
         else:
-            cells = _cell_vectors(environment)                      # (cells, 3, 3)
-            power = np.linalg.norm(cells, axis=2).sum(axis=1)       # |Σ P ω| per cell
-            order = np.argsort(-power)[:MAX_BRIGHT_CELLS]
-            top = order[power[order] > BRIGHT_SHARE * max(power.sum(), 1e-300)]
-            bright = cells[top]
-            rest = np.delete(cells, top, axis=0)
-            self._grid = _padded(_grid(rest))
+            tables = disk.get_or_build("irradiance", _world_key(environment),
+                                       lambda: dict(zip(("bright", "grid"),
+                                                        _world_tables(environment))),
+                                       _parse_tables)
+            bright, self._grid = tables["bright"], tables["grid"]
         # the world's bright cells are in map space, the suns in world space: turn the
         # suns into map space too, so one normal serves both
         if vectors:
@@ -105,6 +108,31 @@ def takes_control(known: np.ndarray, blocked: np.ndarray) -> np.ndarray:
     from other samples than those it applies to (a pixel's earlier passes), so that no
     sample chooses its own estimator."""
     return blocked < CONTROL_BELOW_BLOCKED_SHARE * known
+
+
+def _world_tables(environment):
+    """(the bright cells' Σ P ω (k, 3, 3), the padded grid of the rest) of an image world."""
+    cells = _cell_vectors(environment)                      # (cells, 3, 3)
+    power = np.linalg.norm(cells, axis=2).sum(axis=1)       # |Σ P ω| per cell
+    order = np.argsort(-power)[:MAX_BRIGHT_CELLS]
+    top = order[power[order] > BRIGHT_SHARE * max(power.sum(), 1e-300)]
+    return cells[top], _padded(_grid(np.delete(cells, top, axis=0)))
+
+
+def _world_key(environment) -> str:
+    return content_key("irradiance", image=np.asarray(environment.image, np.float32),
+                       color=np.asarray(environment.color, np.float64).reshape(-1),
+                       strength=float(environment.strength),
+                       layout=(CELL_DEGREES, BRIGHT_SHARE, MAX_BRIGHT_CELLS, GRID_ROWS,
+                               GRID_COLUMNS))
+
+
+def _parse_tables(arrays: dict) -> dict:
+    bright = np.asarray(arrays["bright"], np.float64)
+    grid = np.asarray(arrays["grid"], np.float64)
+    if bright.ndim != 3 or bright.shape[1:] != (3, 3) or grid.ndim != 3 or grid.shape[2] != 3:
+        raise ValueError("irradiance tables of the wrong shape")
+    return {"bright": bright, "grid": np.ascontiguousarray(grid)}
 
 
 def _cell_vectors(environment) -> np.ndarray:

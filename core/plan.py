@@ -112,7 +112,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
             environment.sampler         # built here, so its time is this stage's
             stage.built = "environment lookup and importance sampling tables"
     check_cancel(should_stop)
-    irradiance = _irradiance(scene, environment, st, log)
+    irradiance = _irradiance(scene, environment, st, log, disk)
 
     name, not_regions = _strategy_for(scene, environment, st.strategy)
     region_plan = visibility = None
@@ -163,9 +163,10 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
                       precompute, irradiance)
 
 
-def _irradiance(scene, environment, st, log: BuildLog) -> Optional[Irradiance]:
-    """The sky's irradiance for the Lambert points' control variate, or None."""
-    with log.stage("irradiance") as stage:
+def _irradiance(scene, environment, st, log: BuildLog, disk) -> Optional[Irradiance]:
+    """The sky's irradiance for the Lambert points' control variate, or None (its World
+    tables from the precompute cache `disk` when it has them)."""
+    with log.stage("irradiance", disk) as stage:
         if not st.use_irradiance_control:
             stage.skipped = "known sky light: turned off"
             return None
@@ -180,7 +181,7 @@ def _irradiance(scene, environment, st, log: BuildLog) -> Optional[Irradiance]:
                              "normal cannot be turned into its space")
             return None
         stage.built = "known sky light: the irradiance of the World and the suns"
-        return Irradiance(environment, scene.suns)
+        return Irradiance(environment, scene.suns, disk)
 
 
 def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, counts: tuple,

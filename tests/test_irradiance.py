@@ -71,6 +71,26 @@ def test_a_constant_world_and_a_sun_cone():
     assert (got[2] == 0).all()
 
 
+def test_the_world_tables_come_from_the_precompute_cache(tmp_path):
+    # a second render reads the tables (map space: a turned World and added suns share
+    # them) and gets the same E; another image builds its own
+    from tessera.core.precompute_cache import PrecomputeCache
+    disk = PrecomputeCache(tmp_path)
+    image = sun_map(H=64, W=128)
+    sun = Sun(direction=np.array([0.0, 0.6, 0.8]), strength=np.array([2.0, 2.0, 2.0]),
+              angle=np.radians(3.0))
+    n = random_normals(60)
+    first = Irradiance(env_of(image), disk=disk)(n)
+    assert [c["hit"] for c in disk.calls] == [False]
+    turned = Irradiance(env_of(image, rotation=ROT), [sun], disk=disk)(n)
+    assert [c["hit"] for c in disk.calls] == [False, True]
+    np.testing.assert_array_equal(Irradiance(env_of(image), disk=disk)(n), first)
+    np.testing.assert_allclose(turned, Irradiance(env_of(image, rotation=ROT), [sun])(n),
+                               rtol=1e-12)
+    Irradiance(env_of(image * 0.5), disk=disk)
+    assert [c["hit"] for c in disk.calls] == [False, True, True, False]
+
+
 def test_compiled_lookup_matches_numpy(monkeypatch):
     env = env_of(sun_map(H=64, W=128), rotation=ROT)
     sun = Sun(direction=np.array([0.0, 0.6, 0.8]), strength=np.ones(3), angle=0.05)
