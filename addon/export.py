@@ -22,7 +22,8 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
-from ..core.procedural import CheckerTexture, GradientTexture, NoiseTexture, WaveTexture
+from ..core.procedural import (CheckerTexture, GradientTexture, NoiseTexture, VoronoiTexture,
+                               WaveTexture)
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -711,6 +712,10 @@ def _socket_graph(mat_name: str, sock, table, log):
             raise _Unsupported(f"Image Texture {node.name!r} has no image")
         return shader_graph.Texture(_image_texture(mat_name, node, table, log), out.name)
     if t in _PROCEDURALS:
+        if t == "TEX_VORONOI" and out.name not in ("Distance", "Color", "Radius"):
+            raise _Unsupported(f"Voronoi Texture {node.name!r} output {out.name!r}")
+        if t == "TEX_VORONOI" and (out.name == "Radius") != (node.feature == "N_SPHERE_RADIUS"):
+            return shader_graph.Constant((0.0,))    # an output this feature leaves at 0
         return shader_graph.Texture(_procedural_texture(mat_name, node, table, log),
                                     "Color" if out.name == "Color" else "Fac")
     if t == "RGB":
@@ -834,6 +839,9 @@ _PROCEDURALS = {
                                                 normalize=bool(n.normalize))),
     "TEX_CHECKER": (CheckerTexture, lambda n: {}),
     "TEX_GRADIENT": (GradientTexture, lambda n: dict(gradient_type=n.gradient_type)),
+    "TEX_VORONOI": (VoronoiTexture, lambda n: dict(dimensions=int(n.voronoi_dimensions[0]),
+                                                  feature=n.feature, distance=n.distance,
+                                                  normalize=bool(n.normalize))),
     "TEX_WAVE": (WaveTexture, lambda n: dict(wave_type=n.wave_type,
                                             bands_direction=n.bands_direction,
                                             rings_direction=n.rings_direction,

@@ -76,6 +76,19 @@ def lookup_rows(repeats: int) -> list:
             rows.append([f"noise {label}, {output}"
                          + ("" if jit.enabled else " (NumPy: kernels not compiled)"),
                          f"{statistics.median(times) / vectors.shape[0] * 1e9:.0f} ns / point"])
+    from tessera.core.procedural import VoronoiTexture
+    for label, texture in (("3D F1", VoronoiTexture()), ("2D F1", VoronoiTexture(dimensions=2)),
+                           ("3D Smooth F1", VoronoiTexture(feature="SMOOTH_F1")),
+                           ("3D Distance to Edge", VoronoiTexture(feature="DISTANCE_TO_EDGE")),
+                           ("3D F1, detail 2", VoronoiTexture(detail=2.0))):
+        times = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            texture.lookup_outputs(vectors)
+            times.append(time.perf_counter() - t0)
+        rows.append([f"voronoi {label}, Distance and Color"
+                     + ("" if jit.enabled else " (NumPy: kernels not compiled)"),
+                     f"{statistics.median(times) / vectors.shape[0] * 1e9:.0f} ns / point"])
     return rows
 
 

@@ -27,7 +27,7 @@ def compile_all() -> str:
     from . import brdf, jit, sobol
     from .environment import Environment
     from .irradiance import Irradiance
-    from .procedural import NoiseTexture
+    from .procedural import NoiseTexture, VoronoiTexture
     from .scene import DIFFUSE, GLOSSY, PRINCIPLED, World
 
     if jit.UNAVAILABLE:
@@ -56,6 +56,7 @@ def compile_all() -> str:
         _light_samples(rng, n, k)
         _visibility_rays(rng, n)
         NoiseTexture().lookup(rng.random((n, 3)))
+        VoronoiTexture().lookup(rng.random((n, 3)))
     finally:
         jit.enabled = saved
     marker = jit.marker_path()

@@ -1,5 +1,6 @@
 """Procedural textures as Cycles evaluates them (kernel/svm): Noise (noisetex.h, over
-`core.noise`), Checker (checker.h), Gradient (gradient.h) and Wave (wave.h).
+`core.noise`), Voronoi (voronoi.h, over `core.voronoi`), Checker (checker.h), Gradient
+(gradient.h) and Wave (wave.h).
 
 A procedural texture sits in the scene's texture list beside the images and reads its
 vectors the same way (the render UV map, a named one, or the Object or Generated
@@ -14,6 +15,7 @@ import numpy as np
 
 from . import jit, noise, noise_compiled
 from .texture import mapped_vectors
+from .voronoi import FEATURES, METRICS, voronoi
 
 _KIND = {"FBM": noise_compiled.FBM, "MULTIFRACTAL": noise_compiled.MULTIFRACTAL,
          "HYBRID_MULTIFRACTAL": noise_compiled.HYBRID_MULTIFRACTAL,
@@ -223,3 +225,45 @@ class WaveTexture(Procedural):
         if self.wave_profile == "SAW":
             return n - np.floor(n)
         return np.abs(n - np.floor(n + 0.5)) * 2.0
+
+
+@dataclasses.dataclass
+class VoronoiTexture(Procedural):
+    """Fac is the Distance output (the Radius for N_SPHERE_RADIUS)."""
+    dimensions: int = 3
+    feature: str = "F1"
+    distance: str = "EUCLIDEAN"         # the metric
+    normalize: bool = False
+    scale: float = 5.0
+    detail: float = 0.0
+    roughness: float = 0.5
+    lacunarity: float = 2.0
+    smoothness: float = 1.0
+    exponent: float = 0.5
+    randomness: float = 1.0
+    w: float = 0.0
+
+    def __post_init__(self):
+        if (self.dimensions not in (1, 2, 3, 4) or self.feature not in FEATURES
+                or self.distance not in METRICS):
+            raise ValueError(f"voronoi texture {self.name!r}: {self.dimensions}D "
+                             f"{self.feature} {self.distance} is not a Voronoi Texture")
+
+    def _evaluate(self, vectors: np.ndarray):
+        v = self.mapped(vectors) * self.scale
+        w = np.full((v.shape[0], 1), self.w * self.scale)
+        p = {1: w, 2: v[:, :2], 3: v, 4: np.concatenate([v, w], axis=1)}[self.dimensions]
+        return voronoi(p, self.feature, self.distance, self.detail, self.roughness,
+                       self.lacunarity, self.smoothness, self.exponent, self.randomness,
+                       self.normalize)
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        return self._evaluate(vectors)[0]
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        return self._evaluate(vectors)[1]
+
+    def lookup_outputs(self, vectors: np.ndarray) -> dict:
+        """Fac and Color at once: one search of the cells gives both."""
+        fac, color = self._evaluate(vectors)
+        return {"Fac": fac, "Color": color}

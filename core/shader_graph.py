@@ -103,6 +103,11 @@ class Texture:
         if key not in ctx.memo:
             tex = ctx.textures[self.texture]
             vectors = ctx.uv_of(tex)
+            outputs = getattr(tex, "lookup_outputs", None)   # both from one evaluation
+            if outputs is not None and self.output in ("Fac", "Color"):
+                for output, values in outputs(vectors).items():
+                    ctx.memo[(self.texture, output)] = values.astype(np.float64)
+                return ctx.memo[key]
             if self.output == "Alpha":
                 values = tex.lookup_alpha(vectors)
             elif self.output == "Fac":

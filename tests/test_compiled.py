@@ -529,3 +529,19 @@ def test_noise_texture_matches_numpy(both, dimensions):
                 finite = np.isfinite(off).all(axis=-1) if off.ndim == 2 else np.isfinite(off)
                 assert finite[5:].all()
                 np.testing.assert_allclose(on[finite], off[finite], rtol=1e-9, atol=1e-9)
+
+
+@pytest.mark.parametrize("dimensions", [2, 3])
+def test_voronoi_matches_numpy(both, dimensions):
+    # every feature and metric, octaves with a fractional detail, normalised or not;
+    # points on both sides of zero and far out (large cell numbers wrap the hashes)
+    from tessera.core.voronoi import FEATURES, METRICS, voronoi
+    rng = np.random.default_rng(dimensions)
+    points = rng.normal(scale=4.0, size=(800, dimensions))
+    points[:3] = [[3e6, -7e5, 11.5][:dimensions], [0.0] * dimensions, [-1.0] * dimensions]
+    for feature in FEATURES:
+        for metric, detail in zip(METRICS, (0.0, 2.5, 1.0, 0.0)):
+            args = (feature, metric, detail, 0.6, 2.1, 0.7, 1.7, 0.8, feature != "F2")
+            (on_d, on_c), (off_d, off_c) = both(lambda: voronoi(points, *args))
+            np.testing.assert_allclose(on_d, off_d, rtol=1e-9, atol=1e-12)
+            np.testing.assert_allclose(on_c, off_c, rtol=1e-9, atol=1e-12)

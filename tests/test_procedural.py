@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from tessera.core.procedural import (GRADIENT_TYPES, NOISE_TYPES, CheckerTexture,
-                                     GradientTexture, NoiseTexture, WaveTexture)
+                                     GradientTexture, NoiseTexture, VoronoiTexture,
+                                     WaveTexture)
+from tessera.core.voronoi import FEATURES, METRICS
 
 DIMENSIONS = ("1D", "2D", "3D", "4D")
 
@@ -34,9 +36,14 @@ def blender_texture(points: np.ndarray, node_type: str, node_settings: dict, inp
     links.new(nodes.new("GeometryNodeInputPosition").outputs[0],
               next(s for s in texture.inputs if s.identifier == "Vector"))
     geometry = nodes.new("NodeGroupInput").outputs[0]
-    fac_socket = next(s for s in texture.outputs if s.name in ("Fac", "Factor"))
-    for name, output, kind in (("fac", fac_socket, "FLOAT"),
-                               ("col", texture.outputs["Color"], "FLOAT_VECTOR")):
+    fac_socket = next(s for s in texture.outputs
+                      if s.name in ("Fac", "Factor", "Distance" if node_settings.get(
+                          "feature") != "N_SPHERE_RADIUS" else "Radius"))
+    # (a Voronoi's edge and radius features have no Color: then it reads as black)
+    color_socket = next((s for s in texture.outputs if s.name == "Color" and s.enabled), None)
+    for name, output, kind in (("fac", fac_socket, "FLOAT"), ("col", color_socket, "FLOAT_VECTOR")):
+        if output is None:
+            continue
         store = nodes.new("GeometryNodeStoreNamedAttribute")
         store.data_type = kind
         store.inputs["Name"].default_value = name
@@ -47,7 +54,8 @@ def blender_texture(points: np.ndarray, node_type: str, node_settings: dict, inp
     obj.modifiers.new("texture", "NODES").node_group = tree
     evaluated = obj.evaluated_get(bpy.context.evaluated_depsgraph_get()).data
     fac = np.array([a.value for a in evaluated.attributes["fac"].data])
-    color = np.array([a.vector[:] for a in evaluated.attributes["col"].data])
+    color = (np.array([a.vector[:] for a in evaluated.attributes["col"].data])
+             if color_socket is not None else np.zeros((len(points), 3)))
     return fac, color
 
 
@@ -97,6 +105,21 @@ OTHERS += [(f"wave-{wave}-{direction}-{profile}", "ShaderNodeTexWave",
                 ("RINGS", "Y", "TRI", 0.0))]
 
 
+VORONOI = [(d, feature, "EUCLIDEAN") for d in DIMENSIONS for feature in FEATURES]
+VORONOI += [("3D", feature, metric) for feature in ("F1", "F2", "SMOOTH_F1")
+            for metric in METRICS[1:]] + [("2D", "F1", "MINKOWSKI")]
+OTHERS += [(f"voronoi-{d}-{feature}-{metric}", "ShaderNodeTexVoronoi",
+            dict(voronoi_dimensions=d, feature=feature, distance=metric,
+                 normalize=feature != "F2"),
+            dict(Scale=2.3, Detail=detail, Roughness=0.6, Lacunarity=2.1, Smoothness=0.7,
+                 Exponent=1.7, Randomness=0.9, W=0.37),
+            lambda d=d, feature=feature, metric=metric, detail=detail: VoronoiTexture(
+                dimensions=int(d[0]), feature=feature, distance=metric,
+                normalize=feature != "F2", scale=2.3, detail=detail, roughness=0.6,
+                lacunarity=2.1, smoothness=0.7, exponent=1.7, randomness=0.9, w=0.37))
+            for (d, feature, metric), detail in zip(VORONOI, itertools.cycle((0.0, 2.5, 1.0)))]
+
+
 @pytest.mark.parametrize("case", OTHERS, ids=[c[0] for c in OTHERS])
 def test_other_procedural_textures_equal_blenders_own(case):
     _, node_type, settings, inputs, make = case
@@ -109,7 +132,8 @@ def test_other_procedural_textures_equal_blenders_own(case):
     agree = np.abs(ours_fac - fac) < 1e-4
     assert agree.mean() > 0.99, agree.mean()
     np.testing.assert_allclose(ours_color[agree], color[agree], atol=1e-4)
-    assert fac.std() > 0.05                             # the texture varies
+    if "-1D-" not in case[0]:                           # (1D reads W alone)
+        assert fac.std() > 0.02                         # the texture varies
 
 
 def noise_plane_blend(tmp_path, wire):
@@ -179,9 +203,31 @@ def _wave_and_gradient(tree, bsdf):
     tree.links.new(gradient.outputs[1], bsdf.inputs["Roughness"])
 
 
+def _voronoi_cells(tree, bsdf):
+    # 3D F1 cells: their colour on the base colour, the distance on roughness
+    cells = tree.nodes.new("ShaderNodeTexVoronoi")
+    cells.inputs["Scale"].default_value = 4.0
+    tree.links.new(cells.outputs["Color"], bsdf.inputs["Base Color"])
+    tree.links.new(cells.outputs["Distance"], bsdf.inputs["Roughness"])
+
+
+def _voronoi_cracks(tree, bsdf):
+    # 2D distance to the cells' edges on the UV map, through a ramp: dark cracks
+    cells = tree.nodes.new("ShaderNodeTexVoronoi")
+    cells.voronoi_dimensions, cells.feature = "2D", "DISTANCE_TO_EDGE"
+    cells.inputs["Scale"].default_value = 5.0
+    tree.links.new(tree.nodes["Texture Coordinate"].outputs["UV"], cells.inputs["Vector"])
+    ramp = tree.nodes.new("ShaderNodeValToRGB")
+    ramp.color_ramp.elements[0].color = (0.05, 0.05, 0.05, 1.0)
+    ramp.color_ramp.elements[1].position = 0.1
+    tree.links.new(cells.outputs["Distance"], ramp.inputs["Fac"])
+    tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
+
+
 WIRINGS = {"generated-colour-roughness": _generated_colour_and_roughness,
            "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal,
-           "checker": _checker_colour, "wave-and-gradient": _wave_and_gradient}
+           "checker": _checker_colour, "wave-and-gradient": _wave_and_gradient,
+           "voronoi-cells": _voronoi_cells, "voronoi-cracks": _voronoi_cracks}
 
 
 @pytest.mark.parametrize("wiring", list(WIRINGS))

@@ -605,10 +605,22 @@ def remapped(tree, source, low: float, high: float):
     return mr.outputs["Result"]
 
 
+def assert_textured_inputs_matter(path, inputs: tuple, **means):
+    """The saved file's normal graph reads `inputs` per point, agrees with Cycles, and
+    differs measurably from the same graph at the constant `means`."""
+    from tessera.addon import export
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    graph = scene.materials.graphs[0]["normal"]
+    assert not any(isinstance(getattr(graph, name), float) for name in inputs)
+    rel, constant = differences_from_cycles(path, scene, with_normal_graph(scene, **means))
+    assert rel < 0.02, rel
+    assert constant > 3 * rel, (constant, rel)
+
+
 def test_a_textured_normal_map_strength_agrees_with_cycles(tmp_path):
     # the ridges' normal map at a strength from the random texture, 0-2 per texel; the
     # same map at its mean strength 1 is measurably different
-    from tessera.addon import export
     path = normal_map_blend(tmp_path, 1.0, "diffuse")
     bpy.ops.wm.open_mainfile(filepath=path)
     tree = bpy.data.materials["Tex"].node_tree
@@ -616,18 +628,12 @@ def test_a_textured_normal_map_strength_agrees_with_cycles(tmp_path):
     tree.links.new(remapped(tree, tree.nodes["Image Texture"].outputs["Color"], 0.0, 2.0),
                    nmap.inputs["Strength"])
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
-    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    assert not isinstance(scene.materials.graphs[0]["normal"].strength, float)
-    rel, constant = differences_from_cycles(path, scene, with_normal_graph(scene, strength=1.0))
-    assert rel < 0.02, rel
-    assert constant > 3 * rel, (constant, rel)
+    assert_textured_inputs_matter(path, ("strength",), strength=1.0)
 
 
 def test_a_bump_with_textured_strength_and_distance_agrees_with_cycles(tmp_path):
     # the ridges' image as a Bump's height, its Distance (0-0.2) and Strength (0.3-1)
     # from the random texture; at their mean values the image is measurably different
-    from tessera.addon import export
     path = normal_map_blend(tmp_path, 1.0, "diffuse")
     bpy.ops.wm.open_mainfile(filepath=path)
     tree = bpy.data.materials["Tex"].node_tree
@@ -640,14 +646,7 @@ def test_a_bump_with_textured_strength_and_distance_agrees_with_cycles(tmp_path)
     links.new(remapped(tree, random_texels, 0.3, 1.0), bump.inputs["Strength"])
     links.new(bump.outputs["Normal"], next(n for n in nodes if n.type == "BSDF_DIFFUSE").inputs["Normal"])
     bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
-    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
-    graph = scene.materials.graphs[0]["normal"]
-    assert not isinstance(graph.distance, float) and not isinstance(graph.strength, float)
-    rel, constant = differences_from_cycles(
-        path, scene, with_normal_graph(scene, distance=0.1, strength=0.65))
-    assert rel < 0.02, rel
-    assert constant > 3 * rel, (constant, rel)
+    assert_textured_inputs_matter(path, ("distance", "strength"), distance=0.1, strength=0.65)
 
 
 def test_a_normal_map_naming_a_missing_uv_map_leaves_the_normal(tmp_path):
