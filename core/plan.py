@@ -119,7 +119,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     if name == "regions":
         # the visibility cache first: without it `auto` needs no region plan at all
         need_diffuse, levels = lobes_in_use(scene.materials, scene.material_ids,
-                                            minimum_alpha(st.map_res), scene.textures)
+                                            minimum_alpha(st.map_res), scene.textures, scene)
         cache = _visibility_cache(tracer, scene, environment, st, need_diffuse or levels.size > 0,
                                   disk, log, precompute)
         check_cancel(should_stop)
@@ -128,7 +128,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         else:
             region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
                                             st.regions, st.map_res, disk, log, should_stop,
-                                            textures=scene.textures)
+                                            textures=scene.textures, surfaces=scene)
             precompute["bytes"] = region_plan.nbytes
             visibility = _triangle_visibility(cache, region_plan, log, precompute)
             check_cancel(should_stop)

@@ -43,19 +43,19 @@ def _has_diffuse(p) -> bool:
 
 
 def lobes_in_use(materials: Materials, material_ids: np.ndarray, alpha_min: float,
-                 textures: list = ()):
+                 textures: list = (), surfaces=None):
     """(needs a diffuse map, sorted alpha levels) for the materials the triangles use
-    (and the roughness their textures hold)."""
+    (and the roughness their textures hold, on `surfaces`, the scene, when given)."""
     used = np.unique(np.asarray(material_ids, np.int64))
     if used.size == 0:
         return False, np.zeros(0)
     p = brdf.SurfaceParams.from_materials(materials, used)
     # a roughness texture: the levels its values spread over (five quantiles of the
-    # texture over its UV square), as extra rows of the same material
+    # texture over the material's surfaces), as extra rows of the same material
     inputs = MaterialInputs(materials.graphs, textures)
     extra = []
     for i, m in enumerate(used):
-        values = inputs.roughness_samples(int(m))
+        values = inputs.roughness_samples(int(m), surfaces)
         if values.size:
             extra += [(i, r) for r in np.unique(np.quantile(values, TEXTURE_QUANTILES))]
     if extra:
@@ -109,14 +109,14 @@ class RegionPlan:
 def build_region_plan(environment, materials: Materials, material_ids: np.ndarray,
                       regions: int, map_res: int, cache: PrecomputeCache,
                       log: BuildLog | None = None, should_stop=None,
-                      textures: list = ()) -> RegionPlan:
+                      textures: list = (), surfaces=None) -> RegionPlan:
     """The plan, its stages (tessellation, convolution maps) recorded in `log`;
-    `textures` are the scene's, which roughness graphs read.
+    `textures` are the scene's, which roughness graphs read on `surfaces` (the scene).
     `should_stop` is asked as the maps are computed (RenderCancelled: nothing is cached
     of the map being built)."""
     log = log if log is not None else BuildLog()
     alpha_min = minimum_alpha(map_res)
-    need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min, textures)
+    need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min, textures, surfaces)
     env_key = environment_fingerprint(environment)
 
     tess_key = content_key("tessellation", environment=env_key, regions=int(regions),

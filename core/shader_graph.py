@@ -626,13 +626,29 @@ class MaterialInputs:
                 out_ns[sel] = bent
         return out_ns
 
-    def roughness_samples(self, mat: int, count: int = 64) -> np.ndarray:
-        """The material's roughness over a count x count grid of UVs in [0, 1]² (what its
-        texture holds), for the region plan's levels; empty without a roughness graph."""
+    def roughness_samples(self, mat: int, surfaces=None, count: int = 4096) -> np.ndarray:
+        """The material's roughness as its texture lays it on the surfaces that use it
+        (`surfaces`: the core.scene.Scene; `count` points, area-weighted, from a fixed
+        seed so that a scene always gives the same values), or, without them, over a
+        grid of UVs in [0, 1]²; empty without a roughness graph. For the region plan's
+        levels."""
         graphs = self.graphs[mat] if mat < len(self.graphs) else None
         if not graphs or "roughness" not in graphs:
             return np.zeros(0)
-        g = (np.arange(count) + 0.5) / count
-        uv = np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2)
-        return np.clip(np.nan_to_num(as_value(graphs["roughness"].evaluate(Context(uv, self.textures)))),
-                       0.0, 1.0)
+        graph = graphs["roughness"]
+        tris = (np.zeros(0, np.int64) if surfaces is None
+                else np.flatnonzero(np.asarray(surfaces.material_ids) == mat))
+        if tris.size:
+            p = surfaces.positions[tris].astype(np.float64)
+            area = np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+            rng = np.random.default_rng(0)
+            weights = area / area.sum() if area.sum() > 0 else None
+            tri = rng.choice(tris, size=count, p=weights)
+            r1, r2 = np.sqrt(rng.random(count)), rng.random(count)
+            w = np.stack([1.0 - r1, r1 * (1.0 - r2), r1 * r2], axis=-1)
+            ctx = point_context(surfaces, w, tri, self.textures)
+        else:
+            side = int(np.sqrt(count))
+            g = (np.arange(side) + 0.5) / side
+            ctx = Context(np.stack(np.meshgrid(g, g), axis=-1).reshape(-1, 2), self.textures)
+        return np.clip(np.nan_to_num(as_value(graph.evaluate(ctx))), 0.0, 1.0)

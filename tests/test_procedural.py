@@ -291,6 +291,25 @@ def test_a_bump_over_noise_agrees_with_cycles(tmp_path, coordinates, uv_map):
     assert rel_flat > 5 * rel, (rel_flat, rel)
 
 
+def test_roughness_levels_come_from_the_surfaces_the_texture_is_on(tmp_path):
+    # a linear gradient along the plane's Object x (-1 to 1) on its roughness: half the
+    # plane is 0, the rest spreads over (0, 1]. The UV square alone ((u, v, 0)) would give
+    # values spread evenly over [0, 1]
+    from tessera.addon import export
+    from tessera.core.shader_graph import MaterialInputs
+
+    def wire(tree, bsdf):
+        gradient = tree.nodes.new("ShaderNodeTexGradient")
+        tree.links.new(tree.nodes["Texture Coordinate"].outputs["Object"], gradient.inputs["Vector"])
+        tree.links.new(gradient.outputs[1], bsdf.inputs["Roughness"])
+    scene = export.export_file(noise_plane_blend(tmp_path, wire))
+    inputs = MaterialInputs(scene.materials.graphs, scene.textures)
+    on_surface, on_uv_square = inputs.roughness_samples(0, scene), inputs.roughness_samples(0)
+    assert abs((on_surface == 0).mean() - 0.5) < 0.05
+    assert abs(np.median(on_surface[on_surface > 0]) - 0.5) < 0.05
+    assert (on_uv_square == 0).mean() < 0.05
+
+
 def test_a_noise_texture_with_a_linked_input_is_reported(tmp_path):
     # a Scale fed by another node is not read: the base colour keeps its value, said once
     from tessera.addon import export
