@@ -47,8 +47,12 @@ class Procedural:
     has_alpha = False
 
     def mapped(self, vectors: np.ndarray) -> np.ndarray:
-        """(n, 3) float64: the vectors through the Mapping node."""
-        return mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location)
+        """(n, 3) float64: the vectors through the Mapping node, non-finite ones at 0 and
+        the rest within ±1e15 (past which float32 coordinates, Cycles', hold no pattern),
+        so that no lattice index overflows."""
+        with np.errstate(invalid="ignore", over="ignore"):
+            p = mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location)
+        return np.clip(np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0), -1e15, 1e15)
 
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
         """The Color output (n, 3); for textures whose colour is grey Fac."""
@@ -148,9 +152,10 @@ class CheckerTexture(Procedural):
     scale: float = 5.0
 
     def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
-        cell = np.abs(np.floor(_unit_bias(self.mapped(vectors) * self.scale)))
-        odd = np.nan_to_num(cell).astype(np.int64) % 2
-        return ((odd[:, 0] == odd[:, 1]) == (odd[:, 2] == 1)).astype(np.float64)
+        with np.errstate(over="ignore", invalid="ignore"):
+            cell = np.abs(np.floor(_unit_bias(self.mapped(vectors) * self.scale)))
+        odd = np.fmod(np.nan_to_num(cell, posinf=0.0), 2.0)     # (exact on floats)
+        return ((odd[:, 0] == odd[:, 1]) == (odd[:, 2] == 1.0)).astype(np.float64)
 
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
         f = self.lookup_value(vectors)[:, None]

@@ -23,6 +23,7 @@ from .noise import float_bits, hash_uint
 
 FEATURES = ("F1", "F2", "SMOOTH_F1", "DISTANCE_TO_EDGE", "N_SPHERE_RADIUS")
 METRICS = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV", "MINKOWSKI")
+BOUND = 1e15
 
 
 def _unit(*keys) -> np.ndarray:
@@ -74,6 +75,13 @@ def _color_hash(c: list) -> np.ndarray:
     if len(c) == 2:
         c = [c[0], c[1], np.zeros_like(c[0])]
     return np.stack(_pcg(c)[:3], axis=-1)
+
+
+def _bounded(p: np.ndarray) -> np.ndarray:
+    """Points within ±BOUND (non-finite ones at 0): cells past it hold no pattern in
+    float32, and the bound keeps the cell numbers in int64 over every octave."""
+    with np.errstate(invalid="ignore", over="ignore"):
+        return np.clip(np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0), -BOUND, BOUND)
 
 
 def _distance(a: np.ndarray, b: np.ndarray, metric: str, exponent: float) -> np.ndarray:
@@ -201,7 +209,7 @@ def voronoi(p: np.ndarray, feature: str, metric: str = "EUCLIDEAN", detail: floa
             exponent: float = 0.5, randomness: float = 1.0, normalize: bool = False):
     """(distance (n,) — the radius for N_SPHERE_RADIUS —, colour (n, 3)) at points p (n, d),
     already scaled; the inputs as the node's (clamped as Cycles clamps them)."""
-    p = np.asarray(p, np.float64)
+    p = _bounded(np.asarray(p, np.float64))
     n, d = p.shape
     detail = float(np.clip(detail, 0.0, 15.0))
     roughness = float(np.clip(roughness, 0.0, 1.0))
@@ -229,7 +237,7 @@ def voronoi(p: np.ndarray, feature: str, metric: str = "EUCLIDEAN", detail: floa
         top = 0.5 + 0.5 * randomness
         max_amplitude, dist = top, np.full(n, 8.0)
         for i in range(octaves):
-            octave = _edge_distance(p * scale, randomness)
+            octave = _edge_distance(_bounded(p * scale), randomness)
             if zero_input:
                 dist = octave
                 break
@@ -248,7 +256,7 @@ def voronoi(p: np.ndarray, feature: str, metric: str = "EUCLIDEAN", detail: floa
         return dist, np.zeros((n, 3))
     max_amplitude, dist, color = 0.0, np.zeros(n), np.zeros((n, 3))
     for i in range(octaves):
-        octave = _Octave(p * scale, feature, metric, exponent, randomness, smoothness)
+        octave = _Octave(_bounded(p * scale), feature, metric, exponent, randomness, smoothness)
         if zero_input:
             max_amplitude, dist, color = 1.0, octave.distance, octave.color
             break

@@ -189,6 +189,14 @@ def _sphere_radius(d, randomness, x, y, z):
     return np.sqrt((ox - bx) ** 2 + (oy - by) ** 2 + (oz - bz) ** 2) / 2.0
 
 
+@jit.kernel(inline=True)
+def _bounded(x):
+    """As core/voronoi.py's _bounded: non-finite at 0, the rest within ±1e15."""
+    if not np.isfinite(x):
+        return 0.0
+    return min(max(x, -1e15), 1e15)
+
+
 @jit.kernel
 def voronoi_kernel(points, d, feature, metric, exponent, randomness, smoothness, detail,
                    roughness, lacunarity, normalize, max_distance, out):
@@ -199,7 +207,7 @@ def voronoi_kernel(points, d, feature, metric, exponent, randomness, smoothness,
     rmd = detail - np.floor(detail)
     top = 0.5 + 0.5 * randomness
     for n in range(points.shape[0]):
-        x, y, z = points[n, 0], points[n, 1], points[n, 2]
+        x, y, z = _bounded(points[n, 0]), _bounded(points[n, 1]), _bounded(points[n, 2])
         out[n, 1], out[n, 2], out[n, 3] = 0.0, 0.0, 0.0
         if feature == N_SPHERE_RADIUS:
             out[n, 0] = _sphere_radius(d, randomness, x, y, z)
@@ -208,7 +216,8 @@ def voronoi_kernel(points, d, feature, metric, exponent, randomness, smoothness,
         if feature == DISTANCE_TO_EDGE:
             max_amplitude, dist = top, 8.0
             for i in range(octaves):
-                octave = _edge(d, randomness, x * scale, y * scale, z * scale)
+                octave = _edge(d, randomness, _bounded(x * scale), _bounded(y * scale),
+                               _bounded(z * scale))
                 if zero_input:
                     dist = octave
                     break
@@ -227,7 +236,8 @@ def voronoi_kernel(points, d, feature, metric, exponent, randomness, smoothness,
         max_amplitude, dist, r, g, b = 0.0, 0.0, 0.0, 0.0, 0.0
         for i in range(octaves):
             od, orr, og, ob = _octave(d, feature, metric, exponent, randomness, smoothness,
-                                      x * scale, y * scale, z * scale)
+                                      _bounded(x * scale), _bounded(y * scale),
+                                      _bounded(z * scale))
             if zero_input:
                 max_amplitude, dist, r, g, b = 1.0, od, orr, og, ob
                 break

@@ -327,9 +327,32 @@ def test_a_noise_texture_with_a_linked_input_is_reported(tmp_path):
 def test_noise_texture_rejects_what_the_node_cannot_be():
     with pytest.raises(ValueError, match="5D"):
         NoiseTexture(dimensions=5)
+    with pytest.raises(ValueError, match="F3"):
+        VoronoiTexture(feature="F3")
     # Cycles clamps Detail to 0-15 and Roughness to >= 0 before evaluating
     t = NoiseTexture(detail=40.0, roughness=-1.0)
     assert t.detail == 15.0 and t.roughness == 0.0
-    v = t.lookup_value(np.array([[0.3, 0.2, 0.1], [1e30, -1e30, 5.0]]))
-    assert np.isfinite(v).all()
-    assert math.isfinite(float(NoiseTexture().lookup_value(np.zeros((1, 3)))[0]))
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_procedural_textures_stay_finite_at_the_extremes(monkeypatch, compiled):
+    # vectors that are not finite or far out, huge scales and 15 octaves of lacunarity
+    # 5: every output finite, no warning (a lattice index that overflowed would warn)
+    import warnings
+    from tessera.core import jit
+    monkeypatch.setattr(jit, "enabled", compiled and jit.prepare_render())
+    vectors = np.array([[np.nan, 0.0, 0.0], [np.inf, 1.0, 1.0], [-np.inf, 0.0, 2.0],
+                        [1e12, -1e12, 3.0], [1e300, 0.0, 0.0], [0.3, 0.2, 0.1]])
+    textures = [NoiseTexture(scale=1e10, detail=15.0, lacunarity=5.0),
+                NoiseTexture(dimensions=4, distortion=2.0),
+                VoronoiTexture(scale=1e10, detail=15.0, lacunarity=5.0),
+                VoronoiTexture(dimensions=2, feature="SMOOTH_F1", smoothness=0.0),
+                VoronoiTexture(dimensions=1, feature="N_SPHERE_RADIUS", scale=1e20),
+                VoronoiTexture(dimensions=4, feature="DISTANCE_TO_EDGE", detail=3.0),
+                CheckerTexture(scale=1e20), GradientTexture(gradient_type="RADIAL"),
+                WaveTexture(distortion=1.0, scale=1e10, detail=15.0)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for texture in textures:
+            assert np.isfinite(texture.lookup_value(vectors)).all(), texture
+            assert np.isfinite(texture.lookup(vectors)).all(), texture
