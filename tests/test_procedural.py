@@ -2,7 +2,6 @@
 against Blender's own evaluation of the nodes (Geometry Nodes runs the same code as
 Cycles), and on materials against Cycles' renders."""
 import itertools
-import math
 
 import bpy
 import numpy as np
