@@ -1,6 +1,6 @@
-"""Procedural textures: Cycles' Noise, Checker, Gradient and Wave Textures, value for value
-against Blender's own evaluation of the nodes (Geometry Nodes runs the same code as
-Cycles), and on materials against Cycles' renders."""
+"""Procedural textures: Cycles' Noise, Voronoi, Checker, Gradient and Wave Textures, value
+for value against Blender's own evaluation of the nodes (Geometry Nodes runs the same code
+as Cycles), on materials against Cycles' renders, and at the extremes."""
 import itertools
 
 import bpy
