@@ -858,11 +858,17 @@ def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log) -> in
     for sock in node.inputs:
         if sock.identifier == "Vector" or not sock.enabled:
             continue
+        value = sock.default_value
         if follow(sock) is not None:
-            raise _Unsupported(f"{node.bl_label} {node.name!r} with a linked {sock.name}")
-        v = sock.default_value
+            # a chain of constants (a Value node, maths on it) is folded to its value
+            graph = _socket_graph(mat_name, sock, table, log)
+            if shader_graph.texture_indices(graph):
+                raise _Unsupported(f"{node.bl_label} {node.name!r} with {sock.name} varying "
+                                   "over the surface")
+            value = graph.evaluate(shader_graph.Context(np.zeros((1, 2)), []))[0]
+        value = np.ravel(np.asarray(value, np.float64))
         settings[sock.identifier.lower().replace(" ", "_")] = (
-            tuple(float(x) for x in v[:3]) if hasattr(v, "__len__") else float(v))
+            tuple(float(x) for x in value[:3]) if value.size > 1 else float(value[0]))
     _report_texture_mapping(owner, node, log)
     rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log, "Generated")
     key = (node.type, tuple(sorted(settings.items())), rotation.tobytes(), scale.tobytes(),
@@ -900,6 +906,8 @@ def _uv_mapping(owner: str, tex, log, default: str = "UV"):
         log(f"{owner}: Mapping {mapping.name!r} has no Vector input; reading the UV map")
     elif node.type == "UVMAP":
         uv_map = node.uv_map
+    elif node.type == "NEW_GEOMETRY" and sock.name == "Position":
+        coordinates = "Position"
     elif node.type == "TEX_COORD" and sock.name in ("Object", "Generated"):
         coordinates = sock.name
         if sock.name == "Object" and node.object is not None:

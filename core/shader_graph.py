@@ -38,9 +38,11 @@ class Context:
     textures: list                  # the scene's core.texture.ImageTexture
     # {name: (n, 2)} other UV maps at the points, for textures that read one (uv_map)
     uv_sets: dict = dataclasses.field(default_factory=dict)
-    # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known
+    # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known,
+    # and the Geometry node's Position (world space)
     object_coords: np.ndarray | None = None
     generated: np.ndarray | None = None
+    position: np.ndarray | None = None
     # for bump (world space): the surface gradients of the render UV map's u and v (on a
     # mesh without UVs, an orthonormal tangent pair standing in for them)
     grad_u: np.ndarray | None = None
@@ -64,9 +66,11 @@ class Context:
         return self.uv.shape[0]
 
     def uv_of(self, texture) -> np.ndarray:
-        """The vectors `texture` reads at the points: Object or Generated coordinates
-        (n, 3), or its UV map (n, 2), its named one or else the render one."""
+        """The vectors `texture` reads at the points: Object, Generated or Position
+        coordinates (n, 3), or its UV map (n, 2), its named one or else the render one."""
         kind = getattr(texture, "coordinates", "UV")
+        if kind == "Position" and self.position is not None:
+            return self.position
         if kind == "Object" and self.object_coords is not None:
             return self.object_coords
         if kind == "Generated" and self.generated is not None:
@@ -437,8 +441,11 @@ class Bump:
 
         def height(du: float, dv: float) -> np.ndarray:
             moved = dataclasses.replace(ctx, uv=ctx.uv + np.array([du, dv]), memo={})
+            world_step = du * along_u + dv * along_v
+            if ctx.position is not None:
+                moved.position = ctx.position + world_step
             if ctx.object_coords is not None and ctx.world_to_object is not None:
-                step = np.einsum("nij,nj->ni", ctx.world_to_object, du * along_u + dv * along_v)
+                step = np.einsum("nij,nj->ni", ctx.world_to_object, world_step)
                 moved.object_coords = ctx.object_coords + step
                 if ctx.generated is not None and ctx.generated_scale is not None:
                     moved.generated = ctx.generated + step * ctx.generated_scale
@@ -544,15 +551,17 @@ def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Con
     """The Context of points with barycentrics w (n, 3) on triangles tri: their render UV
     (0, 0 without a UV map), the named UV maps, and, when the scene keeps object frames,
     the Object (object-space position) and Generated (its texture space mapped to
-    [0, 1]^3) coordinates."""
+    [0, 1]^3) coordinates; the world position where a texture reads it."""
     uv = (np.zeros((tri.size, 2)) if scene.uvs is None
           else interpolated(w, scene.uvs.take(tri, axis=0)))
     uv_sets = {name: interpolated(w, v.take(tri, axis=0))
                for name, v in (scene.uv_sets or {}).items()}
     ctx = Context(uv, textures, uv_sets)
+    world = interpolated(w, scene.positions.take(tri, axis=0))
+    if any(getattr(t, "coordinates", "UV") == "Position" for t in textures):
+        ctx.position = world
     if scene.object_to_local is not None and scene.object_ids is not None:
         obj = scene.object_ids[tri]
-        world = interpolated(w, scene.positions.take(tri, axis=0))
         m = scene.object_to_local[obj]
         ctx.world_to_object = m[:, :, :3]
         ctx.object_coords = np.einsum("nij,nj->ni", m[:, :, :3], world) + m[:, :, 3]

@@ -309,18 +309,61 @@ def test_roughness_levels_come_from_the_surfaces_the_texture_is_on(tmp_path):
     assert (on_uv_square == 0).mean() < 0.05
 
 
-def test_a_noise_texture_with_a_linked_input_is_reported(tmp_path):
-    # a Scale fed by another node is not read: the base colour keeps its value, said once
+def test_a_procedural_input_is_folded_or_reported(tmp_path):
+    # a Scale from a Value node through a Math node is folded to its value; one from an
+    # image varies over the surface: reported once, and the base colour keeps its value
+    from tessera.addon import export
+
+    def folded(tree, bsdf):
+        noise, value = tree.nodes.new("ShaderNodeTexNoise"), tree.nodes.new("ShaderNodeValue")
+        double = tree.nodes.new("ShaderNodeMath")
+        double.operation, double.inputs[1].default_value = "MULTIPLY", 2.0
+        value.outputs[0].default_value = 1.75
+        tree.links.new(value.outputs[0], double.inputs[0])
+        tree.links.new(double.outputs[0], noise.inputs["Scale"])
+        tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    scene = export.export_file(noise_plane_blend(tmp_path, folded))
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    noise, = scene.textures
+    assert noise.scale == 3.5
+
+    def varying(tree, bsdf):
+        noise = tree.nodes.new("ShaderNodeTexNoise")
+        tree.links.new(tree.nodes["Image Texture"].outputs["Color"], noise.inputs["Scale"])
+        tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
+    scene = export.export_file(noise_plane_blend(tmp_path, varying))
+    said = [w for w in scene.warnings if "Scale varying" in w]
+    assert len(said) == 1 and "Base Color" in said[0], scene.warnings
+    assert not scene.materials.graphs[0]
+
+
+def test_a_geometry_position_drives_a_texture_as_in_cycles(tmp_path):
+    # the Geometry node's Position (world space) into a Voronoi on the colour and a Noise
+    # height through a Bump, on the turned plane
     from tessera.addon import export
 
     def wire(tree, bsdf):
-        noise = tree.nodes.new("ShaderNodeTexNoise")
-        tree.links.new(tree.nodes.new("ShaderNodeValue").outputs[0], noise.inputs["Scale"])
-        tree.links.new(noise.outputs["Color"], bsdf.inputs["Base Color"])
-    scene = export.export_file(noise_plane_blend(tmp_path, wire))
-    said = [w for w in scene.warnings if "linked Scale" in w]
-    assert len(said) == 1 and "Base Color" in said[0], scene.warnings
-    assert not scene.textures and not scene.materials.graphs[0]
+        position = tree.nodes.new("ShaderNodeNewGeometry").outputs["Position"]
+        cells, noise = tree.nodes.new("ShaderNodeTexVoronoi"), tree.nodes.new("ShaderNodeTexNoise")
+        bump = tree.nodes.new("ShaderNodeBump")
+        cells.inputs["Scale"].default_value, noise.inputs["Scale"].default_value = 3.0, 4.0
+        bump.inputs["Distance"].default_value = 0.1
+        for texture in (cells, noise):
+            tree.links.new(position, texture.inputs["Vector"])
+        tree.links.new(cells.outputs["Color"], bsdf.inputs["Base Color"])
+        tree.links.new(noise.outputs[0], bump.inputs["Height"])
+        tree.links.new(bump.outputs["Normal"], bsdf.inputs["Normal"])
+    path = noise_plane_blend(tmp_path, wire)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    plane = bpy.data.objects["Plane"]
+    plane.rotation_euler, plane.location = (0.2, 0.0, 0.5), (0.3, -0.2, 0.0)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert {t.coordinates for t in scene.textures} == {"Position"}
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    from test_textures import differences_from_cycles
+    rel, = differences_from_cycles(path, scene)
+    assert rel < 0.01, rel
 
 
 def test_noise_texture_rejects_what_the_node_cannot_be():
