@@ -61,8 +61,7 @@ class Irradiance:
             bright, self._grid = _world_tables(environment)
         else:
             tables = disk.get_or_build("irradiance", _world_key(environment),
-                                       lambda: dict(zip(("bright", "grid"),
-                                                        _world_tables(environment))),
+                                       lambda: _table_arrays(*_world_tables(environment)),
                                        _parse_tables)
             bright, self._grid = tables["bright"], tables["grid"]
         # the world's bright cells are in map space, the suns in world space: turn the
@@ -127,11 +126,28 @@ def _world_key(environment) -> str:
                                GRID_COLUMNS))
 
 
+_PADDED_SHAPE = (GRID_ROWS + 2, GRID_COLUMNS + 3, 3)
+
+
+def _table_arrays(bright: np.ndarray, grid: np.ndarray) -> dict:
+    """The cache entry: the tables and their sizes (which the reader checks them by)."""
+    return {"bright": bright, "grid": grid,
+            "layout": np.array([bright.shape[0], *grid.shape[:2]], np.int64)}
+
+
 def _parse_tables(arrays: dict) -> dict:
+    """The cached tables, refused (ValueError) unless they are what _world_tables makes:
+    the recorded sizes, at most MAX_BRIGHT_CELLS cells, finite, the grid's E >= 0. The
+    compiled lookup reads the grid without bounds checks."""
     bright = np.asarray(arrays["bright"], np.float64)
     grid = np.asarray(arrays["grid"], np.float64)
-    if bright.ndim != 3 or bright.shape[1:] != (3, 3) or grid.ndim != 3 or grid.shape[2] != 3:
+    layout = np.asarray(arrays["layout"])
+    if (layout.shape != (3,) or layout.dtype.kind not in "iu"
+            or tuple(layout[1:]) != _PADDED_SHAPE[:2] or not 0 <= layout[0] <= MAX_BRIGHT_CELLS
+            or bright.shape != (layout[0], 3, 3) or grid.shape != _PADDED_SHAPE):
         raise ValueError("irradiance tables of the wrong shape")
+    if not (np.isfinite(bright).all() and np.isfinite(grid).all() and (grid >= 0).all()):
+        raise ValueError("irradiance tables with values no sky gives")
     return {"bright": bright, "grid": np.ascontiguousarray(grid)}
 
 

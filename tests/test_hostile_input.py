@@ -181,7 +181,8 @@ def _corruption_cases():
                           "region_solid_angles", "vertices", "tri_vertices", "node_normals",
                           "node_children", "node_triangle")),
         ("convolution_map", ("kind", "alpha", "map_res", "values", "pole_values")),
-        ("visibility", ("resolution", "position", "normal", "radius", "images", "stats")))
+        ("visibility", ("resolution", "position", "normal", "radius", "images", "stats")),
+        ("irradiance", ("bright", "grid", "layout")))
         for member in members]
 
 
@@ -198,7 +199,7 @@ def cached_occluder(tmp_path_factory):
     clean_dir = tmp_path_factory.mktemp("clean_cache")
     clean = render(scene, RenderSettings(precompute_cache_dir=str(clean_dir), **settings))
     assert {p.name.split("-")[0] for p in clean_dir.glob("*.npz")} == \
-        {"tessellation", "convolution_map", "visibility"}
+        {"tessellation", "convolution_map", "visibility", "irradiance"}
     return scene, settings, clean_dir, clean.rgba
 
 
@@ -229,7 +230,7 @@ def test_every_corrupted_cache_member_is_rebuilt_with_a_warning(cached_occluder,
 
 # members whose negative values are legitimate (coordinates, directions), and counts that
 # may be as large as they like (the visibility pass's statistics: reports only)
-_SIGNED = {"triangles", "vertices", "node_normals", "position", "normal"}
+_SIGNED = {"triangles", "vertices", "node_normals", "position", "normal", "bright"}
 _UNBOUNDED = {"stats"}
 
 
