@@ -153,7 +153,7 @@ def fbm(p, detail: float, roughness, lacunarity, normalize: bool) -> np.ndarray:
         return 0.5 * total / maxamp + 0.5 if normalize else total
     total2 = total + snoise(fscale * p) * amp
     if normalize:
-        return (1 - rmd) * (0.5 * total / maxamp + 0.5) + rmd * (0.5 * total2 / (maxamp + amp) + 0.5)
+        total, total2 = 0.5 * total / maxamp + 0.5, 0.5 * total2 / (maxamp + amp) + 0.5
     return (1 - rmd) * total + rmd * total2
 
 

@@ -286,10 +286,12 @@ def noise_kernel(points, d, kind, detail, rough, lac, offset, gain, normalize, d
                 sz = _snoise(d, x + seeds[2, 0], y + seeds[2, 1], z + seeds[2, 2], w + seeds[2, 3])
             if d > 3:
                 sw = _snoise(d, x + seeds[3, 0], y + seeds[3, 1], z + seeds[3, 2], w + seeds[3, 3])
-            x, y, z, w = x + sx * distortion, y + sy * distortion, z + sz * distortion, w + sw * distortion
+            x, y = x + sx * distortion, y + sy * distortion
+            z, w = z + sz * distortion, w + sw * distortion
         out[i, 0] = _fractal(d, kind, x, y, z, w, detail, rough, lac, offset, gain, normalize)
         if color:
             for k in range(2):
                 s = d + k
-                out[i, 1 + k] = _fractal(d, kind, x + seeds[s, 0], y + seeds[s, 1], z + seeds[s, 2],
-                                         w + seeds[s, 3], detail, rough, lac, offset, gain, normalize)
+                out[i, 1 + k] = _fractal(d, kind, x + seeds[s, 0], y + seeds[s, 1],
+                                         z + seeds[s, 2], w + seeds[s, 3], detail, rough, lac,
+                                         offset, gain, normalize)

@@ -1,10 +1,11 @@
 """Material inputs that vary over a surface: small node graphs evaluated per shading point.
 
 The exporter turns what feeds a BSDF's Base Color, Roughness, Metallic, Specular IOR
-Level, Alpha or Normal (an Image Texture, and the colour and maths nodes artists put
-between it and the shader) into a tree of these nodes; `evaluate` runs it over a batch
-of points, vectorised, with Cycles' formulas (kernel/svm). A colour is (n, 3), a value (n,); a colour read as a value is its
-luminance (Cycles' rgb_to_gray, Rec.709 scene linear), a value read as a colour is grey.
+Level, Alpha or Normal (an image or procedural texture, and the colour and maths nodes
+artists put between it and the shader) into a tree of these nodes; `evaluate` runs it
+over a batch of points, vectorised, with Cycles' formulas (kernel/svm). A colour is
+(n, 3), a value (n,); a colour read as a value is its luminance (Cycles' rgb_to_gray,
+Rec.709 scene linear), a value read as a colour is grey.
 
 `MaterialInputs.apply` writes the results into the per-point SurfaceParams.
 """
@@ -14,9 +15,9 @@ import dataclasses
 
 import numpy as np
 
-from .ior import ior_with_specular_level
 from .color import luminance
 from .frames import frame_from_normal, valid_specular_normal
+from .ior import ior_with_specular_level
 
 MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
               "DARKEN", "LIGHTEN", "OVERLAY")
@@ -35,7 +36,7 @@ def as_value(x: np.ndarray) -> np.ndarray:
 @dataclasses.dataclass
 class Context:
     uv: np.ndarray                  # (n, 2) float64, the render UV map at the points
-    textures: list                  # the scene's core.texture.ImageTexture
+    textures: list                  # the scene's textures (core/texture.py, procedural.py)
     # {name: (n, 2)} other UV maps at the points, for textures that read one (uv_map)
     uv_sets: dict = dataclasses.field(default_factory=dict)
     # (n, 3) the Texture Coordinate node's Object and Generated vectors, where known,
@@ -586,9 +587,10 @@ class MaterialInputs:
               scene, ns: np.ndarray, ng: np.ndarray, wo: np.ndarray) -> np.ndarray:
         """Overwrite params' base_color / roughness / metallic / ior (arrays over the points)
         where the points' materials (material_of, (n,)) have graphs; return the shading
-        normals (n, 3), bent where a normal map says (and, for a specular lobe, raised so that the
-        view's reflection leaves the surface, as Cycles' Bump Map Correction does; a
-        Principled diffuse lobe then shares that normal). UV (0, 0) without a UV map."""
+        normals (n, 3), bent where a normal map says (and, for a specular lobe, raised so
+        that the view's reflection leaves the surface, as Cycles' Bump Map Correction
+        does; a Principled diffuse lobe then shares that normal). UV (0, 0) without a UV
+        map."""
         out_ns = ns
         for mat in np.unique(material_of):
             graphs = self.graphs[int(mat)] if int(mat) < len(self.graphs) else None

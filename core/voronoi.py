@@ -77,6 +77,14 @@ def _color_hash(c: list) -> np.ndarray:
     return np.stack(_pcg(c)[:3], axis=-1)
 
 
+def _cell_point(cell: np.ndarray, offset, randomness: float):
+    """(the neighbour cell's corner, one array per axis; its point relative to the
+    point's own cell (n, d)) for a neighbour at `offset` ((d,) or (n, d))."""
+    offset = np.broadcast_to(np.asarray(offset, np.float64), cell.shape)
+    corner = [cell[:, k] + offset[:, k] for k in range(cell.shape[1])]
+    return corner, offset + np.stack(_point_hash(corner), -1) * randomness
+
+
 def _bounded(p: np.ndarray) -> np.ndarray:
     """Points within ±BOUND (non-finite ones at 0): cells past it hold no pattern in
     float32, and the bound keeps the cell numbers in int64 over every octave."""
@@ -112,8 +120,7 @@ class _Octave:
         if feature == "SMOOTH_F1":
             dist, color = np.full(n, 8.0), np.zeros((n, 3))
             for off in _cells(d, 2):
-                corner = [cell[:, k] + off[k] for k in range(d)]
-                point = np.stack([off[k] + h * randomness for k, h in enumerate(_point_hash(corner))], -1)
+                corner, point = _cell_point(cell, off, randomness)
                 to_point = _distance(point, local, metric, exponent)
                 with np.errstate(divide="ignore", invalid="ignore"):
                     x = 0.5 + 0.5 * (dist - to_point) / smoothness
@@ -122,14 +129,14 @@ class _Octave:
                 correction = smoothness * h * (1.0 - h)
                 dist = (1 - h) * dist + h * to_point - correction
                 correction = correction / (1.0 + 3.0 * smoothness)
-                color = (1 - h[:, None]) * color + h[:, None] * _color_hash(corner) - correction[:, None]
+                color = ((1 - h[:, None]) * color + h[:, None] * _color_hash(corner)
+                         - correction[:, None])
             self.distance, self.color = dist, color
             return
         f1, f2 = np.full(n, 8.0), np.full(n, 8.0)
         o1, o2 = np.zeros((n, d)), np.zeros((n, d))
         for off in _cells(d, 1):
-            corner = [cell[:, k] + off[k] for k in range(d)]
-            point = np.stack([off[k] + h * randomness for k, h in enumerate(_point_hash(corner))], -1)
+            point = _cell_point(cell, off, randomness)[1]
             to_point = _distance(point, local, metric, exponent)
             nearest = to_point < f1
             second = ~nearest & (to_point < f2)
@@ -158,8 +165,7 @@ def _edge_distance(p: np.ndarray, randomness: float) -> np.ndarray:
     vectors = []
     best, closest = np.full(n, 8.0), np.zeros((n, d))
     for off in _cells(d, 1):
-        corner = [cell[:, k] + off[k] for k in range(d)]
-        v = np.stack([off[k] + h * randomness for k, h in enumerate(_point_hash(corner))], -1) - local
+        v = _cell_point(cell, off, randomness)[1] - local
         vectors.append(v)
         dd = (v * v).sum(-1)
         closer = dd < best
@@ -183,8 +189,7 @@ def _sphere_radius(p: np.ndarray, metric: str, randomness: float) -> np.ndarray:
     local = p - cell
     best, closest, closest_off = np.full(n, 8.0), np.zeros((n, d)), np.zeros((n, d))
     for off in _cells(d, 1):
-        corner = [cell[:, k] + off[k] for k in range(d)]
-        point = np.stack([off[k] + h * randomness for k, h in enumerate(_point_hash(corner))], -1)
+        point = _cell_point(cell, off, randomness)[1]
         dist = np.sqrt(((point - local) ** 2).sum(-1))
         closer = dist < best
         best = np.where(closer, dist, best)
@@ -194,9 +199,7 @@ def _sphere_radius(p: np.ndarray, metric: str, randomness: float) -> np.ndarray:
     for off in _cells(d, 1):
         if not any(off):
             continue
-        offset = closest_off + np.asarray(off, np.float64)
-        corner = [cell[:, k] + offset[:, k] for k in range(d)]
-        point = offset + np.stack([h * randomness for h in _point_hash(corner)], -1)
+        point = _cell_point(cell, closest_off + np.asarray(off, np.float64), randomness)[1]
         dist = np.sqrt(((closest - point) ** 2).sum(-1))
         closer = dist < best
         best = np.where(closer, dist, best)
