@@ -681,9 +681,7 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
                 log(f"material {mat_name!r}: a Normal Map of one colour is ignored")
             constants[sock_name] = None
         else:           # no image behind it: fold it to its value
-            ctx = shader_graph.Context(np.zeros((1, 2)), [])
-            value = graph.evaluate(ctx)[0]
-            constants[sock_name] = tuple(float(x) for x in np.atleast_1d(value))
+            constants[sock_name] = tuple(float(x) for x in shader_graph.constant_value(graph))
     return graphs, constants
 
 
@@ -794,7 +792,8 @@ def _number_or_graph(graph):
     else its graph."""
     if shader_graph.texture_indices(graph):
         return graph
-    return float(shader_graph.values_of(graph, shader_graph.Context(np.zeros((1, 2)), []))[0])
+    v = shader_graph.constant_value(graph)
+    return float(v[0] if v.size == 1 else shader_graph.as_value(v[None])[0])
 
 
 def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
@@ -865,8 +864,8 @@ def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log) -> in
             if shader_graph.texture_indices(graph):
                 raise _Unsupported(f"{node.bl_label} {node.name!r} with {sock.name} varying "
                                    "over the surface")
-            value = graph.evaluate(shader_graph.Context(np.zeros((1, 2)), []))[0]
-        value = np.ravel(np.asarray(value, np.float64))
+            value = shader_graph.constant_value(graph)
+        value = np.ravel(np.asarray(value, np.float64))     # (1,) or a colour (3+,)
         settings[sock.identifier.lower().replace(" ", "_")] = (
             tuple(float(x) for x in value[:3]) if value.size > 1 else float(value[0]))
     _report_texture_mapping(owner, node, log)

@@ -80,6 +80,11 @@ class Context:
         return self.uv_sets[name] if name and name in self.uv_sets else self.uv
 
 
+def constant_value(graph) -> np.ndarray:
+    """The value (1,) or colour (3,) of a graph that reads no texture (its nodes folded)."""
+    return np.ravel(np.asarray(graph.evaluate(Context(np.zeros((1, 2)), []))[0], np.float64))
+
+
 def values_of(x, ctx: Context) -> np.ndarray:
     """(n,) a value input at the points: a number shared by all, or a graph's values."""
     if isinstance(x, (int, float)):
