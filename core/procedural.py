@@ -3,8 +3,8 @@
 (gradient.h) and Wave (wave.h).
 
 A procedural texture sits in the scene's texture list beside the images and reads its
-vectors the same way (the render UV map, a named one, or the Object or Generated
-coordinates, through an optional Mapping node); `lookup` gives its Color output (n, 3)
+vectors the same way (the render UV map, a named one, the Object or Generated
+coordinates or the world Position, through an optional Mapping node); `lookup` gives its Color output (n, 3)
 and `lookup_value` its Fac. Its inputs other than the Vector are constants.
 """
 from __future__ import annotations
@@ -15,7 +15,7 @@ import numpy as np
 
 from . import jit, noise, noise_compiled
 from .texture import mapped_vectors
-from .voronoi import FEATURES, METRICS, voronoi
+from .voronoi import BOUND, FEATURES, METRICS, voronoi
 
 _KIND = {"FBM": noise_compiled.FBM, "MULTIFRACTAL": noise_compiled.MULTIFRACTAL,
          "HYBRID_MULTIFRACTAL": noise_compiled.HYBRID_MULTIFRACTAL,
@@ -48,11 +48,11 @@ class Procedural:
 
     def mapped(self, vectors: np.ndarray) -> np.ndarray:
         """(n, 3) float64: the vectors through the Mapping node, non-finite ones at 0 and
-        the rest within ±1e15 (past which float32 coordinates, Cycles', hold no pattern),
-        so that no lattice index overflows."""
+        the rest within ±BOUND (past which float32 coordinates, Cycles', hold no
+        pattern), so that no lattice index overflows."""
         with np.errstate(invalid="ignore", over="ignore"):
             p = mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location)
-        return np.clip(np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0), -1e15, 1e15)
+        return np.clip(np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0), -BOUND, BOUND)
 
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
         """The Color output (n, 3); for textures whose colour is grey Fac."""
@@ -125,8 +125,9 @@ class NoiseTexture(Procedural):
         for k in range(d + 2):
             seeds[k, :d] = _random_offset(float(k), d)
         out = np.empty((n, 3))
-        noise_compiled.noise_kernel(padded, int(d), int(_KIND[self.noise_type]), float(self.detail),
-                                    float(self.roughness), float(self.lacunarity),
+        noise_compiled.noise_kernel(padded, int(d), int(_KIND[self.noise_type]),
+                                    float(self.detail), float(self.roughness),
+                                    float(self.lacunarity),
                                     float(self.offset), float(self.gain), bool(self.normalize),
                                     float(self.distortion), seeds, bool(color), out)
         return out if color else out[:, 0]
