@@ -22,8 +22,8 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
-from ..core.procedural import (CheckerTexture, GradientTexture, NoiseTexture, VoronoiTexture,
-                               WaveTexture)
+from ..core.procedural import (BrickTexture, CheckerTexture, GradientTexture, NoiseTexture,
+                               VoronoiTexture, WaveTexture)
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -837,6 +837,10 @@ _PROCEDURALS = {
                                                 noise_type=n.noise_type,
                                                 normalize=bool(n.normalize))),
     "TEX_CHECKER": (CheckerTexture, lambda n: {}),
+    "TEX_BRICK": (BrickTexture, lambda n: dict(offset=float(n.offset),
+                                              offset_frequency=int(n.offset_frequency),
+                                              squash=float(n.squash),
+                                              squash_frequency=int(n.squash_frequency))),
     "TEX_GRADIENT": (GradientTexture, lambda n: dict(gradient_type=n.gradient_type)),
     "TEX_VORONOI": (VoronoiTexture, lambda n: dict(dimensions=int(n.voronoi_dimensions[0]),
                                                   feature=n.feature, distance=n.distance,

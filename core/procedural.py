@@ -1,11 +1,12 @@
 """Procedural textures as Cycles evaluates them (kernel/svm): Noise (noisetex.h, over
-`core.noise`), Voronoi (voronoi.h, over `core.voronoi`), Checker (checker.h), Gradient
-(gradient.h) and Wave (wave.h).
+`core.noise`), Voronoi (voronoi.h, over `core.voronoi`), Checker (checker.h), Brick
+(brick.h), Gradient (gradient.h) and Wave (wave.h).
 
 A procedural texture sits in the scene's texture list beside the images and reads its
 vectors the same way (the render UV map, a named one, the Object or Generated
-coordinates or the world Position, through an optional Mapping node); `lookup` gives its Color output (n, 3)
-and `lookup_value` its Fac. Its inputs other than the Vector are constants.
+coordinates or the world Position, through an optional Mapping node); `lookup` gives its
+Color output (n, 3) and `lookup_value` its Fac. Its inputs other than the Vector are
+constants.
 """
 from __future__ import annotations
 
@@ -273,3 +274,65 @@ class VoronoiTexture(Procedural):
         """Fac and Color at once: one search of the cells gives both."""
         fac, color = self._evaluate(vectors)
         return {"Fac": fac, "Color": color}
+
+
+def _brick_noise(n: np.ndarray) -> np.ndarray:
+    """Cycles' brick_noise: a fast integer hash of each brick to [0, 1), in float32."""
+    with np.errstate(over="ignore"):
+        n = (n.astype(np.uint32) + np.uint32(1013)) & np.uint32(0x7FFFFFFF)
+        n = (n >> np.uint32(13)) ^ n
+        nn = n * (n * n * np.uint32(60493) + np.uint32(19990303)) + np.uint32(1376312589)
+        nn = nn & np.uint32(0x7FFFFFFF)
+    half = np.float32(0.5) * (nn.astype(np.float32) / np.float32(1073741824.0))
+    return half.astype(np.float64)
+
+
+@dataclasses.dataclass
+class BrickTexture(Procedural):
+    """Fac is the mortar's share; the colour mixes the two brick colours by each brick's
+    tint, then the mortar's."""
+    color1: tuple = (0.8, 0.8, 0.8)
+    color2: tuple = (0.2, 0.2, 0.2)
+    mortar: tuple = (0.0, 0.0, 0.0)
+    scale: float = 5.0
+    mortar_size: float = 0.02
+    mortar_smooth: float = 0.1
+    bias: float = 0.0
+    brick_width: float = 0.5
+    row_height: float = 0.25
+    offset: float = 0.5                 # the node's Offset and its frequency
+    offset_frequency: int = 2
+    squash: float = 1.0
+    squash_frequency: int = 2
+
+    def _tint_and_mortar(self, vectors: np.ndarray):
+        p = self.mapped(vectors) * self.scale
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            row = np.clip(np.nan_to_num(np.floor(p[:, 1] / self.row_height)), -2**40, 2**40)
+            width = np.full(row.shape, float(self.brick_width))
+            shift = np.zeros(row.shape)
+            if self.offset_frequency and self.squash_frequency:
+                rows = row.astype(np.int64)
+                width = np.where(rows % self.squash_frequency != 0, width, width * self.squash)
+                shift = np.where(rows % self.offset_frequency != 0, 0.0, width * self.offset)
+            brick = np.clip(np.nan_to_num(np.floor((p[:, 0] + shift) / width)), -2**40, 2**40)
+            x = p[:, 0] + shift - width * brick
+            y = p[:, 1] - self.row_height * row
+            key = ((row.astype(np.int64) << 16) + (brick.astype(np.int64) & 0xFFFF)) & 0xFFFFFFFF
+            tint = np.clip(_brick_noise(key) + self.bias, 0.0, 1.0)
+            nearest = np.minimum(np.minimum(x, y), np.minimum(width - x, self.row_height - y))
+            if self.mortar_smooth == 0.0:
+                mortar = np.where(nearest >= self.mortar_size, 0.0, 1.0)
+            else:
+                t = np.clip((1.0 - nearest / self.mortar_size) / self.mortar_smooth, 0.0, 1.0)
+                mortar = np.where(nearest >= self.mortar_size, 0.0, t * t * (3.0 - 2.0 * t))
+        return tint, np.nan_to_num(mortar)
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        return self._tint_and_mortar(vectors)[1]
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        tint, f = (x[:, None] for x in self._tint_and_mortar(vectors))
+        c1, c2, m = (np.asarray(c, np.float64) for c in (self.color1, self.color2, self.mortar))
+        bricks = np.where(f != 1.0, (1.0 - tint) * c1 + tint * c2, c1)
+        return bricks * (1.0 - f) + m * f

@@ -1,13 +1,13 @@
-"""Procedural textures: Cycles' Noise, Voronoi, Checker, Gradient and Wave Textures, value
-for value against Blender's own evaluation of the nodes (Geometry Nodes runs the same code
-as Cycles), on materials against Cycles' renders, and at the extremes."""
+"""Procedural textures: Cycles' Noise, Voronoi, Checker, Brick, Gradient and Wave Textures,
+value for value against Blender's own evaluation of the nodes (Geometry Nodes runs the
+same code as Cycles), on materials against Cycles' renders, and at the extremes."""
 import itertools
 
 import bpy
 import numpy as np
 import pytest
 
-from tessera.core.procedural import (GRADIENT_TYPES, NOISE_TYPES, CheckerTexture,
+from tessera.core.procedural import (GRADIENT_TYPES, NOISE_TYPES, BrickTexture, CheckerTexture,
                                      GradientTexture, NoiseTexture, VoronoiTexture,
                                      WaveTexture)
 from tessera.core.voronoi import FEATURES, METRICS
@@ -104,6 +104,19 @@ OTHERS += [(f"wave-{wave}-{direction}-{profile}", "ShaderNodeTexWave",
                 ("RINGS", "Y", "TRI", 0.0))]
 
 
+BRICK = dict(Color1=(0.9, 0.3, 0.1, 1.0), Color2=(0.2, 0.6, 0.3, 1.0),
+             Mortar=(0.1, 0.1, 0.4, 1.0), Scale=2.2, Bias=0.1, **{"Brick Width": 0.4,
+             "Row Height": 0.3, "Mortar Size": 0.05})
+OTHERS += [(f"brick-{label}", "ShaderNodeTexBrick", settings,
+            dict(BRICK, **{"Mortar Smooth": smooth}),
+            lambda settings=settings, smooth=smooth: BrickTexture(
+                color1=(0.9, 0.3, 0.1), color2=(0.2, 0.6, 0.3), mortar=(0.1, 0.1, 0.4),
+                scale=2.2, bias=0.1, brick_width=0.4, row_height=0.3, mortar_size=0.05,
+                mortar_smooth=smooth, **settings))
+           for label, settings, smooth in (
+               ("default", {}, 0.1), ("sharp", {}, 0.0),
+               ("squashed", dict(offset=0.3, offset_frequency=3, squash=0.6,
+                                 squash_frequency=2), 0.5))]
 VORONOI = [(d, feature, "EUCLIDEAN") for d in DIMENSIONS for feature in FEATURES]
 VORONOI += [("3D", feature, metric) for feature in ("F1", "F2", "SMOOTH_F1")
             for metric in METRICS[1:]] + [("2D", "F1", "MINKOWSKI")]
@@ -223,10 +236,21 @@ def _voronoi_cracks(tree, bsdf):
     tree.links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
 
 
+def _brick_wall(tree, bsdf):
+    # bricks on the UV map: their colours and mortar on the base colour, the mortar's
+    # share on the roughness
+    bricks = tree.nodes.new("ShaderNodeTexBrick")
+    bricks.inputs["Scale"].default_value = 3.0
+    tree.links.new(tree.nodes["Texture Coordinate"].outputs["UV"], bricks.inputs["Vector"])
+    tree.links.new(bricks.outputs["Color"], bsdf.inputs["Base Color"])
+    tree.links.new(bricks.outputs[1], bsdf.inputs["Roughness"])
+
+
 WIRINGS = {"generated-colour-roughness": _generated_colour_and_roughness,
            "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal,
            "checker": _checker_colour, "wave-and-gradient": _wave_and_gradient,
-           "voronoi-cells": _voronoi_cells, "voronoi-cracks": _voronoi_cracks}
+           "voronoi-cells": _voronoi_cells, "voronoi-cracks": _voronoi_cracks,
+           "brick-wall": _brick_wall}
 
 
 @pytest.mark.parametrize("wiring", list(WIRINGS))
@@ -391,7 +415,8 @@ def test_procedural_textures_stay_finite_at_the_extremes(monkeypatch, compiled):
                 VoronoiTexture(dimensions=2, feature="SMOOTH_F1", smoothness=0.0),
                 VoronoiTexture(dimensions=1, feature="N_SPHERE_RADIUS", scale=1e20),
                 VoronoiTexture(dimensions=4, feature="DISTANCE_TO_EDGE", detail=3.0),
-                CheckerTexture(scale=1e20), GradientTexture(gradient_type="RADIAL"),
+                CheckerTexture(scale=1e20), BrickTexture(scale=1e20, row_height=0.0),
+                GradientTexture(gradient_type="RADIAL"),
                 WaveTexture(distortion=1.0, scale=1e10, detail=15.0)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
