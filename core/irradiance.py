@@ -57,7 +57,7 @@ class Irradiance:
             self._constant = np.pi * environment.color * environment.strength
             bright = np.zeros((0, 3, 3))
             self._grid = None
-        elif disk is None:
+        elif disk is None or not disk.enabled:
             bright, self._grid = _world_tables(environment)
         else:
             tables = disk.get_or_build("irradiance", _world_key(environment),
