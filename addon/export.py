@@ -22,8 +22,8 @@ from ..core.color import LUMINANCE, srgb_to_linear
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
-from ..core.procedural import (BrickTexture, CheckerTexture, GradientTexture, NoiseTexture,
-                               VoronoiTexture, WaveTexture)
+from ..core.procedural import (BrickTexture, CheckerTexture, GradientTexture, MagicTexture,
+                               NoiseTexture, VoronoiTexture, WaveTexture, WhiteNoiseTexture)
 from . import image_files, world_bake
 from .blender_output import blender_stdout_silenced
 from .node_links import follow, surface_node
@@ -842,6 +842,9 @@ _PROCEDURALS = {
                                               squash=float(n.squash),
                                               squash_frequency=int(n.squash_frequency))),
     "TEX_GRADIENT": (GradientTexture, lambda n: dict(gradient_type=n.gradient_type)),
+    "TEX_MAGIC": (MagicTexture, lambda n: dict(turbulence_depth=int(n.turbulence_depth))),
+    "TEX_WHITE_NOISE": (WhiteNoiseTexture,
+                        lambda n: dict(dimensions=int(n.noise_dimensions[0]))),
     "TEX_VORONOI": (VoronoiTexture, lambda n: dict(dimensions=int(n.voronoi_dimensions[0]),
                                                   feature=n.feature, distance=n.distance,
                                                   normalize=bool(n.normalize))),

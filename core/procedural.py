@@ -1,6 +1,7 @@
 """Procedural textures as Cycles evaluates them (kernel/svm): Noise (noisetex.h, over
 `core.noise`), Voronoi (voronoi.h, over `core.voronoi`), Checker (checker.h), Brick
-(brick.h), Gradient (gradient.h) and Wave (wave.h).
+(brick.h), Gradient (gradient.h), Wave (wave.h), Magic (magic.h) and White Noise
+(white_noise.h).
 
 A procedural texture sits in the scene's texture list beside the images and reads its
 vectors the same way (the render UV map, a named one, the Object or Generated
@@ -336,3 +337,82 @@ class BrickTexture(Procedural):
         c1, c2, m = (np.asarray(c, np.float64) for c in (self.color1, self.color2, self.mortar))
         bricks = np.where(f != 1.0, (1.0 - tint) * c1 + tint * c2, c1)
         return bricks * (1.0 - f) + m * f
+
+
+@dataclasses.dataclass
+class MagicTexture(Procedural):
+    """Fac is the colour's average."""
+    turbulence_depth: int = 2
+    scale: float = 5.0
+    distortion: float = 1.0
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        turn = float(np.float32(2.0 * np.pi))           # Cycles' M_2PI_F
+        p = np.fmod(self.mapped(vectors), turn)
+        px, py, pz = p[:, 0], p[:, 1], p[:, 2]
+        k, dist, n = 5.0 * self.scale, self.distortion, int(self.turbulence_depth)
+        x = np.sin((px + py + pz) * k)
+        y = np.cos((-px + py - pz) * k)
+        z = -np.cos((-px - py + pz) * k)
+        if n > 0:       # each level turns one of the three, as Cycles' svm_magic
+            x, y, z = x * dist, y * dist, z * dist
+            y = -np.cos(x - y + z) * dist
+        if n > 1:
+            x = np.cos(x - y - z) * dist
+        if n > 2:
+            z = np.sin(-x - y - z) * dist
+        if n > 3:
+            x = -np.cos(-x + y - z) * dist
+        if n > 4:
+            y = -np.sin(-x + y + z) * dist
+        if n > 5:
+            y = -np.cos(-x + y + z) * dist
+        if n > 6:
+            x = np.cos(x + y + z) * dist
+        if n > 7:
+            z = np.sin(x + y - z) * dist
+        if n > 8:
+            x = -np.cos(-x - y + z) * dist
+        if n > 9:
+            y = -np.sin(x - y + z) * dist
+        if dist != 0.0:
+            x, y, z = x / (2.0 * dist), y / (2.0 * dist), z / (2.0 * dist)
+        return np.stack([0.5 - x, 0.5 - y, 0.5 - z], axis=-1)
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        return self.lookup(vectors).mean(axis=-1)
+
+
+@dataclasses.dataclass
+class WhiteNoiseTexture(Procedural):
+    """A hash of the vector's float32 bits (and W's): the same numbers as Cycles only
+    where the coordinates are the same to the bit, else the same distribution."""
+    dimensions: int = 3
+    w: float = 0.0
+
+    def _keys(self, vectors: np.ndarray) -> list:
+        v = self.mapped(vectors).astype(np.float32)
+        w = np.full(v.shape[0], self.w, np.float32)
+        return {1: [w], 2: [v[:, 0], v[:, 1]], 3: [v[:, 0], v[:, 1], v[:, 2]],
+                4: [v[:, 0], v[:, 1], v[:, 2], w]}[self.dimensions]
+
+    def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
+        return _hash_unit(*self._keys(vectors))
+
+    def lookup(self, vectors: np.ndarray) -> np.ndarray:
+        """hash_floatN_to_float3: the value and two more hashes (with 1 and 2 appended,
+        or for 4D the components turned round)."""
+        keys = self._keys(vectors)
+        if len(keys) == 4:
+            x, y, z, w = keys
+            parts = [(x, y, z, w), (z, x, w, y), (w, z, y, x)]
+        else:
+            one = np.ones_like(keys[0])
+            parts = [tuple(keys), (*keys, one), (*keys, 2 * one)]
+        return np.stack([_hash_unit(*p) for p in parts], axis=-1)
+
+
+def _hash_unit(*keys) -> np.ndarray:
+    """hash_floatN_to_float: lookup3 of the keys' float32 bits, to [0, 1] in float32."""
+    h = noise.hash_uint(*(noise.float_bits(k) for k in keys))
+    return (h.astype(np.float32) * np.float32(1.0 / 4294967296.0)).astype(np.float64)

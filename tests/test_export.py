@@ -348,8 +348,8 @@ def test_linked_input_and_ignored_principled_features_warn():
     add_camera()
     mat, node = bsdf_material("Textured", "ShaderNodeBsdfPrincipled", distribution="GGX",
                               **{"Base Color": (0.1, 0.5, 0.9, 1), "Coat Weight": 0.5})
-    tex = mat.node_tree.nodes.new("ShaderNodeTexMagic")
-    mat.node_tree.links.new(tex.outputs["Color"], node.inputs["Base Color"])
+    tex = mat.node_tree.nodes.new("ShaderNodeTexGabor")
+    mat.node_tree.links.new(tex.outputs[0], node.inputs["Base Color"])
     cube().data.materials.append(mat)
     with pytest.warns(ExportWarning) as record:
         scene = export()

@@ -1,6 +1,7 @@
-"""Procedural textures: Cycles' Noise, Voronoi, Checker, Brick, Gradient and Wave Textures,
-value for value against Blender's own evaluation of the nodes (Geometry Nodes runs the
-same code as Cycles), on materials against Cycles' renders, and at the extremes."""
+"""Procedural textures: Cycles' Noise, Voronoi, Checker, Brick, Gradient, Wave, Magic and
+White Noise Textures, value for value against Blender's own evaluation of the nodes
+(Geometry Nodes runs the same code as Cycles), on materials against Cycles' renders, and
+at the extremes."""
 import itertools
 
 import bpy
@@ -8,8 +9,8 @@ import numpy as np
 import pytest
 
 from tessera.core.procedural import (GRADIENT_TYPES, NOISE_TYPES, BrickTexture, CheckerTexture,
-                                     GradientTexture, NoiseTexture, VoronoiTexture,
-                                     WaveTexture)
+                                     GradientTexture, MagicTexture, NoiseTexture,
+                                     VoronoiTexture, WaveTexture, WhiteNoiseTexture)
 from tessera.core.voronoi import FEATURES, METRICS
 
 DIMENSIONS = ("1D", "2D", "3D", "4D")
@@ -36,7 +37,7 @@ def blender_texture(points: np.ndarray, node_type: str, node_settings: dict, inp
               next(s for s in texture.inputs if s.identifier == "Vector"))
     geometry = nodes.new("NodeGroupInput").outputs[0]
     fac_socket = next(s for s in texture.outputs
-                      if s.name in ("Fac", "Factor", "Distance" if node_settings.get(
+                      if s.name in ("Fac", "Factor", "Value", "Distance" if node_settings.get(
                           "feature") != "N_SPHERE_RADIUS" else "Radius"))
     # (a Voronoi's edge and radius features have no Color: then it reads as black)
     color_socket = next((s for s in texture.outputs if s.name == "Color" and s.enabled), None)
@@ -117,6 +118,13 @@ OTHERS += [(f"brick-{label}", "ShaderNodeTexBrick", settings,
                ("default", {}, 0.1), ("sharp", {}, 0.0),
                ("squashed", dict(offset=0.3, offset_frequency=3, squash=0.6,
                                  squash_frequency=2), 0.5))]
+OTHERS += [(f"magic-{depth}", "ShaderNodeTexMagic", dict(turbulence_depth=depth),
+            dict(Scale=1.3, Distortion=distortion),
+            lambda depth=depth, distortion=distortion: MagicTexture(
+                turbulence_depth=depth, scale=1.3, distortion=distortion))
+           for depth, distortion in ((0, 1.0), (2, 1.0), (5, 2.5), (10, 1.5), (3, 1.8))]
+OTHERS += [(f"white-noise-{d}", "ShaderNodeTexWhiteNoise", dict(noise_dimensions=d), dict(W=0.37),
+            lambda d=d: WhiteNoiseTexture(dimensions=int(d[0]), w=0.37)) for d in DIMENSIONS]
 VORONOI = [(d, feature, "EUCLIDEAN") for d in DIMENSIONS for feature in FEATURES]
 VORONOI += [("3D", feature, metric) for feature in ("F1", "F2", "SMOOTH_F1")
             for metric in METRICS[1:]] + [("2D", "F1", "MINKOWSKI")]
@@ -144,7 +152,7 @@ def test_other_procedural_textures_equal_blenders_own(case):
     agree = np.abs(ours_fac - fac) < 1e-4
     assert agree.mean() > 0.99, agree.mean()
     np.testing.assert_allclose(ours_color[agree], color[agree], atol=1e-4)
-    if "-1D-" not in case[0]:                           # (1D reads W alone)
+    if "1D" not in case[0]:                             # (1D reads W alone)
         assert fac.std() > 0.02                         # the texture varies
 
 
@@ -246,11 +254,18 @@ def _brick_wall(tree, bsdf):
     tree.links.new(bricks.outputs[1], bsdf.inputs["Roughness"])
 
 
+def _magic_colour(tree, bsdf):
+    magic = tree.nodes.new("ShaderNodeTexMagic")
+    magic.turbulence_depth = 4
+    magic.inputs["Scale"].default_value = 1.2
+    tree.links.new(magic.outputs["Color"], bsdf.inputs["Base Color"])
+
+
 WIRINGS = {"generated-colour-roughness": _generated_colour_and_roughness,
            "uv-mapping-2d": _uv_mapped_2d, "object-ridged-metallic": _object_ridged_metal,
            "checker": _checker_colour, "wave-and-gradient": _wave_and_gradient,
            "voronoi-cells": _voronoi_cells, "voronoi-cracks": _voronoi_cracks,
-           "brick-wall": _brick_wall}
+           "brick-wall": _brick_wall, "magic": _magic_colour}
 
 
 @pytest.mark.parametrize("wiring", list(WIRINGS))
@@ -417,6 +432,8 @@ def test_procedural_textures_stay_finite_at_the_extremes(monkeypatch, compiled):
                 VoronoiTexture(dimensions=4, feature="DISTANCE_TO_EDGE", detail=3.0),
                 CheckerTexture(scale=1e20), BrickTexture(scale=1e20, row_height=0.0),
                 GradientTexture(gradient_type="RADIAL"),
+                MagicTexture(scale=1e20, turbulence_depth=10),
+                WhiteNoiseTexture(dimensions=4),
                 WaveTexture(distortion=1.0, scale=1e10, detail=15.0)]
     with warnings.catch_warnings():
         warnings.simplefilter("error")
