@@ -594,6 +594,12 @@ class _MaterialTable:
             self.textures.append(make())
         return self._texture_index[key]
 
+    def forget_textures_from(self, count: int) -> None:
+        """Drop the textures made after the first `count`: those of a graph that was
+        given up, which nothing reads."""
+        del self.textures[count:]
+        self._texture_index = {k: i for k, i in self._texture_index.items() if i < count}
+
     def id_of(self, mat, holdout: bool = False) -> int:
         if holdout:
             key, make = "<holdout>", lambda: dict(default_material("holdout"), base_color=(0, 0, 0))
@@ -662,11 +668,13 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
         sock = node.inputs.get(sock_name)
         if sock is None or follow(sock) is None:
             continue
+        made = len(table.textures)
         try:
             graph = _socket_graph(mat_name, sock, table, log)
         except _Unsupported as e:
             log(f"material {mat_name!r}: {sock_name} of {node.name!r}: {e}; using the "
                 "socket default value")
+            table.forget_textures_from(made)
             constants[sock_name] = None
             continue
         if shader_graph.texture_indices(graph):

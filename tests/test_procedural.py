@@ -374,6 +374,7 @@ def test_a_procedural_input_is_folded_or_reported(tmp_path):
     said = [w for w in scene.warnings if "Scale varying" in w]
     assert len(said) == 1 and "Base Color" in said[0], scene.warnings
     assert not scene.materials.graphs[0]
+    assert not scene.textures           # the image read for the given-up graph is dropped
 
 
 def test_a_geometry_position_drives_a_texture_as_in_cycles(tmp_path):
