@@ -406,15 +406,19 @@ def _chain_ramp(nodes, links, tex, bsdf):
     links.new(ramp.outputs["Color"], bsdf.inputs["Base Color"])
 
 
-def _chain_roughness(nodes, links, tex, bsdf):
-    # a roughness map (non-colour data) remapped to 0.2-0.8 on a white metal
+def _data_map(tex, bsdf, target: str, low: float, high: float, **inputs):
+    """The texture as non-colour data, remapped to [low, high] into the BSDF's `target`;
+    the BSDF's other `inputs` set."""
     tex.image.colorspace_settings.name = "Non-Color"
-    bsdf.inputs["Base Color"].default_value = (0.95, 0.95, 0.95, 1)
-    bsdf.inputs["Metallic"].default_value = 1.0
-    mr = nodes.new("ShaderNodeMapRange")
-    mr.inputs["To Min"].default_value, mr.inputs["To Max"].default_value = 0.2, 0.8
-    links.new(tex.outputs["Color"], mr.inputs["Value"])
-    links.new(mr.outputs["Result"], bsdf.inputs["Roughness"])
+    for name, value in inputs.items():
+        bsdf.inputs[name.replace("_", " ")].default_value = value
+    tree = bsdf.id_data
+    tree.links.new(remapped(tree, tex.outputs["Color"], low, high), bsdf.inputs[target])
+
+
+def _chain_roughness(nodes, links, tex, bsdf):
+    # a roughness map remapped to 0.2-0.8 on a white metal
+    _data_map(tex, bsdf, "Roughness", 0.2, 0.8, Base_Color=(0.95, 0.95, 0.95, 1), Metallic=1.0)
 
 
 def _chain_metallic(nodes, links, tex, bsdf):
@@ -429,15 +433,10 @@ def _chain_metallic(nodes, links, tex, bsdf):
 
 
 def _chain_specular_level(nodes, links, tex, bsdf):
-    # a specular map (non-colour) remapped to levels 0.7-1.0 on a black plastic: its F0
-    # 1.4-2x the default's, so that a level read at its default 0.5 is far off
-    tex.image.colorspace_settings.name = "Non-Color"
-    bsdf.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1)
-    bsdf.inputs["Roughness"].default_value = 0.3
-    mr = nodes.new("ShaderNodeMapRange")
-    mr.inputs["To Min"].default_value, mr.inputs["To Max"].default_value = 0.7, 1.0
-    links.new(tex.outputs["Color"], mr.inputs["Value"])
-    links.new(mr.outputs["Result"], bsdf.inputs["Specular IOR Level"])
+    # a specular map remapped to levels 0.7-1.0 on a black plastic: its F0 1.4-2x the
+    # default's, so that a level read at its default 0.5 is far off
+    _data_map(tex, bsdf, "Specular IOR Level", 0.7, 1.0, Base_Color=(0.0, 0.0, 0.0, 1),
+              Roughness=0.3)
 
 
 def _chain_hsv(nodes, links, tex, bsdf):
