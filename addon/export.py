@@ -679,6 +679,10 @@ def _input_graphs(mat_name: str, node, table: "_MaterialTable", log) -> tuple[di
             continue
         if shader_graph.texture_indices(graph):
             graphs[key] = graph
+        elif shader_graph.contains(graph, lambda g: isinstance(g, shader_graph.Coordinates)):
+            log(f"material {mat_name!r}: {sock_name} of {node.name!r}: coordinates straight "
+                "into a shader input are not supported; using the socket default value")
+            constants[sock_name] = None
         elif key == "normal":
             # a constant height bumps nothing; a normal map of one colour: flat (0.5, 0.5,
             # 1) changes nothing, another tilts every normal alike (Tessera does not)
@@ -716,20 +720,27 @@ def _socket_graph(mat_name: str, sock, table, log):
             raise _Unsupported(f"Image Texture {node.name!r} output {out.name!r}")
         if node.image is None:
             raise _Unsupported(f"Image Texture {node.name!r} has no image")
-        return shader_graph.Texture(_image_texture(mat_name, node, table, log), out.name)
+        vector = _vector_graph(mat_name, node, table, log)
+        return shader_graph.Texture(_image_texture(mat_name, node, table, log, vector is not None),
+                                    out.name, vector)
     if t in _PROCEDURALS:
         if t == "TEX_VORONOI" and out.name not in ("Distance", "Color", "Radius"):
             raise _Unsupported(f"Voronoi Texture {node.name!r} output {out.name!r}")
         if t == "TEX_VORONOI" and (out.name == "Radius") != (node.feature == "N_SPHERE_RADIUS"):
             return shader_graph.Constant((0.0,))    # an output this feature leaves at 0
-        return shader_graph.Texture(_procedural_texture(mat_name, node, table, log),
-                                    "Color" if out.name == "Color" else "Fac")
+        vector = _vector_graph(mat_name, node, table, log)
+        return shader_graph.Texture(
+            _procedural_texture(mat_name, node, table, log, vector is not None),
+            "Color" if out.name == "Color" else "Fac", vector)
     if t == "RGB":
         return shader_graph.Constant(tuple(float(x) for x in out.default_value[:3]))
     if t == "VALUE":
         return shader_graph.Constant((float(out.default_value),))
     if t in ("MIX", "MIX_RGB"):
         legacy = t == "MIX_RGB"
+        if not legacy and node.data_type == "VECTOR" and node.factor_mode == "UNIFORM":
+            return shader_graph.MixVector(inp("Factor_Float"), inp("A_Vector"),
+                                          inp("B_Vector"), bool(node.clamp_factor))
         if not legacy and node.data_type not in ("RGBA", "FLOAT"):
             raise _Unsupported(f"Mix {node.name!r} of type {node.data_type}")
         if legacy or node.data_type == "RGBA":
@@ -792,6 +803,37 @@ def _socket_graph(mat_name: str, sock, table, log):
         normal = inp("Normal") if normal is not None and follow(normal) is not None else None
         return shader_graph.Bump(inp("Height"), _number_or_graph(inp("Strength")),
                                  _number_or_graph(inp("Distance")), bool(node.invert), normal)
+    if t == "TEX_COORD" and out.name in ("UV", "Object", "Generated"):
+        if out.name == "Object" and node.object is not None:
+            log(f"material {mat_name!r}: Texture Coordinate {node.name!r} reads object "
+                f"{node.object.name!r}'s space; the shaded object's own is used")
+        return shader_graph.Coordinates(out.name)
+    if t == "UVMAP":
+        return shader_graph.Coordinates("UV", node.uv_map)
+    if t == "NEW_GEOMETRY" and out.name == "Position":
+        return shader_graph.Coordinates("Position")
+    if t == "MAPPING":
+        v = {}
+        for key in ("Location", "Rotation", "Scale"):
+            s = node.inputs.get(key)
+            if s is not None and follow(s) is not None:
+                raise _Unsupported(f"Mapping {node.name!r} with a linked {key}")
+            v[key] = np.array(s.default_value, np.float64) if s is not None else None
+        rotation = (np.eye(3) if v["Rotation"] is None
+                    else np.array(mathutils.Euler(v["Rotation"]).to_matrix(), np.float64))
+        return shader_graph.MappingVector(
+            inp("Vector"), node.vector_type, rotation,
+            v["Scale"] if v["Scale"] is not None else np.ones(3),
+            v["Location"] if v["Location"] is not None else np.zeros(3))
+    if t == "VECT_MATH":
+        if node.operation not in shader_graph.VECTOR_OPS or out.name != "Vector":
+            raise _Unsupported(f"Vector Math {node.name!r} operation {node.operation}")
+        a, b, c = (_socket_graph(mat_name, node.inputs[k], table, log) for k in range(3))
+        scale = node.inputs.get("Scale")
+        if scale is not None and follow(scale) is not None:
+            raise _Unsupported(f"Vector Math {node.name!r} with a linked Scale")
+        return shader_graph.VectorMath(node.operation, a, b, c,
+                                       float(scale.default_value) if scale is not None else 1.0)
     raise _Unsupported(f"{t} node {node.name!r} is not supported")
 
 
@@ -804,8 +846,10 @@ def _number_or_graph(graph):
     return float(v[0] if v.size == 1 else shader_graph.as_value(v[None])[0])
 
 
-def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
-    """Index in the scene's textures of an Image Texture node (its image read once)."""
+def _image_texture(mat_name: str, node, table: "_MaterialTable", log,
+                   given_vectors: bool = False) -> int:
+    """Index in the scene's textures of an Image Texture node (its image read once);
+    `given_vectors`: its Vector is a graph of its own (_vector_graph), read as is."""
     owner = f"material {mat_name!r}"
     _report_texture_mapping(owner, node, log)
     if node.projection != "FLAT":
@@ -815,7 +859,8 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
     if interpolation not in INTERPOLATIONS:
         log(f"{owner}: Image Texture {node.name!r} {interpolation} interpolation is read as Linear")
         interpolation = "Linear"
-    rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log)
+    rotation, scale, location, uv_map, coordinates = (
+        _given(given_vectors) or _uv_mapping(owner, node, log))
     image = node.image
     user = node.image_user
     key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
@@ -863,9 +908,10 @@ _PROCEDURALS = {
 }
 
 
-def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log) -> int:
+def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log,
+                        given_vectors: bool = False) -> int:
     """Index in the scene's textures of a procedural texture node (its inputs other than
-    the Vector constant)."""
+    the Vector constant); `given_vectors` as for _image_texture."""
     owner = f"material {mat_name!r}"
     cls, properties = _PROCEDURALS[node.type]
     settings = properties(node)
@@ -884,7 +930,8 @@ def _procedural_texture(mat_name: str, node, table: "_MaterialTable", log) -> in
         settings[sock.identifier.lower().replace(" ", "_")] = (
             tuple(float(x) for x in value[:3]) if value.size > 1 else float(value[0]))
     _report_texture_mapping(owner, node, log)
-    rotation, scale, location, uv_map, coordinates = _uv_mapping(owner, node, log, "Generated")
+    rotation, scale, location, uv_map, coordinates = (
+        _given(given_vectors) or _uv_mapping(owner, node, log, "Generated"))
     key = (node.type, tuple(sorted(settings.items())), rotation.tobytes(), scale.tobytes(),
            location.tobytes(), uv_map, coordinates)
     return table.texture_id(key, lambda: cls(
@@ -900,6 +947,45 @@ def _report_texture_mapping(owner: str, node, log) -> None:
             or m.use_min or m.use_max):
         log(f"{owner}: the Texture Mapping of {node.name!r} (node sidebar) is ignored; "
             "a Mapping node is read")
+
+
+def _given(given_vectors: bool):
+    """A texture's own mapping when a vector graph feeds it: none, the vectors as given."""
+    return (np.eye(3), np.ones(3), np.zeros(3), "", "Vector") if given_vectors else None
+
+
+def _simple_vector(tex) -> bool:
+    """Whether a texture's Vector is a coordinate output, alone or through one Mapping
+    node of constant POINT settings: what the texture's own mapping holds."""
+    src = follow(tex.inputs["Vector"])
+    if src is None:
+        return True
+    node, sock = src
+    if node.type == "MAPPING" and not node.mute:
+        if node.vector_type != "POINT" or any(
+                follow(s) is not None for s in node.inputs if s.name != "Vector"):
+            return False
+        src = follow(node.inputs["Vector"])
+        if src is None:
+            return True
+        node, sock = src
+    return ((node.type == "TEX_COORD" and sock.name in ("UV", "Object", "Generated")
+             and node.object is None)
+            or node.type == "UVMAP" or (node.type == "NEW_GEOMETRY" and sock.name == "Position"))
+
+
+def _vector_graph(mat_name: str, tex, table, log):
+    """The graph of a texture's Vector where it is more than _simple_vector's (vector
+    maths, a mix with another texture's colour, Mapping of other kinds), or None (then
+    _uv_mapping reads it, and reports what it cannot)."""
+    if _simple_vector(tex):
+        return None
+    made = len(table.textures)
+    try:
+        return _socket_graph(mat_name, tex.inputs["Vector"], table, log)
+    except _Unsupported:
+        table.forget_textures_from(made)
+        return None
 
 
 def _uv_mapping(owner: str, tex, log, default: str = "UV"):

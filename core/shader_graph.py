@@ -104,19 +104,23 @@ class Constant:
 @dataclasses.dataclass
 class Texture:
     """An output of one of the scene's textures: an image's Color or Alpha, or a
-    procedural texture's (core/procedural.py) Color or Fac."""
+    procedural texture's (core/procedural.py) Color or Fac. `vector`: a graph of the
+    vectors it reads (a noise-distorted UV, vector maths), or None for the texture's own
+    coordinates."""
     texture: int                    # index into the scene's textures
     output: str = "Color"           # or "Alpha", "Fac"
+    vector: object = None
 
     def evaluate(self, ctx: Context) -> np.ndarray:
-        key = (self.texture, self.output)
+        key = (self.texture, self.output, None if self.vector is None else id(self.vector))
         if key not in ctx.memo:
             tex = ctx.textures[self.texture]
-            vectors = ctx.uv_of(tex)
+            vectors = ctx.uv_of(tex) if self.vector is None else as_color(
+                self.vector.evaluate(ctx))
             outputs = getattr(tex, "lookup_outputs", None)   # both from one evaluation
             if outputs is not None and self.output in ("Fac", "Color"):
                 for output, values in outputs(vectors).items():
-                    ctx.memo[(self.texture, output)] = values.astype(np.float64)
+                    ctx.memo[(self.texture, output) + key[2:]] = values.astype(np.float64)
                 return ctx.memo[key]
             if self.output == "Alpha":
                 values = tex.lookup_alpha(vectors)
@@ -126,6 +130,90 @@ class Texture:
                 values = tex.lookup(vectors)
             ctx.memo[key] = values.astype(np.float64)   # (never changed in place)
         return ctx.memo[key]
+
+
+@dataclasses.dataclass
+class Coordinates:
+    """A Texture Coordinate, UV Map or Geometry output as a vector (n, 3): UV (u, v, 0)
+    of the render map or a named one, Object, Generated, or Position (world)."""
+    kind: str = "UV"
+    uv_map: str = ""
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        source = {"Object": ctx.object_coords, "Generated": ctx.generated,
+                  "Position": ctx.position}.get(self.kind)
+        if source is not None:
+            return source
+        uv = ctx.uv_sets.get(self.uv_map, ctx.uv) if self.uv_map else ctx.uv
+        return np.concatenate([uv, np.zeros((uv.shape[0], 1))], axis=1)
+
+
+@dataclasses.dataclass
+class MappingVector:
+    """The Mapping node (Cycles' svm_mapping): POINT R (v s) + L, TEXTURE its inverse,
+    VECTOR R (v s), NORMAL normalize(R (v / s)); R from the Euler rotation."""
+    vector: object
+    kind: str = "POINT"
+    rotation: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+    scale: np.ndarray = dataclasses.field(default_factory=lambda: np.ones(3))
+    location: np.ndarray = dataclasses.field(default_factory=lambda: np.zeros(3))
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        v = as_color(self.vector.evaluate(ctx))
+        r = np.asarray(self.rotation, np.float64)
+        scale = np.asarray(self.scale, np.float64)
+        inverse = np.where(scale != 0, 1.0 / np.where(scale != 0, scale, 1.0), 0.0)
+        if self.kind == "TEXTURE":          # (Cycles' safe_divide: 0 for a 0 scale)
+            return ((v - self.location) @ r) * inverse
+        if self.kind == "NORMAL":
+            return _unit((v * inverse) @ r.T, np.zeros_like(v))
+        out = (v * scale) @ r.T
+        return out + self.location if self.kind == "POINT" else out
+
+
+VECTOR_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE", "NORMALIZE", "ABSOLUTE",
+              "MINIMUM", "MAXIMUM", "FLOOR", "FRACTION", "SINE", "COSINE", "MULTIPLY_ADD")
+
+
+@dataclasses.dataclass
+class VectorMath:
+    """Vector Math's vector operations (Cycles' svm_vector_math)."""
+    op: str
+    a: object
+    b: object
+    c: object
+    scale: float = 1.0
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        a = as_color(self.a.evaluate(ctx))
+        b, c = as_color(self.b.evaluate(ctx)), as_color(self.c.evaluate(ctx))
+        op = self.op
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if op == "DIVIDE":          # Cycles' safe_divide: 0 where b is 0
+                return np.where(b != 0, a / np.where(b != 0, b, 1.0), 0.0)
+            return {"ADD": lambda: a + b, "SUBTRACT": lambda: a - b,
+                    "MULTIPLY": lambda: a * b, "SCALE": lambda: a * self.scale,
+                    "NORMALIZE": lambda: _unit(a, np.zeros_like(a)),
+                    "ABSOLUTE": lambda: np.abs(a), "MINIMUM": lambda: np.minimum(a, b),
+                    "MAXIMUM": lambda: np.maximum(a, b), "FLOOR": lambda: np.floor(a),
+                    "FRACTION": lambda: a - np.floor(a), "SINE": lambda: np.sin(a),
+                    "COSINE": lambda: np.cos(a), "MULTIPLY_ADD": lambda: a * b + c}[op]()
+
+
+@dataclasses.dataclass
+class MixVector:
+    """Mix in VECTOR mode with a uniform factor: a + f (b - a)."""
+    factor: object
+    a: object
+    b: object
+    clamp_factor: bool = True
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        f = as_value(self.factor.evaluate(ctx))
+        if self.clamp_factor:
+            f = np.clip(f, 0.0, 1.0)
+        a, b = as_color(self.a.evaluate(ctx)), as_color(self.b.evaluate(ctx))
+        return a + f[:, None] * (b - a)
 
 
 @dataclasses.dataclass
@@ -564,8 +652,7 @@ def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Con
                for name, v in (scene.uv_sets or {}).items()}
     ctx = Context(uv, textures, uv_sets)
     world = interpolated(w, scene.positions.take(tri, axis=0))
-    if any(getattr(t, "coordinates", "UV") == "Position" for t in textures):
-        ctx.position = world
+    ctx.position = world
     if scene.object_to_local is not None and scene.object_ids is not None:
         obj = scene.object_ids[tri]
         m = scene.object_to_local[obj]

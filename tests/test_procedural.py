@@ -441,3 +441,73 @@ def test_procedural_textures_stay_finite_at_the_extremes(monkeypatch, compiled):
         for texture in textures:
             assert np.isfinite(texture.lookup_value(vectors)).all(), texture
             assert np.isfinite(texture.lookup(vectors)).all(), texture
+
+
+# --------------------------------------------------------------------------- vectors
+
+def _noise_distorted_uvs(tree, bsdf):
+    # the classic: the UV mixed a little with a noise's colour, into the image's Vector
+    noise, mix = tree.nodes.new("ShaderNodeTexNoise"), tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "VECTOR"
+    mix.inputs["Factor"].default_value = 0.15
+    noise.inputs["Scale"].default_value = 3.0
+    uv = tree.nodes["Texture Coordinate"].outputs["UV"]
+    tree.links.new(uv, noise.inputs["Vector"])
+    tree.links.new(uv, next(s for s in mix.inputs if s.identifier == "A_Vector"))
+    tree.links.new(noise.outputs["Color"], next(s for s in mix.inputs if s.identifier == "B_Vector"))
+    image = tree.nodes["Image Texture"]
+    tree.links.new(next(s for s in mix.outputs if s.identifier == "Result_Vector"),
+                   image.inputs["Vector"])
+    tree.links.new(image.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+def _vector_maths_into_voronoi(tree, bsdf):
+    # Object coordinates scaled, offset and taken through a TEXTURE Mapping into a Voronoi
+    scale, add = tree.nodes.new("ShaderNodeVectorMath"), tree.nodes.new("ShaderNodeVectorMath")
+    scale.operation, add.operation = "SCALE", "ADD"
+    scale.inputs["Scale"].default_value = 2.5
+    add.inputs[1].default_value = (0.3, -0.2, 0.7)
+    mapping = tree.nodes.new("ShaderNodeMapping")
+    mapping.vector_type = "TEXTURE"
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.6)
+    mapping.inputs["Scale"].default_value = (1.3, 0.8, 1.0)
+    cells = tree.nodes.new("ShaderNodeTexVoronoi")
+    tree.links.new(tree.nodes["Texture Coordinate"].outputs["Object"], scale.inputs[0])
+    tree.links.new(scale.outputs["Vector"], add.inputs[0])
+    tree.links.new(add.outputs["Vector"], mapping.inputs["Vector"])
+    tree.links.new(mapping.outputs["Vector"], cells.inputs["Vector"])
+    tree.links.new(cells.outputs["Color"], bsdf.inputs["Base Color"])
+
+
+VECTOR_WIRINGS = {"noise-distorted-uvs": _noise_distorted_uvs,
+                  "vector-maths-into-voronoi": _vector_maths_into_voronoi}
+
+
+@pytest.mark.parametrize("wiring", list(VECTOR_WIRINGS))
+def test_a_texture_vector_from_other_nodes_agrees_with_cycles(tmp_path, wiring):
+    # the Vector is a graph of its own; with the texture's plain coordinates in its place
+    # the image is far off
+    import dataclasses
+    from tessera.addon import export
+    from test_textures import differences_from_cycles
+    path = noise_plane_blend(tmp_path, VECTOR_WIRINGS[wiring])
+    scene = export.export_file(path)
+    assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    graph = scene.materials.graphs[0]["base_color"]
+    assert graph.vector is not None
+    plain = dataclasses.replace(scene, materials=dataclasses.replace(
+        scene.materials, graphs=[{"base_color": dataclasses.replace(graph, vector=None)}]))
+    rel, wrong = differences_from_cycles(path, scene, plain)
+    assert rel < 0.01, rel
+    assert wrong > 5 * rel, (wrong, rel)
+
+
+def test_coordinates_straight_into_a_shader_input_are_reported(tmp_path):
+    from tessera.addon import export
+
+    def wire(tree, bsdf):
+        tree.links.new(tree.nodes["Texture Coordinate"].outputs["Generated"],
+                       bsdf.inputs["Base Color"])
+    scene = export.export_file(noise_plane_blend(tmp_path, wire))
+    assert any("coordinates straight" in w for w in scene.warnings), scene.warnings
+    assert not scene.materials.graphs[0]
