@@ -739,8 +739,8 @@ def _socket_graph(mat_name: str, sock, table, log):
     if t in ("MIX", "MIX_RGB"):
         legacy = t == "MIX_RGB"
         if not legacy and node.data_type == "VECTOR" and node.factor_mode == "UNIFORM":
-            return shader_graph.MixVector(inp("Factor_Float"), inp("A_Vector"),
-                                          inp("B_Vector"), bool(node.clamp_factor))
+            return shader_graph.MixValue(inp("Factor_Float"), inp("A_Vector"), inp("B_Vector"),
+                                         bool(node.clamp_factor), vector=True)
         if not legacy and node.data_type not in ("RGBA", "FLOAT"):
             raise _Unsupported(f"Mix {node.name!r} of type {node.data_type}")
         if legacy or node.data_type == "RGBA":

@@ -201,22 +201,6 @@ class VectorMath:
 
 
 @dataclasses.dataclass
-class MixVector:
-    """Mix in VECTOR mode with a uniform factor: a + f (b - a)."""
-    factor: object
-    a: object
-    b: object
-    clamp_factor: bool = True
-
-    def evaluate(self, ctx: Context) -> np.ndarray:
-        f = as_value(self.factor.evaluate(ctx))
-        if self.clamp_factor:
-            f = np.clip(f, 0.0, 1.0)
-        a, b = as_color(self.a.evaluate(ctx)), as_color(self.b.evaluate(ctx))
-        return a + f[:, None] * (b - a)
-
-
-@dataclasses.dataclass
 class Mix:
     """Mix (colour) and the legacy MixRGB: svm_mix_* of Cycles' color_util.h."""
     blend: str
@@ -263,18 +247,20 @@ class Mix:
 
 @dataclasses.dataclass
 class MixValue:
-    """Mix of data type Float: a + t (b - a)."""
+    """Mix of data type Float, or (`vector`) Vector with a uniform factor: a + t (b - a)."""
     factor: object
     a: object
     b: object
     clamp_factor: bool = True
+    vector: bool = False
 
     def evaluate(self, ctx: Context) -> np.ndarray:
         t = as_value(self.factor.evaluate(ctx))
         if self.clamp_factor:
             t = np.clip(t, 0.0, 1.0)
-        a, b = as_value(self.a.evaluate(ctx)), as_value(self.b.evaluate(ctx))
-        return a + t * (b - a)
+        read = as_color if self.vector else as_value
+        a, b = read(self.a.evaluate(ctx)), read(self.b.evaluate(ctx))
+        return a + (t[:, None] if self.vector else t) * (b - a)
 
 
 @dataclasses.dataclass
