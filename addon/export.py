@@ -825,8 +825,14 @@ def _socket_graph(mat_name: str, sock, table, log):
             inp("Vector"), node.vector_type, rotation,
             v["Scale"] if v["Scale"] is not None else np.ones(3),
             v["Location"] if v["Location"] is not None else np.zeros(3))
+    if t == "SEPXYZ":
+        return shader_graph.SeparateXYZ(inp("Vector"), "XYZ".index(out.name))
+    if t == "COMBXYZ":
+        return shader_graph.CombineXYZ(inp("X"), inp("Y"), inp("Z"))
     if t == "VECT_MATH":
-        if node.operation not in shader_graph.VECTOR_OPS or out.name != "Vector":
+        gives_value = node.operation in ("LENGTH", "DOT_PRODUCT", "DISTANCE")
+        if (node.operation not in shader_graph.VECTOR_OPS
+                or out.name != ("Value" if gives_value else "Vector")):
             raise _Unsupported(f"Vector Math {node.name!r} operation {node.operation}")
         a, b, c = (_socket_graph(mat_name, node.inputs[k], table, log) for k in range(3))
         scale = node.inputs.get("Scale")

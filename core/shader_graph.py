@@ -172,7 +172,8 @@ class MappingVector:
 
 
 VECTOR_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE", "NORMALIZE", "ABSOLUTE",
-              "MINIMUM", "MAXIMUM", "FLOOR", "FRACTION", "SINE", "COSINE", "MULTIPLY_ADD")
+              "MINIMUM", "MAXIMUM", "FLOOR", "FRACTION", "SINE", "COSINE", "MULTIPLY_ADD",
+              "LENGTH", "DOT_PRODUCT", "DISTANCE")      # (the last three give a value)
 
 
 @dataclasses.dataclass
@@ -191,6 +192,12 @@ class VectorMath:
         with np.errstate(divide="ignore", invalid="ignore"):
             if op == "DIVIDE":          # Cycles' safe_divide: 0 where b is 0
                 return np.where(b != 0, a / np.where(b != 0, b, 1.0), 0.0)
+            if op == "LENGTH":
+                return np.sqrt((a * a).sum(-1))
+            if op == "DOT_PRODUCT":
+                return (a * b).sum(-1)
+            if op == "DISTANCE":
+                return np.sqrt(((a - b) ** 2).sum(-1))
             return {"ADD": lambda: a + b, "SUBTRACT": lambda: a - b,
                     "MULTIPLY": lambda: a * b, "SCALE": lambda: a * self.scale,
                     "NORMALIZE": lambda: _unit(a, np.zeros_like(a)),
@@ -198,6 +205,25 @@ class VectorMath:
                     "MAXIMUM": lambda: np.maximum(a, b), "FLOOR": lambda: np.floor(a),
                     "FRACTION": lambda: a - np.floor(a), "SINE": lambda: np.sin(a),
                     "COSINE": lambda: np.cos(a), "MULTIPLY_ADD": lambda: a * b + c}[op]()
+
+
+@dataclasses.dataclass
+class SeparateXYZ:
+    vector: object
+    axis: int                       # 0, 1, 2 for X, Y, Z
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        return as_color(self.vector.evaluate(ctx))[:, self.axis]
+
+
+@dataclasses.dataclass
+class CombineXYZ:
+    x: object
+    y: object
+    z: object
+
+    def evaluate(self, ctx: Context) -> np.ndarray:
+        return np.stack([as_value(c.evaluate(ctx)) for c in (self.x, self.y, self.z)], axis=-1)
 
 
 @dataclasses.dataclass

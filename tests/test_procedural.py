@@ -479,8 +479,45 @@ def _vector_maths_into_voronoi(tree, bsdf):
     tree.links.new(cells.outputs["Color"], bsdf.inputs["Base Color"])
 
 
+def _separate_and_combine(tree, bsdf):
+    # a Voronoi over (3 z, a noise's Fac, x) of the Object coordinates: Separate XYZ,
+    # Math and Combine XYZ; its colour through the length of the coordinates' offset
+    coords = tree.nodes["Texture Coordinate"].outputs["Object"]
+    split, join = tree.nodes.new("ShaderNodeSeparateXYZ"), tree.nodes.new("ShaderNodeCombineXYZ")
+    triple, noise = tree.nodes.new("ShaderNodeMath"), tree.nodes.new("ShaderNodeTexNoise")
+    triple.operation, triple.inputs[1].default_value = "MULTIPLY", 3.0
+    tree.links.new(coords, split.inputs["Vector"])
+    tree.links.new(coords, noise.inputs["Vector"])
+    tree.links.new(split.outputs["Z"], triple.inputs[0])
+    tree.links.new(triple.outputs[0], join.inputs["X"])
+    tree.links.new(noise.outputs[0], join.inputs["Y"])
+    tree.links.new(split.outputs["X"], join.inputs["Z"])
+    cells = tree.nodes.new("ShaderNodeTexVoronoi")
+    tree.links.new(join.outputs["Vector"], cells.inputs["Vector"])
+    length, mix = tree.nodes.new("ShaderNodeVectorMath"), tree.nodes.new("ShaderNodeMix")
+    length.operation = "LENGTH"
+    mix.data_type = "RGBA"
+    tree.links.new(coords, length.inputs[0])
+    tree.links.new(length.outputs["Value"], mix.inputs["Factor"])
+    tree.links.new(cells.outputs["Color"], next(s for s in mix.inputs if s.identifier == "A_Color"))
+    tree.links.new(next(s for s in mix.outputs if s.identifier == "Result_Color"),
+                   bsdf.inputs["Base Color"])
+
+
 VECTOR_WIRINGS = {"noise-distorted-uvs": _noise_distorted_uvs,
-                  "vector-maths-into-voronoi": _vector_maths_into_voronoi}
+                  "vector-maths-into-voronoi": _vector_maths_into_voronoi,
+                  "separate-and-combine": _separate_and_combine}
+
+
+def _without_vectors(graph):
+    """The graph with every texture reading its own coordinates instead of a vector graph."""
+    import dataclasses
+    changes = {f.name: _without_vectors(getattr(graph, f.name))
+               for f in dataclasses.fields(graph)
+               if dataclasses.is_dataclass(getattr(graph, f.name))}
+    if hasattr(graph, "vector") and hasattr(graph, "texture"):
+        changes["vector"] = None
+    return dataclasses.replace(graph, **changes)
 
 
 @pytest.mark.parametrize("wiring", list(VECTOR_WIRINGS))
@@ -493,10 +530,11 @@ def test_a_texture_vector_from_other_nodes_agrees_with_cycles(tmp_path, wiring):
     path = noise_plane_blend(tmp_path, VECTOR_WIRINGS[wiring])
     scene = export.export_file(path)
     assert not [w for w in scene.warnings if "'Tex'" in w], scene.warnings
+    from tessera.core.shader_graph import Texture, contains
     graph = scene.materials.graphs[0]["base_color"]
-    assert graph.vector is not None
+    assert contains(graph, lambda g: isinstance(g, Texture) and g.vector is not None)
     plain = dataclasses.replace(scene, materials=dataclasses.replace(
-        scene.materials, graphs=[{"base_color": dataclasses.replace(graph, vector=None)}]))
+        scene.materials, graphs=[{"base_color": _without_vectors(graph)}]))
     rel, wrong = differences_from_cycles(path, scene, plain)
     assert rel < 0.01, rel
     assert wrong > 5 * rel, (wrong, rel)
