@@ -813,18 +813,11 @@ def _socket_graph(mat_name: str, sock, table, log):
     if t == "NEW_GEOMETRY" and out.name == "Position":
         return shader_graph.Coordinates("Position")
     if t == "MAPPING":
-        v = {}
-        for key in ("Location", "Rotation", "Scale"):
-            s = node.inputs.get(key)
-            if s is not None and follow(s) is not None:
-                raise _Unsupported(f"Mapping {node.name!r} with a linked {key}")
-            v[key] = np.array(s.default_value, np.float64) if s is not None else None
-        rotation = (np.eye(3) if v["Rotation"] is None
-                    else np.array(mathutils.Euler(v["Rotation"]).to_matrix(), np.float64))
-        return shader_graph.MappingVector(
-            inp("Vector"), node.vector_type, rotation,
-            v["Scale"] if v["Scale"] is not None else np.ones(3),
-            v["Location"] if v["Location"] is not None else np.zeros(3))
+        rotation, scale, location, linked = _mapping_settings(node)
+        if linked:
+            raise _Unsupported(f"Mapping {node.name!r} with a linked {linked[0]}")
+        return shader_graph.MappingVector(inp("Vector"), node.vector_type, rotation, scale,
+                                          location)
     if t == "SEPXYZ":
         return shader_graph.SeparateXYZ(inp("Vector"), "XYZ".index(out.name))
     if t == "COMBXYZ":
@@ -1026,17 +1019,26 @@ def _uv_mapping(owner: str, tex, log, default: str = "UV"):
         return eye, ones, zeros, uv_map, coordinates
     if mapping.vector_type != "POINT":
         log(f"{owner}: Mapping {mapping.name!r} of type {mapping.vector_type} is read as POINT")
-    v = {}
+    rotation, scale, location, linked = _mapping_settings(mapping)
+    for key in linked:
+        log(f"{owner}: linked {key} of Mapping {mapping.name!r} is not supported; "
+            "using its value")
+    return rotation, scale, location, uv_map, coordinates
+
+
+def _mapping_settings(mapping):
+    """(rotation matrix, scale, location, the names of those linked) of a Mapping node:
+    its socket values (a Vector-type Mapping has no Location)."""
+    v, linked = {}, []
     for key in ("Location", "Rotation", "Scale"):
         s = mapping.inputs.get(key)
         if s is None:
             continue
         if follow(s) is not None:
-            log(f"{owner}: linked {key} of Mapping {mapping.name!r} is not supported; "
-                "using its value")
+            linked.append(key)
         v[key] = np.array(s.default_value, np.float64)
-    rot = np.array(mathutils.Euler(v.get("Rotation", zeros)).to_matrix(), np.float64)
-    return rot, v.get("Scale", ones), v.get("Location", zeros), uv_map, coordinates
+    rotation = np.array(mathutils.Euler(v.get("Rotation", np.zeros(3))).to_matrix(), np.float64)
+    return rotation, v.get("Scale", np.ones(3)), v.get("Location", np.zeros(3)), linked
 
 
 def _rgb(v) -> tuple:

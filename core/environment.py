@@ -23,6 +23,8 @@ ray direction. For pixel (row i from the top, column j) of an H x W map:
 """
 from __future__ import annotations
 
+import functools
+import hashlib
 import threading
 from typing import Optional
 
@@ -77,6 +79,16 @@ class Environment:
         self._sampler: Optional[EnvironmentSampler] = None
 
     # -- basic properties ------------------------------------------------------------
+    @functools.cached_property
+    def pixels_digest(self) -> Optional[str]:
+        """sha256 of the image's shape and float32 pixels (None without an image), for the
+        precompute cache's keys: computed once, though several entries are keyed by it."""
+        if self.image is None:
+            return None
+        h = hashlib.sha256(str(self.image.shape).encode())
+        h.update(memoryview(np.ascontiguousarray(self.image)).cast("B"))
+        return h.hexdigest()
+
     @property
     def is_constant(self) -> bool:
         return self.image is None

@@ -119,7 +119,7 @@ def _world_tables(environment):
 
 
 def _world_key(environment) -> str:
-    return content_key("irradiance", image=np.asarray(environment.image, np.float32),
+    return content_key("irradiance", image=environment.pixels_digest,
                        color=np.asarray(environment.color, np.float64).reshape(-1),
                        strength=float(environment.strength),
                        layout=(CELL_DEGREES, BRIGHT_SHARE, MAX_BRIGHT_CELLS, GRID_ROWS,

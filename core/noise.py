@@ -72,10 +72,11 @@ def float_bits(x) -> np.ndarray:
     return np.asarray(x, np.float32).view(np.uint32)
 
 
-def hash_floats_to_unit(*values) -> np.float32:
-    """hash_float[2]_to_float of float32 constants: a number in [0, 1], in float32."""
-    h = hash_uint(*(float_bits(v) for v in values))
-    return np.float32(h) * np.float32(1.0 / 4294967296.0)
+def hash_floats_to_unit(*values) -> np.ndarray:
+    """Cycles' hash_floatN_to_float of float32 numbers or arrays: lookup3 of their bits,
+    to [0, 1] in float32 (a 0-d array for numbers)."""
+    h = np.asarray(hash_uint(*(float_bits(v) for v in values)))
+    return h.astype(np.float32) * np.float32(1.0 / 4294967296.0)
 
 
 def _grad(h: np.ndarray, f: list) -> np.ndarray:

@@ -128,7 +128,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         else:
             region_plan = build_region_plan(environment, scene.materials, scene.material_ids,
                                             st.regions, st.map_res, disk, log, should_stop,
-                                            textures=scene.textures, surfaces=scene)
+                                            lobes=(need_diffuse, levels))
             precompute["bytes"] = region_plan.nbytes
             visibility = _triangle_visibility(cache, region_plan, log, precompute)
             check_cancel(should_stop)

@@ -155,10 +155,9 @@ def environment_fingerprint(environment) -> str:
     the same fingerprint)."""
     if isinstance(environment, World):
         environment = Environment(environment)
-    image = environment.image
     return content_key(
         "environment",
-        image=None if image is None else np.asarray(image, np.float32),
+        image=environment.pixels_digest,
         color=np.asarray(environment.color, np.float64).reshape(-1),
         strength=float(environment.strength),
         rotation=np.asarray(environment.rotation, np.float64).reshape(3, 3),

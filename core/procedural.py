@@ -56,6 +56,14 @@ class Procedural:
             p = mapped_vectors(vectors, self.rotation, self.mapping_scale, self.location)
         return np.clip(np.nan_to_num(p, nan=0.0, posinf=0.0, neginf=0.0), -BOUND, BOUND)
 
+    def domain(self, vectors: np.ndarray, dimensions: int, scale: float = 1.0,
+               w: float = 0.0) -> np.ndarray:
+        """The (n, d) points of a 1D-4D texture: the mapped vector (its x, y for 2D; W
+        alone for 1D; W as the fourth axis for 4D), times `scale`."""
+        v = self.mapped(vectors) * scale
+        wd = np.full((v.shape[0], 1), w * scale)
+        return {1: wd, 2: v[:, :2], 3: v, 4: np.concatenate([v, wd], axis=1)}[dimensions]
+
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
         """The Color output (n, 3); for textures whose colour is grey Fac."""
         return np.repeat(self.lookup_value(vectors)[:, None], 3, axis=1)
@@ -86,12 +94,6 @@ class NoiseTexture(Procedural):
         self.detail = float(np.clip(self.detail, 0.0, 15.0))
         self.roughness = max(float(self.roughness), 0.0)
 
-    def _points(self, vectors: np.ndarray) -> np.ndarray:
-        """The noise's (n, d) domain points: the mapped vector (and W) times Scale."""
-        v = self.mapped(vectors) * self.scale
-        w = np.full((v.shape[0], 1), self.w * self.scale)
-        return {1: w, 2: v[:, :2], 3: v, 4: np.concatenate([v, w], axis=1)}[self.dimensions]
-
     def _select(self, p: np.ndarray) -> np.ndarray:
         args = (p, self.detail, self.roughness, self.lacunarity)
         if self.noise_type == "FBM":
@@ -107,7 +109,7 @@ class NoiseTexture(Procedural):
     def _evaluate(self, vectors: np.ndarray, color: bool) -> np.ndarray:
         """Fac (n,), or with `color` the Color (n, 3): Fac and the noise at two seeded
         shifts (the seeds after the distortion's d)."""
-        p, d = self._points(vectors), self.dimensions
+        p, d = self.domain(vectors, self.dimensions, self.scale, self.w), self.dimensions
         if jit.enabled:
             return self._compiled(p, color)
         if self.distortion != 0.0:
@@ -258,9 +260,7 @@ class VoronoiTexture(Procedural):
                              f"{self.feature} {self.distance} is not a Voronoi Texture")
 
     def _evaluate(self, vectors: np.ndarray):
-        v = self.mapped(vectors) * self.scale
-        w = np.full((v.shape[0], 1), self.w * self.scale)
-        p = {1: w, 2: v[:, :2], 3: v, 4: np.concatenate([v, w], axis=1)}[self.dimensions]
+        p = self.domain(vectors, self.dimensions, self.scale, self.w)
         return voronoi(p, self.feature, self.distance, self.detail, self.roughness,
                        self.lacunarity, self.smoothness, self.exponent, self.randomness,
                        self.normalize)
@@ -391,13 +391,11 @@ class WhiteNoiseTexture(Procedural):
     w: float = 0.0
 
     def _keys(self, vectors: np.ndarray) -> list:
-        v = self.mapped(vectors).astype(np.float32)
-        w = np.full(v.shape[0], self.w, np.float32)
-        return {1: [w], 2: [v[:, 0], v[:, 1]], 3: [v[:, 0], v[:, 1], v[:, 2]],
-                4: [v[:, 0], v[:, 1], v[:, 2], w]}[self.dimensions]
+        p = self.domain(vectors, self.dimensions, w=self.w).astype(np.float32)
+        return list(p.T)
 
     def lookup_value(self, vectors: np.ndarray) -> np.ndarray:
-        return _hash_unit(*self._keys(vectors))
+        return noise.hash_floats_to_unit(*self._keys(vectors)).astype(np.float64)
 
     def lookup(self, vectors: np.ndarray) -> np.ndarray:
         """hash_floatN_to_float3: the value and two more hashes (with 1 and 2 appended,
@@ -409,10 +407,5 @@ class WhiteNoiseTexture(Procedural):
         else:
             one = np.ones_like(keys[0])
             parts = [tuple(keys), (*keys, one), (*keys, 2 * one)]
-        return np.stack([_hash_unit(*p) for p in parts], axis=-1)
+        return np.stack([noise.hash_floats_to_unit(*p) for p in parts], axis=-1).astype(np.float64)
 
-
-def _hash_unit(*keys) -> np.ndarray:
-    """hash_floatN_to_float: lookup3 of the keys' float32 bits, to [0, 1] in float32."""
-    h = noise.hash_uint(*(noise.float_bits(k) for k in keys))
-    return (h.astype(np.float32) * np.float32(1.0 / 4294967296.0)).astype(np.float64)

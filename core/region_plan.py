@@ -109,14 +109,16 @@ class RegionPlan:
 def build_region_plan(environment, materials: Materials, material_ids: np.ndarray,
                       regions: int, map_res: int, cache: PrecomputeCache,
                       log: BuildLog | None = None, should_stop=None,
-                      textures: list = (), surfaces=None) -> RegionPlan:
+                      textures: list = (), surfaces=None, lobes=None) -> RegionPlan:
     """The plan, its stages (tessellation, convolution maps) recorded in `log`;
-    `textures` are the scene's, which roughness graphs read on `surfaces` (the scene).
+    `textures` are the scene's, which roughness graphs read on `surfaces` (the scene);
+    `lobes`: lobes_in_use's answer, when the caller has it already.
     `should_stop` is asked as the maps are computed (RenderCancelled: nothing is cached
     of the map being built)."""
     log = log if log is not None else BuildLog()
     alpha_min = minimum_alpha(map_res)
-    need_diffuse, levels = lobes_in_use(materials, material_ids, alpha_min, textures, surfaces)
+    need_diffuse, levels = lobes or lobes_in_use(materials, material_ids, alpha_min, textures,
+                                                 surfaces)
     env_key = environment_fingerprint(environment)
 
     tess_key = content_key("tessellation", environment=env_key, regions=int(regions),

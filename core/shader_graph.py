@@ -18,6 +18,7 @@ import numpy as np
 from .color import luminance
 from .frames import frame_from_normal, valid_specular_normal
 from .ior import ior_with_specular_level
+from .texture import as_vectors, mapped_vectors
 
 MIX_BLENDS = ("MIX", "ADD", "MULTIPLY", "SUBTRACT", "SCREEN", "DIVIDE", "DIFFERENCE",
               "DARKEN", "LIGHTEN", "OVERLAY")
@@ -66,18 +67,19 @@ class Context:
     def n(self) -> int:
         return self.uv.shape[0]
 
+    def coordinates(self, kind: str, uv_map: str = "") -> np.ndarray:
+        """Object, Generated or Position coordinates (n, 3) where known, else a UV map
+        (n, 2): the one named, or the render one."""
+        known = {"Object": self.object_coords, "Generated": self.generated,
+                 "Position": self.position}.get(kind)
+        if known is not None:
+            return known
+        return self.uv_sets[uv_map] if uv_map and uv_map in self.uv_sets else self.uv
+
     def uv_of(self, texture) -> np.ndarray:
-        """The vectors `texture` reads at the points: Object, Generated or Position
-        coordinates (n, 3), or its UV map (n, 2), its named one or else the render one."""
-        kind = getattr(texture, "coordinates", "UV")
-        if kind == "Position" and self.position is not None:
-            return self.position
-        if kind == "Object" and self.object_coords is not None:
-            return self.object_coords
-        if kind == "Generated" and self.generated is not None:
-            return self.generated
-        name = getattr(texture, "uv_map", "")
-        return self.uv_sets[name] if name and name in self.uv_sets else self.uv
+        """The vectors `texture` reads at the points (its coordinates and UV map)."""
+        return self.coordinates(getattr(texture, "coordinates", "UV"),
+                                getattr(texture, "uv_map", ""))
 
 
 def constant_value(graph) -> np.ndarray:
@@ -140,12 +142,7 @@ class Coordinates:
     uv_map: str = ""
 
     def evaluate(self, ctx: Context) -> np.ndarray:
-        source = {"Object": ctx.object_coords, "Generated": ctx.generated,
-                  "Position": ctx.position}.get(self.kind)
-        if source is not None:
-            return source
-        uv = ctx.uv_sets.get(self.uv_map, ctx.uv) if self.uv_map else ctx.uv
-        return np.concatenate([uv, np.zeros((uv.shape[0], 1))], axis=1)
+        return as_vectors(ctx.coordinates(self.kind, self.uv_map))
 
 
 @dataclasses.dataclass
@@ -167,8 +164,7 @@ class MappingVector:
             return ((v - self.location) @ r) * inverse
         if self.kind == "NORMAL":
             return _unit((v * inverse) @ r.T, np.zeros_like(v))
-        out = (v * scale) @ r.T
-        return out + self.location if self.kind == "POINT" else out
+        return mapped_vectors(v, r, scale, self.location if self.kind == "POINT" else 0.0)
 
 
 VECTOR_OPS = ("ADD", "SUBTRACT", "MULTIPLY", "DIVIDE", "SCALE", "NORMALIZE", "ABSOLUTE",
@@ -653,19 +649,32 @@ def texture_indices(node) -> list:
             for t in texture_indices(v)]
 
 
-def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list) -> "Context":
+def reads_position(graphs, textures: list) -> bool:
+    """Whether any of the graphs reads the world Position (a texture on it, or a vector
+    graph's Coordinates)."""
+    def test(g):
+        return ((isinstance(g, Coordinates) and g.kind == "Position")
+                or (isinstance(g, Texture)
+                    and getattr(textures[g.texture], "coordinates", "") == "Position"))
+    return any(contains(g, test) for g in graphs)
+
+
+def point_context(scene, w: np.ndarray, tri: np.ndarray, textures: list,
+                  position: bool = True) -> "Context":
     """The Context of points with barycentrics w (n, 3) on triangles tri: their render UV
     (0, 0 without a UV map), the named UV maps, and, when the scene keeps object frames,
     the Object (object-space position) and Generated (its texture space mapped to
-    [0, 1]^3) coordinates; the world position where a texture reads it."""
+    [0, 1]^3) coordinates; with `position`, the world position."""
     uv = (np.zeros((tri.size, 2)) if scene.uvs is None
           else interpolated(w, scene.uvs.take(tri, axis=0)))
     uv_sets = {name: interpolated(w, v.take(tri, axis=0))
                for name, v in (scene.uv_sets or {}).items()}
     ctx = Context(uv, textures, uv_sets)
-    world = interpolated(w, scene.positions.take(tri, axis=0))
-    ctx.position = world
-    if scene.object_to_local is not None and scene.object_ids is not None:
+    frames = scene.object_to_local is not None and scene.object_ids is not None
+    world = (interpolated(w, scene.positions.take(tri, axis=0)) if position or frames
+             else None)
+    ctx.position = world if position else None
+    if frames:
         obj = scene.object_ids[tri]
         m = scene.object_to_local[obj]
         ctx.world_to_object = m[:, :, :3]
@@ -702,7 +711,8 @@ class MaterialInputs:
                 continue
             sel = np.flatnonzero(material_of == mat)
             w, tri = bary.take(sel, axis=0), triangles[sel]
-            ctx = point_context(scene, w, tri, self.textures)
+            ctx = point_context(scene, w, tri, self.textures,
+                                reads_position(graphs.values(), self.textures))
             for name, node in graphs.items():
                 if name in ("normal", "alpha"):     # alpha: core/cutouts.py
                     continue

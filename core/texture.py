@@ -80,7 +80,7 @@ class ImageTexture:
     def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
         """(n,) float32 alpha (1 for an image without one)."""
         if not self.has_alpha:
-            return np.ones(_vectors(uv).shape[0], np.float32)
+            return np.ones(as_vectors(uv).shape[0], np.float32)
         return self.lookup_rgba(uv)[:, 3]
 
     def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
@@ -165,7 +165,7 @@ class TiledTexture:
 
     def lookup_alpha(self, uv: np.ndarray) -> np.ndarray:
         return self.lookup_rgba(uv)[:, 3] if self.has_alpha else np.ones(
-            _vectors(uv).shape[0], np.float32)
+            as_vectors(uv).shape[0], np.float32)
 
     def lookup_rgba(self, uv: np.ndarray) -> np.ndarray:
         u, v = _mapped(self, uv)
@@ -188,7 +188,7 @@ class TiledTexture:
         return out
 
 
-def _vectors(uv: np.ndarray) -> np.ndarray:
+def as_vectors(uv: np.ndarray) -> np.ndarray:
     """(n, 3) float64 texture vectors from (n, 2) UVs (w = 0) or (n, 3) vectors."""
     uv = np.asarray(uv, np.float64)
     if uv.ndim == 2 and uv.shape[1] == 3:
@@ -200,7 +200,7 @@ def _vectors(uv: np.ndarray) -> np.ndarray:
 def mapped_vectors(uv: np.ndarray, rotation, scale, location) -> np.ndarray:
     """(n, 3) float64 texture vectors after a Mapping node (POINT: R (v * scale) +
     location)."""
-    p = _vectors(uv) * scale
+    p = as_vectors(uv) * scale
     return p @ np.asarray(rotation, np.float64).T + location
 
 

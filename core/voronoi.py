@@ -19,7 +19,7 @@ import itertools
 import numpy as np
 
 from . import jit, voronoi_compiled
-from .noise import float_bits, hash_uint
+from .noise import hash_floats_to_unit
 
 FEATURES = ("F1", "F2", "SMOOTH_F1", "DISTANCE_TO_EDGE", "N_SPHERE_RADIUS")
 METRICS = ("EUCLIDEAN", "MANHATTAN", "CHEBYCHEV", "MINKOWSKI")
@@ -27,9 +27,8 @@ BOUND = 1e15
 
 
 def _unit(*keys) -> np.ndarray:
-    """hash_floatN_to_float of float32 arrays: [0, 1], in float32 like Cycles (1D)."""
-    h = hash_uint(*(float_bits(k) for k in keys))
-    return (h.astype(np.float32) * np.float32(1.0 / 4294967296.0)).astype(np.float64)
+    """hash_floatN_to_float (1D cells' hashes), as float64."""
+    return hash_floats_to_unit(*keys).astype(np.float64)
 
 
 def _pcg(c: list) -> list:
