@@ -62,12 +62,12 @@ class _Log:
 def export_scene(depsgraph, disk=None) -> Scene:
     """Export the evaluated depsgraph's scene. Raises SceneError on unrenderable input.
     `disk`: the render's precompute cache (core/precompute_cache.py), which keeps a baked
-    World (the default cache without one)."""
+    World and movies' frames (the default cache without one)."""
     log = _Log()
     scene_eval = depsgraph.scene_eval
     camera = _export_camera(depsgraph, scene_eval, log)
     world = _export_world(scene_eval, log, disk)
-    materials = _MaterialTable(log, scene_eval.frame_current)
+    materials = _MaterialTable(log, scene_eval.frame_current, disk)
     (positions, normals, material_ids, object_ids, names, uvs, tangents, flags,
      pass_indices, frames) = _export_geometry(depsgraph, materials, log)
     flags = _concat(flags, (0,), np.uint8)
@@ -561,9 +561,10 @@ def _plain_light_tree(tree) -> bool:
 class _MaterialTable:
     """Material rows deduplicated per datablock; index 0.. into Materials."""
 
-    def __init__(self, log, frame: int = 1):
+    def __init__(self, log, frame: int = 1, disk=None):
         self.log = log
-        self.frame = frame                  # the scene's frame, for image sequences
+        self.frame = frame                  # the scene's frame, for sequences and movies
+        self.disk = disk                    # the precompute cache, for movies' frames
         self.rows: list[dict] = []
         self._index: dict = {}
         # core.texture.ImageTexture / TiledTexture, core.procedural's textures, shared
@@ -574,17 +575,13 @@ class _MaterialTable:
     def image_data(self, image, owner: str, user=None):
         """(pixels, sRGB-encoded) of an image, or {tile: (pixels, sRGB-encoded)} of a UDIM
         one (addon/image_files.py), read once per export; `user`: the Image Texture
-        node's image user (a sequence's frame settings)."""
-        number = None
-        if image.source == "SEQUENCE" and user is not None and image.packed_file is None:
-            number = image_files.sequence_frame(self.frame, user.frame_duration,
-                                                user.frame_start, user.frame_offset,
-                                                user.use_cyclic)
+        node's image user (a sequence's or movie's frame settings)."""
+        number = image_files.frame_number(image, user, self.frame)
         key = (image.name_full, number)
         if key not in self._images:
             self._images[key] = (image_files.udim_tiles(image, owner, self.log)
-                                 if image.source == "TILED"
-                                 else image_files.image_data(image, owner, self.log, number))
+                                 if image.source == "TILED" else
+                                 image_files.pixels_of(image, owner, self.log, number, self.disk))
         return self._images[key]
 
     def texture_id(self, key, make) -> int:
@@ -865,7 +862,7 @@ def _image_texture(mat_name: str, node, table: "_MaterialTable", log,
     key = (image.name_full, interpolation, node.extension, rotation.tobytes(), scale.tobytes(),
            location.tobytes(), uv_map, coordinates, (user.frame_duration, user.frame_start,
                                         user.frame_offset, user.use_cyclic)
-           if image.source == "SEQUENCE" else None)
+           if image.source in ("SEQUENCE", "MOVIE") else None)
 
     def make():
         if image.source == "TILED":
@@ -1241,7 +1238,9 @@ def _export_world(scene_eval, log, disk=None) -> World:
     if image is None:
         raise SceneError(f"world {name!r}: Environment Texture {tex.name!r} has no image")
     rotation, scale, location = _mapping(name, tex, log)
-    return World(color=constant, image=_image_pixels(image, f"world {name!r}", log), strength=strength,
+    number = image_files.frame_number(image, tex.image_user, scene_eval.frame_current)
+    pixels = _image_pixels(image, f"world {name!r}", log, number, disk)
+    return World(color=constant, image=pixels, strength=strength,
                  rotation=rotation, mapping_scale=scale, mapping_location=location, name=name)
 
 
@@ -1283,9 +1282,10 @@ def _mapping(world_name: str, tex, log):
     return rot.T, np.full(3, 1.0 / s), -(rot.T @ loc) / s
 
 
-def _image_pixels(image, owner: str, log) -> np.ndarray:
-    """(H, W, 3) float32 linear RGB, row 0 at the top."""
-    rgb, srgb = image_files.image_data(image, owner, log)
+def _image_pixels(image, owner: str, log, number=None, disk=None) -> np.ndarray:
+    """(H, W, 3) float32 linear RGB, row 0 at the top; of a sequence's or movie's frame
+    `number` (image_files.frame_number)."""
+    rgb, srgb = image_files.pixels_of(image, owner, log, number, disk)
     rgb = np.ascontiguousarray(rgb[..., :3])
     return srgb_to_linear(rgb) if srgb else rgb
 

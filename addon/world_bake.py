@@ -17,15 +17,14 @@ camera rays see them, with a warning.
 """
 from __future__ import annotations
 
-import hashlib
 import os
-import subprocess
-import sys
 import tempfile
 
 import numpy as np
 
+from . import image_files
 from .blender_output import blender_output_silenced
+from .blender_process import run_script
 from .node_links import follow, surface_node
 
 BAKE_SAMPLES = 16
@@ -143,23 +142,14 @@ def _baked(world, mode: str, disk) -> np.ndarray:
 def _render(world, width: int, height: int, mode: str = "camera") -> np.ndarray:
     import bpy
     from ..core.image_io import read_image
-    from ..core.scene import SceneError
     with tempfile.TemporaryDirectory() as tmp:
         src, out = os.path.join(tmp, "world.blend"), os.path.join(tmp, "world.exr")
         with blender_output_silenced():    # Blender logs its partial write's internals
             # absolute paths: a relative one would be read from the temporary folder
             bpy.data.libraries.write(src, {world}, path_remap="ABSOLUTE", fake_user=True)
-        args = [src, world.name, out, str(width), str(height), str(BAKE_SAMPLES),
-                *(str(a) for a in CAMERA_ROTATION), mode]
-        binary = bpy.app.binary_path
-        if binary and os.path.basename(binary).lower().startswith("blender"):
-            cmd = [binary, "-b", "--factory-startup", "--python-expr", _SCRIPT, "--", *args]
-        else:                               # the bpy module: a Python that imports bpy
-            cmd = [sys.executable, "-c", _SCRIPT, "--", *args]
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=1800)
-        if done.returncode != 0 or not os.path.isfile(out):
-            tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["no output"]
-            raise SceneError(f"world {world.name!r}: baking it with Cycles failed ({tail[0]})")
+        run_script(_SCRIPT, [src, world.name, out, width, height, BAKE_SAMPLES,
+                             *CAMERA_ROTATION, mode],
+                   out, f"world {world.name!r}: baking it with Cycles failed")
         img = read_image(out)[..., :3]
     return np.ascontiguousarray(np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0))
 
@@ -214,7 +204,7 @@ def _value(v) -> str:
     if v is None or isinstance(v, (bool, int, float, str)):
         return repr(v)
     if hasattr(v, "bl_rna") and v.__class__.__name__ == "Image":
-        return _image_source(v)
+        return image_files.source_key(v)
     if hasattr(v, "elements"):              # a colour ramp
         return repr([(e.position, tuple(e.color)) for e in v.elements]) + v.interpolation
     if hasattr(v, "bl_rna"):
@@ -223,17 +213,3 @@ def _value(v) -> str:
         return repr(tuple(v))
     except TypeError:
         return repr(v)
-
-
-def _image_source(image) -> str:
-    """An image by its content's identity: packed bytes' hash, or the file's path, size
-    and modification time."""
-    if image.packed_file is not None:
-        return "packed:" + hashlib.sha256(bytes(image.packed_file.data)).hexdigest()
-    import bpy
-    path = bpy.path.abspath(image.filepath, library=image.library)
-    try:
-        st = os.stat(path)
-        return f"file:{os.path.normpath(path)}:{st.st_size}:{st.st_mtime_ns}"
-    except OSError:
-        return f"missing:{path}:{image.source}:{tuple(image.size)}"

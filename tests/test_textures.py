@@ -2,6 +2,7 @@
 rendered by Tessera and by Cycles (a white uniform world makes a diffuse plane's radiance
 its albedo, so the image is the texture as each renderer reads it)."""
 import math
+import os
 
 import numpy as np
 import pytest
@@ -222,6 +223,165 @@ def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, 
     bpy.context.scene.frame_current = frame
     bpy.ops.wm.save_as_mainfile(filepath=path)
     assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
+
+
+def write_movie(path, frames) -> str:
+    """A lossless H.264 movie of `frames` ((H, W, 3) uint8 each), made by Blender's own
+    encoder (a Cycles render of an emitting image plane per frame)."""
+    import OpenImageIO as oiio
+    folder = os.path.dirname(str(path))
+    for i, px in enumerate(frames):
+        out = oiio.ImageOutput.create(os.path.join(folder, f"movie_src.{i + 1:04d}.png"))
+        out.open(os.path.join(folder, f"movie_src.{i + 1:04d}.png"),
+                 oiio.ImageSpec(px.shape[1], px.shape[0], 3, "uint8"))
+        out.write_image(px)
+        out.close()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    # the sequencer stitches the frames into the movie, no render needed
+    strip = scene.sequence_editor_create().strips.new_image("frames", os.path.join(folder, "movie_src.0001.png"), 1, 1)
+    for i in range(1, len(frames)):
+        strip.elements.append(f"movie_src.{i + 1:04d}.png")
+    r = scene.render
+    r.resolution_x, r.resolution_y, r.resolution_percentage = frames[0].shape[1], frames[0].shape[0], 100
+    scene.frame_start, scene.frame_end = 1, len(frames)
+    r.image_settings.media_type = "VIDEO"
+    r.image_settings.file_format = "FFMPEG"
+    r.ffmpeg.format, r.ffmpeg.codec, r.ffmpeg.constant_rate_factor = "MPEG4", "H264", "LOSSLESS"
+    r.filepath = str(path)
+    r.use_file_extension = False
+    scene.view_settings.view_transform = "Standard"
+    bpy.ops.render.render(animation=True)
+    assert os.path.isfile(str(path))
+    return str(path)
+
+
+@pytest.mark.parametrize("frame,cyclic", [(3, False), (6, True)])
+def test_a_movie_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, cyclic):
+    # four frames of different texels, read at scene frame 3 and, cyclic, at 6 (frames
+    # 3 and 2 of the movie, through the image user); not the first frame
+    rng = np.random.default_rng(11)
+    frames = [rng.integers(0, 256, (24, 32, 3)).astype(np.uint8) for _ in range(4)]
+    movie = write_movie(tmp_path / "clip.mp4", frames)
+    path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(movie)
+    assert image.source == "MOVIE"
+    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
+    node.image = image
+    node.image_user.frame_duration, node.image_user.frame_start = 4, 1
+    node.image_user.use_cyclic = cyclic
+    bpy.context.scene.frame_current = frame
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene, cycles = assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
+    assert not [w for w in scene.warnings if "frame" in w], scene.warnings
+    # the texture holds that frame: the nearest of the four (H.264 keeps chroma at
+    # half resolution, so not exactly)
+    shown = scene.textures[0].pixels[..., :3]
+    distances = [np.abs(shown - f / 255.0).mean() for f in frames]
+    assert int(np.argmin(distances)) == {3: 2, 6: 1}[frame], distances
+    # decoded once: a second export reads the frame from the precompute cache
+    from tessera.addon import export
+    from tessera.core.precompute_cache import PrecomputeCache
+    disk = PrecomputeCache(tmp_path / "cache")
+    again = [export.export_file(path, disk=disk).textures[0].pixels for _ in range(2)]
+    frames_read = [c["hit"] for c in disk.stats["calls"] if c["kind"] == "image_frame"]
+    assert frames_read == [False, True] and np.array_equal(*again)
+
+
+def test_packed_udim_tiles_agree_with_cycles(tmp_path):
+    # the UDIM plane of test_udim_tiles_agree_with_cycles with its tiles packed into the
+    # .blend and their files deleted
+    from tessera.core.texture import TiledTexture
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(4)
+    for number in (1001, 1002):
+        write_random_png(tmp_path / f"udim.{number}.png", 8, 6, rng)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
+    image.source = "TILED"
+    image.pack()
+    assert sorted(p.tile_number for p in image.packed_files) == [1001, 1002]
+    nodes = bpy.data.materials["Tex"].node_tree.nodes
+    nodes["Image Texture"].image = image
+    nodes["Mapping"].inputs["Scale"].default_value = (2.0, 1.0, 1.0)
+    nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.0)
+    nodes["Mapping"].inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    for number in (1001, 1002):
+        os.remove(tmp_path / f"udim.{number}.png")
+    scene, _ = assert_agrees_with_cycles(path)
+    assert isinstance(scene.textures[0], TiledTexture) and sorted(scene.textures[0].tiles) == [1001, 1002]
+
+
+def test_a_packed_udim_image_missing_a_tile_is_refused_in_one_line(tmp_path):
+    from tessera.addon import export
+    from tessera.core.scene import SceneError
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(4)
+    write_random_png(tmp_path / "udim.1001.png", 8, 6, rng)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
+    image.source = "TILED"
+    image.pack()
+    image.tiles.new(1002)              # a tile added after packing: in no packed file
+    bpy.data.materials["Tex"].node_tree.nodes["Image Texture"].image = image
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    with pytest.raises(SceneError, match=r"packed without tiles 1002") as err:
+        export.export_file(path)
+    assert "\n" not in str(err.value)
+
+
+def test_a_packed_image_sequence_shows_what_cycles_shows(tmp_path):
+    # Blender packs one file of a sequence (its image user's frame 0) and still reads
+    # the frames from their files; with the files gone Cycles shows magenta, and
+    # Tessera refuses the scene in one line, as for any missing image
+    from tessera.addon import export
+    from tessera.core.scene import SceneError
+    path = textured_plane_blend(tmp_path, "Closest", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(8)
+    for number in range(4):
+        write_random_png(tmp_path / f"seq.{number:04d}.png", 8, 6, rng)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / "seq.0001.png"))
+    image.source = "SEQUENCE"
+    image.pack()
+    assert image.packed_file is not None
+    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
+    node.image = image
+    node.image_user.frame_duration, node.image_user.frame_start = 3, 1
+    bpy.context.scene.frame_current = 2
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
+    for number in range(4):
+        os.remove(tmp_path / f"seq.{number:04d}.png")
+    with pytest.raises(SceneError, match=r"frame 2 of image 'seq.0001.png' could not be read"):
+        export.export_file(path)
+
+
+def test_the_worlds_image_sequence_shows_the_scenes_frame(tmp_path):
+    # an Environment Texture over a sequence of three flat EXRs: frame 2 lights the scene
+    import OpenImageIO as oiio
+    from tessera.addon import export
+    colours = [(0.2, 0.3, 0.4), (1.5, 0.5, 0.25), (0.1, 2.0, 0.7)]
+    for number, colour in enumerate(colours, start=1):
+        name = str(tmp_path / f"sky.{number:04d}.exr")
+        out = oiio.ImageOutput.create(name)
+        out.open(name, oiio.ImageSpec(8, 4, 3, "float"))
+        out.write_image(np.broadcast_to(np.float32(colour), (4, 8, 3)).copy())
+        out.close()
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    world = bpy.data.worlds.new("sky")
+    nodes = world.node_tree.nodes
+    env = nodes.new("ShaderNodeTexEnvironment")
+    env.image = bpy.data.images.load(str(tmp_path / "sky.0001.exr"))
+    env.image.source = "SEQUENCE"
+    env.image_user.frame_duration, env.image_user.frame_start = 3, 1
+    world.node_tree.links.new(env.outputs["Color"], nodes["Background"].inputs["Color"])
+    scene = bpy.context.scene
+    scene.world, scene.frame_current = world, 2
+    np.testing.assert_allclose(export.export_world(scene).image.reshape(-1, 3).mean(0),
+                               colours[1], rtol=1e-5)
 
 
 def read_through_second_uv_map(name: str, scale: float):
