@@ -203,6 +203,7 @@ def _export_geometry(depsgraph, materials: "_MaterialTable", log):
         data_ptr = obj.data.as_pointer() if obj.data is not None else 0
         slot_key = (obj.as_pointer(), data_ptr)
         if slot_key not in slots:
+            _report_modifiers(obj.original, label, log)
             flags = ((RAY_CAMERA if obj.visible_camera else 0)
                      | (RAY_SHADOW if obj.visible_shadow else 0)
                      | (RAY_HOLDOUT if obj.is_holdout else 0)
@@ -342,6 +343,20 @@ def _report_visibility(obj, label: str, log) -> None:
            if not getattr(obj, "visible_" + name, True)]
     if off:
         log(f"object {label!r}: ray visibility ({', '.join(off)} off) is ignored")
+
+
+def _report_modifiers(obj, label: str, log) -> None:
+    """Warn about modifiers whose render Tessera cannot reproduce: particles drawn as
+    strands (hair), and adaptive subdivision, which Cycles dices to the pixel size."""
+    for md in obj.modifiers:
+        if not md.show_render:
+            continue
+        if md.type == "PARTICLE_SYSTEM" and md.particle_system.settings.render_type == "PATH":
+            log(f"object {label!r}: particle system {md.particle_system.name!r} renders as "
+                "strands (hair curves), which Tessera does not render: skipped")
+        elif md.type == "SUBSURF" and getattr(md, "use_adaptive_subdivision", False):
+            log(f"object {label!r}: modifier {md.name!r} adaptive subdivision is rendered "
+                f"at its render levels ({md.render_levels}), not diced to the pixel size")
 
 
 def _geometry_key(obj):

@@ -480,6 +480,27 @@ def test_volume_displacement_world_volume_and_light_linking_warn():
     assert "object 'Cube': light linking is ignored" in text
 
 
+def test_hair_and_adaptive_subdivision_warn():
+    add_camera()
+    furry = cube()
+    furry.name = "Furry"
+    bpy.context.view_layer.objects.active = furry
+    bpy.ops.object.particle_system_add()
+    furry.particle_systems[0].settings.type = "HAIR"
+    smooth = cube()
+    smooth.name = "Smooth"
+    md = smooth.modifiers.new("Subdivision", "SUBSURF")
+    md.levels = md.render_levels = 1
+    md.use_adaptive_subdivision = True
+    with pytest.warns(ExportWarning):
+        scene = export()
+    text = "\n".join(scene.warnings)
+    assert "object 'Furry': particle system 'ParticleSystem' renders as strands" in text
+    assert "object 'Smooth': modifier 'Subdivision' adaptive subdivision is rendered at its render levels (1)" in text
+    # the two cubes are still rendered, the subdivided one at its render level
+    assert len(scene.positions) == 12 + 48
+
+
 # --------------------------------------------------------------------------- camera
 
 def test_camera_parameters():
