@@ -199,38 +199,41 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
     shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan,
                                 irradiance)
 
-    decided = {}
+    decided = {}        # the pilot pixels that take the irradiance control variate
 
     def shade(strategy, light_samples, pixel_ids, sample_idx, seed):
         check_cancel(should_stop)
         shader.strategy = strategy
         strategy.light_samples = light_samples
-        if irradiance is not None and "controlled" not in decided:
-            decided["controlled"] = _pilot_control(shader, pixel_ids, sample_idx, seed)
-        return shader.shade(pixel_ids, sample_idx, seed=seed,
-                            controlled=decided.get("controlled"))[0]
+        controlled = None
+        if irradiance is not None:
+            if not decided:
+                decided.update(_pilot_control(shader, pixel_ids, sample_idx, seed))
+            controlled = np.array([decided[p] for p in pixel_ids.tolist()], bool)
+        return shader.shade(pixel_ids, sample_idx, seed=seed, controlled=controlled)[0]
     with log.stage("strategy_choice") as stage:
         best, why = strategy_choice.choose(candidates, shade, scene.camera.width,
                                            scene.camera.height, light_samples=counts)
         stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why
-        stage.details = {c.strategy.name: {"relative_variance": c.variance(c.light_samples),
-                                           "relative_cost": c.cost(c.light_samples),
-                                           "light_samples": c.light_samples,
-                                           "pilot_variances": list(c.variances)}
-                         for c in candidates}
+        stage.details = {c.strategy.name: {
+            "relative_variance": c.variance(c.light_samples),
+            "relative_cost": c.cost(c.light_samples), "light_samples": c.light_samples,
+            # per count measured: (relative variance, camera samples per pilot pixel)
+            "pilot": {str(k): list(m) for k, m in sorted(c.measured.items())}}
+            for c in candidates}
     best.strategy.light_samples = best.light_samples
     return best.strategy
 
 
-def _pilot_control(shader, pixel_ids, sample_idx, seed) -> np.ndarray:
-    """Which pilot samples take the irradiance control variate: as a render decides it
-    after its first pass (core/integrator.py), from a pass of the pilot's own at another
-    seed, so that the pilot measures the variance the render will have."""
+def _pilot_control(shader, pixel_ids, sample_idx, seed) -> dict:
+    """{pilot pixel: whether it takes the irradiance control variate}: as a render decides
+    it after its first pass (core/integrator.py), from a pass of the pilot's own at
+    another seed, so that the pilot measures the variance the render will have."""
     extra = shader.shade(pixel_ids, sample_idx, seed=seed + len(strategy_choice.PILOT_SEEDS),
                          passes=("sky known", "sky blocked"))[6]
-    _, inverse = np.unique(pixel_ids, return_inverse=True)
+    pixels, inverse = np.unique(pixel_ids, return_inverse=True)
     known, lost = (np.bincount(inverse, extra[n][:, 0]) for n in ("sky known", "sky blocked"))
-    return takes_control(known, lost)[inverse]
+    return dict(zip(pixels.tolist(), takes_control(known, lost).tolist()))
 
 
 def _visibility_cache(tracer, scene, environment, st, uses_weights: bool,

@@ -2,22 +2,24 @@
 (whichever of `regions` and `mis` should give the cleaner image in the same time) and,
 when Light Samples is 0 (automatic), how many light samples each camera sample draws.
 
-Efficiency at equal time is 1 / (variance per sample x cost per sample). The variance
-is measured: a short pilot renders a sparse grid of pixels with each candidate, at each
-of PILOT_LIGHT_SAMPLES' two counts with two seeds, and takes the relative variance of
-each pixel's mean from the two means' difference. The mean's, not one sample's: a pixel's
-samples are one stratified set (core/sample_pattern.py), so the spread of single samples
-overstates what the camera rays add to the mean (on metal_sun it predicted 4 light
-samples best where 16 measured best). A pixel mean's variance is modelled as A + B / K
-for K light samples (A: what the camera rays vary, their pixel footprint; B: what the
-light samples vary), A and B fitted to the two pilots. The cost is a model, not a
-stopwatch, and the pilot has its own seeds, so a scene and its settings always make the
-same choice whatever the render's seed (an animated seed must not make a farm's frames
-flicker between strategies): CPU time per camera sample relative to `mis` at 2 light
-samples, a per-camera-sample part plus a part per light sample, measured on the sample
-scenes (benchmarks/README.md, "Light samples per camera sample"). The region sampler's
-per-point table adds a part that grows with its M triangles. A tie goes to the cheaper
-candidate.
+Candidates are compared at equal cost, as a render spends its time: a short pilot
+renders a sparse grid of pixels with each candidate and light-sample count, with as many
+camera samples as a fixed budget of modelled cost buys at that count (about PILOT_SAMPLES
+at 8 light samples with `mis`, three times as many at 2), with two seeds. The relative
+variance of each pixel's mean comes from the two means' difference; times its cost it is
+the error at equal time. Measured, not modelled per sample: a pixel's samples are one
+stratified set of camera rays and light directions (core/sample_pattern.py), so how the
+error falls with more of either is not 1 / N, and a model of the variance per sample
+(camera part + light part / K, fitted at two counts at the same number of camera
+samples) chose 16 light samples on the benchmark scenes where 4 to 8 gave 1.3 to 2.7
+times less error at equal time (benchmarks/README.md, "Light samples per camera
+sample"). The counts are searched from 4 and 8 toward the side that falls, while it
+falls. The cost is a model, not a stopwatch, and the pilot has its own seeds, so a scene
+and its settings always make the same choice whatever the render's seed (an animated
+seed must not make a farm's frames flicker between strategies): CPU time per camera
+sample relative to `mis` at 2 light samples, a per-camera-sample part plus a part per
+light sample, measured on the sample scenes. The region sampler's per-point table adds a
+part that grows with its M triangles. A tie goes to the cheaper candidate.
 """
 from __future__ import annotations
 
@@ -29,12 +31,11 @@ import numpy as np
 from .scheduler import pass_samples
 from .strategies import DEFAULT_LIGHT_SAMPLES
 
-PILOT_PIXELS = 512           # pixels on the pilot's grid, spread over the frame
-PILOT_SAMPLES = 8            # camera samples per pilot pixel and seed
+PILOT_PIXELS = 384           # pixels on the pilot's grid, spread over the frame
+PILOT_SAMPLES = 8            # camera samples per pilot pixel at BUDGET_LIGHT_SAMPLES with mis
+BUDGET_LIGHT_SAMPLES = 8     # (the pilots' equal cost: PILOT_SAMPLES of mis at this count)
 # the pilot's own two: the choice must not follow the render's seed
 PILOT_SEEDS = (0x5EED, 0x5EED + 1)
-# the two light-sample counts each candidate's pilot renders with, and those a render may get
-PILOT_LIGHT_SAMPLES = (2, 8)
 LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
 # a render of fewer camera samples than this (about 20 pilots' worth: 320x240 at 4 spp)
 # is too short for the count's pilot to pay for itself: it gets DEFAULT_LIGHT_SAMPLES
@@ -68,16 +69,6 @@ def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.
         return CAMERA_SAMPLE_COST + per_light_sample * light_samples
     return (REGIONS_CAMERA_SAMPLE_COST + per_light_sample * light_samples
             + REGIONS_COST_PER_256_TRIANGLES * triangles / 256 * tables_per_sample)
-
-
-def variance_model(low: float, high: float, counts=PILOT_LIGHT_SAMPLES) -> tuple[float, float]:
-    """(A, B) of variance(K) = A + B / K through the pilots' variances at the two counts,
-    neither negative (a pilot's noise, or Sobol' points doing better than 1 / K, must not
-    predict a negative variance)."""
-    k_lo, k_hi = counts
-    b = max((low - high) / (1.0 / k_lo - 1.0 / k_hi), 0.0)
-    a = max(high - b / k_hi, 0.0)
-    return a, b
 
 
 def tables_per_sample(samples: int, max_pass_samples: int, shared: bool) -> float:
@@ -127,44 +118,73 @@ def relative_variance(first: np.ndarray, second: np.ndarray) -> float:
 class Candidate:
     strategy: object          # core.strategies.Strategy
     cost: Callable            # light samples -> relative_cost
-    # the pilot's relative variances at PILOT_LIGHT_SAMPLES (or at the one count given),
-    # and the count chosen
-    variances: tuple = ()
+    # the pilot's {light samples: (relative variance, camera samples per pixel)} for the
+    # counts it measured, and the count chosen
+    measured: dict = dataclasses.field(default_factory=dict)
     light_samples: int = 0
 
     def variance(self, light_samples: int) -> float:
-        if len(self.variances) == 1:        # one count, measured: no model needed
-            return self.variances[0]
-        a, b = variance_model(*self.variances)
-        return a + b / light_samples
+        return self.measured[light_samples][0]
 
     def error_at_equal_time(self, light_samples: int) -> float:
         return self.cost(light_samples) * self.variance(light_samples)
 
 
+def pilot_samples(cost: Callable, light_samples: int) -> int:
+    """Camera samples per pilot pixel at `light_samples`: what the pilots' budget buys."""
+    budget = PILOT_SAMPLES * relative_cost("mis", light_samples=BUDGET_LIGHT_SAMPLES)
+    return max(1, int(round(budget / cost(light_samples))))
+
+
+def search(choices, error: Callable) -> int:
+    """The count of `choices` (ascending) of least error(k), evaluating few: the middle
+    pair first (4 and 8 of the defaults), then onward to the side that was lower while
+    the error falls (a tie goes to the fewer light samples)."""
+    if len(choices) == 1:
+        return choices[0]
+    lo = min(len(choices) // 2, len(choices) - 2)
+    if error(choices[lo]) <= error(choices[lo + 1]):
+        best, step = lo, -1
+    else:
+        best, step = lo + 1, 1
+    j = best + step
+    while 0 <= j < len(choices) and error(choices[j]) < error(choices[best]):
+        best, j = j, j + step
+    return choices[best]
+
+
 def choose(candidates: list[Candidate], shade: Callable, width: int, height: int,
-           samples: int = PILOT_SAMPLES, light_samples=LIGHT_SAMPLE_CHOICES):
+           light_samples=LIGHT_SAMPLE_CHOICES):
     """(the chosen Candidate, with its light_samples set, and a line saying why).
     shade(strategy, light_samples, pixel_ids, sample_idx, seed) gives the (n, 3) radiance
     of one camera sample per entry. `light_samples`: the counts a candidate may get (one
-    count: that one, and a single pilot at it)."""
+    count: that one, measured once)."""
     pixels = pilot_pixels(width, height)
-    pids = np.repeat(pixels, samples)
-    sidx = np.tile(np.arange(samples), pixels.size)
-    pilots = PILOT_LIGHT_SAMPLES if len(light_samples) > 1 else tuple(light_samples)
+    choices = tuple(sorted(set(int(k) for k in light_samples)))
     for c in candidates:
-        c.variances = tuple(
-            relative_variance(*(shade(c.strategy, k, pids, sidx, seed).reshape(
-                pixels.size, samples, 3) for seed in PILOT_SEEDS))
-            for k in pilots)
-        c.light_samples = min(light_samples, key=lambda k: (c.error_at_equal_time(k), c.cost(k)))
+        c.measured = {}
+
+        def error(k, c=c):
+            if k not in c.measured:
+                n = pilot_samples(c.cost, k)
+                pids = np.repeat(pixels, n)
+                sidx = np.tile(np.arange(n), pixels.size)
+                means = [shade(c.strategy, k, pids, sidx, seed).reshape(pixels.size, n, 3)
+                         for seed in PILOT_SEEDS]
+                c.measured[k] = (relative_variance(*means), n)
+            return c.error_at_equal_time(k)
+        c.light_samples = search(choices, error)
+        error(c.light_samples)          # measured even where there was no choice
     best = min(candidates, key=lambda c: (c.error_at_equal_time(c.light_samples),
                                           c.cost(c.light_samples)))
     why = "; ".join(
         f"{c.strategy.name}: relative variance {c.variance(c.light_samples):.3g} x cost "
         f"{c.cost(c.light_samples):.2f} at {c.light_samples} light samples"
         for c in candidates)
+    tried = " and ".join(
+        f"{c.strategy.name} at " + ", ".join(f"{k} ({n} samples)"
+                                             for k, (_, n) in sorted(c.measured.items()))
+        for c in candidates)
     return best, (f"{best.strategy.name} at {best.light_samples} light samples expected "
-                  f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x {samples} "
-                  f"samples x {len(PILOT_SEEDS)} seeds at "
-                  f"{' and '.join(str(k) for k in pilots)} light samples)")
+                  f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x "
+                  f"{len(PILOT_SEEDS)} seeds, light samples (camera samples) {tried})")

@@ -13,19 +13,29 @@ from tessera.core.settings import RenderSettings
 WHITE = dict(name="white", kind=DIFFUSE, base_color=(1.0, 1.0, 1.0))
 
 
-@pytest.mark.parametrize("a, b", [(0.0, 1.0), (0.3, 0.0), (0.02, 5.0), (1e-9, 1e-9)])
-def test_the_variance_model_goes_through_both_pilots(a, b):
-    lo, hi = strategy_choice.PILOT_LIGHT_SAMPLES
-    fitted = strategy_choice.variance_model(a + b / lo, a + b / hi)
-    np.testing.assert_allclose(fitted, (a, b), rtol=1e-9, atol=1e-15)
+@pytest.mark.parametrize("errors, expected, evaluated", [
+    ({1: 5, 2: 4, 4: 3, 8: 2, 16: 1}, 16, {4, 8, 16}),      # falling all the way up
+    ({1: 1, 2: 2, 4: 3, 8: 4, 16: 5}, 1, {1, 2, 4, 8}),     # rising: all the way down
+    ({1: 3, 2: 1, 4: 2, 8: 4, 16: 5}, 2, {1, 2, 4, 8}),     # a minimum below the pair
+    ({1: 3, 2: 2, 4: 1, 8: 2, 16: 3}, 4, {2, 4, 8}),        # at the pair's lower count
+    ({1: 3, 2: 2, 4: 2, 8: 2, 16: 3}, 4, {2, 4, 8}),        # ties go to fewer
+])
+def test_the_count_search_walks_from_the_middle_pair_while_the_error_falls(
+        errors, expected, evaluated):
+    seen = set()
+    chosen = strategy_choice.search((1, 2, 4, 8, 16), lambda k: seen.add(k) or errors[k])
+    assert chosen == expected and seen == evaluated
+    assert strategy_choice.search((3,), lambda k: 1 / 0) == 3      # one count: nothing to measure
 
 
-def test_the_variance_model_never_predicts_a_negative_variance():
-    # more light samples measured noisier (a pilot's noise): no light-sample part; a fall
-    # faster than 1 / K (Sobol' points): no camera part
-    assert strategy_choice.variance_model(0.1, 0.2) == (0.2, 0.0)
-    a, b = strategy_choice.variance_model(1.0, 0.01)
-    assert a == 0.0 and b > 0
+def test_the_pilots_buy_equal_cost():
+    cost = lambda k: strategy_choice.relative_cost("mis", light_samples=k)
+    spent = {k: strategy_choice.pilot_samples(cost, k) * cost(k)
+             for k in strategy_choice.LIGHT_SAMPLE_CHOICES}
+    budget = spent[strategy_choice.BUDGET_LIGHT_SAMPLES]
+    assert strategy_choice.pilot_samples(cost, 8) == strategy_choice.PILOT_SAMPLES
+    assert all(abs(v / budget - 1) < 0.15 for v in spent.values()), spent
+    assert strategy_choice.pilot_samples(cost, 1) > 3 * strategy_choice.PILOT_SAMPLES
 
 
 def test_the_relative_variance_of_two_means_is_one_samples_for_independent_samples():
@@ -61,7 +71,7 @@ def test_the_light_sample_count_minimises_the_modelled_error_at_equal_time(
     candidate, shade = _fake_candidate(camera_part, light_part)
     best, why = strategy_choice.choose([candidate], shade, 64, 48)
     assert best is candidate and best.light_samples == expected, why
-    errors = {k: candidate.error_at_equal_time(k) for k in strategy_choice.LIGHT_SAMPLE_CHOICES}
+    errors = {k: candidate.error_at_equal_time(k) for k in candidate.measured}
     assert min(errors, key=errors.get) == expected
     assert f"at {expected} light samples" in why
 
