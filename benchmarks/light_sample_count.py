@@ -14,6 +14,14 @@ counts. Efficiency is 1 / (variance x time), relative to the strategy's run at 2
 samples (the old default), which is what relMSE at equal time is relative to it. Then
 the plan is built with Light Samples 0 and the table says what its pilot chose for each
 strategy. The precompute cache is on, so only the first plan of a scene builds maps.
+
+What the efficiency column does not say: it divides a variance measured at one number
+of camera samples by the time, as if the variance fell as 1 / N. A pixel's camera rays
+and light directions are one stratified set, so it falls faster, and a count that wins
+here at equal camera samples (16 on every benchmark scene) lost by 1.3-2.7x at equal
+time to 4-8. Compare counts at equal time with benchmarks/equal_time.py's variants
+(`--strategies auto auto:light-samples=16`; benchmarks/README.md, "Light samples at
+equal time").
 """
 from __future__ import annotations
 

@@ -12,8 +12,8 @@ stratified set of camera rays and light directions (core/sample_pattern.py), so 
 error falls with more of either is not 1 / N, and a model of the variance per sample
 (camera part + light part / K, fitted at two counts at the same number of camera
 samples) chose 16 light samples on the benchmark scenes where 4 to 8 gave 1.3 to 2.7
-times less error at equal time (benchmarks/README.md, "Light samples per camera
-sample"). The counts are searched from 4 and 8 toward the side that falls, while it
+times less error at equal time (benchmarks/README.md, "Light samples at equal
+time"). The counts are searched from 4 and 8 toward the side that falls, while it
 falls. The cost is a model, not a stopwatch, and the pilot has its own seeds, so a scene
 and its settings always make the same choice whatever the render's seed (an animated
 seed must not make a farm's frames flicker between strategies): CPU time per camera
