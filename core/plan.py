@@ -20,7 +20,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import jit, strategy_choice
+from . import __version__, jit, strategy_choice
 from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
@@ -28,9 +28,10 @@ from .convolution_maps import minimum_alpha
 from .environment import Environment
 from .irradiance import Irradiance, takes_control
 from .memory_budget import check_fits
-from .precompute_cache import PrecomputeCache
+from .precompute_cache import PrecomputeCache, content_key
 from .region_plan import RegionPlan, build_region_plan, diffuse_in_use, lobes_in_use
 from .scene import Scene
+from .scene_digest import scene_digest
 from .strategies import Strategy, make_strategy
 from .tracing import Tracer
 from .visibility_cache import TriangleVisibility
@@ -152,7 +153,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
         candidates = [strategy] + ([make_strategy("mis", environment, st, suns=scene.suns)]
                                    if auto else [])
         strategy = _pilot_choice(scene, st, tracer, environment, region_plan, candidates,
-                                 counts, log, should_stop, irradiance)
+                                 counts, log, should_stop, irradiance, disk)
         if strategy.name != "regions":
             # the render shades without region tables: no chunking for them, and the
             # maps and the visibility cache need not stay in memory
@@ -184,10 +185,59 @@ def _irradiance(scene, environment, st, log: BuildLog, disk) -> Optional[Irradia
         return Irradiance(environment, scene.suns, disk)
 
 
+# Settings that a pilot's measurements do not depend on: left out of its cache key, so
+# that a farm's frames with an animated seed, or another thread count, read it back.
+_NOT_IN_PILOT_KEY = ("seed", "threads", "tile_size", "time_limit", "adaptive_threshold",
+                     "adaptive_min_samples", "use_denoising_passes", "use_precompute_cache",
+                     "precompute_cache_dir", "precompute_cache_limit")
+
+
+def _pilot_key(scene, st, candidates, counts) -> Optional[str]:
+    """The precompute cache key of a pilot's measurements: the whole scene, the settings
+    that shading reads, the candidates and each count's camera samples; None when the
+    scene holds something that cannot be hashed (the pilot then runs every render)."""
+    digest = scene_digest(scene)
+    if digest is None:
+        return None
+    settings = sorted([k, v] for k, v in st.to_json().items() if k not in _NOT_IN_PILOT_KEY)
+    return content_key(
+        "pilot", scene=digest, settings=settings, version=__version__,
+        format=strategy_choice.PILOT_FORMAT, pixels=strategy_choice.PILOT_PIXELS,
+        seeds=list(strategy_choice.PILOT_SEEDS),
+        candidates=[[c.strategy.name,
+                     [getattr(t, "name", type(t).__name__) for t in c.strategy.techniques],
+                     [[k, strategy_choice.pilot_samples(c.cost, k)] for k in counts]]
+                    for c in candidates])
+
+
+def _measured_arrays(candidates) -> dict:
+    out = {}
+    for i, c in enumerate(candidates):
+        ks = sorted(c.measured)
+        out[f"k{i}"] = np.array(ks, np.int64)
+        out[f"variance{i}"] = np.array([c.measured[k][0] for k in ks], np.float64)
+        out[f"samples{i}"] = np.array([c.measured[k][1] for k in ks], np.int64)
+    return out
+
+
+def _measured_from_arrays(arrays, count: int) -> list:
+    """Per candidate {light samples: (relative variance, camera samples)}."""
+    known = []
+    for i in range(count):
+        k, var, n = (np.asarray(arrays[f"{m}{i}"]).reshape(-1)
+                     for m in ("k", "variance", "samples"))
+        if not (k.size == var.size == n.size) or not np.isfinite(var).all() or (n < 1).any():
+            raise ValueError("pilot measurements do not fit")
+        known.append({int(a): (float(b), int(c)) for a, b, c in zip(k, var, n)})
+    return known
+
+
 def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, counts: tuple,
-                  log: BuildLog, should_stop, irradiance=None):
+                  log: BuildLog, should_stop, irradiance=None, disk=None):
     """The pilot's choice among `strategies` and of the light samples per camera sample
-    among `counts` (core/strategy_choice.py)."""
+    among `counts` (core/strategy_choice.py). Its measurements are kept in the precompute
+    cache `disk`: a render of the same scene and settings reads them back and makes the
+    same choice without tracing a ray."""
     triangles = 0 if region_plan is None else region_plan.tessellation.triangles.shape[0]
     tables = strategy_choice.tables_per_sample(st.samples, st.max_pass_samples,
                                                st.use_pixel_region_tables)
@@ -211,10 +261,21 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
                 decided.update(_pilot_control(shader, pixel_ids, sample_idx, seed))
             controlled = np.array([decided[p] for p in pixel_ids.tolist()], bool)
         return shader.shade(pixel_ids, sample_idx, seed=seed, controlled=controlled)[0]
-    with log.stage("strategy_choice") as stage:
-        best, why = strategy_choice.choose(candidates, shade, scene.camera.width,
-                                           scene.camera.height, light_samples=counts)
-        stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why
+
+    def choose(known=None):
+        return strategy_choice.choose(candidates, shade, scene.camera.width,
+                                      scene.camera.height, light_samples=counts, known=known)
+
+    def measure() -> dict:
+        choose()
+        return _measured_arrays(candidates)
+    with log.stage("strategy_choice", disk) as stage:
+        key = None if disk is None else _pilot_key(scene, st, candidates, counts)
+        known = None if key is None else disk.get_or_build(
+            "pilot", key, measure, lambda a: _measured_from_arrays(a, len(candidates)))
+        best, why = choose(known)
+        stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why + (
+            " (its measurements read from the precompute cache)" if _read_back(disk, key) else "")
         stage.details = {c.strategy.name: {
             "relative_variance": c.variance(c.light_samples),
             "relative_cost": c.cost(c.light_samples), "light_samples": c.light_samples,
@@ -223,6 +284,11 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
             for c in candidates}
     best.strategy.light_samples = best.light_samples
     return best.strategy
+
+
+def _read_back(disk, key) -> bool:
+    """Whether the cache's last call read the entry `key` back."""
+    return bool(key and disk.calls and disk.calls[-1]["key"] == key and disk.calls[-1]["hit"])
 
 
 def _pilot_control(shader, pixel_ids, sample_idx, seed) -> dict:

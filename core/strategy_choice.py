@@ -34,6 +34,9 @@ from .strategies import DEFAULT_LIGHT_SAMPLES
 PILOT_PIXELS = 384           # pixels on the pilot's grid, spread over the frame
 PILOT_SAMPLES = 8            # camera samples per pilot pixel at BUDGET_LIGHT_SAMPLES with mis
 BUDGET_LIGHT_SAMPLES = 8     # (the pilots' equal cost: PILOT_SAMPLES of mis at this count)
+# the version of what a pilot measures, in its precompute cache key (core/plan.py): bump
+# it when the measurement changes, so that no render reads another pilot's numbers
+PILOT_FORMAT = 1
 # the pilot's own two: the choice must not follow the render's seed
 PILOT_SEEDS = (0x5EED, 0x5EED + 1)
 LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
@@ -154,15 +157,17 @@ def search(choices, error: Callable) -> int:
 
 
 def choose(candidates: list[Candidate], shade: Callable, width: int, height: int,
-           light_samples=LIGHT_SAMPLE_CHOICES):
+           light_samples=LIGHT_SAMPLE_CHOICES, known=None):
     """(the chosen Candidate, with its light_samples set, and a line saying why).
     shade(strategy, light_samples, pixel_ids, sample_idx, seed) gives the (n, 3) radiance
     of one camera sample per entry. `light_samples`: the counts a candidate may get (one
-    count: that one, measured once)."""
+    count: that one, measured once). `known`: per candidate, {light samples: (relative
+    variance, camera samples)} an earlier pilot of the same scene measured (the
+    precompute cache's), which are not measured again."""
     pixels = pilot_pixels(width, height)
     choices = tuple(sorted(set(int(k) for k in light_samples)))
-    for c in candidates:
-        c.measured = {}
+    for i, c in enumerate(candidates):
+        c.measured = dict(known[i]) if known else {}
 
         def error(k, c=c):
             if k not in c.measured:

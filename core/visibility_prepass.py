@@ -33,7 +33,7 @@ from .camera import clip_lengths, generate_rays
 from .color import luminance
 from .frames import frame_from_normal
 from .tracing import surface_at
-from .precompute_cache import PrecomputeCache, camera_key, content_key
+from .precompute_cache import PrecomputeCache, camera_key, content_key, environment_fingerprint
 from .visibility_cache import VisibilityCache, decode, encode, texel_index
 
 FORMAT_VERSION = 2
@@ -318,21 +318,53 @@ def _from_arrays(arrays) -> VisibilityCache:
     return VisibilityCache.from_arrays(arrays, dict(zip(_STAT_KEYS, (int(x) for x in stats))))
 
 
+def _probe_key(scene, environment, st: CacheSettings) -> str:
+    """What the probe's findings depend on: geometry, camera, the world (its rays follow
+    the world's importance sampling) and the grid's settings."""
+    return content_key("visibility_probe",
+                       geometry=np.ascontiguousarray(scene.positions, np.float32),
+                       camera=camera_key(scene.camera), world=environment_fingerprint(environment),
+                       resolution=st.resolution, spacing=st.spacing, probe_rays=PROBE_RAYS,
+                       probe_points=PROBE_POINTS, format=FORMAT_VERSION)
+
+
+_PROBE_KEYS = ("coarse_points", "spacing", "occluded_share", "probe_rays")
+
+
+def _probe_from_arrays(arrays) -> dict:
+    found = np.asarray(arrays["found"], np.float64).reshape(-1)
+    if found.size != len(_PROBE_KEYS) or not np.isfinite(found).all() or (found < 0).any():
+        raise ValueError("visibility probe findings do not fit")
+    return {k: (float(v) if k == "occluded_share" else int(v))
+            for k, v in zip(_PROBE_KEYS, found)}
+
+
 def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                            disk: PrecomputeCache, threads: int = 1):
-    """(VisibilityCache or None, report). The probe always runs (it is cheap, and the only
-    part that depends on the world); the images are read from `disk` or cast and stored.
-    ImportError: the probe kept the cache but scipy (its k-d tree and sparse matrices)
-    cannot be loaded; it is imported only then, since it takes 0.2-0.45 s."""
+    """(VisibilityCache or None, report). The probe's findings and the images are read
+    from `disk`, or measured and cast and stored (so a warm render of a scene the probe
+    drops traces nothing here). ImportError: the probe kept the cache but scipy (its
+    k-d tree and sparse matrices) cannot be loaded; it is imported only then, since it
+    takes 0.2-0.45 s."""
     t0 = time.perf_counter()
-    grid = _coarse_grid(tracer, scene, st)        # traced once, for the probe and the images
-    found = probe(tracer, scene, environment, st, grid)
+    grids = []          # the coarse grid, traced once for the probe and the images if needed
+
+    def grid():
+        if not grids:
+            grids.append(_coarse_grid(tracer, scene, st))
+        return grids[0]
+    found = disk.get_or_build(
+        "visibility_probe", _probe_key(scene, environment, st),
+        lambda: {"found": np.array([probe(tracer, scene, environment, st, grid())[k]
+                                    for k in _PROBE_KEYS], np.float64)},
+        _probe_from_arrays)
+    probe_hit = bool(disk.calls[-1]["hit"])
     reason = drop_reason(found)
     report = {"points": 0, "coarse_points": found["coarse_points"], "refined_cells": 0,
               "spacing_px": found["spacing"], "rays": found["probe_rays"],
               "probe_rays": found["probe_rays"], "resolution": st.resolution,
               "rays_per_point": st.rays, "occluded_share": float(found["occluded_share"]),
-              "bytes": 0, "cache_hit": False, "dropped": reason}
+              "bytes": 0, "cache_hit": False, "probe_cache_hit": probe_hit, "dropped": reason}
     cache = None
     if reason is None:
         import scipy.sparse  # noqa: F401
@@ -342,7 +374,7 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
                           rays=st.rays, spacing=st.spacing, format=FORMAT_VERSION)
         cache = disk.get_or_build(
             "visibility", key,
-            lambda: _to_arrays(cast_images(tracer, scene, st, threads, grid)), _from_arrays)
+            lambda: _to_arrays(cast_images(tracer, scene, st, threads, grid())), _from_arrays)
         hit = bool(disk.calls[-1]["hit"])
         report.update(points=len(cache), refined_cells=cache.stats["refined_cells"],
                       rays=found["probe_rays"] + cache.stats["rays"], bytes=cache.nbytes,

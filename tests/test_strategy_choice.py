@@ -133,3 +133,36 @@ def test_a_render_does_not_depend_on_how_its_points_are_chunked(monkeypatch):
     whole = render(scene, settings).rgba
     monkeypatch.setattr(camera_samples, "_DIRECTIONS_PER_CHUNK", 16 * 37)
     np.testing.assert_array_equal(render(scene, settings).rgba, whole)
+
+
+def test_the_pilot_is_read_back_for_the_same_scene_and_settings(monkeypatch, tmp_path):
+    monkeypatch.setattr(strategy_choice, "MIN_CAMERA_SAMPLES_TO_CHOOSE", 0)
+    scene = _glossy_under_a_sun()
+
+    def plan(**kw):
+        st = dict(samples=2, strategy="mis", seed=1, precompute_cache_dir=str(tmp_path))
+        return plan_render(scene, RenderSettings(**{**st, **kw}))
+
+    def pilot(p):
+        stage = p.log.find("strategy_choice")
+        return stage, [c["hit"] for c in stage.cache if c["kind"] == "pilot"]
+    first, hits = pilot(plan())
+    assert hits == [False]
+    # another seed and thread count read it back, and shade nothing for it
+    real = camera_samples.CameraSampleShader.shade
+    monkeypatch.setattr(camera_samples.CameraSampleShader, "shade",
+                        lambda *a, **k: pytest.fail("the pilot shaded again"))
+    again = plan(seed=9, threads=1)
+    second, hits = pilot(again)
+    assert hits == [True] and "read from the precompute cache" in second.built
+    assert second.details == first.details
+    assert again.strategy.light_samples == first.details["mis"]["light_samples"]
+    monkeypatch.setattr(camera_samples.CameraSampleShader, "shade", real)
+    # what the pilot measures changes with the scene and with the shading settings
+    assert pilot(plan(mis_heuristic="power"))[1] == [False]
+    scene.materials.roughness[0] = 0.6
+    assert pilot(plan())[1] == [False]
+    # and nothing is kept with the cache off
+    files = sorted(tmp_path.iterdir())
+    assert pilot(plan(use_precompute_cache=False, seed=2))[1] == [False]
+    assert sorted(tmp_path.iterdir()) == files

@@ -670,3 +670,36 @@ def test_renders_with_the_cache_are_the_same_for_any_tile_size_and_thread_count(
         assert np.array_equal(base, run(tile_size=tile, threads=threads)[1]), (tile, threads)
     # the cache does change the image (same seed, other weights)
     assert not np.array_equal(base, run(use_visibility_cache=False)[1])
+
+
+class _NoRays(Tracer):
+    """A tracer that refuses to trace: what a render reads from the cache casts nothing."""
+    def intersect(self, *a, **k):
+        raise AssertionError("a ray was traced")
+
+    occluded = intersect
+
+
+@pytest.mark.parametrize("sun_ratio, kept", [(1e3, True), (1.0, False)], ids=["kept", "dropped"])
+def test_the_probe_is_read_back_from_the_precompute_cache(tmp_path, sun_ratio, kept):
+    # an open plane under a bright sun: the probe drops the cache; the occluder keeps it
+    world = World(image=sun_sky_image(64, 32, sun_dir=SUN_DIR, sun_ratio=sun_ratio))
+    scene = (occluder_scene(res=(16, 12), sun_ratio=sun_ratio) if kept else
+             make_scene([(*plane(size=20), 0)], [GROUND], world, res=(16, 12)))
+    st, disk = CacheSettings(4, 16, 4), PrecomputeCache(tmp_path)
+    env = Environment(scene.world)
+    first, built = build_visibility_cache(Tracer(scene.positions, scene.extent()), scene, env,
+                                          st, disk)
+    assert (first is not None) == kept and not built["probe_cache_hit"]
+    again = PrecomputeCache(tmp_path)
+    second, read = build_visibility_cache(_NoRays(scene.positions, scene.extent()), scene, env,
+                                          st, again)
+    assert read["probe_cache_hit"] and read["cache_hit"] == kept
+    for k in ("occluded_share", "coarse_points", "spacing_px", "dropped", "points"):
+        assert read[k] == built[k], k
+    # another world (here the sun moved) is probed again
+    moved = Environment(World(image=sun_sky_image(64, 32, sun_dir=(-0.3, 0.5, 0.8),
+                                                  sun_ratio=sun_ratio)))
+    _, other = build_visibility_cache(Tracer(scene.positions, scene.extent()), scene, moved,
+                                      st, again)
+    assert not other["probe_cache_hit"]
