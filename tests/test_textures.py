@@ -172,24 +172,33 @@ def test_textured_plane_agrees_with_cycles(tmp_path, case):
     assert len(scene.textures) == 1 and scene.uvs is not None
 
 
+def _udim_plane(tmp_path, seed: int, tiles=(1001, 1002), pack=False, scale_u=3.0):
+    """The textured plane with a UDIM image of random 8-bit sRGB tiles, its Mapping node
+    stretching u over [0, scale_u); (path, image), the file open and not yet saved."""
+    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
+    rng = np.random.default_rng(seed)
+    for number in tiles:
+        write_random_png(tmp_path / f"udim.{number}.png", 8, 6, rng)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    image = bpy.data.images.load(str(tmp_path / f"udim.{tiles[0]}.png"))
+    image.source = "TILED"
+    assert [t.number for t in image.tiles] == list(tiles)
+    if pack:
+        image.pack()
+    nodes = bpy.data.materials["Tex"].node_tree.nodes
+    nodes["Image Texture"].image = image
+    mapping = nodes["Mapping"]
+    mapping.inputs["Scale"].default_value = (scale_u, 1.0, 1.0)
+    mapping.inputs["Location"].default_value = (0.0, 0.0, 0.0)
+    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
+    return path, image
+
+
 def test_udim_tiles_agree_with_cycles(tmp_path):
     # two 8-bit sRGB tiles (1001, 1002) on a plane whose UVs a Mapping node stretches
     # over u in [0, 3): the third of the plane falls on tile 1003, which does not exist
     from tessera.core.texture import TiledTexture
-    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
-    rng = np.random.default_rng(3)
-    for number in (1001, 1002):
-        write_random_png(tmp_path / f"udim.{number}.png", 8, 6, rng)
-    bpy.ops.wm.open_mainfile(filepath=path)
-    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
-    image.source = "TILED"
-    assert [t.number for t in image.tiles] == [1001, 1002]
-    nodes = bpy.data.materials["Tex"].node_tree.nodes
-    nodes["Image Texture"].image = image
-    mapping = nodes["Mapping"]
-    mapping.inputs["Scale"].default_value = (3.0, 1.0, 1.0)
-    mapping.inputs["Location"].default_value = (0.0, 0.0, 0.0)
-    mapping.inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
+    path, _ = _udim_plane(tmp_path, 3)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene, cycles = assert_agrees_with_cycles(path)
     assert isinstance(scene.textures[0], TiledTexture) and sorted(scene.textures[0].tiles) == [1001, 1002]
@@ -293,20 +302,8 @@ def test_packed_udim_tiles_agree_with_cycles(tmp_path):
     # the UDIM plane of test_udim_tiles_agree_with_cycles with its tiles packed into the
     # .blend and their files deleted
     from tessera.core.texture import TiledTexture
-    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
-    rng = np.random.default_rng(4)
-    for number in (1001, 1002):
-        write_random_png(tmp_path / f"udim.{number}.png", 8, 6, rng)
-    bpy.ops.wm.open_mainfile(filepath=path)
-    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
-    image.source = "TILED"
-    image.pack()
+    path, image = _udim_plane(tmp_path, 4, pack=True, scale_u=2.0)
     assert sorted(p.tile_number for p in image.packed_files) == [1001, 1002]
-    nodes = bpy.data.materials["Tex"].node_tree.nodes
-    nodes["Image Texture"].image = image
-    nodes["Mapping"].inputs["Scale"].default_value = (2.0, 1.0, 1.0)
-    nodes["Mapping"].inputs["Location"].default_value = (0.0, 0.0, 0.0)
-    nodes["Mapping"].inputs["Rotation"].default_value = (0.0, 0.0, 0.0)
     bpy.ops.wm.save_as_mainfile(filepath=path)
     for number in (1001, 1002):
         os.remove(tmp_path / f"udim.{number}.png")
@@ -317,15 +314,8 @@ def test_packed_udim_tiles_agree_with_cycles(tmp_path):
 def test_a_packed_udim_image_missing_a_tile_is_refused_in_one_line(tmp_path):
     from tessera.addon import export
     from tessera.core.scene import SceneError
-    path = textured_plane_blend(tmp_path, "Linear", "REPEAT", "png-srgb", "diffuse")
-    rng = np.random.default_rng(4)
-    write_random_png(tmp_path / "udim.1001.png", 8, 6, rng)
-    bpy.ops.wm.open_mainfile(filepath=path)
-    image = bpy.data.images.load(str(tmp_path / "udim.1001.png"))
-    image.source = "TILED"
-    image.pack()
+    path, image = _udim_plane(tmp_path, 4, tiles=(1001,), pack=True)
     image.tiles.new(1002)              # a tile added after packing: in no packed file
-    bpy.data.materials["Tex"].node_tree.nodes["Image Texture"].image = image
     bpy.ops.wm.save_as_mainfile(filepath=path)
     with pytest.raises(SceneError, match=r"packed without tiles 1002") as err:
         export.export_file(path)
