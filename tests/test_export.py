@@ -458,26 +458,57 @@ def test_other_lamps_are_named_in_one_warning_and_a_temperature_sun_is_tinted():
     assert s.strength[0] > s.strength[2]           # 3000 K is orange
 
 
-def test_volume_displacement_world_volume_and_light_linking_warn():
-    add_camera()
+def _foggy_cube(output: str):
+    """A cube whose material also feeds `output` ("Volume" or "Displacement")."""
     mat, _ = bsdf_material("Foggy", "ShaderNodeBsdfDiffuse")
     nodes, links = mat.node_tree.nodes, mat.node_tree.links
-    out = mat.node_tree.get_output_node("CYCLES")
-    links.new(nodes.new("ShaderNodeVolumePrincipled").outputs[0], out.inputs["Volume"])
-    links.new(nodes.new("ShaderNodeDisplacement").outputs[0], out.inputs["Displacement"])
+    node = "ShaderNodeVolumePrincipled" if output == "Volume" else "ShaderNodeDisplacement"
+    links.new(nodes.new(node).outputs[0],
+              mat.node_tree.get_output_node("CYCLES").inputs[output])
     obj = cube()
     obj.data.materials.append(mat)
-    obj.light_linking.receiver_collection = bpy.data.collections.new("lit")
-    world, bg, env = env_world(bpy.data.images.load(hdri("forest")))
+    return obj
+
+
+def _world_volume():
+    cube()
+    world, _, _ = env_world(bpy.data.images.load(hdri("forest")))
     wout = world.node_tree.get_output_node("CYCLES")
     world.node_tree.links.new(world.node_tree.nodes.new("ShaderNodeVolumeScatter").outputs[0],
                               wout.inputs["Volume"])
+
+
+def _light_linking():
+    cube().light_linking.receiver_collection = bpy.data.collections.new("lit")
+
+
+@pytest.mark.parametrize("build, expected", [
+    (lambda: _foggy_cube("Volume"), "material 'Foggy': Volume output ignored"),
+    (lambda: _foggy_cube("Displacement"), "material 'Foggy': Displacement output ignored"),
+    (_world_volume, "world 'Env': Volume output ignored"),
+    (_light_linking, "object 'Cube': light linking is ignored"),
+], ids=["material-volume", "displacement", "world-volume", "light-linking"])
+def test_each_ignored_feature_warns_once_by_name(build, expected):
+    add_camera()
+    build()
     with pytest.warns(ExportWarning):
         scene = export()
-    text = "\n".join(scene.warnings)
-    assert "material 'Foggy': Volume and Displacement output ignored" in text
-    assert "world 'Env': Volume output ignored" in text
-    assert "object 'Cube': light linking is ignored" in text
+    said = [w for w in scene.warnings if expected in w]
+    assert len(said) == 1, scene.warnings
+    # and nothing else of the kind is claimed
+    others = ("Volume output", "Displacement output", "light linking")
+    assert not [w for w in scene.warnings if w not in said and any(o in w for o in others)]
+
+
+def test_volume_and_displacement_of_one_material_share_a_warning():
+    add_camera()
+    obj = _foggy_cube("Volume")
+    mat = obj.data.materials[0]
+    mat.node_tree.links.new(mat.node_tree.nodes.new("ShaderNodeDisplacement").outputs[0],
+                            mat.node_tree.get_output_node("CYCLES").inputs["Displacement"])
+    with pytest.warns(ExportWarning):
+        scene = export()
+    assert "material 'Foggy': Volume and Displacement output ignored" in "\n".join(scene.warnings)
 
 
 def test_hair_and_adaptive_subdivision_warn():
