@@ -220,15 +220,22 @@ def _measured_arrays(candidates) -> dict:
     return out
 
 
-def _measured_from_arrays(arrays, count: int) -> list:
-    """Per candidate {light samples: (relative variance, camera samples)}."""
+def _measured_from_arrays(arrays, candidates, counts) -> list:
+    """Per candidate {light samples: (relative variance, camera samples)}, refusing what
+    no pilot of these candidates and counts can have measured."""
     known = []
-    for i in range(count):
+    for i, c in enumerate(candidates):
         k, var, n = (np.asarray(arrays[f"{m}{i}"]).reshape(-1)
                      for m in ("k", "variance", "samples"))
-        if not (k.size == var.size == n.size) or not np.isfinite(var).all() or (n < 1).any():
+        if not (k.size == var.size == n.size) or k.dtype.kind not in "iu" \
+                or n.dtype.kind not in "iu" or np.unique(k).size != k.size:
             raise ValueError("pilot measurements do not fit")
-        known.append({int(a): (float(b), int(c)) for a, b, c in zip(k, var, n)})
+        if not (np.isfinite(var).all() and (var >= 0).all()):
+            raise ValueError("pilot variances must be finite and non-negative")
+        if not all(int(a) in counts and int(b) == strategy_choice.pilot_samples(c.cost, int(a))
+                   for a, b in zip(k, n)):
+            raise ValueError("pilot counts or camera samples are not this pilot's")
+        known.append({int(a): (float(b), int(m)) for a, b, m in zip(k, var, n)})
     return known
 
 
@@ -272,7 +279,7 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
     with log.stage("strategy_choice", disk) as stage:
         key = None if disk is None else _pilot_key(scene, st, candidates, counts)
         known = None if key is None else disk.get_or_build(
-            "pilot", key, measure, lambda a: _measured_from_arrays(a, len(candidates)))
+            "pilot", key, measure, lambda a: _measured_from_arrays(a, candidates, counts))
         best, why = choose(known)
         stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why + (
             " (its measurements read from the precompute cache)" if _read_back(disk, key) else "")

@@ -182,6 +182,7 @@ def _corruption_cases():
                           "node_children", "node_triangle")),
         ("convolution_map", ("kind", "alpha", "map_res", "values", "pole_values")),
         ("visibility", ("resolution", "position", "normal", "radius", "images", "stats")),
+        ("visibility_probe", ("found",)),
         ("irradiance", ("bright", "grid", "layout")))
         for member in members]
 
@@ -199,7 +200,7 @@ def cached_occluder(tmp_path_factory):
     clean_dir = tmp_path_factory.mktemp("clean_cache")
     clean = render(scene, RenderSettings(precompute_cache_dir=str(clean_dir), **settings))
     assert {p.name.split("-")[0] for p in clean_dir.glob("*.npz")} == \
-        {"tessellation", "convolution_map", "visibility", "irradiance"}
+        {"tessellation", "convolution_map", "visibility", "visibility_probe", "irradiance"}
     return scene, settings, clean_dir, clean.rgba
 
 
@@ -264,6 +265,39 @@ def test_impossible_contents_are_refused_even_under_a_matching_checksum(cached_o
                           if issubclass(w.category, pc.PrecomputeCacheWarning)]
         assert len(cache_warnings) == 1 and kind in cache_warnings[0], (label, cache_warnings)
         np.testing.assert_array_equal(got.rgba, clean, err_msg=f"{kind}.{member} {label}")
+
+
+def test_every_damaged_pilot_entry_is_measured_again_with_a_warning(tmp_path, monkeypatch):
+    # the pilot's measurements choose the light samples: a damaged entry must be refused,
+    # measured again, and make the same choice and the same image as a clean one
+    import shutil
+
+    from tessera.core import strategy_choice
+    from tessera.core.precompute_cache import PrecomputeCacheWarning
+    monkeypatch.setattr(strategy_choice, "MIN_CAMERA_SAMPLES_TO_CHOOSE", 0)
+    world = World(image=sun_sky_image(32, 16, sun_dir=(0.3, 0.5, 0.8), sun_ratio=1e2))
+    scene = make_scene([(*plane(size=20), 0)], [WHITE], world, res=(16, 12))
+    settings = dict(samples=1, strategy="mis", seed=3)
+    clean_dir = tmp_path / "clean"
+    clean = render(scene, RenderSettings(precompute_cache_dir=str(clean_dir), **settings))
+    entry, = clean_dir.glob("pilot-*.npz")
+    with np.load(entry, allow_pickle=False) as npz:
+        original = {name: npz[name] for name in npz.files}
+    damaged_any = 0
+    for member in ("k0", "variance0", "samples0"):
+        for label, damaged in _damages(member, original[member]):
+            cache = tmp_path / f"{member}-{label}".replace(" ", "_")
+            shutil.copytree(clean_dir, cache)
+            np.savez(cache / entry.name, **dict(original, **{member: damaged}))
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                got = render(scene, RenderSettings(precompute_cache_dir=str(cache), **settings))
+            said = [str(w.message) for w in caught if issubclass(w.category, PrecomputeCacheWarning)]
+            assert len(said) == 1 and "pilot" in said[0], (member, label, said)
+            assert got.stats.light_samples == clean.stats.light_samples
+            np.testing.assert_array_equal(got.rgba, clean.rgba, err_msg=f"{member} {label}")
+            damaged_any += 1
+    assert damaged_any >= 9
 
 
 def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():
