@@ -192,11 +192,14 @@ _NOT_IN_PILOT_KEY = ("seed", "threads", "tile_size", "time_limit", "adaptive_thr
                      "precompute_cache_dir", "precompute_cache_limit")
 
 
-def _pilot_key(scene, st, candidates, counts) -> Optional[str]:
+def _pilot_key(scene, environment, st, candidates, counts) -> Optional[str]:
     """The precompute cache key of a pilot's measurements: the whole scene, the settings
     that shading reads, the candidates and each count's camera samples; None when the
     scene holds something that cannot be hashed (the pilot then runs every render)."""
-    digest = scene_digest(scene)
+    image = scene.world.image
+    # the World's pixels are hashed once per render (Environment.pixels_digest), and the
+    # environment renders from them alone
+    digest = scene_digest(scene, None if image is None else {id(image): environment.pixels_digest})
     if digest is None:
         return None
     settings = sorted([k, v] for k, v in st.to_json().items() if k not in _NOT_IN_PILOT_KEY)
@@ -277,7 +280,7 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
         choose()
         return _measured_arrays(candidates)
     with log.stage("strategy_choice", disk) as stage:
-        key = None if disk is None else _pilot_key(scene, st, candidates, counts)
+        key = None if disk is None else _pilot_key(scene, environment, st, candidates, counts)
         known = None if key is None else disk.get_or_build(
             "pilot", key, measure, lambda a: _measured_from_arrays(a, candidates, counts))
         best, why = choose(known)

@@ -22,10 +22,12 @@ class _Opaque(TypeError):
     """The scene holds a value the walk cannot describe."""
 
 
-def scene_digest(scene) -> Optional[str]:
-    """sha256 hex digest of `scene` (a core.scene.Scene), or None (see the module)."""
+def scene_digest(scene, known: Optional[dict] = None) -> Optional[str]:
+    """sha256 hex digest of `scene` (a core.scene.Scene), or None (see the module).
+    `known`: {id(array): a content digest of it} already computed (the World's pixels,
+    which the other cache keys hash too), not hashed again."""
     try:
-        return content_key("scene", scene=_describe(scene, {}, "scene"))
+        return content_key("scene", scene=_describe(scene, dict(known or {}), "scene"))
     except _Opaque:
         return None
 

@@ -162,6 +162,9 @@ def test_the_pilot_is_read_back_for_the_same_scene_and_settings(monkeypatch, tmp
     assert pilot(plan(mis_heuristic="power"))[1] == [False]
     scene.materials.roughness[0] = 0.6
     assert pilot(plan())[1] == [False]
+    scene.world.image[3, 5] *= 4.0          # the World's pixels key it too
+    assert pilot(plan())[1] == [False]
+    assert pilot(plan(seed=4))[1] == [True]
     # and nothing is kept with the cache off
     files = sorted(tmp_path.iterdir())
     assert pilot(plan(use_precompute_cache=False, seed=2))[1] == [False]
