@@ -214,6 +214,17 @@ def test_sequence_frames_follow_blenders_numbering():
     assert sequence_frame(12, 5, 10, 100, False) == 103
 
 
+def _show_frames(path, image, frames: int, cyclic: bool, frame: int):
+    """The plane's Image Texture shows `image`'s `frames` frames from scene frame 1, at
+    scene frame `frame`; saved to `path`."""
+    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
+    node.image = image
+    node.image_user.frame_duration, node.image_user.frame_start = frames, 1
+    node.image_user.use_cyclic = cyclic
+    bpy.context.scene.frame_current = frame
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+
+
 @pytest.mark.parametrize("frame,cyclic", [(2, False), (5, True)])
 def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, cyclic):
     # three frames of different random texels; scene frame 2, and 5 on a cyclic sequence
@@ -225,12 +236,7 @@ def test_an_image_sequence_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, 
     bpy.ops.wm.open_mainfile(filepath=path)
     image = bpy.data.images.load(str(tmp_path / "seq.0001.png"))
     image.source = "SEQUENCE"
-    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
-    node.image = image
-    node.image_user.frame_duration, node.image_user.frame_start = 3, 1
-    node.image_user.use_cyclic = cyclic
-    bpy.context.scene.frame_current = frame
-    bpy.ops.wm.save_as_mainfile(filepath=path)
+    _show_frames(path, image, 3, cyclic, frame)
     assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
 
 
@@ -276,12 +282,7 @@ def test_a_movie_shows_the_scenes_frame_as_in_cycles(tmp_path, frame, cyclic):
     bpy.ops.wm.open_mainfile(filepath=path)
     image = bpy.data.images.load(movie)
     assert image.source == "MOVIE"
-    node = bpy.data.materials["Tex"].node_tree.nodes["Image Texture"]
-    node.image = image
-    node.image_user.frame_duration, node.image_user.frame_start = 4, 1
-    node.image_user.use_cyclic = cyclic
-    bpy.context.scene.frame_current = frame
-    bpy.ops.wm.save_as_mainfile(filepath=path)
+    _show_frames(path, image, 4, cyclic, frame)
     scene, cycles = assert_agrees_with_cycles(path, samples=16, cycles_samples=64)
     assert not [w for w in scene.warnings if "frame" in w], scene.warnings
     # the texture holds that frame: the nearest of the four (H.264 keeps chroma at
