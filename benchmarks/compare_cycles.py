@@ -74,15 +74,20 @@ def cycles_reference(name: str, blend: str, samples: int, resolution):
     return read_image(path)
 
 
-def sample_scene(name: str, resolution, reference_samples: int):
-    """A sample scene exported at `resolution`, and its cached Cycles reference."""
+def exported_at(blend: str, resolution):
+    """The .blend's scene (core.scene.Scene), its camera at `resolution` (W, H) in full."""
     from tessera.addon import export
-    blend = os.path.join(ROOT, "sample_blends", name + ".blend")
-    ref = cycles_reference(name, blend, reference_samples, resolution)
     scene = export.export_file(blend)
     scene.camera = dataclasses.replace(scene.camera, resolution_x=resolution[0],
                                        resolution_y=resolution[1], resolution_percentage=100)
-    return scene, ref
+    return scene
+
+
+def sample_scene(name: str, resolution, reference_samples: int):
+    """A sample scene exported at `resolution`, and its cached Cycles reference."""
+    blend = os.path.join(ROOT, "sample_blends", name + ".blend")
+    ref = cycles_reference(name, blend, reference_samples, resolution)
+    return exported_at(blend, resolution), ref
 
 
 @dataclasses.dataclass
@@ -129,7 +134,6 @@ def tessera_render(scene, strategy: str, samples: int, time_limit: float = 0.0):
 
 def main() -> int:
     args = parse_args()
-    from tessera.addon import export
     from tessera.core.metrics import relmse
     w, h = res = args.resolution
     rows = []
@@ -140,8 +144,7 @@ def main() -> int:
         cyc, t_cyc = cycles_render(blend, args.samples, res)
         base = relmse(cyc, ref)
         rows.append((name, "cycles", args.samples, t_cyc, base, 1.0, ""))
-        scene = export.export_file(blend)
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=w, resolution_y=h, resolution_percentage=100)
+        scene = exported_at(blend, (w, h))
         for strategy in args.strategies:
             r, t = tessera_render(scene, strategy, args.samples)
             e = relmse(r.rgba, ref)

@@ -26,7 +26,6 @@ equal time").
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import sys
 import time
@@ -60,11 +59,10 @@ def two_seed_variance(a, b) -> float:
 def main() -> int:
     args = parse_args()
     import numpy as np
-    from tessera.addon import export
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
-    from compare_cycles import print_table
+    from compare_cycles import exported_at, print_table
     if 2 not in args.light_samples:
         args.light_samples = sorted(set(args.light_samples) | {2})
     W, H = args.resolution
@@ -73,9 +71,7 @@ def main() -> int:
           f"{os.getloadavg()[0]:.1f}", flush=True)
     rows, curves = [], {}
     for name in args.scenes:
-        scene = export.export_file(os.path.join(args.blends, name + ".blend"))
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=W, resolution_y=H,
-                                           resolution_percentage=100)
+        scene = exported_at(os.path.join(args.blends, name + ".blend"), (W, H))
         for strategy in args.strategies:
             base = dict(samples=args.samples, strategy=strategy, threads=args.threads)
             measured = {}
@@ -90,7 +86,9 @@ def main() -> int:
                 measured[k] = (two_seed_variance(*images), min(seconds))
                 print(f"# {name} {strategy} K={k}: variance {measured[k][0]:.3e}, "
                       f"{measured[k][1]:.2f} s", flush=True)
-            pilot = plan_render(scene, RenderSettings(seed=1, light_samples=0, **base))
+            # without the precompute cache: its time is then the pilot's own, not a read
+            pilot = plan_render(scene, RenderSettings(seed=1, light_samples=0,
+                                                      use_precompute_cache=False, **base))
             stage = pilot.log.find("strategy_choice")
             chosen = pilot.strategy.light_samples
             v2, t2 = measured[2]
@@ -103,8 +101,10 @@ def main() -> int:
                              f"{t / t2:.2f}", f"{efficiency:.2f}", marks.strip()])
             if chosen not in measured:
                 rows.append([name, strategy, chosen, "", "", "", "", "", "pilot (not measured)"])
-            print(f"# {name} {strategy}: pilot chose {chosen} ({stage.seconds:.2f} s): "
-                  f"{stage.built}", flush=True)
+            # a render too short for the count's pilot has no such stage
+            print(f"# {name} {strategy}: pilot chose {chosen} "
+                  + (f"({stage.seconds:.2f} s): {stage.built}" if stage else "(no pilot)"),
+                  flush=True)
     print_table(["scene", "strategy", "light samples", "variance", "÷ at 2", "render s",
                  "÷ at 2", "efficiency ÷ at 2", "pilot / best"], rows)
     if args.plot:

@@ -19,7 +19,6 @@ equal camera samples instead, which favours many light samples (see its docstrin
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import hashlib
 import os
 import sys
@@ -69,12 +68,11 @@ def reference(scene, path: str, samples: int, threads: int):
 def main() -> int:
     args = parse_args()
     import numpy as np
-    from tessera.addon import export
     from tessera.core.integrator import Renderer
     from tessera.core.metrics import relmse
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
-    from compare_cycles import print_table
+    from compare_cycles import exported_at, print_table
     configs = [tuple(int(v) for v in c.lower().split("x")) for c in args.configs]
     W, H = args.resolution
     print(f"# light_samples_equal_time.py {time.strftime('%Y-%m-%d %H:%M')}, {W}x{H}, "
@@ -83,9 +81,7 @@ def main() -> int:
     rows, curves = [], {}
     for name in args.scenes:
         path = os.path.join(args.blends, name + ".blend")
-        scene = export.export_file(path)
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=W, resolution_y=H,
-                                           resolution_percentage=100)
+        scene = exported_at(path, (W, H))
         ref = reference(scene, path, args.reference_samples, args.threads)
         measured = {}
         for k, n in configs:
@@ -103,9 +99,11 @@ def main() -> int:
             print(f"# {name} {k}x{n}: relMSE {e:.3e} ({min(errors):.2e}..{max(errors):.2e}), "
                   f"{t:.2f} s", flush=True)
             rows.append([name, k, n, f"{e:.3e}", f"{t:.2f}", f"{e * t:.3e}"])
+        # without the precompute cache: its time is then the pilot's own, not a read
         pilot = plan_render(scene, RenderSettings(seed=1, light_samples=0,
                                                   samples=max(n for _, n in configs),
-                                                  strategy=args.strategy, threads=args.threads))
+                                                  strategy=args.strategy, threads=args.threads,
+                                                  use_precompute_cache=False))
         stage = pilot.log.find("strategy_choice")
         best = min(measured, key=measured.get)
         for row in rows:

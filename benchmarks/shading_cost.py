@@ -103,11 +103,10 @@ def main() -> int:
         os.environ["OPENBLAS_NUM_THREADS"] = str(args.blas_threads)
     import numpy as np
     import tessera
-    from tessera.addon import export
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
-    from compare_cycles import _resolution, print_table
+    from compare_cycles import _resolution, exported_at, print_table
 
     W, H = _resolution(args.resolution)
     print(f"# shading_cost.py {time.strftime('%Y-%m-%d %H:%M')}, {W}x{H}, {args.samples} spp, "
@@ -121,9 +120,7 @@ def main() -> int:
         if not os.path.exists(blend):
             print(f"# {name}: no {blend}, skipped", flush=True)
             continue
-        scene = export.export_file(blend)
-        scene.camera = dataclasses.replace(scene.camera, resolution_x=W, resolution_y=H,
-                                           resolution_percentage=100)
+        scene = exported_at(blend, (W, H))
         variants = [(s, t) for s in args.strategies
                     for t in (args.pixel_tables if s == "regions" else ["on"])]
         for strategy, tables in variants:

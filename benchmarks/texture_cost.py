@@ -94,19 +94,16 @@ def lookup_rows(repeats: int) -> list:
 
 def main() -> int:
     args = parse_args()
-    from tessera.addon import export
     from tessera.core.integrator import Renderer
     from tessera.core.plan import plan_render
     from tessera.core.settings import RenderSettings
-    from compare_cycles import _resolution, print_table
+    from compare_cycles import _resolution, exported_at, print_table
 
     W, H = _resolution(args.resolution)
     print(f"# texture_cost.py {time.strftime('%Y-%m-%d %H:%M')}, {os.path.basename(args.blend)}, "
           f"{W}x{H}, {args.samples} spp, {args.strategy}, median of {args.repeats}, "
           f"load average {os.getloadavg()[0]:.1f}", flush=True)
-    scene = export.export_file(args.blend)
-    scene.camera = dataclasses.replace(scene.camera, resolution_x=W, resolution_y=H,
-                                       resolution_percentage=100)
+    scene = exported_at(args.blend, (W, H))
     settings = RenderSettings(samples=args.samples, strategy=args.strategy, threads=args.threads)
     variants = {"textured": scene, "untextured": untextured(scene)}
     renderers = {k: Renderer(plan_render(s, settings)) for k, s in variants.items()}

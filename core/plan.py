@@ -243,7 +243,7 @@ def _measured_from_arrays(arrays, candidates, counts) -> list:
 
 
 def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, counts: tuple,
-                  log: BuildLog, should_stop, irradiance=None, disk=None):
+                  log: BuildLog, should_stop, irradiance, disk: PrecomputeCache):
     """The pilot's choice among `strategies` and of the light samples per camera sample
     among `counts` (core/strategy_choice.py). Its measurements are kept in the precompute
     cache `disk`: a render of the same scene and settings reads them back and makes the
@@ -280,12 +280,13 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
         choose()
         return _measured_arrays(candidates)
     with log.stage("strategy_choice", disk) as stage:
-        key = None if disk is None else _pilot_key(scene, environment, st, candidates, counts)
+        key = _pilot_key(scene, environment, st, candidates, counts)
         known = None if key is None else disk.get_or_build(
             "pilot", key, measure, lambda a: _measured_from_arrays(a, candidates, counts))
+        read_back = key is not None and disk.calls[-1]["hit"]
         best, why = choose(known)
         stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why + (
-            " (its measurements read from the precompute cache)" if _read_back(disk, key) else "")
+            " (its measurements read from the precompute cache)" if read_back else "")
         stage.details = {c.strategy.name: {
             "relative_variance": c.variance(c.light_samples),
             "relative_cost": c.cost(c.light_samples), "light_samples": c.light_samples,
@@ -294,11 +295,6 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
             for c in candidates}
     best.strategy.light_samples = best.light_samples
     return best.strategy
-
-
-def _read_back(disk, key) -> bool:
-    """Whether the cache's last call read the entry `key` back."""
-    return bool(key and disk.calls and disk.calls[-1]["key"] == key and disk.calls[-1]["hit"])
 
 
 def _pilot_control(shader, pixel_ids, sample_idx, seed) -> dict:

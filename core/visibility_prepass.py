@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import functools
 import math
 import time
 from typing import Optional
@@ -347,12 +348,8 @@ def build_visibility_cache(tracer, scene, environment, st: CacheSettings,
     k-d tree and sparse matrices) cannot be loaded; it is imported only then, since it
     takes 0.2-0.45 s."""
     t0 = time.perf_counter()
-    grids = []          # the coarse grid, traced once for the probe and the images if needed
-
-    def grid():
-        if not grids:
-            grids.append(_coarse_grid(tracer, scene, st))
-        return grids[0]
+    # the coarse grid, traced once for the probe and the images, and only if either is built
+    grid = functools.cache(lambda: _coarse_grid(tracer, scene, st))
     found = disk.get_or_build(
         "visibility_probe", _probe_key(scene, environment, st),
         lambda: {"found": np.array([probe(tracer, scene, environment, st, grid())[k]
