@@ -328,3 +328,24 @@ def test_auto_counts_the_region_tables_the_scheduler_will_build(samples):
     assert sum(counts) == samples
     assert strategy_choice.tables_per_sample(samples, 8, True) == pytest.approx(len(counts) / samples)
     assert strategy_choice.tables_per_sample(samples, 8, False) == 1.0
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.5])
+def test_rays_through_a_hundred_stacked_transparent_planes_stay_finite_and_stop(alpha):
+    # a hundred cut-out planes 1 cm apart between the camera and a bright world: camera and
+    # shadow rays cross at most MAX_CROSSINGS of them (Cycles' Transparent bounces), so the
+    # render ends, every pixel is finite, and the camera sees a surface, not the world
+    # behind all hundred (which the fully transparent stack would show if it were unbounded)
+    from tessera.core.cutouts import MAX_CROSSINGS
+    card = dict(WHITE, name="card", base_color=(0.2, 0.2, 0.2), alpha=alpha)
+    parts = [(*plane(size=4, z=-0.01 * i), 0) for i in range(100)]
+    scene = make_scene(parts, [card], World(color=np.full(3, 4.0, np.float32)),
+                       eye=(0.0, -0.3, 3.0), target=(0.0, 0.0, 0.0), res=(16, 12))
+    r = render(scene, RenderSettings(samples=4, strategy="mis", light_samples=2, seed=1,
+                                     use_adaptive_sampling=False))
+    assert np.isfinite(r.rgba).all() and r.rgba.max() < 1e3
+    assert MAX_CROSSINGS < 100
+    # the frame's middle looks straight down the stack: every sample there stopped on a
+    # card of albedo 0.2, which reflects about 0.8 of this world (the world gives 4.0)
+    middle = r.rgba[4:8, 6:10, :3]
+    assert (middle < 1.2).all(), middle.max()

@@ -141,6 +141,16 @@ def grey_set():
             obj.data.materials.append(mat)
 
 
+def background_row_ratios(result, cycles) -> np.ndarray:
+    """Per pixel row, the mean of the camera's pixels where every sample saw the world
+    (the image is its Environment pass there) ÷ Cycles' mean of the same pixels."""
+    env = result.passes["Environment"]
+    sky = np.all(np.abs(result.rgba[..., :3] - env) <= 1e-6, axis=-1) & (env.sum(axis=-1) > 0)
+    rows = np.flatnonzero(sky.sum(axis=1) >= 8)
+    assert rows.size >= 4, sky.sum(axis=1)
+    return np.array([env[r][sky[r]].mean() / cycles[r][sky[r]].mean() for r in rows])
+
+
 def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     from tessera.addon.pipeline import render_scene
     from tessera.core.settings import RenderSettings
@@ -157,13 +167,20 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     bpy.ops.wm.save_as_mainfile(filepath=path)
     scene = export.export_file(path)
     assert scene.world.image is not None and not [w for w in scene.warnings if "Sky" in w]
-    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1, light_samples=2)).rgba[..., :3]
+    result = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
+                                                light_samples=2), passes=["Environment"])
+    ours = result.rgba[..., :3]
     bpy.ops.wm.open_mainfile(filepath=path)
     cycles = render_cycles(samples=256)[0][..., :3]
     a, b = block_means(ours), block_means(cycles)
     rel = np.abs(a - b) / np.maximum(b, 0.02)
     assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
     assert rel.mean() < 0.02, rel.mean()
+    # the camera's view of the sky within 0.5 % of Cycles' in every pixel row but the
+    # horizon's band (four of these 64x48 rows), which is 0.7-10 % off: the bake's
+    # resolution does not follow the horizon's sharp step yet (open in issue 14)
+    off = np.flatnonzero(np.abs(background_row_ratios(result, cycles) - 1) > 5e-3)
+    assert off.size <= 4 and (off.size == 0 or np.ptp(off) == off.size - 1), off
 
 
 def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles(tmp_path):
@@ -209,3 +226,42 @@ def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles
     assert sky.sum() > 50
     np.testing.assert_allclose(env[sky].mean(axis=0), (0.3, 0.35, 0.45), rtol=0.01)
     np.testing.assert_allclose(env[sky].mean(axis=0), cycles[sky].mean(axis=0), rtol=2e-3)
+
+
+def test_a_mixed_gradient_world_shows_and_lights_as_in_cycles(tmp_path):
+    # a Gradient Texture on the world's direction mixes two colours: the camera's view of
+    # it within 0.5 % of Cycles' background, its light on the set within 1 %
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    grey_set()
+    world = bpy.data.worlds.new("Gradient")
+    bpy.context.scene.world = world
+    nodes, links = world.node_tree.nodes, world.node_tree.links
+    coords, gradient = nodes.new("ShaderNodeTexCoord"), nodes.new("ShaderNodeTexGradient")
+    mix = nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.inputs[6].default_value = (0.9, 0.6, 0.3, 1.0)      # A
+    mix.inputs[7].default_value = (0.2, 0.4, 0.8, 1.0)      # B
+    links.new(coords.outputs["Generated"], gradient.inputs["Vector"])
+    links.new(gradient.outputs["Fac"], mix.inputs["Factor"])
+    links.new(next(s for s in mix.outputs if s.identifier == "Result_Color"),
+              nodes["Background"].inputs["Color"])
+    nodes["Background"].inputs["Strength"].default_value = 0.8
+    path = str(tmp_path / "gradient.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    scene = export.export_file(path)
+    assert scene.world.image is not None and not [w for w in scene.warnings
+                                                  if "Gradient" in w], scene.warnings
+    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
+                                              light_samples=2), passes=["Environment"])
+    bpy.ops.wm.open_mainfile(filepath=path)
+    cycles = render_cycles(samples=256)[0][..., :3]
+    a, b = block_means(ours.rgba[..., :3]), block_means(cycles)
+    rel = np.abs(a - b) / np.maximum(b, 0.02)
+    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    assert rel.mean() < 0.02, rel.mean()
+    ratios = background_row_ratios(ours, cycles)
+    assert np.abs(ratios - 1).max() < 5e-3, ratios
+    env = ours.passes["Environment"]
+    assert np.ptp(env[..., 0][env.sum(axis=-1) > 0]) > 0.05          # a gradient, in view
