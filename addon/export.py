@@ -1234,9 +1234,9 @@ def _export_world(scene_eval, log, disk=None) -> World:
     _report_unused_outputs(tree, f"world {name!r}", ("Volume",), log)
     if world_bake.needs_bake(tree):
         # not a plain Environment Texture: Cycles renders it to a map (cached)
-        lighting, camera = world_bake.bake_world(world, log, disk)
+        lighting, camera, bands = world_bake.bake_world(world, log, disk)
         return World(color=np.zeros(3, np.float32), image=lighting, camera_image=camera,
-                     strength=1.0, name=name)
+                     camera_bands=bands, strength=1.0, name=name)
     # what is left is Background (or Emission) <- [Environment Texture <- [Mapping]]
     node, problem = surface_node(tree)
     if node is None:

@@ -10,6 +10,13 @@ own equirectangular layout. The map is cached with the rest of the precompute, k
 a description of the node tree (every node's type, settings, input values, links, and
 its images' files or pixels).
 
+Where the camera's view changes faster than the map's rows follow (a Sky Texture's
+horizon steps within a fraction of a degree), the same process bakes those rows again in
+finer latitude bands, through the panoramic camera's latitude limits, and the camera
+reads them instead (core/fine_bands.py). The rows are found on the map itself
+(`fine_rows`), so a gradient's or a colour ramp's step is found as a sky's is. Lighting
+reads the map: a lobe, or a camera pixel, averages over many rows.
+
 A tree that reads a Light Path node's Is Camera Ray is baked twice: as the panoramic
 camera's rays see it (what the camera shows), and with Is Camera Ray 0 (what lights the
 scene: shadow and BSDF rays are not camera rays). Other Light Path outputs are baked as
@@ -17,6 +24,8 @@ camera rays see them, with a warning.
 """
 from __future__ import annotations
 
+import inspect
+import json
 import os
 import tempfile
 
@@ -30,7 +39,14 @@ from .node_links import follow, surface_node
 BAKE_SAMPLES = 16
 DEFAULT_WIDTH = 1024
 MAX_WIDTH = 4096
-FORMAT_VERSION = 1
+# fine bands: rows per map row, samples per fine pixel (a sixteenth of a map pixel: 4
+# is 64 per map pixel's area), the departure that calls for them, and at most how many
+# map rows (about 11 degrees at 512 rows) get them
+FINE_ROWS = 16
+FINE_SAMPLES = 4
+FINE_THRESHOLD = 0.005
+MAX_FINE_ROWS = 32
+FORMAT_VERSION = 2
 # the panoramic camera's rotation (degrees) that puts Cycles' equirectangular image in the
 # layout of an Environment Texture (found by baking one and comparing; tested)
 CAMERA_ROTATION = (90.0, 0.0, 270.0)
@@ -38,7 +54,8 @@ CAMERA_ROTATION = (90.0, 0.0, 270.0)
 _SCRIPT = r"""
 import math, sys
 import bpy
-src, name, out, width, height, samples, rx, ry, rz, mode = sys.argv[sys.argv.index("--") + 1:]
+(src, name, out, width, height, samples, rx, ry, rz, mode, fine, fine_samples, threshold,
+ most) = sys.argv[sys.argv.index("--") + 1:]
 bpy.ops.wm.read_factory_settings(use_empty=True)
 with bpy.data.libraries.load(src) as (data_from, data_to):
     data_to.worlds = [name]
@@ -63,9 +80,28 @@ c.pixel_filter_type, c.filter_width = "BOX", 1.0
 c.seed = 0
 r.resolution_x, r.resolution_y, r.resolution_percentage = int(width), int(height), 100
 r.film_transparent = False
+r.use_persistent_data = True  # the fine bands reuse the synced world (a sky's tables: ~1.5 s)
 r.image_settings.file_format, r.image_settings.color_depth = "OPEN_EXR", "32"
 r.filepath = out
 bpy.ops.render.render(write_still=True)
+bands = []
+if int(fine):                   # finer rows where the map's rows change too fast
+    import json
+    baked = bpy.data.images.load(out)
+    px = np.empty(len(baked.pixels), np.float32)
+    baked.pixels.foreach_get(px)
+    h, w = int(height), int(width)
+    top_first = px.reshape(h, w, 4)[::-1, :, :3]     # Blender's rows count from the bottom
+    for i, (r0, r1) in enumerate(fine_rows(top_first, float(threshold), int(most))):
+        cam.data.latitude_max = math.pi / 2 - r0 * math.pi / h
+        cam.data.latitude_min = math.pi / 2 - r1 * math.pi / h
+        r.resolution_y = (r1 - r0) * int(fine)
+        c.samples = int(fine_samples)
+        r.filepath = f"{out}.band{i}.exr"
+        bpy.ops.render.render(write_still=True)
+        bands.append([r0, r1, r.filepath])
+    with open(out + ".bands.json", "w") as f:
+        json.dump(bands, f)
 """
 
 
@@ -101,45 +137,65 @@ def needs_bake(tree) -> bool:
                                       and inner[1].name == "Generated")
 
 
-def bake_world(world, log, disk=None) -> tuple[np.ndarray, np.ndarray | None]:
-    """(lighting, camera): (H, W, 3) float32 linear radiance of `world`, row 0 at the top
-    (Strength included), as it lights the scene and, where a Light Path's Is Camera Ray
-    makes it differ, as the camera sees it (else None). Kept in the precompute cache
-    `disk` (the default one without)."""
+def bake_world(world, log, disk=None) -> tuple[np.ndarray, np.ndarray | None, tuple]:
+    """(lighting, camera, bands): (H, W, 3) float32 linear radiance of `world`, row 0 at
+    the top (Strength included), as it lights the scene and, where a Light Path's Is
+    Camera Ray makes it differ, as the camera sees it (else None); and the camera's fine
+    bands (scene.FineBand). Kept in the precompute cache `disk` (the default one
+    without)."""
     tree = world.node_tree
     used = _light_path_outputs(tree)
     if used - {"Is Camera Ray"}:
         log(f"world {world.name!r}: its Light Path {', '.join(sorted(used - {'Is Camera Ray'}))} "
             "are baked as camera rays see them; the same map lights the scene")
-    camera = _baked(world, "camera", disk)
+    camera, bands = _baked(world, "camera", disk)
     if "Is Camera Ray" not in used:
-        return camera, None
-    return _baked(world, "lighting", disk), camera
+        return camera, None, bands
+    return _baked(world, "lighting", disk)[0], camera, bands
 
 
-def _baked(world, mode: str, disk) -> np.ndarray:
-    """The bake of `world` as camera rays ("camera") or the scene's rays ("lighting") see it."""
+def _baked(world, mode: str, disk) -> tuple[np.ndarray, tuple]:
+    """The bake of `world` as camera rays ("camera") or the scene's rays ("lighting") see
+    it, and its fine bands (scene.FineBand; only the camera's, and only where the tree reads
+    no image: an image's own rows are its detail)."""
     from ..core.precompute_cache import PrecomputeCache, content_key
+    from ..core.scene import FineBand
     import bpy
     width = _width(world.node_tree)
     height = width // 2
+    fine = FINE_ROWS if mode == "camera" and not _images(world.node_tree) else 0
     key = content_key("world_bake", tree=describe(world.node_tree), width=width,
                       samples=BAKE_SAMPLES, blender=bpy.app.version_string,
-                      format=FORMAT_VERSION, mode=mode)
+                      format=FORMAT_VERSION, mode=mode, fine=fine,
+                      fine_samples=FINE_SAMPLES, threshold=FINE_THRESHOLD,
+                      most=MAX_FINE_ROWS)
     cache = PrecomputeCache(None) if disk is None else disk
 
     def build():
-        return {"image": _render(world, width, height, mode)}
+        image, rows, bands = _render(world, width, height, mode, fine)
+        return {"image": image, "band_rows": rows, "bands": bands}
 
     def parse(arrays):
         img = np.asarray(arrays["image"], np.float32)
-        if img.shape != (height, width, 3) or not np.isfinite(img).all():
-            raise ValueError(f"baked world of shape {img.shape}")
-        return img
+        rows = np.asarray(arrays["band_rows"], np.int64).reshape(-1, 2)
+        fine_px = np.asarray(arrays["bands"], np.float32)
+        spans = rows[:, 1] - rows[:, 0]
+        if (img.shape != (height, width, 3) or not np.isfinite(img).all()
+                or (rows.size and (rows.min() < 0 or rows.max() > height or spans.min() < 1))
+                or fine_px.shape != (int(spans.sum()) * fine, width, 3)
+                or not np.isfinite(fine_px).all()):
+            raise ValueError(f"baked world of shape {img.shape}, bands {rows.tolist()} "
+                             f"of shape {fine_px.shape}")
+        stops = np.cumsum(spans * fine)
+        return img, tuple(FineBand(1.0 - r1 / height, 1.0 - r0 / height, px)
+                          for (r0, r1), px in zip(rows.tolist(), np.split(fine_px, stops[:-1])))
     return cache.get_or_build("world_bake", key, build, parse)
 
 
-def _render(world, width: int, height: int, mode: str = "camera") -> np.ndarray:
+def _render(world, width: int, height: int, mode: str = "camera",
+            fine: int = 0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(map (height, width, 3), band rows (n, 2) [start, stop) of the map's rows, the
+    bands' pixels stacked (fine rows per map row, width, 3)), row 0 at the top."""
     import bpy
     from ..core.image_io import read_image
     with tempfile.TemporaryDirectory() as tmp:
@@ -147,17 +203,58 @@ def _render(world, width: int, height: int, mode: str = "camera") -> np.ndarray:
         with blender_output_silenced():    # Blender logs its partial write's internals
             # absolute paths: a relative one would be read from the temporary folder
             bpy.data.libraries.write(src, {world}, path_remap="ABSOLUTE", fake_user=True)
-        run_script(_SCRIPT, [src, world.name, out, width, height, BAKE_SAMPLES,
-                             *CAMERA_ROTATION, mode],
+        run_script(_SCRIPT_WITH_ROWS, [src, world.name, out, width, height, BAKE_SAMPLES,
+                                       *CAMERA_ROTATION, mode, fine, FINE_SAMPLES,
+                                       FINE_THRESHOLD, MAX_FINE_ROWS],
                    out, f"world {world.name!r}: baking it with Cycles failed")
-        img = read_image(out)[..., :3]
+        img = _finite(read_image(out)[..., :3])
+        bands = []
+        if fine:
+            with open(out + ".bands.json") as f:
+                bands = json.load(f)
+        rows = np.array([b[:2] for b in bands], np.int64).reshape(-1, 2)
+        fine_px = [_finite(read_image(b[2])[..., :3]) for b in bands]
+    return (img, rows, np.concatenate(fine_px) if fine_px
+            else np.zeros((0, width, 3), np.float32))
+
+
+def _finite(img: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.nan_to_num(img, nan=0.0, posinf=0.0, neginf=0.0))
+
+
+def fine_rows(image: np.ndarray, threshold: float, most: int) -> list:
+    """[start, stop) ranges of the map's rows (top first) that change faster than a
+    bilinear lookup between rows follows: where a row's mean departs from the mean of its
+    two neighbours' by more than `threshold` of its level (a step, or a bend, across the
+    row). The `most` rows that depart most, each widened by a row on both sides so that a
+    band's edges lie where the rows agree. (Run by the bake's own process too: it imports
+    only NumPy.)"""
+    import numpy as np
+    level = np.asarray(image, np.float64).mean(axis=tuple(range(1, np.ndim(image))))
+    between = 0.5 * (level[:-2] + level[2:])
+    scale = np.maximum(0.5 * (np.abs(level[1:-1]) + np.abs(between)),
+                       1e-6 * max(float(np.abs(level).max(initial=0.0)), 1e-30))
+    departs = np.abs(level[1:-1] - between) / scale
+    rows = np.flatnonzero(departs > threshold)
+    rows = rows[np.argsort(departs[rows], kind="stable")[::-1][:most]] + 1
+    flagged = np.zeros(level.size + 2, np.int8)
+    for step in (-1, 0, 1):
+        flagged[1 + np.clip(rows + step, 0, level.size - 1)] = 1
+    edges = np.diff(flagged)
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist()))
+
+
+_SCRIPT_WITH_ROWS = "import numpy as np\n" + inspect.getsource(fine_rows) + _SCRIPT
+
+
+def _images(tree) -> list:
+    return [n.image for n in tree.nodes
+            if n.type in ("TEX_ENVIRONMENT", "TEX_IMAGE") and n.image is not None]
 
 
 def _width(tree) -> int:
     """The map's width: the widest image the tree reads (its detail), else DEFAULT_WIDTH."""
-    widths = [n.image.size[0] for n in tree.nodes
-              if n.type in ("TEX_ENVIRONMENT", "TEX_IMAGE") and n.image is not None]
+    widths = [image.size[0] for image in _images(tree)]
     width = max(widths) if widths else DEFAULT_WIDTH
     return int(min(MAX_WIDTH, max(64, width)) // 2 * 2)
 

@@ -82,8 +82,10 @@ class CameraSampleShader:
         self.tracer, self.environment, self.strategy = tracer, environment, strategy
         # the radiance along escaping rays: the World and the suns' cones
         camera_world = scene.world.as_seen_by_the_camera()
+        bands = scene.world.camera_bands
         self.sky = Sky(environment, scene.suns,
-                       None if camera_world is scene.world else Environment(camera_world))
+                       None if camera_world is scene.world and not bands
+                       else Environment(camera_world, bands))
         self._chunk = None if region_plan is None else max(
             _MIN_REGION_CHUNK, _REGION_TABLE_ENTRIES // region_plan.tessellation.triangles.shape[0])
         self.params_table = brdf.SurfaceParams.from_materials(

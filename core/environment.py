@@ -30,7 +30,7 @@ from typing import Optional
 
 import numpy as np
 
-from . import environment_compiled, jit
+from . import environment_compiled, fine_bands, jit
 from .color import luminance
 from .environment_sampler import EnvironmentSampler
 from .equirect import FOUR_PI, direction_to_equirect, equirect_to_direction, safe_normalize
@@ -44,8 +44,11 @@ PATCH_TABLE_BYTES = 256 << 20
 class Environment:
     """Radiance of a World as a function of world-space direction, Cycles-exact."""
 
-    def __init__(self, world: World):
+    def __init__(self, world: World, bands=()):
+        """`bands`: scene.FineBand rows read in place of the map's where they lie (the
+        camera's view of a baked world; core/fine_bands.py)."""
         self.world = world
+        self.bands = tuple(bands) if world.image is not None else ()
         self.strength = float(world.strength)
         self.color = np.asarray(world.color, np.float64).reshape(-1)[:3]
         img = None if world.image is None else np.asarray(world.image, np.float32)
@@ -140,7 +143,7 @@ class Environment:
         if self.image is None:
             c = (self.color * self.strength).astype(np.float32)
             return np.broadcast_to(c, shape + (3,)).copy()
-        if jit.enabled:
+        if jit.enabled and not self.bands:
             out = np.empty(shape + (3,), np.float32)
             environment_compiled.radiance_kernel(
                 np.ascontiguousarray(dirs.reshape(-1, 3), np.float64), self._matrix,
@@ -149,7 +152,9 @@ class Environment:
             return out
         m = self.to_map(dirs.reshape(-1, 3))
         u, v = direction_to_equirect(m)
-        return (self.lookup(u, v) * np.float32(self.strength)).reshape(shape + (3,))
+        out = self.lookup(u, v) * np.float32(self.strength)
+        fine_bands.overlay(self.bands, u, v, out, self.strength)
+        return out.reshape(shape + (3,))
 
     def lookup(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Bilinear texture lookup at Cycles (u, v) (v = 0 at the bottom), REPEAT wrap.

@@ -127,6 +127,18 @@ class Camera:
 
 
 @dataclasses.dataclass
+class FineBand:
+    """A band of latitudes of the camera's view of a baked world, in finer rows than its
+    map: where the world changes faster than the map's rows follow (a Sky Texture's
+    horizon), so that the camera sees it sharp. The band spans Cycles' v (1 at the top,
+    0 at the bottom) from `v_min` to `v_max`; `image` (h, W, 3) float32 has row 0 at
+    `v_max`, and columns as the map's."""
+    v_min: float
+    v_max: float
+    image: np.ndarray
+
+
+@dataclasses.dataclass
 class World:
     """Light from infinitely far away, a function of direction only (claim 24).
 
@@ -146,6 +158,8 @@ class World:
     # what camera rays see where it differs from what lights the scene (a Light Path
     # "Is Camera Ray" world, baked twice): (H, W, 3) float32 in the image's layout
     camera_image: Optional[np.ndarray] = None
+    # latitude bands of what the camera sees in finer rows than the image (FineBand)
+    camera_bands: tuple = ()
 
     @property
     def is_constant(self) -> bool:
@@ -397,4 +411,21 @@ def clean_world(world: World, warn) -> World:
         setattr(world, field, np.ascontiguousarray(img))
     if world.camera_image is not None and world.image is None:
         world.camera_image = None           # a constant world has no image to pair with
+    world.camera_bands = tuple(_clean_band(b, world, warn) for b in world.camera_bands
+                               if world.image is not None)
     return world
+
+
+def _clean_band(band: FineBand, world: World, warn) -> FineBand:
+    """`band` with finite, non-negative pixels; a band that is not one raises SceneError."""
+    img = np.asarray(band.image, np.float32)
+    if (img.ndim != 3 or img.shape[0] < 1 or img.shape[2] != 3
+            or not 0.0 <= band.v_min < band.v_max <= 1.0):
+        raise SceneError(f"world {world.name!r}: a fine band of shape {img.shape} over v "
+                         f"{band.v_min}..{band.v_max}")
+    bad = ~np.isfinite(img) | (img < 0)
+    if bad.any():
+        warn(f"world {world.name!r}: {int(bad.any(axis=2).sum())} NaN/Inf/negative "
+             "fine-band pixels set to 0")
+        img = np.where(bad, 0.0, img).astype(np.float32)
+    return FineBand(float(band.v_min), float(band.v_max), np.ascontiguousarray(img))

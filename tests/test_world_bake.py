@@ -1,5 +1,6 @@
 """Worlds that are not a plain Environment Texture, baked by Cycles into a map: its layout
-against the texture it bakes, a Sky Texture world against Cycles, and the cache."""
+against the texture it bakes, a Sky Texture world against Cycles, its horizon's fine band,
+and the cache."""
 import math
 import os
 
@@ -176,11 +177,49 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     rel = np.abs(a - b) / np.maximum(b, 0.02)
     assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
     assert rel.mean() < 0.02, rel.mean()
-    # the camera's view of the sky within 0.5 % of Cycles' in every pixel row but the
-    # horizon's band (four of these 64x48 rows), which is 0.7-10 % off: the bake's
-    # resolution does not follow the horizon's sharp step yet (open in issue 14)
-    off = np.flatnonzero(np.abs(background_row_ratios(result, cycles) - 1) > 5e-3)
-    assert off.size <= 4 and (off.size == 0 or np.ptp(off) == off.size - 1), off
+    # the camera's view of the sky within 0.5 % of Cycles' in every pixel row, the rows
+    # across the horizon too (without its fine band they were 0.7-10 % off)
+    ratios = background_row_ratios(result, cycles)
+    assert np.abs(ratios - 1).max() < 5e-3, ratios
+
+
+def test_a_sky_horizon_is_baked_again_in_a_fine_band_in_the_map_s_layout():
+    camera()
+    bpy.ops.mesh.primitive_plane_add()
+    world = bpy.data.worlds.new("Sky")
+    bpy.context.scene.world = world
+    sky = world.node_tree.nodes.new("ShaderNodeTexSky")
+    sky.sun_disc = False
+    world.node_tree.links.new(sky.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
+    world = export.export_scene(bpy.context.evaluated_depsgraph_get()).world
+    (band, *more), image = world.camera_bands, world.image
+    assert not more
+    height = image.shape[0]
+    r0, r1 = round((1 - band.v_max) * height), round((1 - band.v_min) * height)
+    # a few map rows around the horizon (which a sky at an altitude sees a little below 0)
+    assert r0 < height // 2 < r1 and r1 - r0 <= world_bake.MAX_FINE_ROWS + 2, (r0, r1)
+    assert band.image.shape == ((r1 - r0) * world_bake.FINE_ROWS,) + image.shape[1:]
+    # the band's rows, averaged in groups of FINE_ROWS, are the map's rows (the bakes'
+    # own sampling apart); the map's rows one further down would not be
+    means = band.image.reshape(r1 - r0, -1, 3).mean(axis=(1, 2))
+    rel = np.abs(means / image[r0:r1].mean(axis=(1, 2)) - 1)
+    shifted = np.abs(means / image[r0 + 1:r1 + 1].mean(axis=(1, 2)) - 1)
+    assert np.median(rel) < 2e-3 and rel.max() < 0.02, rel
+    assert shifted.max() > 5 * rel.max(), (shifted, rel)
+
+
+def test_fine_rows_are_found_at_a_step_and_at_no_smooth_change():
+    rows = np.arange(512)[:, None, None] * np.ones((1, 8, 3))
+    step = np.where(rows < 300, 4.0, 1.0)
+    assert world_bake.fine_rows(step, 0.005, 32) == [(298, 302)]
+    gradient = 2.0 + np.cos(rows / 511 * np.pi)
+    assert world_bake.fine_rows(gradient, 0.005, 32) == []
+    # black rows beside bright ones count as a step; a black map has none
+    assert world_bake.fine_rows(step * (rows < 300), 0.005, 32) == [(298, 302)]
+    assert world_bake.fine_rows(0 * step, 0.005, 32) == []
+    # at most `most` rows depart (each widened by one row each side): the largest steps
+    stairs = np.floor(rows / 64) * 0.5 + 1 + 8.0 * (rows >= 448)
+    assert world_bake.fine_rows(stairs, 0.005, 2) == [(446, 450)]
 
 
 def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles(tmp_path):
