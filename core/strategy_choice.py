@@ -4,8 +4,8 @@ when Light Samples is 0 (automatic), how many light samples each camera sample d
 
 Candidates are compared at equal cost, as a render spends its time: a short pilot
 renders a sparse grid of pixels with each candidate and light-sample count, with as many
-camera samples as a fixed budget of modelled cost buys at that count (about PILOT_SAMPLES
-at 8 light samples with `mis`, three times as many at 2), with two seeds. The relative
+camera samples as a fixed budget of modelled cost buys at that count (PILOT_SAMPLES at 8
+light samples with `mis`, 1 at 16, 5 at 2), with two seeds. The relative
 variance of each pixel's mean comes from the two means' difference; times its cost it is
 the error at equal time. Measured, not modelled per sample: a pixel's samples are one
 stratified set of camera rays and light directions (core/sample_pattern.py), so how the
@@ -31,12 +31,18 @@ import numpy as np
 from .scheduler import pass_samples
 from .strategies import DEFAULT_LIGHT_SAMPLES
 
-PILOT_PIXELS = 384           # pixels on the pilot's grid, spread over the frame
-PILOT_SAMPLES = 8            # camera samples per pilot pixel at BUDGET_LIGHT_SAMPLES with mis
+# Many pixels at few samples: a few pixels (a curved mirror's glints of the sun) hold most
+# of the error (on metal_sun the top 1 % of pixels hold 57-85 % of the relMSE), so 384
+# pixels at 8 samples chose 16, 8 or 4 there with the pilot's seeds changed, where all
+# the pixels' estimate ranked 4 first and 16 last; 1536 at 2, the same cost, chose the
+# same count for every seed on three of the four benchmark scenes (benchmarks/README.md,
+# "The pilot's pixels")
+PILOT_PIXELS = 1536          # pixels on the pilot's grid, spread over the frame
+PILOT_SAMPLES = 2            # camera samples per pilot pixel at BUDGET_LIGHT_SAMPLES with mis
 BUDGET_LIGHT_SAMPLES = 8     # (the pilots' equal cost: PILOT_SAMPLES of mis at this count)
 # the version of what a pilot measures, in its precompute cache key (core/plan.py): bump
 # it when the measurement changes, so that no render reads another pilot's numbers
-PILOT_FORMAT = 1
+PILOT_FORMAT = 2
 # the pilot's own two: the choice must not follow the render's seed
 PILOT_SEEDS = (0x5EED, 0x5EED + 1)
 LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)

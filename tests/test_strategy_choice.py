@@ -35,7 +35,7 @@ def test_the_pilots_buy_equal_cost():
     budget = spent[strategy_choice.BUDGET_LIGHT_SAMPLES]
     assert strategy_choice.pilot_samples(cost, 8) == strategy_choice.PILOT_SAMPLES
     assert all(abs(v / budget - 1) < 0.15 for v in spent.values()), spent
-    assert strategy_choice.pilot_samples(cost, 1) > 3 * strategy_choice.PILOT_SAMPLES
+    assert strategy_choice.pilot_samples(cost, 1) >= 3 * strategy_choice.PILOT_SAMPLES
 
 
 def test_the_relative_variance_of_two_means_is_one_samples_for_independent_samples():
@@ -96,7 +96,8 @@ def _glossy_under_a_sun(res=(32, 24)):
 
 def test_automatic_light_samples_are_chosen_for_any_strategy_and_stated(monkeypatch):
     monkeypatch.setattr(strategy_choice, "MIN_CAMERA_SAMPLES_TO_CHOOSE", 0)
-    scene = _glossy_under_a_sun()
+    # 128x96: enough pixels for the pilot's grid (at 32x24 its choice follows its seeds)
+    scene = _glossy_under_a_sun((128, 96))
     r = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis", seed=1)))
     stage = r.plan.log.find("strategy_choice")
     assert stage is not None and stage.built.startswith("light samples: mis at ")
