@@ -15,7 +15,8 @@ horizon steps within a fraction of a degree), the same process bakes those rows 
 finer latitude bands, through the panoramic camera's latitude limits, and the camera
 reads them instead (core/fine_bands.py). The rows are found on the map itself
 (`fine_rows`), so a gradient's or a colour ramp's step is found as a sky's is. Lighting
-reads the map: a lobe, or a camera pixel, averages over many rows.
+reads the map: a glossy lobe averages over many rows (a mirror's reflection of the
+horizon is as soft as the map).
 
 A tree that reads a Light Path node's Is Camera Ray is baked twice: as the panoramic
 camera's rays see it (what the camera shows), and with Is Camera Ray 0 (what lights the
@@ -227,9 +228,8 @@ def fine_rows(image: np.ndarray, threshold: float, most: int) -> list:
     bilinear lookup between rows follows: where a row's mean departs from the mean of its
     two neighbours' by more than `threshold` of its level (a step, or a bend, across the
     row). The `most` rows that depart most, each widened by a row on both sides so that a
-    band's edges lie where the rows agree. (Run by the bake's own process too: it imports
-    only NumPy.)"""
-    import numpy as np
+    band's edges lie where the rows agree. (The bake's own process runs it too, after
+    `import numpy as np`.)"""
     level = np.asarray(image, np.float64).mean(axis=tuple(range(1, np.ndim(image))))
     between = 0.5 * (level[:-2] + level[2:])
     scale = np.maximum(0.5 * (np.abs(level[1:-1]) + np.abs(between)),

@@ -95,8 +95,9 @@ def tables_per_sample(samples: int, max_pass_samples: int, shared: bool) -> floa
     return passes / samples
 
 
-def pilot_pixels(width: int, height: int, count: int = PILOT_PIXELS) -> np.ndarray:
-    """Pixel ids of a regular grid of about `count` pixels over the frame."""
+def pilot_pixels(width: int, height: int, count=None) -> np.ndarray:
+    """Pixel ids of a regular grid of about `count` (PILOT_PIXELS) pixels over the frame."""
+    count = PILOT_PIXELS if count is None else count
     step = max(1.0, np.sqrt(width * height / max(count, 1)))
     xs = np.unique(np.minimum((np.arange(0, width, step) + step / 2).astype(np.int64), width - 1))
     ys = np.unique(np.minimum((np.arange(0, height, step) + step / 2).astype(np.int64), height - 1))
