@@ -186,10 +186,12 @@ def _irradiance(scene, environment, st, log: BuildLog, disk) -> Optional[Irradia
 
 
 # Settings that a pilot's measurements do not depend on: left out of its cache key, so
-# that a farm's frames with an animated seed, or another thread count, read it back.
-_NOT_IN_PILOT_KEY = ("seed", "threads", "tile_size", "time_limit", "adaptive_threshold",
-                     "adaptive_min_samples", "use_denoising_passes", "use_precompute_cache",
-                     "precompute_cache_dir", "precompute_cache_limit")
+# that a farm's frames with an animated seed, or another thread count or sample count,
+# read it back (the samples reach a pilot only through the counts it may choose and each
+# count's camera samples, which its key holds)
+_NOT_IN_PILOT_KEY = ("seed", "samples", "threads", "tile_size", "time_limit",
+                     "adaptive_threshold", "adaptive_min_samples", "use_denoising_passes",
+                     "use_precompute_cache", "precompute_cache_dir", "precompute_cache_limit")
 
 
 def _pilot_key(scene, environment, st, candidates, counts) -> Optional[str]:

@@ -155,6 +155,7 @@ def test_the_pilot_is_read_back_for_the_same_scene_and_settings(monkeypatch, tmp
                         lambda *a, **k: pytest.fail("the pilot shaded again"))
     again = plan(seed=9, threads=1)
     second, hits = pilot(again)
+    assert pilot(plan(samples=24))[1] == [True]     # an artist's next sample count too
     assert hits == [True] and "read from the precompute cache" in second.built
     assert second.details == first.details
     assert again.strategy.light_samples == first.details["mis"]["light_samples"]
