@@ -194,7 +194,7 @@ def choose(candidates: list[Candidate], shade: Callable, width: int, height: int
         f"{c.cost(c.light_samples):.2f} at {c.light_samples} light samples"
         for c in candidates)
     tried = " and ".join(
-        f"{c.strategy.name} at " + ", ".join(f"{k} ({n} samples)"
+        f"{c.strategy.name} at " + ", ".join(f"{k} ({n} sample{'s' * (n != 1)})"
                                              for k, (_, n) in sorted(c.measured.items()))
         for c in candidates)
     return best, (f"{best.strategy.name} at {best.light_samples} light samples expected "
