@@ -85,9 +85,9 @@ r.use_persistent_data = True  # the fine bands reuse the synced world (a sky's t
 r.image_settings.file_format, r.image_settings.color_depth = "OPEN_EXR", "32"
 r.filepath = out
 bpy.ops.render.render(write_still=True)
-bands = []
 if int(fine):                   # finer rows where the map's rows change too fast
     import json
+    bands = []
     baked = bpy.data.images.load(out)
     px = np.empty(len(baked.pixels), np.float32)
     baked.pixels.foreach_get(px)

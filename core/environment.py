@@ -143,16 +143,18 @@ class Environment:
         if self.image is None:
             c = (self.color * self.strength).astype(np.float32)
             return np.broadcast_to(c, shape + (3,)).copy()
-        if jit.enabled and not self.bands:
-            out = np.empty(shape + (3,), np.float32)
+        flat = dirs.reshape(-1, 3)
+        if jit.enabled:
+            out = np.empty((flat.shape[0], 3), np.float32)
             environment_compiled.radiance_kernel(
-                np.ascontiguousarray(dirs.reshape(-1, 3), np.float64), self._matrix,
-                self.location, self._identity, self.image, np.float32(self.strength),
-                out.reshape(-1, 3))
-            return out
-        m = self.to_map(dirs.reshape(-1, 3))
-        u, v = direction_to_equirect(m)
-        out = self.lookup(u, v) * np.float32(self.strength)
+                np.ascontiguousarray(flat, np.float64), self._matrix, self.location,
+                self._identity, self.image, np.float32(self.strength), out)
+            if not self.bands:
+                return out.reshape(shape + (3,))
+            u, v = direction_to_equirect(self.to_map(flat))
+        else:
+            u, v = direction_to_equirect(self.to_map(flat))
+            out = self.lookup(u, v) * np.float32(self.strength)
         fine_bands.overlay(self.bands, u, v, out, self.strength)
         return out.reshape(shape + (3,))
 

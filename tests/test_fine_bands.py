@@ -5,10 +5,19 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from tessera.core import jit
 from tessera.core.environment import Environment
 from tessera.core.scene import FineBand, SceneError, World, clean_world
 
 H, W = 16, 32
+
+
+@pytest.fixture(autouse=True, params=["compiled", "numpy"])
+def lookup_path(request, monkeypatch):
+    """Each test on both of Environment.radiance's paths (the bands overlay either)."""
+    if request.param == "compiled" and not jit.enabled:
+        pytest.skip("compiled kernels unavailable")
+    monkeypatch.setattr(jit, "enabled", request.param == "compiled")
 
 
 def direction(u, v) -> np.ndarray:

@@ -142,6 +142,28 @@ def grey_set():
             obj.data.materials.append(mat)
 
 
+def rendered_and_cycles(tmp_path, name: str, **save):
+    """The open file saved as NAME.blend (`save`: save_as_mainfile's options), exported
+    (its Scene), rendered by Tessera (`mis`, 64 spp, with the Environment pass) and by
+    Cycles (256 spp, RGB)."""
+    from tessera.addon.pipeline import render_scene
+    from tessera.core.settings import RenderSettings
+    from support.cycles_reference import render_cycles
+    path = str(tmp_path / f"{name}.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path, **save)
+    scene = export.export_file(path)
+    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
+                                              light_samples=2), passes=["Environment"])
+    bpy.ops.wm.open_mainfile(filepath=path)
+    return scene, ours, render_cycles(samples=256)[0][..., :3]
+
+
+def lighting_errors(result, cycles):
+    """(the image's mean ÷ Cycles' - 1, the 8x8 block means' relative errors)."""
+    a, b = block_means(result.rgba[..., :3]), block_means(cycles)
+    return a.mean() / b.mean() - 1, np.abs(a - b) / np.maximum(b, 0.02)
+
+
 def background_row_ratios(result, cycles) -> np.ndarray:
     """Per pixel row, the mean of the camera's pixels where every sample saw the world
     (the image is its Environment pass there) ÷ Cycles' mean of the same pixels."""
@@ -153,9 +175,6 @@ def background_row_ratios(result, cycles) -> np.ndarray:
 
 
 def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     grey_set()
     world = bpy.data.worlds.new("Sky")
     bpy.context.scene.world = world
@@ -164,18 +183,10 @@ def test_a_sky_texture_world_lights_and_shows_as_in_cycles(tmp_path):
     sky.sun_disc = False                     # a 0.5-degree disc is left to a later issue
     world.node_tree.links.new(sky.outputs["Color"], world.node_tree.nodes["Background"].inputs["Color"])
     world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.3
-    path = str(tmp_path / "sky.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
+    scene, result, cycles = rendered_and_cycles(tmp_path, "sky")
     assert scene.world.image is not None and not [w for w in scene.warnings if "Sky" in w]
-    result = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
-                                                light_samples=2), passes=["Environment"])
-    ours = result.rgba[..., :3]
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=256)[0][..., :3]
-    a, b = block_means(ours), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    mean, rel = lighting_errors(result, cycles)
+    assert abs(mean) < 0.01, mean
     assert rel.mean() < 0.02, rel.mean()
     # the camera's view of the sky within 0.5 % of Cycles' in every pixel row, the rows
     # across the horizon too (without its fine band they were 0.7-10 % off)
@@ -225,9 +236,6 @@ def test_fine_rows_are_found_at_a_step_and_at_no_smooth_change():
 def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles(tmp_path):
     # a Mix Shader on Is Camera Ray: the camera sees a plain blue-grey, the scene is lit
     # by the forest HDRI (the product-shot backdrop trick)
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     grey_set()
     world = forest_world(False)
     nodes, links = world.node_tree.nodes, world.node_tree.links
@@ -245,18 +253,11 @@ def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles
     (tmp_path / "tex").mkdir()
     shutil.copy(bpy.path.abspath(image.filepath), tmp_path / "tex" / "forest.exr")
     image.filepath = str(tmp_path / "tex" / "forest.exr")
-    path = str(tmp_path / "backdrop.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path, relative_remap=True)
-    scene = export.export_file(path)
+    scene, ours, cycles = rendered_and_cycles(tmp_path, "backdrop", relative_remap=True)
     assert scene.world.camera_image is not None and not [w for w in scene.warnings
                                                          if "Light Path" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
-                                              light_samples=2), passes=["Environment"])
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=256)[0][..., :3]
-    a, b = block_means(ours.rgba[..., :3]), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    mean, rel = lighting_errors(ours, cycles)
+    assert abs(mean) < 0.01, mean
     assert rel.max() < 0.03, rel.max()
     # the camera sees the backdrop (as Cycles' bake of it), not the forest: the pixels
     # where every sample saw the world
@@ -270,9 +271,6 @@ def test_a_light_path_world_shows_one_map_and_lights_with_the_other_as_in_cycles
 def test_a_mixed_gradient_world_shows_and_lights_as_in_cycles(tmp_path):
     # a Gradient Texture on the world's direction mixes two colours: the camera's view of
     # it within 0.5 % of Cycles' background, its light on the set within 1 %
-    from tessera.addon.pipeline import render_scene
-    from tessera.core.settings import RenderSettings
-    from support.cycles_reference import render_cycles
     grey_set()
     world = bpy.data.worlds.new("Gradient")
     bpy.context.scene.world = world
@@ -287,18 +285,11 @@ def test_a_mixed_gradient_world_shows_and_lights_as_in_cycles(tmp_path):
     links.new(next(s for s in mix.outputs if s.identifier == "Result_Color"),
               nodes["Background"].inputs["Color"])
     nodes["Background"].inputs["Strength"].default_value = 0.8
-    path = str(tmp_path / "gradient.blend")
-    bpy.ops.wm.save_as_mainfile(filepath=path)
-    scene = export.export_file(path)
+    scene, ours, cycles = rendered_and_cycles(tmp_path, "gradient")
     assert scene.world.image is not None and not [w for w in scene.warnings
                                                   if "Gradient" in w], scene.warnings
-    ours = render_scene(scene, RenderSettings(samples=64, strategy="mis", seed=1,
-                                              light_samples=2), passes=["Environment"])
-    bpy.ops.wm.open_mainfile(filepath=path)
-    cycles = render_cycles(samples=256)[0][..., :3]
-    a, b = block_means(ours.rgba[..., :3]), block_means(cycles)
-    rel = np.abs(a - b) / np.maximum(b, 0.02)
-    assert abs(a.mean() / b.mean() - 1) < 0.01, (a.mean(), b.mean())
+    mean, rel = lighting_errors(ours, cycles)
+    assert abs(mean) < 0.01, mean
     assert rel.mean() < 0.02, rel.mean()
     ratios = background_row_ratios(ours, cycles)
     assert np.abs(ratios - 1).max() < 5e-3, ratios
