@@ -13,6 +13,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from . import heap
 from .adaptive_sampling import AdaptiveSampling
 from .camera_samples import CameraSampleShader
 from .film import Film
@@ -67,6 +68,7 @@ class Renderer:
         (the current image is in `self.film`). Both run on the calling thread.
         `passes`: names of core/render_passes.py's passes to render beside Combined."""
         st, cam = self.settings, self.scene.camera
+        heap.keep_freed_memory()        # each tile's arrays reuse the last one's memory
         W, H = cam.width, cam.height
         window = region if region is not None else (0, 0, W, H)
         rx0, ry0, rx1, ry1 = window

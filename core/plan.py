@@ -20,7 +20,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from . import __version__, jit, strategy_choice
+from . import __version__, heap, jit, strategy_choice
 from .build_log import BuildLog
 from .camera_samples import CameraSampleShader
 from .cancel import check as check_cancel
@@ -88,6 +88,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     maps); a yes raises RenderCancelled. `disk`: the render's precompute cache, when the
     caller made it already (the export's baked World uses it too); else the settings'."""
     st = settings.validate()
+    heap.keep_freed_memory()        # the build's arrays, then the passes', are reused
     cam = scene.camera
     check_fits(cam.width, cam.height, st.tile_size, st.max_pass_samples, st.worker_threads())
     log = BuildLog()

@@ -500,15 +500,50 @@ def test_a_render_without_scipy_skips_only_the_visibility_cache(tmp_path):
     assert "scipy cannot be loaded" in done.stderr and (tmp_path / "o.exr").is_file()
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's heaps")
+def test_memory_freed_arrays_are_reused_during_a_render():
+    # glibc mapped a render's arrays of a few MB afresh and unmapped them when freed (or
+    # trimmed its heaps), so every tile faulted their pages in again; core/heap.py keeps
+    # them in the heaps while a render runs
+    import subprocess
+    code = (
+        "import resource, threading, numpy as np\n"
+        "from tessera.core import heap\n"
+        "def faults(loops=40):\n"
+        "    def work():           # a tile's worth of arrays of 0.25-4 MiB, two threads\n"
+        "        rng = np.random.default_rng(threading.get_ident() % 1000)\n"
+        "        for _ in range(loops):\n"
+        "            arrays = [np.ones(n) for n in rng.integers(1 << 15, 1 << 19, 12)]\n"
+        "            del arrays\n"
+        "    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
+        "    threads = [threading.Thread(target=work) for _ in range(2)]\n"
+        "    [t.start() for t in threads]\n"
+        "    [t.join() for t in threads]\n"
+        "    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / (2 * loops)\n"
+        "faults()\n"
+        "default = faults()\n"
+        "assert heap.keep_freed_memory()\n"
+        "faults()\n"
+        "print('FAULTS', default, faults())\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr[-2000:]
+    default, kept = (float(x) for x in done.stdout.split("FAULTS")[1].split())
+    assert default > 500, default          # pages faulted in per loop by glibc's defaults
+    assert kept < 5, (default, kept)       # reused
+
+
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
 def test_memory_a_render_freed_is_handed_back_to_the_system():
     # issue 12: glibc keeps freed arrays of a few MB in its heaps, so a Blender process
-    # that rendered held 60-70 MB more than it used; core/heap.py returns them
+    # that rendered held 60-70 MB more than it used; core/heap.py returns them (and
+    # keeps them during a render, as here)
     import subprocess
     import sys
     code = (
         "import numpy as np\n"
-        "from tessera.core.heap import release_freed_memory\n"
+        "from tessera.core.heap import keep_freed_memory, release_freed_memory\n"
+        "keep_freed_memory()            # as a render does\n"
         "def private():\n"
         "    for line in open('/proc/self/status'):\n"
         "        if line.startswith('RssAnon'): return int(line.split()[1]) / 1024\n"
