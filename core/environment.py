@@ -158,6 +158,34 @@ class Environment:
         fine_bands.overlay(self.bands, u, v, out, self.strength)
         return out.reshape(shape + (3,))
 
+    def sample_and_radiance(self, sampler, u):
+        """sampler.sample(u) and the radiance along the draws: (wi, pdf, radiance). One
+        compiled pass when `sampler` is this map's own and works in its map space."""
+        if self._fuses(sampler):
+            return sampler.sample_with_lookup(u, self.image, self.strength)
+        wi, pdf = sampler.sample(u)
+        return wi, pdf, self.radiance(wi)
+
+    def _fuses(self, sampler) -> bool:
+        """Whether `sampler`'s draws and densities can share this map's lookups."""
+        return (jit.enabled and sampler is self._sampler and self.image is not None
+                and not self.bands and sampler.in_map_space and not sampler.uniform)
+
+    def radiance_and_pdf(self, dirs, sampler) -> tuple[np.ndarray, np.ndarray]:
+        """(radiance(dirs), sampler.pdf(dirs)): another technique's directions need both
+        for their MIS weight. One compiled pass when `sampler` is this map's own and
+        works in its map space; else the two calls."""
+        dirs = np.asarray(dirs)
+        if not self._fuses(sampler):
+            return self.radiance(dirs), sampler.pdf(dirs)
+        shape = dirs.shape[:-1]
+        flat = np.ascontiguousarray(dirs.reshape(-1, 3), np.float64)
+        out, pdf = np.empty((flat.shape[0], 3), np.float32), np.empty(flat.shape[0])
+        environment_compiled.radiance_pdf_kernel(
+            flat, self._matrix, self._identity, self.image, np.float32(self.strength),
+            sampler.nodes, sampler.z_edges, sampler.norm, out, pdf)
+        return out.reshape(shape + (3,)), pdf.reshape(shape)
+
     def lookup(self, u: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Bilinear texture lookup at Cycles (u, v) (v = 0 at the bottom), REPEAT wrap.
 

@@ -31,39 +31,73 @@ def _upper_bound(edges, lo, hi, x):
     return lo
 
 
+@jit.kernel(inline=True)
+def _mapped(dirs, k, matrix, location, identity):
+    """Direction k of dirs through the Mapping node, unit (0 for a zero vector)."""
+    x, y, z = _unit(dirs[k, 0], dirs[k, 1], dirs[k, 2])
+    if not identity:
+        x, y, z = _unit(matrix[0, 0] * x + matrix[0, 1] * y + matrix[0, 2] * z + location[0],
+                        matrix[1, 0] * x + matrix[1, 1] * y + matrix[1, 2] * z + location[1],
+                        matrix[2, 0] * x + matrix[2, 1] * y + matrix[2, 2] * z + location[2])
+    return x, y, z
+
+
+@jit.kernel(inline=True)
+def _lookup(image, u, v, strength, out, k):
+    """out[k] = the bilinear REPEAT lookup of image (H, W, 3) float32 at Cycles' (u, v)
+    in [0, 1] (v = 0 at the bottom), times strength."""
+    H, W = image.shape[0], image.shape[1]
+    fx, fy = u * W - 0.5, v * H - 0.5
+    x0, y0 = np.floor(fx), np.floor(fy)
+    tx, ty = np.float32(fx - x0), np.float32(fy - y0)
+    # u, v in [0, 1]: x0 in [-1, W - 1], y0 in [-1, H - 1]; wrapped without a modulo
+    # (the four integer divisions took about a tenth of the lookup)
+    ix, iy = int(x0), int(y0)
+    if ix < 0:
+        ix += W
+    if iy < 0:
+        iy += H
+    nix = ix + 1 if ix + 1 < W else 0
+    niy = iy + 1 if iy + 1 < H else 0
+    r0, r1 = H - 1 - iy, H - 1 - niy        # Cycles counts rows from the bottom
+    for c in range(3):
+        bottom = (_F1 - tx) * image[r0, ix, c] + tx * image[r0, nix, c]
+        top = (_F1 - tx) * image[r1, ix, c] + tx * image[r1, nix, c]
+        out[k, c] = ((_F1 - ty) * bottom + ty * top) * strength
+
+
 @jit.kernel
 def radiance_kernel(dirs, matrix, location, identity, image, strength, out):
     """Environment.radiance of world directions (N, 3) into out (N, 3) float32: the
     Mapping node, direction_to_equirect, then the bilinear REPEAT lookup of `image`
     (H, W, 3) float32, rows from the top; times `strength` (float32)."""
-    H, W = image.shape[0], image.shape[1]
     for k in range(dirs.shape[0]):
-        x, y, z = _unit(dirs[k, 0], dirs[k, 1], dirs[k, 2])
-        if not identity:
-            x, y, z = _unit(matrix[0, 0] * x + matrix[0, 1] * y + matrix[0, 2] * z + location[0],
-                            matrix[1, 0] * x + matrix[1, 1] * y + matrix[1, 2] * z + location[1],
-                            matrix[2, 0] * x + matrix[2, 1] * y + matrix[2, 2] * z + location[2])
+        x, y, z = _mapped(dirs, k, matrix, location, identity)
         u = v = 0.0
         if x != 0.0 or y != 0.0 or z != 0.0:
             u = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
             v = 1.0 - np.arccos(min(max(z, -1.0), 1.0)) / np.pi
-        fx, fy = u * W - 0.5, v * H - 0.5
-        x0, y0 = np.floor(fx), np.floor(fy)
-        tx, ty = np.float32(fx - x0), np.float32(fy - y0)
-        # u, v in [0, 1]: x0 in [-1, W - 1], y0 in [-1, H - 1]; wrapped without a modulo
-        # (the four integer divisions took about a tenth of the lookup)
-        ix, iy = int(x0), int(y0)
-        if ix < 0:
-            ix += W
-        if iy < 0:
-            iy += H
-        nix = ix + 1 if ix + 1 < W else 0
-        niy = iy + 1 if iy + 1 < H else 0
-        r0, r1 = H - 1 - iy, H - 1 - niy        # Cycles counts rows from the bottom
-        for c in range(3):
-            bottom = (_F1 - tx) * image[r0, ix, c] + tx * image[r0, nix, c]
-            top = (_F1 - tx) * image[r1, ix, c] + tx * image[r1, nix, c]
-            out[k, c] = ((_F1 - ty) * bottom + ty * top) * strength
+        _lookup(image, u, v, strength, out, k)
+
+
+@jit.kernel
+def radiance_pdf_kernel(dirs, matrix, identity, image, strength, nodes, z_edges, norm, out,
+                        pdf):
+    """radiance_kernel and pdf_kernel at once, for a map whose mapping is a rotation
+    (with no location) and a sampler in its map space: one mapping and one pair of
+    inverse trigonometric functions serve both, which were a third of each."""
+    zero = np.zeros(3)
+    for k in range(dirs.shape[0]):
+        x, y, z = _mapped(dirs, k, matrix, zero, identity)
+        if x == 0.0 and y == 0.0 and z == 0.0:
+            _lookup(image, 0.0, 0.0, strength, out, k)
+            pdf[k] = 0.0
+            continue
+        z = min(max(z, -1.0), 1.0)
+        theta = np.arccos(z)
+        u = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
+        _lookup(image, u, 1.0 - theta / np.pi, strength, out, k)
+        pdf[k] = _density(nodes, z_edges, z, theta, u) / norm
 
 
 @jit.kernel(inline=True)
@@ -99,12 +133,15 @@ def _upper_bound_guided(edges, guide, bins, x):
 
 @jit.kernel
 def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, norm, q,
-                  rotated, wi, pdf):
+                  rotated, wi, pdf, image, strength, radiance):
     """EnvironmentSampler.sample of u (N, 2) into wi (N, 3) and pdf (N,): nodes (H + 2, W)
     float32, prefix (H + 2, W + 1) and row_cdf (H + 2,) float64, with their cut-point
     tables row_guide (B + 1,) (IntervalIndex.first_above) and column_guide (H + 2, G + 1)
     (environment_sampler._first_above); q: the map's rotation to world (rotated) or
-    unused."""
+    unused. Unless radiance is empty, also the bilinear lookup of image (the map, in the
+    sampler's space) times strength at each draw into radiance (N, 3) float32: the draw's
+    (u, theta) are the lookup's, without mapping the direction back."""
+    look = radiance.shape[0] > 0
     H1, W = row_cdf.shape[0] - 1, nodes.shape[1]
     G = column_guide.shape[1] - 1
     total = row_cdf[H1]
@@ -153,12 +190,32 @@ def sample_kernel(u, nodes, prefix, row_cdf, row_guide, column_guide, z_edges, n
         wi[k, 0], wi[k, 1], wi[k, 2] = _to_world(sn * np.cos(phi), sn * np.sin(phi), z, q,
                                                  rotated)
         pdf[k] = ((1.0 - x) * left + x * right) / norm
+        if look:
+            _lookup(image, uu, 1.0 - np.arccos(z) / np.pi, strength, radiance, k)
+
+
+@jit.kernel(inline=True)
+def _density(nodes, z_edges, z, theta, u):
+    """The unnormalised bilinear density at map-space cos theta z, theta and u."""
+    H1, W = nodes.shape[0] - 1, nodes.shape[1]
+    # node rows are even in angle: the cell row from theta, the blend from z
+    r = min(max(int(np.floor(theta * ((H1 - 1) / np.pi) + 0.5)), 0), H1 - 1)
+    z0, z1 = z_edges[r], z_edges[r + 1]
+    t = min(max((z0 - z) / (z0 - z1), 0.0), 1.0)
+    sc = u * W - 0.5            # in [-0.5, W - 0.5]: wrapped without a modulo
+    if sc < 0.0:
+        sc += W
+    c = min(int(np.floor(sc)), W - 1)
+    fx = min(max(sc - c, 0.0), 1.0)
+    c1 = c + 1 if c + 1 < W else 0
+    left = (1.0 - t) * nodes[r, c] + t * nodes[r + 1, c]
+    right = (1.0 - t) * nodes[r, c1] + t * nodes[r + 1, c1]
+    return (1.0 - fx) * left + fx * right
 
 
 @jit.kernel
 def pdf_kernel(wi, nodes, z_edges, norm, q, rotated, pdf):
     """EnvironmentSampler.pdf of world directions wi (N, 3) into pdf (N,)."""
-    H1, W = nodes.shape[0] - 1, nodes.shape[1]
     for k in range(wi.shape[0]):
         x, y, z = _unit(wi[k, 0], wi[k, 1], wi[k, 2])
         if x == 0.0 and y == 0.0 and z == 0.0:
@@ -169,17 +226,5 @@ def pdf_kernel(wi, nodes, z_edges, norm, q, rotated, pdf):
                        q[1, 0] * x + q[1, 1] * y + q[1, 2] * z,
                        q[2, 0] * x + q[2, 1] * y + q[2, 2] * z)
         z = min(max(z, -1.0), 1.0)
-        # node rows are even in angle: the cell row from theta, the blend from z
-        r = min(max(int(np.floor(np.arccos(z) * ((H1 - 1) / np.pi) + 0.5)), 0), H1 - 1)
-        z0, z1 = z_edges[r], z_edges[r + 1]
-        t = min(max((z0 - z) / (z0 - z1), 0.0), 1.0)
-        uu = 0.5 - np.arctan2(y, x) / (2.0 * np.pi)
-        sc = uu * W - 0.5           # in [-0.5, W - 0.5]: wrapped without a modulo
-        if sc < 0.0:
-            sc += W
-        c = min(int(np.floor(sc)), W - 1)
-        fx = min(max(sc - c, 0.0), 1.0)
-        c1 = c + 1 if c + 1 < W else 0
-        left = (1.0 - t) * nodes[r, c] + t * nodes[r + 1, c]
-        right = (1.0 - t) * nodes[r, c1] + t * nodes[r + 1, c1]
-        pdf[k] = ((1.0 - fx) * left + fx * right) / norm
+        pdf[k] = _density(nodes, z_edges, z, np.arccos(z),
+                          0.5 - np.arctan2(y, x) / (2.0 * np.pi)) / norm

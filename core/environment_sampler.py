@@ -41,6 +41,10 @@ from .equirect import FOUR_PI, equirect_to_direction, safe_normalize, uniform_sp
 from .interval_index import IntervalIndex
 
 
+# the compiled sampler's image argument when no lookup is asked for
+_NO_IMAGE = np.zeros((1, 1, 3), np.float32)
+
+
 class EnvironmentSampler:
     """Sample directions of an Environment (core/environment.py) and give their density."""
 
@@ -124,11 +128,7 @@ class EnvironmentSampler:
         if self.uniform:
             return uniform_sphere(u).reshape(shape + (3,)), np.full(shape, 1.0 / FOUR_PI)
         if jit.enabled:
-            wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
-            environment_compiled.sample_kernel(
-                np.ascontiguousarray(u), self.nodes, self.prefix, self.row_cdf,
-                self.row_guide, self.column_guide, self.z_edges, self.norm, self._rotation,
-                self._q is not None, wi, pdf)
+            wi, pdf, _ = self._sample_compiled(u, _NO_IMAGE, 1.0, lookup=False)
             return wi.reshape(shape + (3,)), pdf.reshape(shape)
         W = self.shape[1]
         P, N = self.prefix, self.nodes
@@ -161,6 +161,29 @@ class EnvironmentSampler:
         uu = np.mod((c + x + 0.5) / W, 1.0)
         d = self.to_world(equirect_to_direction(np.pi - 2 * np.pi * uu, z))
         return d.reshape(shape + (3,)), (q / self.norm).reshape(shape)
+
+    def sample_with_lookup(self, u, image: np.ndarray, strength: float):
+        """sample(u), and the bilinear lookup of `image` (H, W, 3) float32 times strength
+        along each draw, (..., 3) float32, from the draw's own map coordinates. Only for
+        a compiled sampler in map space, `image` being that map."""
+        if not (jit.enabled and self.in_map_space and not self.uniform):
+            raise ValueError("a lookup with the draws needs a compiled sampler in map space")
+        u = np.asarray(u, np.float64)
+        shape = u.shape[:-1]
+        wi, pdf, radiance = self._sample_compiled(u.reshape(-1, 2), image, strength, lookup=True)
+        return wi.reshape(shape + (3,)), pdf.reshape(shape), radiance.reshape(shape + (3,))
+
+    def _sample_compiled(self, u: np.ndarray, image: np.ndarray, strength: float,
+                         lookup: bool):
+        """The compiled draws of u (n, 2), with the lookup of image if `lookup`."""
+        n = u.shape[0]
+        wi, pdf = np.empty((n, 3)), np.empty(n)
+        radiance = np.empty((n if lookup else 0, 3), np.float32)
+        environment_compiled.sample_kernel(
+            np.ascontiguousarray(u), self.nodes, self.prefix, self.row_cdf,
+            self.row_guide, self.column_guide, self.z_edges, self.norm, self._rotation,
+            self._q is not None, wi, pdf, image, np.float32(strength), radiance)
+        return wi, pdf, radiance
 
     def to_world(self, own: np.ndarray) -> np.ndarray:
         """Directions in the sampler's own space (map space, or world) -> world."""

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import film_compiled, jit
 from .color import luminance
 from .render_passes import PassFilm
 
@@ -39,11 +40,19 @@ class Film:
         passes', `first` whether these are the pixels' first samples."""
         m = values.shape[1]
         at = (rows, cols)
+        if self.passes is not None:
+            self.passes.add(rows, cols, extra, self.count[at][:, None].astype(np.float64),
+                            first)
+        if jit.enabled:
+            film_compiled.add_kernel(
+                np.ascontiguousarray(rows, np.int64), np.ascontiguousarray(cols, np.int64),
+                *(np.ascontiguousarray(a, np.float64) for a in (values, albedo, normal,
+                                                                  coverage)),
+                self.count, self.mean, self.m2, self.albedo, self.normal, self.coverage)
+            return
         b_mean = values.mean(axis=1)
         b_m2 = ((values - b_mean[:, None, :]) ** 2).sum(axis=1)
         n_a = self.count[at][:, None].astype(np.float64)
-        if self.passes is not None:
-            self.passes.add(rows, cols, extra, n_a, first)
         n = n_a + m
         delta = b_mean - self.mean[at]
         self.mean[at] += delta * (m / n)

@@ -57,7 +57,7 @@ KERNEL_MODULES = ("jit.py", "jit_warmup.py", "frames_compiled.py", "brdf_compile
                   "region_sampler_compiled.py", "light_samples_compiled.py",
                   "convolution_maps_compiled.py", "visibility_prepass_compiled.py",
                   "irradiance_compiled.py", "noise_compiled.py",
-                  "voronoi_compiled.py")
+                  "voronoi_compiled.py", "film_compiled.py")
 WARMUP_STALE_SECONDS = 600      # a warm-up lock older than this is from a process that died
 
 # whether the wrappers call the kernels; True only once the compiled code is cached (or

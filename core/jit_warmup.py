@@ -49,12 +49,15 @@ def compile_all() -> str:
         env.radiance(rng.normal(size=(n, 3)))
         wi, _ = env.sampler.sample(rng.random((n, 2)))
         env.sampler.pdf(wi)
+        env.radiance_and_pdf(wi, env.sampler)
+        env.sample_and_radiance(env.sampler, rng.random((n, k, 2)))
         Irradiance(env)(rng.normal(size=(n, 3)))
         keys = sobol.pixel_keys(1, np.arange(n))
         sobol.pattern(keys, np.arange(n), 0, 4)
         _regions(env, params, normals[:, 0], rng)
         _light_samples(rng, n, k)
         _visibility_rays(rng, n)
+        _film(rng, k)
         NoiseTexture().lookup(rng.random((n, 3)))
         VoronoiTexture().lookup(rng.random((n, 3)))
     finally:
@@ -87,6 +90,16 @@ def _regions(env, params, normals, rng) -> None:
         technique.prepare(points)
         samples = technique.sample(points, rng.random((n, 2, 2)))
         technique.pdf(points, samples.wi)
+
+
+def _film(rng, k: int) -> None:
+    """The film's accumulation, with the arrays the integrator passes."""
+    import numpy as np
+
+    from .film import Film
+    film = Film(2, 3, (slice(0, 2), slice(0, 3)))
+    rows, cols = np.nonzero(np.ones((2, 3), bool))
+    film.add(rows, cols, *(rng.random((6, k, 3)) for _ in range(3)), rng.random((6, k)))
 
 
 def _light_samples(rng, n: int, k: int) -> None:

@@ -243,11 +243,23 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u):
     for i, t in enumerate(techs):
         ui = u[i] if isinstance(u, (list, tuple)) else \
             u[..., i * DIMS_PER_TECHNIQUE:i * DIMS_PER_TECHNIQUE + technique_dims(t)]
-        s = t.sample(points, ui)
+        # environment sampling's draws, and its density at other techniques' draws, come
+        # with the radiance along them from one pass over the map
+        world = next((j for j, other in enumerate(techs)
+                      if j != i and isinstance(other, EnvironmentTechnique)), None)
+        if isinstance(t, EnvironmentTechnique):
+            wi, pdf, radiance = environment.sample_and_radiance(t.sampler, ui[..., :2])
+            s, world = DirectionSamples(wi, pdf), None
+        else:
+            s = t.sample(points, ui)
+            if world is None:
+                radiance = environment.radiance(s.wi)
+            else:
+                radiance, world_pdf = environment.radiance_and_pdf(s.wi, techs[world].sampler)
         f = s.value if s.value is not None else points.eval_pdf(s.wi)[0]
         # a BSDF technique's pdf here reuses the evaluation just made (ShadingPoints keeps it)
-        pdfs = [s.pdf if j == i else techs[j].pdf(points, s.wi) for j in range(len(techs))]
-        radiance = environment.radiance(s.wi)
+        pdfs = [s.pdf if j == i else world_pdf if j == world else techs[j].pdf(points, s.wi)
+                for j in range(len(techs))]
         if jit.enabled and s.wi.ndim == 3:
             out.append((s.wi, _contribution_compiled(strategy, f, radiance, pdfs, i)))
             continue

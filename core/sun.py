@@ -104,6 +104,17 @@ class Sky:
         out = self.environment.radiance(dirs)
         return _add_cones(out, dirs, self.suns)
 
+    def sample_and_radiance(self, sampler, u):
+        """(wi, pdf, radiance) of the World's sampler's draws (core/environment.py)."""
+        wi, pdf, out = self.environment.sample_and_radiance(sampler, u)
+        return wi, pdf, _add_cones(out, wi, self.suns)
+
+    def radiance_and_pdf(self, dirs, sampler) -> tuple[np.ndarray, np.ndarray]:
+        """(radiance(dirs), sampler.pdf(dirs)), sampler being the World's
+        (core/environment.py)."""
+        out, pdf = self.environment.radiance_and_pdf(dirs, sampler)
+        return _add_cones(out, dirs, self.suns), pdf
+
     def camera_radiance(self, dirs) -> np.ndarray:
         out = self.camera_environment.radiance(dirs)
         return _add_cones(out, dirs, self._seen)

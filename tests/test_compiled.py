@@ -145,6 +145,43 @@ def test_environment_sampler_matches_numpy(both, mapping):
     np.testing.assert_allclose(sampler.pdf(wi1), pdf1, rtol=1e-6)
 
 
+@pytest.mark.parametrize("mapping", sorted(ENVIRONMENTS))
+def test_environment_radiance_and_pdf_in_one_pass_match_numpy(both, mapping):
+    """Another technique's directions take the radiance and the environment's density
+    from one compiled pass: the same as radiance() and pdf() apart, on the sampler's own
+    draws, on cell edges and on degenerate vectors (a location in the mapping takes the
+    two calls)."""
+    env = ENVIRONMENTS[mapping](sun_map())
+    sampler = env.sampler
+    draws, _ = sampler.sample(np.random.default_rng(8).random((2000, 2)))
+    d = np.concatenate([_directions(9), draws]).reshape(-1, 2, 3)
+    (rad1, pdf1), (rad0, pdf0) = both(lambda: env.radiance_and_pdf(d, sampler))
+    assert rad1.dtype == np.float32 and rad1.shape == d.shape and pdf1.shape == d.shape[:2]
+    np.testing.assert_allclose(rad1, rad0, rtol=1e-6, atol=0)
+    np.testing.assert_allclose(pdf1, pdf0, rtol=1e-9, atol=0)
+    assert pdf1.reshape(-1)[0] == 0.0 and (pdf1.reshape(-1)[8:] > 0).all()
+    # another sampler's density is that sampler's own
+    other = ENVIRONMENTS["identity"](sun_map() * 0 + 1).sampler
+    _, pdf = env.radiance_and_pdf(d, other)
+    np.testing.assert_array_equal(pdf, other.pdf(d))
+
+
+@pytest.mark.parametrize("mapping", sorted(ENVIRONMENTS))
+def test_environment_draws_with_their_radiance_match_numpy(both, mapping):
+    """Environment sampling's draws with the radiance along them, from the draws' own map
+    coordinates: the draws of sample() and the lookups of radiance()."""
+    env = ENVIRONMENTS[mapping](sun_map())
+    u = np.random.default_rng(12).random((3000, 2))
+    u[:4] = [[0, 0], [1, 1], [np.nan, 0.5], [0.5, 1 - 1e-17]]
+    u = u.reshape(-1, 3, 2)
+    (wi1, pdf1, rad1), (wi0, pdf0, rad0) = both(lambda: env.sample_and_radiance(env.sampler, u))
+    assert wi1.shape == (1000, 3, 3) and pdf1.shape == (1000, 3) and rad1.dtype == np.float32
+    np.testing.assert_allclose(wi1, wi0, atol=1e-12)
+    np.testing.assert_allclose(pdf1, pdf0, rtol=1e-12)
+    np.testing.assert_allclose(rad1, rad0, rtol=2e-6, atol=1e-30)
+    assert rad1.max() > 1000 * rad1.min()           # the draws found the sun and the sky
+
+
 @pytest.mark.parametrize("floor", [1e-3, 0.0])
 def test_environment_sampler_cut_points_change_no_draw(floor):
     # the sampler's searches start from cut-point tables: every draw is the one the
@@ -168,7 +205,8 @@ def test_environment_sampler_cut_points_change_no_draw(floor):
         wi, pdf = np.empty((u.shape[0], 3)), np.empty(u.shape[0])
         environment_compiled.sample_kernel(
             u, sampler.nodes, sampler.prefix, sampler.row_cdf, row_guide, column_guide,
-            sampler.z_edges, sampler.norm, sampler._rotation, False, wi, pdf)
+            sampler.z_edges, sampler.norm, sampler._rotation, False, wi, pdf,
+            np.zeros((1, 1, 3), np.float32), np.float32(1), np.empty((0, 3), np.float32))
         return wi, pdf
     guided = draw(sampler.row_guide, sampler.column_guide)
     whole = draw(_first_above(sampler.row_cdf[None], 1)[0], _first_above(sampler.prefix, 1))
@@ -414,7 +452,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     from pathlib import Path
     from tessera.addon import export
     from tessera.core import (brdf_compiled, convolution_maps_compiled, environment_compiled,
-                              irradiance_compiled, jit_warmup, light_samples_compiled,
+                              film_compiled, irradiance_compiled, jit_warmup,
+                              light_samples_compiled,
                               region_sampler_compiled, sobol_compiled, tessellation_compiled,
                               visibility_prepass_compiled)
     from tessera.core.integrator import Renderer
@@ -426,7 +465,8 @@ def test_the_warm_up_compiles_what_renders_call(strategy):
     kernels = [getattr(m, n) for m in (brdf_compiled, environment_compiled, sobol_compiled,
                                        region_sampler_compiled, tessellation_compiled,
                                        light_samples_compiled, convolution_maps_compiled,
-                                       visibility_prepass_compiled, irradiance_compiled)
+                                       visibility_prepass_compiled, irradiance_compiled,
+                                       film_compiled)
                for n in dir(m) if n.endswith("_kernel")]
     before = {k: len(k.signatures) for k in kernels}
     blend = Path(__file__).resolve().parent.parent / "sample_blends" / "window_room.blend"
@@ -545,3 +585,30 @@ def test_voronoi_matches_numpy(both, dimensions):
             (on_d, on_c), (off_d, off_c) = both(lambda: voronoi(points, *args))
             np.testing.assert_allclose(on_d, off_d, rtol=1e-9, atol=1e-12)
             np.testing.assert_allclose(on_c, off_c, rtol=1e-9, atol=1e-12)
+
+
+# -- the film ------------------------------------------------------------------------------
+@pytest.mark.parametrize("passes", [(), ("Diffuse Direct", "Debug Sample Count")])
+def test_film_accumulation_matches_numpy(both, passes):
+    """Batches of 1 and of several samples, into pixels that have samples and pixels that
+    have none, with extreme values: the means, variances, counts and passes agree."""
+    from tessera.core.film import Film
+    from tessera.core.render_passes import PASSES, SHADED, requested
+
+    def accumulate():
+        rng = np.random.default_rng(5)
+        film = Film(6, 7, (slice(1, 6), slice(0, 7)), passes=passes)
+        names = [n for n in requested(passes) if n in SHADED]
+        for batch, m in enumerate((1, 3, 1, 4)):
+            rows, cols = np.nonzero(rng.random((6, 7)) < 0.7)
+            n = rows.size
+            values = rng.random((n, m, 3)) * 10.0 ** rng.integers(-30, 30, (n, m, 1))
+            extra = {k: rng.random((n, m, PASSES[k].width)) for k in names}
+            film.add(rows, cols, values, rng.random((n, m, 3)), rng.normal(size=(n, m, 3)),
+                     rng.random((n, m)), extra, batch == 0)
+        return (film.count, film.mean, film.m2, film.albedo, film.normal, film.coverage,
+                film.variance_of_mean(), *(film.passes.values.values() if passes else ()))
+    on, off = both(accumulate)
+    assert np.array_equal(on[0], off[0]) and on[0].max() > 4
+    for a, b in zip(on[1:], off[1:]):
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=0)
