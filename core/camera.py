@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .frames import dot3
 from .scene import Camera
 
 
@@ -56,8 +57,10 @@ def generate_rays(cam: Camera, px: np.ndarray, py: np.ndarray, jitter: np.ndarra
     d = local_d @ rot.T
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     origins = np.broadcast_to(m[:3, 3], (n, 3)).copy()
-    # Cycles starts camera rays at the near clip plane (measured along the view axis)
-    t0 = cam.clip_start / np.maximum(-(d @ rot[:, 2]), 1e-12)
+    # Cycles starts camera rays at the near clip plane (measured along the view axis);
+    # dot3, not `d @ axis`: a BLAS matrix-vector product wakes OpenBLAS's threads, which
+    # then spin beside the render's own (core/color.py's luminance)
+    t0 = cam.clip_start / np.maximum(-dot3(d, rot[:, 2]), 1e-12)
     return origins + d * t0[:, None], d
 
 
@@ -70,4 +73,4 @@ def clip_lengths(cam: Camera, dirs: np.ndarray) -> np.ndarray:
         return np.full(dirs.shape[0], length)
     m = np.asarray(cam.matrix_world, np.float64)
     forward = -m[:3, 2] / np.linalg.norm(m[:3, 2])
-    return length / np.maximum(dirs @ forward, 1e-12)
+    return length / np.maximum(dot3(dirs, forward), 1e-12)

@@ -8,9 +8,14 @@ LUMINANCE = np.array([0.2126, 0.7152, 0.0722])
 
 
 def luminance(rgb: np.ndarray) -> np.ndarray:
-    """Rec.709 luminance of (..., 3) linear RGB; float32 stays float32 (8k maps), else float64."""
+    """Rec.709 luminance of (..., 3) linear RGB; float32 stays float32 (8k maps), else float64.
+
+    Three products and two sums rather than `rgb @ weights`: that is a BLAS
+    matrix-vector product, whose OpenBLAS threads wake for it and then spin beside the
+    render's own (2.2 s of system time in a 10 s render on 2 cores)."""
     rgb = np.asarray(rgb)
-    return rgb @ LUMINANCE.astype(np.result_type(rgb.dtype, np.float32))
+    w = LUMINANCE.astype(np.result_type(rgb.dtype, np.float32))
+    return rgb[..., 0] * w[0] + rgb[..., 1] * w[1] + rgb[..., 2] * w[2]
 
 
 def linear_to_srgb(x: np.ndarray) -> np.ndarray:
