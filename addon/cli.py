@@ -13,8 +13,15 @@ import sys
 import time
 import warnings
 
-from ..core import __version__
-from ..core.settings import SETTINGS, RenderSettings
+# Before NumPy loads: one OpenBLAS thread. The render runs a thread per core of its own;
+# each BLAS call of the export and the precompute (mesh transforms, the tessellation's
+# sums, the irradiance table) woke OpenBLAS's threads, which then spun beside the
+# render's for a while (metal_sun.blend, 640x480: 0.9 s more system time per process).
+# A value the user set is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+from ..core import __version__  # noqa: E402 -- after the environment above
+from ..core.settings import SETTINGS, RenderSettings  # noqa: E402
 
 
 def _resolution(text: str) -> tuple[int, int]:

@@ -198,3 +198,19 @@ def test_png_alpha_is_straight_and_exr_premultiplied(tmp_path):
     np.testing.assert_allclose(png[0, 1], 0.0)
     np.testing.assert_allclose(png[0, 2, :3], 188 / 255, atol=0.5 / 255)
     np.testing.assert_array_equal(read_image(str(tmp_path / "a.exr")), rgba)
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/task"), reason="counts Linux's threads")
+@pytest.mark.parametrize("asked,threads", [(None, 1), ("2", 2)])
+def test_the_command_line_keeps_openblas_to_one_thread_unless_told(asked, threads):
+    # OpenBLAS's threads woke for each BLAS call of the export and the precompute and then
+    # spun beside the render's own; a user's OPENBLAS_NUM_THREADS is kept
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if asked:
+        env["OPENBLAS_NUM_THREADS"] = asked
+    code = ("import os\nfrom tessera.addon import cli\nimport numpy\n"
+            "numpy.ones((512, 512)) @ numpy.ones((512, 512))\n"
+            "print('THREADS', len(os.listdir('/proc/self/task')))\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=env, timeout=120)
+    assert f"THREADS {threads}" in done.stdout, done.stdout + done.stderr
