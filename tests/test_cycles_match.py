@@ -95,8 +95,12 @@ def test_converged_sample_scene_agrees_with_cycles(name, strategy):
     assert diff < 0.02, diff
 
 
+@pytest.mark.slow
 def test_the_procedural_sample_agrees_with_cycles():
-    # Noise Textures on colour, roughness (its levels in the region plan) and a bump
+    # Noise Textures on colour, roughness (its levels in the region plan) and a bump; the
+    # default run's longest test (30-54 s), under --runslow since tests/test_procedural.py
+    # holds every texture's wirings (colour, roughness, metallic) and a bump over Noise
+    # against Cycles on smaller scenes
     ours, cycles = converged_pair("procedural.blend", 128, 256)
     assert np.isfinite(ours).all()
     diff = block_relative_difference(ours, cycles)
