@@ -19,6 +19,7 @@ from ..core.scene import (DIFFUSE, GLOSSY, PRINCIPLED, RAY_CAMERA, RAY_CATCHER, 
                           RAY_HOLDOUT, RAY_SHADOW, Camera, Materials, Scene, SceneError,
                           World, default_material)
 from ..core.color import LUMINANCE, srgb_to_linear
+from ..core.frames import det_and_inverse3
 from ..core.sun import Sun
 from ..core import shader_graph
 from ..core.ior import ior_with_specular_level
@@ -262,7 +263,7 @@ class _Group:
         if t_count == 0:
             return
         m = np.stack(self.matrices)
-        det = np.linalg.det(m[:, :3, :3])
+        det, inverse = det_and_inverse3(m[:, :3, :3])
         singular = ~np.isfinite(det) | (np.abs(det) < 1e-30)
         for i in np.flatnonzero(singular):
             log(f"object {self.labels[i]!r} has a singular transform (zero scale): skipped")
@@ -286,7 +287,7 @@ class _Group:
             m3, t = m[sel, :3, :3], m[sel, :3, 3]
             pos = np.einsum("nij,tcj->ntci", m3, local_pos) + t[:, None, None, :]
             # Normals transform by the inverse transpose: n' = M^-T n (n @ M^-1 as rows).
-            nrm = np.einsum("tcj,nji->ntci", local_nrm, np.linalg.inv(m3))
+            nrm = np.einsum("tcj,nji->ntci", local_nrm, inverse[sel])
             nrm /= np.maximum(np.linalg.norm(nrm, axis=-1, keepdims=True), 1e-30)
             mirror = det[sel] < 0
             if mirror.any():

@@ -55,6 +55,19 @@ def min3(v: np.ndarray) -> np.ndarray:
     return np.minimum(np.minimum(v[..., 0], v[..., 1]), v[..., 2])
 
 
+def det_and_inverse3(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(det (...,), inverse (..., 3, 3)) of 3 x 3 matrices m (..., 3, 3), by cross
+    products (the inverse's columns are the rows' pairwise crosses over det): no LAPACK
+    call, each of which woke OpenBLAS's threads to spin beside the render's. Singular
+    matrices give a non-finite inverse."""
+    r0, r1, r2 = m[..., 0, :], m[..., 1, :], m[..., 2, :]
+    c0, c1, c2 = np.cross(r1, r2), np.cross(r2, r0), np.cross(r0, r1)
+    det = dot3(r0, c0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inverse = np.stack([c0, c1, c2], axis=-1) / det[..., None, None]
+    return det, inverse
+
+
 def safe_normalize(v: np.ndarray, fallback=(0.0, 0.0, 1.0)) -> np.ndarray:
     """v / |v|; zero or non-finite vectors become `fallback` (no NaN ever comes out)."""
     v = np.asarray(v, np.float64)

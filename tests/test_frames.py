@@ -56,3 +56,18 @@ def test_xyz_reductions_equal_numpys_bit_for_bit():
         same(frames.weighted_corners(bary, corners), (bary[:, :, None] * corners).sum(axis=1))
         corners32 = np.where(np.isfinite(corners), corners, 0.0).astype(np.float32).astype(np.float64)
         same(frames.weighted_corners(bary, corners32), (bary[:, :, None] * corners32).sum(axis=1))
+
+
+def test_det_and_inverse3_match_lapack_and_flag_singular_matrices():
+    # the export's transforms, inverted without LAPACK (whose calls woke OpenBLAS's threads)
+    from tessera.core.frames import det_and_inverse3
+    rng = np.random.default_rng(4)
+    m = rng.normal(size=(200, 3, 3)) * 10.0 ** rng.integers(-4, 5, (200, 1, 1))
+    m[0] = np.diag([1.0, -2.0, 3.0])                      # a mirror
+    m[1] = [[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]]   # singular
+    det, inverse = det_and_inverse3(m)
+    np.testing.assert_allclose(det[2:], np.linalg.det(m[2:]), rtol=1e-9)
+    np.testing.assert_allclose(inverse[2:], np.linalg.inv(m[2:]), rtol=1e-7,
+                               atol=1e-9 * np.abs(np.linalg.inv(m[2:])).max())
+    assert det[0] == -6.0 and det[1] == 0.0 and not np.isfinite(inverse[1]).all()
+    np.testing.assert_allclose(inverse[0], np.diag([1.0, -0.5, 1 / 3]))
