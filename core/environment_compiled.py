@@ -84,8 +84,8 @@ def radiance_kernel(dirs, matrix, location, identity, image, strength, out):
 def radiance_pdf_kernel(dirs, matrix, identity, image, strength, nodes, z_edges, norm, out,
                         pdf):
     """radiance_kernel and pdf_kernel at once, for a map whose mapping is a rotation
-    (with no location) and a sampler in its map space: one mapping and one pair of
-    inverse trigonometric functions serve both, which were a third of each."""
+    (with no location) and a sampler in its map space: one mapping and one atan2 and
+    arccos serve both (the pair took about 40 ns, 40-60 % of either lookup)."""
     zero = np.zeros(3)
     for k in range(dirs.shape[0]):
         x, y, z = _mapped(dirs, k, matrix, zero, identity)
