@@ -41,12 +41,16 @@ def benchmark_parser(doc: str, samples: int = 16, reference_samples: int = 2048)
     return p
 
 
+def markdown_table(header: list, rows: list) -> str:
+    """A markdown table (what benchmarks/README.md collects), without a final newline."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(x) for x in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
 def print_table(header: list, rows: list) -> None:
-    """A markdown table (what benchmarks/README.md collects) on stdout."""
-    print("| " + " | ".join(header) + " |")
-    print("|" + "---|" * len(header))
-    for row in rows:
-        print("| " + " | ".join(str(x) for x in row) + " |")
+    """markdown_table on stdout."""
+    print(markdown_table(header, rows))
 
 
 def parse_args():

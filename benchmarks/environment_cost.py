@@ -49,7 +49,7 @@ def main() -> int:
     import numpy as np
     from tessera.core import jit
     from tessera.core.environment import Environment
-    from compare_cycles import exported_at, print_table
+    from compare_cycles import exported_at, markdown_table
 
     if not jit.prepare_render():
         print(f"# the compiled kernels are not cached: {jit.status()}")
@@ -83,10 +83,10 @@ def main() -> int:
         print("# " + " ".join(rows[-1]), flush=True)
     header = ["scene", "map", "directions", "pair", "first alone ns", "apart ns", "fused ns",
               "fused ÷ apart"]
-    print_table(header, rows)
+    table = markdown_table(header, rows)
+    print(table)
     with open(os.path.join(args.out, "environment_cost.txt"), "w") as fh:
-        fh.write("| " + " | ".join(header) + " |\n|" + "---|" * len(header) + "\n")
-        fh.writelines("| " + " | ".join(r) + " |\n" for r in rows)
+        fh.write(table + "\n")
     _plot(plotted, os.path.join(args.out, "environment_cost.png"))
     return 0
 

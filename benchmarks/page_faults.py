@@ -90,6 +90,8 @@ def main() -> int:
     args = parse_args()
     if args.child:
         return child(args)
+    sys.path.insert(0, HERE)
+    from compare_cycles import markdown_table
     os.makedirs(args.out, exist_ok=True)
     head = (f"# page_faults.py {time.strftime('%Y-%m-%d %H:%M')}, {args.resolution}, "
             f"{args.samples} spp, {args.strategy} at {args.light_samples} light samples, "
@@ -122,8 +124,7 @@ def main() -> int:
                          f"{statistics.median(pairs):.2f}" if variant == "kept" else ""])
     header = ["scene", "heaps", "M camera samples/s", "system CPUs", "user CPUs",
               "page faults / camera sample", "kept ÷ glibc rate (median of rounds)"]
-    lines = [head, "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    lines = [head, markdown_table(header, rows)]
     lines += [f"# {n}: kept ÷ glibc per round " + ", ".join(f"{x:.2f}" for x in p)
               for n, p in ratios.items()]
     table = "\n".join(lines)

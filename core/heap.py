@@ -24,6 +24,7 @@ replaces malloc) both do nothing.
 from __future__ import annotations
 
 import ctypes
+import functools
 import sys
 import threading
 
@@ -40,6 +41,7 @@ _lock = threading.Lock()
 _keeping = False
 
 
+@functools.cache
 def _glibc():
     """The process's C library if it is glibc (has mallopt and malloc_trim), else None."""
     if not sys.platform.startswith("linux"):
