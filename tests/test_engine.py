@@ -510,13 +510,13 @@ def test_memory_freed_arrays_are_reused_during_a_render():
         "import resource, threading, numpy as np\n"
         "from tessera.core import heap\n"
         "def faults(loops=40):\n"
-        "    def work():           # a tile's worth of arrays of 0.25-4 MiB, two threads\n"
-        "        rng = np.random.default_rng(threading.get_ident() % 1000)\n"
+        "    def work(seed):       # a tile's worth of arrays of 0.25-4 MiB, two threads\n"
+        "        rng = np.random.default_rng(seed)\n"
         "        for _ in range(loops):\n"
         "            arrays = [np.ones(n) for n in rng.integers(1 << 15, 1 << 19, 12)]\n"
         "            del arrays\n"
         "    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt\n"
-        "    threads = [threading.Thread(target=work) for _ in range(2)]\n"
+        "    threads = [threading.Thread(target=work, args=(s,)) for s in range(2)]\n"
         "    [t.start() for t in threads]\n"
         "    [t.join() for t in threads]\n"
         "    return (resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before) / (2 * loops)\n"
@@ -529,8 +529,12 @@ def test_memory_freed_arrays_are_reused_during_a_render():
                           timeout=120)
     assert done.returncode == 0, done.stderr[-2000:]
     default, kept = (float(x) for x in done.stdout.split("FAULTS")[1].split())
-    assert default > 500, default          # pages faulted in per loop by glibc's defaults
-    assert kept < 5, (default, kept)       # reused
+    # pages faulted in per loop by glibc's defaults: 450-3400 over runs (the threads'
+    # interleaving decides which heap an array lands in)
+    assert default > 100, default
+    # reused: of the 6000 or so pages a loop's arrays span, at most a few dozen fault in
+    # (0-13 over runs, as the threads interleave)
+    assert kept < 25 and kept < default / 10, (default, kept)
 
 
 @pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="reads Linux's /proc")
