@@ -179,7 +179,8 @@ class CameraSampleShader:
             free = (np.zeros((h.size, 3)) if "catcher light" in extra and catcher[h].any()
                     else None)
             catchers = self.catcher_tracer
-            k = self.strategy.light_samples
+            counts = self.strategy.counts()
+            k = max(counts)
             share = self._chunk is not None and self.settings.use_pixel_region_tables
             step = max(1, _DIRECTIONS_PER_CHUNK // k)
             for part in self._chunks(pixel_ids[h], min(step, self._chunk or step), share):
@@ -194,13 +195,10 @@ class CameraSampleShader:
                 # each technique's own block of dimensions, only as many as it reads
                 u_dir = numbers.draw_blocks(
                     h[part], rng.Dimensions.STRATEGY, DIMS_PER_TECHNIQUE,
-                    [technique_dims(t) for t in self.strategy.techniques], k)
+                    [technique_dims(t) for t in self.strategy.techniques], counts)
                 # compiled: the rays of the lit samples and their sum, added into total's
                 # rows (a view); else NumPy, and the cut-outs' rays
                 fused = jit.enabled and self.cutouts is None
-                if not fused:
-                    origin = np.repeat(position[part], k, axis=0)
-                    normal_g = np.repeat(ng[part], k, axis=0)
                 for tech, (wi, contrib) in zip(self.strategy.techniques,
                                                estimate(self.strategy, points, self.sky, u_dir)):
                     lambert = None if diffuse is None else _diffuse_part(points, wi, contrib)
@@ -212,6 +210,8 @@ class CameraSampleShader:
                             lost)
                         continue
                     kind = RAY_PATH if getattr(tech, "continues_path", False) else RAY_SHADOW
+                    origin = np.repeat(position[part], wi.shape[1], axis=0)
+                    normal_g = np.repeat(ng[part], wi.shape[1], axis=0)
                     seen = self._visible(origin, normal_g, wi.reshape(-1, 3),
                                          contrib.reshape(-1, 3), kind)
                     total[part] += _light(seen, contrib, control)

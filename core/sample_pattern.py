@@ -42,15 +42,19 @@ class SampleNumbers:
         return sobol.pattern(keys, points, first_dim, count)
 
     def draw_blocks(self, entries, first_dim: int, stride: int, used: list,
-                    per_sample: int) -> list:
-        """One (n, per_sample, used[i]) array per block of `stride` dimensions from
+                    per_sample) -> list:
+        """One (n, per_sample[i], used[i]) array per block of `stride` dimensions from
         first_dim: the first used[i] numbers of block i, the same numbers whichever of
-        the others are drawn. Sobol' draws only those (a dimension's points do not depend
-        on the others'); the random pattern's streams interleave a sample's dimensions,
-        so it draws every block whole and slices them."""
+        the others are drawn. `per_sample`: the light samples of every block (an int) or
+        of each. Sobol' draws only those (a dimension's points do not depend on the
+        others'); the random pattern's streams interleave a sample's dimensions, so it
+        draws every block whole, at the most light samples, and slices them."""
+        counts = ([int(per_sample)] * len(used) if np.ndim(per_sample) == 0
+                  else [int(k) for k in per_sample])
         if self.sobol:
-            return [self.draw(entries, first_dim + i * stride, d, per_sample).reshape(
-                -1, per_sample, d) for i, d in enumerate(used)]
-        u = self.draw(entries, first_dim, stride * len(used), per_sample).reshape(
-            -1, per_sample, stride * len(used))
-        return [u[..., i * stride:i * stride + d] for i, d in enumerate(used)]
+            return [self.draw(entries, first_dim + i * stride, d, k).reshape(-1, k, d)
+                    for i, (d, k) in enumerate(zip(used, counts))]
+        most = max(counts)
+        u = self.draw(entries, first_dim, stride * len(used), most).reshape(
+            -1, most, stride * len(used))
+        return [u[:, :k, i * stride:i * stride + d] for i, (d, k) in enumerate(zip(used, counts))]

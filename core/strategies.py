@@ -1,10 +1,11 @@
 """Sampling strategies: how a shading point picks the directions it sends shadow rays along.
 
 A *technique* draws directions with a known density (`sample`, `pdf`). A *strategy* is
-a list of techniques, each drawing the same number of directions per camera sample (the
-light samples), combined with multiple importance sampling (claim 15's estimator with MIS weights):
+a list of techniques, each drawing n_i directions per camera sample (the light samples,
+or a share of them), combined with multiple importance sampling (claim 15's estimator
+with MIS weights):
 
-    contribution_i = f(wi) * L(wi) * w_i(wi) / p_i(wi),   w_i = heuristic over all p_j
+    contribution_i = f(wi) * L(wi) * w_i(wi) / p_i(wi),   w_i = heuristic over all n_j p_j
 
 A `Mixture` of techniques is itself a technique (one-sample MIS with the balance
 heuristic: the pdf is the weighted sum), which is how a defensive share of BSDF sampling
@@ -16,6 +17,7 @@ the integrator evaluates them exactly with their single reflection ray.
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import numpy as np
 
@@ -176,6 +178,17 @@ class Strategy:
     heuristic: str = "balance"   # or "power"
     # directions each technique draws per camera sample (they share the point's setup)
     light_samples: int = DEFAULT_LIGHT_SAMPLES
+    # per technique, the share of light_samples it draws (None: every one draws them all);
+    # the MIS weights count each technique's samples (Veach's n_i p_i)
+    shares: Optional[tuple] = None
+
+    def counts(self) -> list[int]:
+        """The directions each technique draws per camera sample."""
+        k = int(self.light_samples)
+        if self.shares is None:
+            return [k] * len(self.techniques)
+        shares = list(self.shares) + [1.0] * (len(self.techniques) - len(self.shares))
+        return [max(1, int(round(k * s))) for s in shares]
 
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
@@ -233,16 +246,18 @@ def _strategy_named(name: str, environment, settings, region_plan, visibility) -
 def estimate(strategy: Strategy, points: ShadingPoints, environment, u):
     """Per technique: directions (n, k, 3) and unoccluded contributions (n, k, 3).
 
-    u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms, or one (n, k, dims) array
-    per technique (its technique_dims() dimensions, as camera_samples draws them).
+    u: (n, k, DIMS_PER_TECHNIQUE * len(techniques)) uniforms, or one (n, k_i, dims) array
+    per technique (its technique_dims() dimensions and strategy.counts() directions, as
+    camera_samples draws them).
     """
     out = []
     techs = strategy.techniques
+    counts = strategy.counts()
     for t in techs:
         t.prepare(points)
     for i, t in enumerate(techs):
         ui = u[i] if isinstance(u, (list, tuple)) else \
-            u[..., i * DIMS_PER_TECHNIQUE:i * DIMS_PER_TECHNIQUE + technique_dims(t)]
+            u[:, :counts[i], i * DIMS_PER_TECHNIQUE:i * DIMS_PER_TECHNIQUE + technique_dims(t)]
         # environment sampling's draws, and its density at other techniques' draws, come
         # with the radiance along them from one pass over the map
         world = next((j for j, other in enumerate(techs)
@@ -260,6 +275,10 @@ def estimate(strategy: Strategy, points: ShadingPoints, environment, u):
         # a BSDF technique's pdf here reuses the evaluation just made (ShadingPoints keeps it)
         pdfs = [s.pdf if j == i else world_pdf if j == world else techs[j].pdf(points, s.wi)
                 for j in range(len(techs))]
+        if len(set(counts)) > 1:
+            # the others' densities as many times over as they draw against this one: the
+            # weights are over n_j p_j and the mean over this technique's n_i
+            pdfs = [p if j == i else p * (counts[j] / counts[i]) for j, p in enumerate(pdfs)]
         if jit.enabled and s.wi.ndim == 3:
             out.append((s.wi, _contribution_compiled(strategy, f, radiance, pdfs, i)))
             continue
