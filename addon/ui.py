@@ -66,6 +66,7 @@ class TESSERA_PT_sampling(_TesseraPanel, bpy.types.Panel):
         col.separator()
         col.prop(p, "strategy")
         col.prop(p, "light_samples")
+        col.prop(p, "use_light_sample_split")
         col.prop(p, "use_irradiance_control")
         col.separator()
         _switch_and_its_settings(col, p, "use_adaptive_sampling", "adaptive_threshold",

@@ -169,7 +169,9 @@ class Renderer:
             warnings=list(self.scene.warnings),
             settings=self.settings.to_json(),
             adaptive=adaptive,
-            irradiance_control=control)
+            irradiance_control=control,
+            directions={getattr(t, "name", type(t).__name__): k for t, k in
+                        zip(self.strategy.techniques, self.strategy.counts())})
         passes = ({} if film.passes is None else
                   film.passes.images(film.count, self.settings.samples or int(count.max())))
         return RenderResult(film.rgba(), film.variance_of_mean().astype(np.float32),

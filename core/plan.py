@@ -210,6 +210,7 @@ def _pilot_key(scene, environment, st, candidates, counts) -> Optional[str]:
         "pilot", scene=digest, settings=settings, version=__version__,
         format=strategy_choice.PILOT_FORMAT, pixels=strategy_choice.PILOT_PIXELS,
         seeds=list(strategy_choice.PILOT_SEEDS),
+        split=list(strategy_choice.SPLIT_SHARES) if st.use_light_sample_split else [],
         candidates=[[c.strategy.name,
                      [getattr(t, "name", type(t).__name__) for t in c.strategy.techniques],
                      [[k, strategy_choice.pilot_samples(c.cost, k)] for k in counts]]
@@ -217,31 +218,45 @@ def _pilot_key(scene, environment, st, candidates, counts) -> Optional[str]:
 
 
 def _measured_arrays(candidates) -> dict:
+    """A pilot's measurements as arrays: per candidate the light samples, the shares of
+    each technique (the even split's all 1), the variance and the camera samples."""
     out = {}
     for i, c in enumerate(candidates):
-        ks = sorted(c.measured)
-        out[f"k{i}"] = np.array(ks, np.int64)
-        out[f"variance{i}"] = np.array([c.measured[k][0] for k in ks], np.float64)
-        out[f"samples{i}"] = np.array([c.measured[k][1] for k in ks], np.int64)
+        keys = sorted(c.measured, key=lambda e: (e[0], e[1] or ()))
+        techniques = len(c.strategy.techniques)
+        out[f"k{i}"] = np.array([k for k, _ in keys], np.int64)
+        out[f"shares{i}"] = np.array([shares or (1.0,) * techniques for _, shares in keys],
+                                     np.float64).reshape(len(keys), techniques)
+        out[f"variance{i}"] = np.array([c.measured[e][0] for e in keys], np.float64)
+        out[f"samples{i}"] = np.array([c.measured[e][1] for e in keys], np.int64)
     return out
 
 
 def _measured_from_arrays(arrays, candidates, counts) -> list:
-    """Per candidate {light samples: (relative variance, camera samples)}, refusing what
-    no pilot of these candidates and counts can have measured."""
+    """Per candidate {(light samples, shares): (relative variance, camera samples)},
+    refusing what no pilot of these candidates and counts can have measured."""
+    allowed = {1.0, *strategy_choice.SPLIT_SHARES}
     known = []
     for i, c in enumerate(candidates):
         k, var, n = (np.asarray(arrays[f"{m}{i}"]).reshape(-1)
                      for m in ("k", "variance", "samples"))
+        shares = np.asarray(arrays[f"shares{i}"])
         if not (k.size == var.size == n.size) or k.dtype.kind not in "iu" \
-                or n.dtype.kind not in "iu" or np.unique(k).size != k.size:
+                or n.dtype.kind not in "iu" \
+                or shares.shape != (k.size, len(c.strategy.techniques)):
             raise ValueError("pilot measurements do not fit")
         if not (np.isfinite(var).all() and (var >= 0).all()):
             raise ValueError("pilot variances must be finite and non-negative")
-        if not all(int(a) in counts and int(b) == strategy_choice.pilot_samples(c.cost, int(a))
-                   for a, b in zip(k, n)):
+        if not set(shares.reshape(-1).tolist()) <= allowed:
+            raise ValueError("pilot shares are not this pilot's")
+        keys = [(int(a), None if (row == 1.0).all() else tuple(row.tolist()))
+                for a, row in zip(k, shares)]
+        if len(set(keys)) != len(keys):
+            raise ValueError("pilot measurements do not fit")
+        if not all(a in counts and int(b) == strategy_choice.pilot_samples(c.cost, a, sh)
+                   for (a, sh), b in zip(keys, n)):
             raise ValueError("pilot counts or camera samples are not this pilot's")
-        known.append({int(a): (float(b), int(m)) for a, b, m in zip(k, var, n)})
+        known.append({key: (float(b), int(m)) for key, b, m in zip(keys, var, n)})
     return known
 
 
@@ -256,18 +271,18 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
                                                st.use_pixel_region_tables)
 
     def cost_of(strategy):
-        return lambda k: strategy_choice.relative_cost(strategy.name, triangles, tables, k,
-                                                       len(strategy.techniques))
+        return lambda k, shares=None: strategy_choice.relative_cost(
+            strategy.name, triangles, tables, k, len(strategy.techniques), shares)
     candidates = [strategy_choice.Candidate(s, cost_of(s)) for s in strategies]
     shader = CameraSampleShader(scene, st, tracer, environment, strategies[0], region_plan,
                                 irradiance)
 
     decided = {}        # the pilot pixels that take the irradiance control variate
 
-    def shade(strategy, light_samples, pixel_ids, sample_idx, seed):
+    def shade(strategy, light_samples, shares, pixel_ids, sample_idx, seed):
         check_cancel(should_stop)
         shader.strategy = strategy
-        strategy.light_samples = light_samples
+        strategy.light_samples, strategy.shares = light_samples, shares
         controlled = None
         if irradiance is not None:
             if not decided:
@@ -277,7 +292,8 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
 
     def choose(known=None):
         return strategy_choice.choose(candidates, shade, scene.camera.width,
-                                      scene.camera.height, light_samples=counts, known=known)
+                                      scene.camera.height, light_samples=counts, known=known,
+                                      split=bool(st.use_light_sample_split))
 
     def measure() -> dict:
         choose()
@@ -291,13 +307,23 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
         stage.built = ("auto: " if len(candidates) > 1 else "light samples: ") + why + (
             " (its measurements read from the precompute cache)" if read_back else "")
         stage.details = {c.strategy.name: {
-            "relative_variance": c.variance(c.light_samples),
-            "relative_cost": c.cost(c.light_samples), "light_samples": c.light_samples,
-            # per count measured: (relative variance, camera samples per pilot pixel)
-            "pilot": {str(k): list(m) for k, m in sorted(c.measured.items())}}
+            "relative_variance": c.variance(c.light_samples, c.shares),
+            "relative_cost": c.cost(c.light_samples, c.shares),
+            "light_samples": c.light_samples,
+            "directions": c.counts(c.light_samples, c.shares),
+            # per count (and split) measured: (relative variance, camera samples per pixel)
+            "pilot": {_measured_name(c, k, shares): list(m)
+                      for (k, shares), m in c.measured.items()}}
             for c in candidates}
-    best.strategy.light_samples = best.light_samples
+    for c in candidates:
+        c.strategy.light_samples, c.strategy.shares = c.light_samples, c.shares
     return best.strategy
+
+
+def _measured_name(candidate, k: int, shares) -> str:
+    """'8', or '8 split 8/2': a pilot measurement's name in the stats."""
+    return str(k) if shares is None else f"{k} split " + "/".join(
+        str(n) for n in candidate.counts(k, shares))
 
 
 def _pilot_control(shader, pixel_ids, sample_idx, seed) -> dict:

@@ -38,6 +38,9 @@ class RenderStats:
     # {"pixels": share of the window's pixels whose Lambert points took the irradiance
     # control variate at the end}; None when it is off (core/integrator.py)
     irradiance_control: Optional[dict] = None
+    # {technique: directions it drew per camera sample} (light_samples each unless the
+    # pilot split them, core/strategy_choice.py)
+    directions: Optional[dict] = None
 
     @property
     def built(self) -> list[str]:

@@ -160,6 +160,12 @@ SETTINGS: tuple[Setting, ...] = (
             "the same time (the stats say which); a camera sample then costs more and is "
             "cleaner, so fewer samples are needed",
             min=0, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
+    Setting("use_light_sample_split", "bool", True, "Sampling", "Split Light Samples",
+            "Let the pilot give the techniques unequal shares of the light samples (one "
+            "keeps them all, the others half to an eighth of them) where it expects a "
+            "cleaner image in the same time; the stats say which. Off: every technique "
+            "draws them all",
+            cli="--light-sample-split", blender="tessera.use_light_sample_split"),
     Setting("use_adaptive_sampling", "bool", True, "Sampling", "Adaptive Sampling",
             "Stop sampling the pixels whose noise is below the threshold, so that the time "
             "goes where the image is still noisy (as Cycles' Noise Threshold)",

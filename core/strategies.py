@@ -184,11 +184,7 @@ class Strategy:
 
     def counts(self) -> list[int]:
         """The directions each technique draws per camera sample."""
-        k = int(self.light_samples)
-        if self.shares is None:
-            return [k] * len(self.techniques)
-        shares = list(self.shares) + [1.0] * (len(self.techniques) - len(self.shares))
-        return [max(1, int(round(k * s))) for s in shares]
+        return split_counts(self.light_samples, self.shares, len(self.techniques))
 
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
@@ -198,6 +194,14 @@ class Strategy:
             return np.where(den > 0, own / np.where(den > 0, den, 1.0), 0.0)
         den = sum(p * p for p in all_pdfs)
         return np.where(den > 0, own * own / np.where(den > 0, den, 1.0), 0.0)
+
+
+def split_counts(light_samples: int, shares, techniques: int) -> list[int]:
+    """Directions per technique of `techniques` when each draws its share of
+    `light_samples` (shares None: all of them; a missing share is 1), at least one."""
+    k = int(light_samples)
+    shares = list(shares or ()) + [1.0] * (techniques - len(shares or ()))
+    return [max(1, int(round(k * s))) for s in shares[:techniques]]
 
 
 def make_strategy(name: str, environment, settings, region_plan=None,

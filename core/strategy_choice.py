@@ -24,12 +24,12 @@ part that grows with its M triangles. A tie goes to the cheaper candidate.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import Callable, Optional
 
 import numpy as np
 
 from .scheduler import pass_samples
-from .strategies import DEFAULT_LIGHT_SAMPLES
+from .strategies import DEFAULT_LIGHT_SAMPLES, split_counts
 
 # Many pixels at few samples: a few pixels (a curved mirror's glints of the sun) hold most
 # of the error (on metal_sun the top 1 % of pixels hold 57-85 % of the relMSE), so 384
@@ -42,10 +42,17 @@ PILOT_SAMPLES = 2            # camera samples per pilot pixel at BUDGET_LIGHT_SA
 BUDGET_LIGHT_SAMPLES = 8     # (the pilots' equal cost: PILOT_SAMPLES of mis at this count)
 # the version of what a pilot measures, in its precompute cache key (core/plan.py): bump
 # it when the measurement changes, so that no render reads another pilot's numbers
-PILOT_FORMAT = 2
+PILOT_FORMAT = 3
 # the pilot's own two: the choice must not follow the render's seed
 PILOT_SEEDS = (0x5EED, 0x5EED + 1)
 LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
+# once the count is chosen, the shares of it the techniques other than one may draw, tried
+# from the first while the error falls: the techniques that only guard another's
+# weaknesses (BSDF and environment sampling beside the region sampler) cost a light
+# sample's rays and arithmetic each for little of the image; at equal time, 16/4/4
+# directions had 0.62x the variance of 16/16/16 in the window room, 8/2 0.67x 8/8 in
+# the clutter (benchmarks/README.md, "The light samples split between techniques")
+SPLIT_SHARES = (0.5, 0.25, 0.125)
 # a render of fewer camera samples than this (about 20 pilots' worth: 320x240 at 4 spp)
 # is too short for the count's pilot to pay for itself: it gets DEFAULT_LIGHT_SAMPLES
 # (and `auto`'s pilot, if any, runs at that count alone). A time-limited render counts as
@@ -68,15 +75,16 @@ REGIONS_COST_PER_256_TRIANGLES = 0.9
 
 
 def relative_cost(name: str, triangles: int = 256, tables_per_sample: float = 1.0,
-                  light_samples: int = 2, techniques: int = 2) -> float:
+                  light_samples: int = 2, techniques: int = 2, shares=None) -> float:
     """Modelled CPU time per camera sample of a strategy with `techniques` techniques
-    drawing `light_samples` directions each, in units of mis's at 2 light samples; the
-    regions' per-point weights are built `tables_per_sample` times per camera sample."""
-    per_light_sample = techniques * (LIGHT_SAMPLE_COST_PER_TECHNIQUE
-                                     + (techniques - 1) * DENSITY_COST)
+    drawing `light_samples` directions each (or their `shares` of them, as
+    Strategy.shares), in units of mis's at 2 light samples; the regions' per-point
+    weights are built `tables_per_sample` times per camera sample."""
+    per_direction = LIGHT_SAMPLE_COST_PER_TECHNIQUE + (techniques - 1) * DENSITY_COST
+    light = per_direction * sum(split_counts(light_samples, shares, techniques))
     if name != "regions":
-        return CAMERA_SAMPLE_COST + per_light_sample * light_samples
-    return (REGIONS_CAMERA_SAMPLE_COST + per_light_sample * light_samples
+        return CAMERA_SAMPLE_COST + light
+    return (REGIONS_CAMERA_SAMPLE_COST + light
             + REGIONS_COST_PER_256_TRIANGLES * triangles / 256 * tables_per_sample)
 
 
@@ -127,23 +135,28 @@ def relative_variance(first: np.ndarray, second: np.ndarray) -> float:
 @dataclasses.dataclass
 class Candidate:
     strategy: object          # core.strategies.Strategy
-    cost: Callable            # light samples -> relative_cost
-    # the pilot's {light samples: (relative variance, camera samples per pixel)} for the
-    # counts it measured, and the count chosen
+    cost: Callable            # (light samples, shares) -> relative_cost
+    # the pilot's {(light samples, shares): (relative variance, camera samples per pixel)}
+    # for what it measured (shares None: the even split), and the count and split chosen
     measured: dict = dataclasses.field(default_factory=dict)
     light_samples: int = 0
+    shares: Optional[tuple] = None
 
-    def variance(self, light_samples: int) -> float:
-        return self.measured[light_samples][0]
+    def variance(self, light_samples: int, shares=None) -> float:
+        return self.measured[light_samples, shares][0]
 
-    def error_at_equal_time(self, light_samples: int) -> float:
-        return self.cost(light_samples) * self.variance(light_samples)
+    def error_at_equal_time(self, light_samples: int, shares=None) -> float:
+        return self.cost(light_samples, shares) * self.variance(light_samples, shares)
+
+    def counts(self, light_samples: int, shares=None) -> list[int]:
+        return split_counts(light_samples, shares, len(self.strategy.techniques))
 
 
-def pilot_samples(cost: Callable, light_samples: int) -> int:
-    """Camera samples per pilot pixel at `light_samples`: what the pilots' budget buys."""
+def pilot_samples(cost: Callable, light_samples: int, shares=None) -> int:
+    """Camera samples per pilot pixel at `light_samples` (split by `shares`): what the
+    pilots' budget buys."""
     budget = PILOT_SAMPLES * relative_cost("mis", light_samples=BUDGET_LIGHT_SAMPLES)
-    return max(1, int(round(budget / cost(light_samples))))
+    return max(1, int(round(budget / cost(light_samples, shares))))
 
 
 def search(choices, error: Callable) -> int:
@@ -163,40 +176,88 @@ def search(choices, error: Callable) -> int:
     return choices[best]
 
 
+def search_split(techniques: int, light_samples: int, error: Callable) -> Optional[tuple]:
+    """The split of `light_samples` between `techniques` of least error(shares) (None:
+    the even one): each technique in turn keeps them all while the others draw
+    SPLIT_SHARES[0] of them; the best of those, if no worse than the even split, has the
+    others' share cut further while the error falls (a tie goes to fewer directions).
+    Splits that round to the even split's counts, or to the last one tried, are skipped."""
+    def split(keeper: int, share: float) -> tuple:
+        return tuple(1.0 if i == keeper else share for i in range(techniques))
+
+    def counts(shares) -> list[int]:
+        return split_counts(light_samples, shares, techniques)
+    first = [split(j, SPLIT_SHARES[0]) for j in range(techniques)] if techniques > 1 else []
+    first = [s for s in first if counts(s) != counts(None)]
+    if not first:
+        return None
+    least = error(None)
+    errors = [error(s) for s in first]
+    j = int(np.argmin(errors))
+    if errors[j] > least:
+        return None
+    best, least = first[j], errors[j]
+    keeper = best.index(1.0)
+    for share in SPLIT_SHARES[1:]:
+        s = split(keeper, share)
+        if counts(s) == counts(best):
+            break
+        e = error(s)
+        if e > least:
+            break
+        best, least = s, e
+    return best
+
+
+def describe(candidate: Candidate) -> str:
+    """'8 light samples', or with a split '8 light samples split 8/2'."""
+    k, shares = candidate.light_samples, candidate.shares
+    return f"{k} light samples" + ("" if shares is None else " split " + "/".join(
+        str(n) for n in candidate.counts(k, shares)))
+
+
 def choose(candidates: list[Candidate], shade: Callable, width: int, height: int,
-           light_samples=LIGHT_SAMPLE_CHOICES, known=None):
-    """(the chosen Candidate, with its light_samples set, and a line saying why).
-    shade(strategy, light_samples, pixel_ids, sample_idx, seed) gives the (n, 3) radiance
-    of one camera sample per entry. `light_samples`: the counts a candidate may get (one
-    count: that one, measured once). `known`: per candidate, {light samples: (relative
-    variance, camera samples)} an earlier pilot of the same scene measured (the
-    precompute cache's), which are not measured again."""
+           light_samples=LIGHT_SAMPLE_CHOICES, known=None, split: bool = False):
+    """(the chosen Candidate, with its light_samples and shares set, and a line saying
+    why). shade(strategy, light_samples, shares, pixel_ids, sample_idx, seed) gives the
+    (n, 3) radiance of one camera sample per entry. `light_samples`: the counts a
+    candidate may get (one count: that one, measured once); `split`: then search how the
+    count is split between its techniques (search_split). `known`: per candidate,
+    {(light samples, shares): (relative variance, camera samples)} an earlier pilot of
+    the same scene measured (the precompute cache's), which are not measured again."""
     pixels = pilot_pixels(width, height)
     choices = tuple(sorted(set(int(k) for k in light_samples)))
     for i, c in enumerate(candidates):
         c.measured = dict(known[i]) if known else {}
 
-        def error(k, c=c):
-            if k not in c.measured:
-                n = pilot_samples(c.cost, k)
+        def error(k, shares=None, c=c):
+            if (k, shares) not in c.measured:
+                n = pilot_samples(c.cost, k, shares)
                 pids = np.repeat(pixels, n)
                 sidx = np.tile(np.arange(n), pixels.size)
-                means = [shade(c.strategy, k, pids, sidx, seed).reshape(pixels.size, n, 3)
-                         for seed in PILOT_SEEDS]
-                c.measured[k] = (relative_variance(*means), n)
-            return c.error_at_equal_time(k)
+                means = [shade(c.strategy, k, shares, pids, sidx, seed).reshape(
+                    pixels.size, n, 3) for seed in PILOT_SEEDS]
+                c.measured[k, shares] = (relative_variance(*means), n)
+            return c.error_at_equal_time(k, shares)
         c.light_samples = search(choices, error)
         error(c.light_samples)          # measured even where there was no choice
-    best = min(candidates, key=lambda c: (c.error_at_equal_time(c.light_samples),
-                                          c.cost(c.light_samples)))
+        c.shares = (search_split(len(c.strategy.techniques), c.light_samples,
+                                 lambda shares, c=c: error(c.light_samples, shares))
+                    if split else None)
+    best = min(candidates, key=lambda c: (c.error_at_equal_time(c.light_samples, c.shares),
+                                          c.cost(c.light_samples, c.shares)))
     why = "; ".join(
-        f"{c.strategy.name}: relative variance {c.variance(c.light_samples):.3g} x cost "
-        f"{c.cost(c.light_samples):.2f} at {c.light_samples} light samples"
+        f"{c.strategy.name}: relative variance {c.variance(c.light_samples, c.shares):.3g} "
+        f"x cost {c.cost(c.light_samples, c.shares):.2f} at {describe(c)}"
         for c in candidates)
-    tried = " and ".join(
-        f"{c.strategy.name} at " + ", ".join(f"{k} ({n} sample{'s' * (n != 1)})"
-                                             for k, (_, n) in sorted(c.measured.items()))
-        for c in candidates)
-    return best, (f"{best.strategy.name} at {best.light_samples} light samples expected "
+
+    def tried(c) -> str:
+        return ", ".join(
+            f"{k}" + ("" if shares is None else " split " + "/".join(
+                str(x) for x in c.counts(k, shares))) + f" ({n} sample{'s' * (n != 1)})"
+            for (k, shares), (_, n) in sorted(c.measured.items(),
+                                              key=lambda e: (e[0][0], e[0][1] or ())))
+    tried = " and ".join(f"{c.strategy.name} at {tried(c)}" for c in candidates)
+    return best, (f"{best.strategy.name} at {describe(best)} expected "
                   f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x "
                   f"{len(PILOT_SEEDS)} seeds, light samples (camera samples) {tried})")

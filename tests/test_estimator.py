@@ -44,10 +44,13 @@ def region_plan(env, params, regions=256, map_res=64):
     return plan
 
 
-def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3, **plan_args):
+def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3, light_samples=1,
+                  shares=None, **plan_args):
     settings = RenderSettings(strategy=strategy_name, pixel_map_width=32)
     plan = region_plan(env, params, **plan_args) if strategy_name == "regions" else None
     strategy = make_strategy(strategy_name, env, settings, region_plan=plan)
+    strategy.light_samples, strategy.shares = light_samples, shares
+    k = light_samples
     nvec = np.broadcast_to(n, (count, 3)).copy()
     wov = np.broadcast_to(wo, (count, 3)).copy()
     p = brdf.SurfaceParams(kind=np.full((count, 1), params.kind), base_color=np.broadcast_to(
@@ -55,8 +58,10 @@ def mean_estimate(strategy_name, params, n, wo, env, count=200_000, seed=3, **pl
         metallic=np.full((count, 1), params.metallic), ior=np.full((count, 1), params.ior))
     points = ShadingPoints(np.zeros((count, 3)), nvec, nvec, wov, p, np.arange(count))
     keys = rng.stream_keys(seed, np.arange(count), 0)
-    u = rng.uniforms(keys, 0, DIMS_PER_TECHNIQUE * len(strategy.techniques))[:, None, :]
-    total = sum(c[:, 0] for _, c in estimate(strategy, points, env, u))
+    dims = DIMS_PER_TECHNIQUE * len(strategy.techniques)
+    u = rng.uniforms(keys, 0, dims * k).reshape(count, k, dims)
+    # each technique's directions averaged: the light samples' estimate of one point
+    total = sum(c.mean(axis=1) for _, c in estimate(strategy, points, env, u))
     return total.mean(axis=0), total.std(axis=0) / np.sqrt(count)
 
 
@@ -130,3 +135,24 @@ def test_sharp_lobes_are_as_good_as_mis(make_world):
     _, se_mis = mean_estimate("mis", params, n, wo, env, count=50_000)
     _, se_regions = mean_estimate("regions", params, n, wo, env, count=50_000)
     assert np.all(se_regions <= 1.25 * se_mis + 1e-12), (se_regions, se_mis)
+
+
+@pytest.mark.parametrize("strategy, shares", [
+    ("mis", (1.0, 0.25)), ("mis", (0.25, 1.0)), ("regions", (1.0, 0.25, 0.5)),
+    ("regions", (0.5, 1.0, 0.25))])
+@pytest.mark.parametrize("case", [CASES[0], CASES[2], CASES[5]], ids=lambda c: c[0])
+def test_light_samples_split_between_techniques_keep_the_mean(strategy, shares, case):
+    # 4 light samples split 4/1 (or 4/1/2): each technique's directions weighted by the
+    # others' counts (n_j p_j), averaged over its own
+    name, kind, rough, n, wo, make_world = case
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    wo = np.asarray(wo, float) / np.linalg.norm(wo)
+    env = Environment(make_world())
+    params = brdf.SurfaceParams(kind=np.array(kind), base_color=np.array([0.8, 0.6, 0.4]),
+                                roughness=np.array(rough), metallic=np.array(0.0),
+                                ior=np.array(1.5))
+    ref = quadrature(params, n, wo, env, n if kind == DIFFUSE else brdf.reflect(wo, n))
+    mean, se = mean_estimate(strategy, params, n, wo, env, count=60_000, light_samples=4,
+                             shares=shares)
+    tol = 4.5 * se + 3e-3 * np.abs(ref)
+    assert np.all(np.abs(mean - ref) <= tol), (strategy, name, mean, ref, se)

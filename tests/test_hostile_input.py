@@ -284,7 +284,7 @@ def test_every_damaged_pilot_entry_is_measured_again_with_a_warning(tmp_path, mo
     with np.load(entry, allow_pickle=False) as npz:
         original = {name: npz[name] for name in npz.files}
     damaged_any = 0
-    for member in ("k0", "variance0", "samples0"):
+    for member in ("k0", "shares0", "variance0", "samples0"):
         for label, damaged in _damages(member, original[member]):
             cache = tmp_path / f"{member}-{label}".replace(" ", "_")
             shutil.copytree(clean_dir, cache)
@@ -297,7 +297,7 @@ def test_every_damaged_pilot_entry_is_measured_again_with_a_warning(tmp_path, mo
             assert got.stats.light_samples == clean.stats.light_samples
             np.testing.assert_array_equal(got.rgba, clean.rgba, err_msg=f"{member} {label}")
             damaged_any += 1
-    assert damaged_any >= 9
+    assert damaged_any >= 14
 
 
 def test_a_centimetre_bead_casts_the_same_contact_shadow_on_a_20_km_ground():

@@ -28,8 +28,55 @@ def test_the_count_search_walks_from_the_middle_pair_while_the_error_falls(
     assert strategy_choice.search((3,), lambda k: 1 / 0) == 3      # one count: nothing to measure
 
 
+@pytest.mark.parametrize("errors, expected, evaluated", [
+    # the second technique's half is best, its quarter better still, its eighth not
+    ({None: 4, (1, .5): 3, (.5, 1): 5, (1, .25): 2, (1, .125): 2.5}, (1, .25),
+     {None, (1, .5), (.5, 1), (1, .25), (1, .125)}),
+    # no half split beats the even one: nothing further is tried
+    ({None: 1, (1, .5): 3, (.5, 1): 2}, None, {None, (1, .5), (.5, 1)}),
+    # the first technique's half, and a tie at its quarter goes to fewer directions
+    ({None: 4, (1, .5): 5, (.5, 1): 3, (.25, 1): 3, (.125, 1): 4}, (.25, 1),
+     {None, (1, .5), (.5, 1), (.25, 1), (.125, 1)}),
+])
+def test_the_split_search_halves_the_others_share_while_the_error_falls(
+        errors, expected, evaluated):
+    seen = set()
+    chosen = strategy_choice.search_split(2, 8, lambda s: seen.add(s) or errors[s])
+    assert chosen == expected and seen == evaluated
+
+
+def test_the_split_search_skips_splits_that_round_to_the_same_counts():
+    seen = []
+    # 2 light samples: a half is 1 direction and so are a quarter and an eighth
+    chosen = strategy_choice.search_split(3, 2, lambda s: seen.append(s) or (2 if s is None else 1))
+    assert chosen == (1, .5, .5)            # the first of the tied halves
+    assert seen == [None, (1, .5, .5), (.5, 1, .5), (.5, .5, 1)]
+    # one light sample, or one technique: no split to try
+    assert strategy_choice.search_split(2, 1, lambda s: 1 / 0) is None
+    assert strategy_choice.search_split(1, 8, lambda s: 1 / 0) is None
+
+
+def test_the_split_minimises_the_modelled_error_at_equal_time():
+    # the second technique's directions only add variance (as BSDF sampling of a diffuse
+    # surface under a sun does beside environment sampling): fewer of them win
+    def shade(strategy, k, shares, pixel_ids, sample_idx, seed):
+        counts = strategy_choice.split_counts(k, shares, 2)
+        rng = np.random.default_rng([seed, k, *counts])
+        n = pixel_ids.size
+        spread = 0.1 / counts[0] + 0.02 * counts[1] / counts[0]
+        return 1.0 + np.sqrt(spread) * rng.standard_normal((n, 3))
+    candidate, _ = _fake_candidate(0.0, 1.0)
+    best, why = strategy_choice.choose([candidate], shade, 64, 48, light_samples=(8,),
+                                       split=True)
+    assert best.shares == (1.0, 0.125), why
+    assert "at 8 light samples split 8/1 expected cleanest" in why
+    even, _ = strategy_choice.choose([candidate], shade, 64, 48, light_samples=(8,))
+    assert even.shares is None
+
+
 def test_the_pilots_buy_equal_cost():
-    cost = lambda k: strategy_choice.relative_cost("mis", light_samples=k)
+    cost = lambda k, shares=None: strategy_choice.relative_cost("mis", light_samples=k,
+                                                                shares=shares)
     spent = {k: strategy_choice.pilot_samples(cost, k) * cost(k)
              for k in strategy_choice.LIGHT_SAMPLE_CHOICES}
     budget = spent[strategy_choice.BUDGET_LIGHT_SAMPLES]
@@ -49,7 +96,7 @@ def test_the_relative_variance_of_two_means_is_one_samples_for_independent_sampl
 def _fake_candidate(camera_part: float, light_part: float):
     """A candidate whose samples vary by camera_part per camera sample plus light_part / K
     per light-sample mean, with the mis cost model."""
-    def shade(strategy, k, pixel_ids, sample_idx, seed):
+    def shade(strategy, k, shares, pixel_ids, sample_idx, seed):
         rng = np.random.default_rng([seed, k])
         n = pixel_ids.size
         return (1.0 + np.sqrt(camera_part) * rng.standard_normal((n, 3))
@@ -57,7 +104,9 @@ def _fake_candidate(camera_part: float, light_part: float):
 
     class Named:
         name = "mis"
-    cost = lambda k: strategy_choice.relative_cost("mis", light_samples=k)
+        techniques = ("env", "brdf")
+    cost = lambda k, shares=None: strategy_choice.relative_cost("mis", light_samples=k,
+                                                                shares=shares)
     return strategy_choice.Candidate(Named(), cost), shade
 
 
@@ -71,7 +120,8 @@ def test_the_light_sample_count_minimises_the_modelled_error_at_equal_time(
     candidate, shade = _fake_candidate(camera_part, light_part)
     best, why = strategy_choice.choose([candidate], shade, 64, 48)
     assert best is candidate and best.light_samples == expected, why
-    errors = {k: candidate.error_at_equal_time(k) for k in candidate.measured}
+    errors = {k: candidate.error_at_equal_time(k) for k, shares in candidate.measured
+              if shares is None}
     assert min(errors, key=errors.get) == expected
     assert f"at {expected} light samples" in why
 
