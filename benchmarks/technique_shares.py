@@ -1,18 +1,20 @@
 """How many directions each technique of a strategy should draw: the light samples
-split unevenly between techniques (Strategy.shares), at equal render time.
+split unevenly between techniques (Strategy.shares).
 
     .venv/bin/python benchmarks/technique_shares.py [--scenes window_room clutter ...]
-        [--seconds 8] [--resolution 640x480] [--threads 2] [--plot PATH]
+        [--samples 16] [--resolution 640x480] [--threads 2] [--plot PATH]
 
 Each scene renders with the strategy and light samples its `auto` pilot picks, once per
 split of those light samples between the techniques (the first share is the first
-technique's: regions' region sampler, mis' environment sampling), with a time limit of
---seconds for the render call (the plan is built once per scene and not timed), twice,
-with seeds 1 and 2. The variance of the image is taken from the two renders' difference
-(benchmarks/light_sample_count.py's measure: relMSE's normalisation, no reference
-needed, since every split is unbiased). At equal time, variance ÷ the even split's is
-the relMSE ratio a user would see; the camera samples each render reached are listed
-beside it.
+technique's: regions' region sampler, mis' environment sampling), at --samples camera
+samples per pixel with adaptive sampling off (the plan is built once per scene and not
+timed), twice, with seeds 1 and 2. The variance of the image is taken from the two
+renders' difference (benchmarks/light_sample_count.py's measure: relMSE's
+normalisation, no reference needed, since every split is unbiased); the time is the
+faster seed's render call. Error at equal time ÷ the even split's is variance x time
+÷ the even split's, measured and with the pilot's cost model (which a noisy machine
+does not move). Both take the variance to fall as 1 / N with camera samples near
+--samples. The pilot's own choice of split is listed for each scene.
 """
 from __future__ import annotations
 
@@ -39,7 +41,7 @@ def parse_args():
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", nargs="+", default=["window_room", "clutter", "character",
                                                     "metal_sun"])
-    p.add_argument("--seconds", type=float, default=8.0, help="render time per render")
+    p.add_argument("--samples", type=int, default=16, help="camera samples per pixel")
     p.add_argument("--resolution", type=_resolution, default=(640, 480), metavar="WxH")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--blends", default=os.path.join(os.path.dirname(HERE), "sample_blends"))
@@ -55,55 +57,76 @@ def main() -> int:
     from tessera.core.settings import RenderSettings
     from compare_cycles import exported_at, print_table
     from light_sample_count import two_seed_variance
+    from tessera.core.strategy_choice import relative_cost, tables_per_sample
     W, H = args.resolution
     print(f"# technique_shares.py {time.strftime('%Y-%m-%d %H:%M')}, {W}x{H}, "
-          f"{args.seconds:g} s renders, {args.threads} threads, {os.cpu_count()} CPUs, "
+          f"{args.samples} spp, {args.threads} threads, {os.cpu_count()} CPUs, "
           f"load average {os.getloadavg()[0]:.1f}", flush=True)
     rows, bars = [], {}
     for name in args.scenes:
         scene = exported_at(os.path.join(args.blends, name + ".blend"), (W, H))
-        settings = RenderSettings(seed=1, samples=0, time_limit=args.seconds,
-                                  threads=args.threads)
+        settings = RenderSettings(seed=1, samples=args.samples, threads=args.threads,
+                                  use_adaptive_sampling=False)
         plan = plan_render(scene, settings)
         strategy = plan.strategy
+        chosen = strategy.counts()
         techniques = [getattr(t, "name", type(t).__name__) for t in strategy.techniques]
+        stage = plan.log.find("strategy_choice")
+        cost = stage.details[strategy.name] if stage else None
         even = None
         for split in SPLITS[strategy.name]:
             strategy.shares = split
-            images, samples = [], []
+            images, seconds = [], []
             for seed in (1, 2):
                 plan.settings = dataclasses.replace(settings, seed=seed)
+                t = time.perf_counter()
                 result = Renderer(plan).render()
+                seconds.append(time.perf_counter() - t)
                 images.append(result.rgba[..., :3].astype(np.float64))
-                samples.append(result.stats.samples_per_pixel["mean"])
-            variance = two_seed_variance(*images)
-            even = variance if even is None else even
+            variance, seconds = two_seed_variance(*images), min(seconds)
+            model = relative_cost(strategy.name, _triangles(plan), tables_per_sample(
+                settings.samples, settings.max_pass_samples, settings.use_pixel_region_tables),
+                strategy.light_samples, len(techniques), split)
+            even = even or (variance, seconds, model)
             counts = strategy.counts()
-            bars.setdefault(name, []).append(("/".join(map(str, counts)), variance / even))
+            measured = variance * seconds / (even[0] * even[1])
+            modelled = variance * model / (even[0] * even[2])
+            bars.setdefault(name, []).append(("/".join(map(str, counts)), measured, modelled))
             rows.append([name, f"{strategy.name} K={strategy.light_samples}",
                          " / ".join(f"{t} {k}" for t, k in zip(techniques, counts)),
-                         f"{np.mean(samples):.1f}", f"{variance:.3e}", f"{variance / even:.2f}"])
-            print(f"# {name} {counts}: {np.mean(samples):.1f} spp, variance {variance:.3e}",
-                  flush=True)
+                         f"{variance:.3e}", f"{variance / even[0]:.2f}", f"{seconds:.2f}",
+                         f"{seconds / even[1]:.2f}", f"{measured:.2f}", f"{modelled:.2f}",
+                         "pilot" if counts == chosen else ""])
+            print(f"# {name} {counts}: variance {variance:.3e}, {seconds:.2f} s", flush=True)
         strategy.shares = None
-    print_table(["scene", "strategy", "directions per camera sample", "camera spp",
-                 "variance", "÷ even split"], rows)
+        if cost:
+            print(f"# {name}: pilot chose {chosen} ({stage.seconds:.2f} s)", flush=True)
+    print_table(["scene", "strategy", "directions per camera sample", "variance",
+                 "÷ even", "render s", "÷ even", "error at equal time ÷ even",
+                 "the same, modelled cost", "pilot"], rows)
     if args.plot:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
         fig, axes = plt.subplots(1, len(bars), figsize=(3.2 * len(bars), 3.4), squeeze=False)
         for ax, (name, pts) in zip(axes[0], bars.items()):
-            labels, ratio = zip(*pts)
-            ax.bar(range(len(ratio)), ratio)
+            labels, measured, modelled = zip(*pts)
+            at = np.arange(len(labels))
+            ax.bar(at - 0.2, measured, 0.4, label="measured time")
+            ax.bar(at + 0.2, modelled, 0.4, label="modelled cost")
             ax.axhline(1.0, color="k", lw=0.8)
-            ax.set_xticks(range(len(ratio)), labels, rotation=60, fontsize=7)
+            ax.set_xticks(at, labels, rotation=60, fontsize=7)
             ax.set_title(name, fontsize=9)
-            ax.set_ylabel("variance at equal time ÷ even split", fontsize=7)
-        fig.suptitle(f"{W}x{H}, {args.seconds:g} s renders, {args.threads} threads", fontsize=9)
+            ax.set_ylabel("error at equal time ÷ even split", fontsize=7)
+            ax.legend(fontsize=6)
+        fig.suptitle(f"{W}x{H}, {args.samples} spp, {args.threads} threads", fontsize=9)
         fig.tight_layout()
         fig.savefig(args.plot, dpi=120)
     return 0
+
+
+def _triangles(plan) -> int:
+    return 0 if plan.region_plan is None else plan.region_plan.tessellation.triangles.shape[0]
 
 
 if __name__ == "__main__":

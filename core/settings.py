@@ -158,7 +158,8 @@ SETTINGS: tuple[Setting, ...] = (
             "Light directions per technique per camera sample; they share the point's "
             "setup. 0: automatic, 1 to 16 as a short pilot expects the cleanest image in "
             "the same time (the stats say which); a camera sample then costs more and is "
-            "cleaner, so fewer samples are needed",
+            "cleaner, so fewer samples are needed. Split Light Samples may give some "
+            "techniques fewer",
             min=0, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
     Setting("use_light_sample_split", "bool", True, "Sampling", "Split Light Samples",
             "Let the pilot give the techniques unequal shares of the light samples (one "
