@@ -2,7 +2,7 @@
 split unevenly between techniques (Strategy.shares).
 
     .venv/bin/python benchmarks/technique_shares.py [--scenes window_room clutter ...]
-        [--samples 16] [--resolution 640x480] [--threads 2] [--plot PATH]
+        [--samples 8] [--resolution 640x480] [--threads 2] [--plot PATH]
 
 Each scene renders with the strategy and light samples its `auto` pilot picks, once per
 split of those light samples between the techniques (the first share is the first
@@ -29,9 +29,9 @@ sys.path.insert(0, HERE)
 
 # per strategy, the splits tried: each technique's share of the light samples
 SPLITS = {
-    "regions": [(1, 1, 1), (1, 0.5, 0.5), (1, 0.25, 0.25), (1, 0.5, 0.25), (1, 0.25, 0.5),
-                (0.5, 1, 1)],
-    "mis": [(1, 1), (1, 0.5), (0.5, 1), (1, 0.25), (0.25, 1)],
+    "regions": [(1, 1, 1), (1, 0.5, 0.5), (1, 0.25, 0.25), (1, 0.125, 0.125), (1, 0.5, 0.25),
+                (1, 0.25, 0.5), (0.5, 1, 1)],
+    "mis": [(1, 1), (1, 0.5), (0.5, 1), (1, 0.25), (0.25, 1), (1, 0.125)],
 }
 
 
@@ -41,7 +41,7 @@ def parse_args():
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--scenes", nargs="+", default=["window_room", "clutter", "character",
                                                     "metal_sun"])
-    p.add_argument("--samples", type=int, default=16, help="camera samples per pixel")
+    p.add_argument("--samples", type=int, default=8, help="camera samples per pixel")
     p.add_argument("--resolution", type=_resolution, default=(640, 480), metavar="WxH")
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--blends", default=os.path.join(os.path.dirname(HERE), "sample_blends"))
