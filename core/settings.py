@@ -161,11 +161,12 @@ SETTINGS: tuple[Setting, ...] = (
             "cleaner, so fewer samples are needed. Split Light Samples may give some "
             "techniques fewer",
             min=0, max=256, soft_max=16, cli="--light-samples", blender="tessera.light_samples"),
-    Setting("use_light_sample_split", "bool", True, "Sampling", "Split Light Samples",
+    Setting("use_light_sample_split", "bool", False, "Sampling", "Split Light Samples",
             "Let the pilot give the techniques unequal shares of the light samples (one "
             "keeps them all, the others half to an eighth of them) where it expects a "
-            "cleaner image in the same time; the stats say which. Off: every technique "
-            "draws them all",
+            "cleaner image in the same time; the stats say which. Experimental: its "
+            "pilot's few samples favour splits that lose in longer renders. Off: every "
+            "technique draws them all",
             cli="--light-sample-split", blender="tessera.use_light_sample_split"),
     Setting("use_adaptive_sampling", "bool", True, "Sampling", "Adaptive Sampling",
             "Stop sampling the pixels whose noise is below the threshold, so that the time "

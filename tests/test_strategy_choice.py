@@ -163,6 +163,36 @@ def test_automatic_light_samples_are_chosen_for_any_strategy_and_stated(monkeypa
     assert fixed.strategy.light_samples == 3 and fixed.plan.log.find("strategy_choice") is None
 
 
+def test_the_pilots_split_is_the_one_rendered_and_stated(monkeypatch):
+    monkeypatch.setattr(strategy_choice, "MIN_CAMERA_SAMPLES_TO_CHOOSE", 0)
+    scene = _diffuse_under_a_sun()
+    r = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis", seed=1,
+                                                   use_light_sample_split=True)))
+    stage = r.plan.log.find("strategy_choice")
+    details = stage.details["mis"]
+    assert any(" split " in name for name in details["pilot"])     # splits were measured
+    stats = r.render().stats
+    assert stats.directions == dict(zip(("env", "brdf"), details["directions"]))
+    # one technique keeps every light sample, and the line says how they were split
+    k, directions = stats.light_samples, details["directions"]
+    assert max(directions) == k and min(directions) >= 1
+    split = "" if min(directions) == k else " split " + "/".join(map(str, directions))
+    assert f"at {k} light samples{split} expected cleanest" in stage.built
+    # off (the default): every technique draws them all, and no split is measured
+    off = Renderer(plan_render(scene, RenderSettings(samples=2, strategy="mis", seed=1)))
+    details = off.plan.log.find("strategy_choice").details["mis"]
+    assert not any(" split " in name for name in details["pilot"])
+    k = off.strategy.light_samples
+    assert off.render().stats.directions == {"env": k, "brdf": k}
+
+
+def _diffuse_under_a_sun(res=(128, 96)):
+    world = World(image=sun_sky_image(64, 32, sun_dir=(0.3, 0.5, 0.8), sun_ratio=3e3))
+    return make_scene([(*uv_sphere(center=(0, 0, 1.0), radius=1.0, rings=16, segments=32), 0),
+                       (*plane(size=20), 0)], [WHITE], world, eye=(0, -4, 1.5),
+                      target=(0, 0, 0.6), res=res)
+
+
 @pytest.mark.parametrize("samples, expected", [(1, (2,)), (3, (2,)), (4, None), (0, None)])
 def test_a_short_render_keeps_the_default_count_and_says_why(samples, expected):
     # 320x240: 4 samples (or a time limit) are worth a pilot for the count, 3 are not
