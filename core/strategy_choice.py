@@ -47,12 +47,12 @@ PILOT_FORMAT = 3
 # the pilot's own two: the choice must not follow the render's seed
 PILOT_SEEDS = (0x5EED, 0x5EED + 1)
 LIGHT_SAMPLE_CHOICES = (1, 2, 4, 8, 16)
-# once the count is chosen, the shares of it the techniques other than one may draw, tried
-# from the first while the error falls: the techniques that only guard another's
-# weaknesses (BSDF and environment sampling beside the region sampler) cost a light
-# sample's rays and arithmetic each for little of the image; at equal time, 16/4/4
-# directions had 0.62x the variance of 16/16/16 in the window room, 8/2 0.67x 8/8 in
-# the clutter (benchmarks/README.md, "The light samples split between techniques")
+# once the count is chosen (with Split Light Samples on), the shares of it the techniques
+# other than one may draw, tried from the first while the error falls: a technique that
+# only guards another's weak spots costs a light sample's ray and arithmetic for little
+# of the image. The right split gained 6-19 % at equal time at 8 spp; the pilot's few
+# samples favour cheap splits that lose there (benchmarks/README.md, "The light samples
+# split between techniques"), hence off by default
 SPLIT_SHARES = (0.5, 0.25, 0.125)
 # a render of fewer camera samples than this (about 20 pilots' worth: 320x240 at 4 spp)
 # is too short for the count's pilot to pay for itself: it gets DEFAULT_LIGHT_SAMPLES

@@ -180,3 +180,30 @@ def test_a_techniques_block_of_dimensions_does_not_depend_on_what_else_is_drawn(
     assert [b.shape for b in blocks] == [(entries.size, 4, d) for d in (2, 3, 4)]
     for i, b in enumerate(blocks):
         np.testing.assert_array_equal(b, whole[..., 4 * i:4 * i + b.shape[-1]])
+
+
+@pytest.mark.parametrize("pattern", ["sobol", "random"])
+def test_each_technique_draws_its_own_count_of_light_samples(pattern):
+    # a split of the light samples (Strategy.shares): block i has per_sample[i] rows,
+    # each of them numbers of that technique's own dimensions, stratified over the
+    # pixel's samples as a draw of that count alone (Sobol') or the first of the most's
+    from tessera.core.sample_pattern import SampleNumbers
+    pixels = np.repeat(np.arange(40), 4)
+    numbers = SampleNumbers(pattern, 7, pixels, np.tile(np.arange(4), 40))
+    entries = np.arange(pixels.size)
+    blocks = numbers.draw_blocks(entries, 5, 4, [2, 3, 2], [4, 1, 2])
+    assert [b.shape for b in blocks] == [(entries.size, 4, 2), (entries.size, 1, 3),
+                                         (entries.size, 2, 2)]
+    for i, (b, k) in enumerate(zip(blocks, [4, 1, 2])):
+        alone = (numbers.draw(entries, 5 + 4 * i, b.shape[-1], k).reshape(b.shape)
+                 if pattern == "sobol" else
+                 numbers.draw(entries, 5, 12, 4).reshape(-1, 4, 12)[:, :k, 4 * i:4 * i + b.shape[-1]])
+        np.testing.assert_array_equal(b, alone)
+    # Sobol': a technique's directions over a pixel's 4 samples are one stratified set,
+    # each of the k x 4 intervals of its first dimension holding one
+    if pattern == "sobol":
+        first = blocks[2][:, :, 0].reshape(40, 4 * 2)
+        assert all(np.unique(np.floor(row * 8)).size == 8 for row in first)
+    # an int count is every block's
+    np.testing.assert_array_equal(numbers.draw_blocks(entries, 5, 4, [2, 3], 2)[1],
+                                  numbers.draw_blocks(entries, 5, 4, [2, 3], [2, 2])[1])
