@@ -14,12 +14,13 @@ error falls with more of either is not 1 / N, and a model of the variance per sa
 samples) chose 16 light samples on the benchmark scenes where 4 to 8 gave 1.3 to 2.7
 times less error at equal time (benchmarks/README.md, "Light samples at equal
 time"). The counts are searched from 4 and 8 toward the side that falls, while it
-falls. Then, with Split Light Samples on, how the count is split between the
-strategy's techniques (search_split): one keeps all of it, the others draw half or less. The cost is a model, not a stopwatch, and the pilot has its own seeds, so a scene
-and its settings always make the same choice whatever the render's seed (an animated
-seed must not make a farm's frames flicker between strategies): CPU time per camera
-sample relative to `mis` at 2 light samples, a per-camera-sample part plus a part per
-light sample, measured on the sample scenes. The region sampler's per-point table adds a
+falls; then, with Split Light Samples on, how the count is split between the strategy's
+techniques (search_split: one keeps all of it, the others draw half or less). The cost
+is a model, not a stopwatch, and the pilot has its own seeds, so a scene and its
+settings always make the same choice whatever the render's seed (an animated seed must
+not make a farm's frames flicker between strategies): CPU time per camera sample
+relative to `mis` at 2 light samples, a per-camera-sample part plus a part per light
+sample, measured on the sample scenes. The region sampler's per-point table adds a
 part that grows with its M triangles. A tie goes to the cheaper candidate.
 """
 from __future__ import annotations
