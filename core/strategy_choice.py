@@ -61,18 +61,20 @@ SPLIT_SHARES = (0.5, 0.25, 0.125)
 # long.
 MIN_CAMERA_SAMPLES_TO_CHOOSE = 320 * 240 * 4
 # Time per camera sample relative to mis at 2 light samples, at 2 threads, measured
-# 2026-12-22 with the compiled kernels by benchmarks/light_sample_count.py on the four
-# benchmark scenes at 640x480, 8 spp, 1 to 16 light samples (benchmarks/README.md, "Light
-# samples per camera sample"): a part per camera sample (camera ray, surface, lobes; more
-# for the regions' per-point setup) plus, per light sample, a part per technique (its
-# sample, radiance and shadow ray) and one per pair of techniques (a density at another's
-# direction): mis 0.55 + 0.24 K (0.21-0.25 measured), regions 0.75 + 0.45 K (0.38-0.57),
-# and for the regions the O(M) per-point weights and visibility factors (0.6-1.25 at
-# M = 256, mean 0.9) times the tables built per camera sample
-CAMERA_SAMPLE_COST = 0.55
-REGIONS_CAMERA_SAMPLE_COST = 0.75
-LIGHT_SAMPLE_COST_PER_TECHNIQUE = 0.09
-DENSITY_COST = 0.03
+# 2026-12-25 (session 21) by benchmarks/light_sample_count.py on the four benchmark
+# scenes at 640x480, 8 spp, 1 to 16 light samples, fitted by least squares over all 40
+# renders (benchmarks/README.md, "Light samples per camera sample"; within 22 % of every
+# one): a part per camera sample (camera ray, surface, lobes; more for the regions'
+# per-point setup) plus, per light sample, a part per technique (its sample, radiance and
+# shadow ray) and one per pair of techniques (a density at another's direction): mis
+# 0.46 + 0.27 K, regions 1.22 + 0.45 K, and for the regions the O(M) per-point weights
+# and visibility factors (0.6-1.25 at M = 256, mean 0.9, measured 2026-12-22) times the
+# tables built per camera sample. (Before session 20's speed-ups: mis 0.55 + 0.24 K,
+# regions 0.75 + 0.45 K; the same choices on the four scenes' pilots.)
+CAMERA_SAMPLE_COST = 0.46
+REGIONS_CAMERA_SAMPLE_COST = 1.22
+LIGHT_SAMPLE_COST_PER_TECHNIQUE = 0.122
+DENSITY_COST = 0.014
 REGIONS_COST_PER_256_TRIANGLES = 0.9
 
 

@@ -113,7 +113,9 @@ def _fake_candidate(camera_part: float, light_part: float):
 @pytest.mark.parametrize("camera_part, light_part, expected", [
     (0.0, 1.0, 16),        # only the light samples vary: as many as allowed
     (1.0, 0.01, 1),        # only the camera rays vary: one light sample is enough
-    (0.5, 1.0, 2),         # both: where cost x (A + B / K) is least (9 % below 4, 15 % below 1)
+    # both: where cost x (A + B / K) is least (12 % below 1 and 4), small beside the
+    # mean so that relMSE's normalisation by the noisy mean does not move it
+    (0.04, 0.095, 2),
 ])
 def test_the_light_sample_count_minimises_the_modelled_error_at_equal_time(
         camera_part, light_part, expected):
