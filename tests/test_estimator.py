@@ -97,24 +97,30 @@ CASES = [
 ]
 
 
-@pytest.mark.parametrize("strategy", ["regions", "env", "brdf", "mis", "pixel"])
-@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
-def test_estimator_mean_matches_quadrature(strategy, case):
+def _shading_point(case):
+    """(n, wo, environment, SurfaceParams, the quadrature's reflected radiance) of a case."""
     name, kind, rough, n, wo, make_world = case
-    if strategy != "regions" and case not in CASES[:7]:
-        pytest.skip("the extra cases are for the region sampler")
-    if strategy == "brdf" and "sun" in name:
-        # BSDF sampling alone meets a 10^5 sun in a few samples out of 10^5: its mean is
-        # right but the sample standard error is no measure of its error (heavy tail)
-        pytest.skip("pure BSDF sampling is checked on smooth maps")
     n = np.asarray(n, float) / np.linalg.norm(n)
     wo = np.asarray(wo, float) / np.linalg.norm(wo)
     env = Environment(make_world())
     params = brdf.SurfaceParams(kind=np.array(kind), base_color=np.array([0.8, 0.6, 0.4]),
                                 roughness=np.array(rough), metallic=np.array(0.0),
                                 ior=np.array(1.5))
-    axis = n if kind == DIFFUSE else brdf.reflect(wo, n)
-    ref = quadrature(params, n, wo, env, axis)
+    ref = quadrature(params, n, wo, env, n if kind == DIFFUSE else brdf.reflect(wo, n))
+    return n, wo, env, params, ref
+
+
+@pytest.mark.parametrize("strategy", ["regions", "env", "brdf", "mis", "pixel"])
+@pytest.mark.parametrize("case", CASES, ids=[c[0] for c in CASES])
+def test_estimator_mean_matches_quadrature(strategy, case):
+    name = case[0]
+    if strategy != "regions" and case not in CASES[:7]:
+        pytest.skip("the extra cases are for the region sampler")
+    if strategy == "brdf" and "sun" in name:
+        # BSDF sampling alone meets a 10^5 sun in a few samples out of 10^5: its mean is
+        # right but the sample standard error is no measure of its error (heavy tail)
+        pytest.skip("pure BSDF sampling is checked on smooth maps")
+    n, wo, env, params, ref = _shading_point(case)
     # the pixel strategy evaluates the BSDF at every grid cell per point: fewer points
     mean, se = mean_estimate(strategy, params, n, wo, env, count=40_000 if strategy == "pixel" else 200_000)
     # within 4.5 standard errors (plus the quadrature's own 0.3 %)
@@ -144,14 +150,8 @@ def test_sharp_lobes_are_as_good_as_mis(make_world):
 def test_light_samples_split_between_techniques_keep_the_mean(strategy, shares, case):
     # 4 light samples split 4/1 (or 4/1/2): each technique's directions weighted by the
     # others' counts (n_j p_j), averaged over its own
-    name, kind, rough, n, wo, make_world = case
-    n = np.asarray(n, float) / np.linalg.norm(n)
-    wo = np.asarray(wo, float) / np.linalg.norm(wo)
-    env = Environment(make_world())
-    params = brdf.SurfaceParams(kind=np.array(kind), base_color=np.array([0.8, 0.6, 0.4]),
-                                roughness=np.array(rough), metallic=np.array(0.0),
-                                ior=np.array(1.5))
-    ref = quadrature(params, n, wo, env, n if kind == DIFFUSE else brdf.reflect(wo, n))
+    name = case[0]
+    n, wo, env, params, ref = _shading_point(case)
     mean, se = mean_estimate(strategy, params, n, wo, env, count=60_000, light_samples=4,
                              shares=shares)
     tol = 4.5 * se + 3e-3 * np.abs(ref)
