@@ -14,7 +14,8 @@ normalisation, no reference needed, since every split is unbiased); the time is 
 faster seed's render call. Error at equal time ÷ the even split's is variance x time
 ÷ the even split's, measured and with the pilot's cost model (which a noisy machine
 does not move). Both take the variance to fall as 1 / N with camera samples near
---samples. The pilot's own choice of split is listed for each scene.
+--samples. The pilot's own choice of split (Split Light Samples on) is listed for each
+scene. A one-sample render before the timed ones warms each scene's caches.
 """
 from __future__ import annotations
 
@@ -65,17 +66,23 @@ def main() -> int:
     rows, bars = [], {}
     for name in args.scenes:
         scene = exported_at(os.path.join(args.blends, name + ".blend"), (W, H))
+        # the pilot searches the split too, so that its pick can be listed
         settings = RenderSettings(seed=1, samples=args.samples, threads=args.threads,
-                                  use_adaptive_sampling=False)
+                                  use_adaptive_sampling=False, use_light_sample_split=True)
         plan = plan_render(scene, settings)
         strategy = plan.strategy
         chosen = strategy.counts()
         techniques = [getattr(t, "name", type(t).__name__) for t in strategy.techniques]
         stage = plan.log.find("strategy_choice")
-        cost = stage.details[strategy.name] if stage else None
-        even = None
+        # a first render of one sample: the timed ones then start alike
+        plan.settings = dataclasses.replace(settings, samples=1)
+        Renderer(plan).render()
+        even, done = None, set()
         for split in SPLITS[strategy.name]:
             strategy.shares = split
+            if tuple(strategy.counts()) in done:     # rounds to a split already measured
+                continue
+            done.add(tuple(strategy.counts()))
             images, seconds = [], []
             for seed in (1, 2):
                 plan.settings = dataclasses.replace(settings, seed=seed)
@@ -99,7 +106,7 @@ def main() -> int:
                          "pilot" if counts == chosen else ""])
             print(f"# {name} {counts}: variance {variance:.3e}, {seconds:.2f} s", flush=True)
         strategy.shares = None
-        if cost:
+        if stage:
             print(f"# {name}: pilot chose {chosen} ({stage.seconds:.2f} s)", flush=True)
     print_table(["scene", "strategy", "directions per camera sample", "variance",
                  "÷ even", "render s", "÷ even", "error at equal time ÷ even",
