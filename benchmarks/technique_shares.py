@@ -72,7 +72,7 @@ def main() -> int:
         plan = plan_render(scene, settings)
         strategy = plan.strategy
         chosen = strategy.counts()
-        techniques = [getattr(t, "name", type(t).__name__) for t in strategy.techniques]
+        techniques = strategy.technique_names()
         stage = plan.log.find("strategy_choice")
         # a first render of one sample: the timed ones then start alike
         plan.settings = dataclasses.replace(settings, samples=1)

@@ -170,8 +170,7 @@ class Renderer:
             settings=self.settings.to_json(),
             adaptive=adaptive,
             irradiance_control=control,
-            directions={getattr(t, "name", type(t).__name__): k for t, k in
-                        zip(self.strategy.techniques, self.strategy.counts())})
+            directions=dict(zip(self.strategy.technique_names(), self.strategy.counts())))
         passes = ({} if film.passes is None else
                   film.passes.images(film.count, self.settings.samples or int(count.max())))
         return RenderResult(film.rgba(), film.variance_of_mean().astype(np.float32),

@@ -141,8 +141,7 @@ def plan_render(scene: Scene, settings, should_stop: Optional[Callable[[], bool]
     with log.stage("strategy") as stage:
         strategy = make_strategy(name, environment, st, region_plan=region_plan,
                                  visibility=visibility, suns=scene.suns)
-        stage.built = f"strategy {strategy.name}: " + ", ".join(
-            getattr(x, "name", type(x).__name__) for x in strategy.techniques)
+        stage.built = f"strategy {strategy.name}: " + ", ".join(strategy.technique_names())
         stage.skipped = not_regions
         if auto:
             stage.built = f"strategy auto: regions ({stage.built.split(': ', 1)[1]}) or mis, by a pilot"
@@ -212,7 +211,7 @@ def _pilot_key(scene, environment, st, candidates, counts) -> Optional[str]:
         seeds=list(strategy_choice.PILOT_SEEDS),
         split=list(strategy_choice.SPLIT_SHARES) if st.use_light_sample_split else [],
         candidates=[[c.strategy.name,
-                     [getattr(t, "name", type(t).__name__) for t in c.strategy.techniques],
+                     c.strategy.technique_names(),
                      [[k, strategy_choice.pilot_samples(c.cost, k)] for k in counts]]
                     for c in candidates])
 
@@ -222,7 +221,7 @@ def _measured_arrays(candidates) -> dict:
     each technique (the even split's all 1), the variance and the camera samples."""
     out = {}
     for i, c in enumerate(candidates):
-        keys = sorted(c.measured, key=lambda e: (e[0], e[1] or ()))
+        keys = c.measured_keys()
         techniques = len(c.strategy.techniques)
         out[f"k{i}"] = np.array([k for k, _ in keys], np.int64)
         out[f"shares{i}"] = np.array([shares or (1.0,) * techniques for _, shares in keys],
@@ -312,18 +311,11 @@ def _pilot_choice(scene, st, tracer, environment, region_plan, strategies, count
             "light_samples": c.light_samples,
             "directions": c.counts(c.light_samples, c.shares),
             # per count (and split) measured: (relative variance, camera samples per pixel)
-            "pilot": {_measured_name(c, k, shares): list(m)
-                      for (k, shares), m in c.measured.items()}}
+            "pilot": {c.label(k, shares): list(m) for (k, shares), m in c.measured.items()}}
             for c in candidates}
     for c in candidates:
         c.strategy.light_samples, c.strategy.shares = c.light_samples, c.shares
     return best.strategy
-
-
-def _measured_name(candidate, k: int, shares) -> str:
-    """'8', or '8 split 8/2': a pilot measurement's name in the stats."""
-    return str(k) if shares is None else f"{k} split " + "/".join(
-        str(n) for n in candidate.counts(k, shares))
 
 
 def _pilot_control(shader, pixel_ids, sample_idx, seed) -> dict:

@@ -186,6 +186,9 @@ class Strategy:
         """The directions each technique draws per camera sample."""
         return split_counts(self.light_samples, self.shares, len(self.techniques))
 
+    def technique_names(self) -> list[str]:
+        return [getattr(t, "name", type(t).__name__) for t in self.techniques]
+
     def mis_weight(self, own: np.ndarray, all_pdfs: list[np.ndarray]) -> np.ndarray:
         if len(all_pdfs) == 1:
             return (own > 0).astype(np.float64)

@@ -155,6 +155,15 @@ class Candidate:
     def counts(self, light_samples: int, shares=None) -> list[int]:
         return split_counts(light_samples, shares, len(self.strategy.techniques))
 
+    def label(self, light_samples: int, shares=None, unit: str = "") -> str:
+        """'8' + unit, or with a split '8' + unit + ' split 8/2'."""
+        return f"{light_samples}{unit}" + ("" if shares is None else " split " + "/".join(
+            str(n) for n in self.counts(light_samples, shares)))
+
+    def measured_keys(self) -> list:
+        """The (light samples, shares) measured, by count, the even split first."""
+        return sorted(self.measured, key=lambda e: (e[0], e[1] or ()))
+
 
 def pilot_samples(cost: Callable, light_samples: int, shares=None) -> int:
     """Camera samples per pilot pixel at `light_samples` (split by `shares`): what the
@@ -213,13 +222,6 @@ def search_split(techniques: int, light_samples: int, error: Callable) -> Option
     return best
 
 
-def describe(candidate: Candidate) -> str:
-    """'8 light samples', or with a split '8 light samples split 8/2'."""
-    k, shares = candidate.light_samples, candidate.shares
-    return f"{k} light samples" + ("" if shares is None else " split " + "/".join(
-        str(n) for n in candidate.counts(k, shares)))
-
-
 def choose(candidates: list[Candidate], shade: Callable, width: int, height: int,
            light_samples=LIGHT_SAMPLE_CHOICES, known=None, split: bool = False):
     """(the chosen Candidate, with its light_samples and shares set, and a line saying
@@ -252,16 +254,12 @@ def choose(candidates: list[Candidate], shade: Callable, width: int, height: int
                                           c.cost(c.light_samples, c.shares)))
     why = "; ".join(
         f"{c.strategy.name}: relative variance {c.variance(c.light_samples, c.shares):.3g} "
-        f"x cost {c.cost(c.light_samples, c.shares):.2f} at {describe(c)}"
-        for c in candidates)
-
-    def tried(c) -> str:
-        return ", ".join(
-            f"{k}" + ("" if shares is None else " split " + "/".join(
-                str(x) for x in c.counts(k, shares))) + f" ({n} sample{'s' * (n != 1)})"
-            for (k, shares), (_, n) in sorted(c.measured.items(),
-                                              key=lambda e: (e[0][0], e[0][1] or ())))
-    tried = " and ".join(f"{c.strategy.name} at {tried(c)}" for c in candidates)
-    return best, (f"{best.strategy.name} at {describe(best)} expected "
+        f"x cost {c.cost(c.light_samples, c.shares):.2f} at "
+        f"{c.label(c.light_samples, c.shares, ' light samples')}" for c in candidates)
+    tried = " and ".join(f"{c.strategy.name} at " + ", ".join(
+        f"{c.label(*key)} ({c.measured[key][1]} sample{'s' * (c.measured[key][1] != 1)})"
+        for key in c.measured_keys()) for c in candidates)
+    return best, (f"{best.strategy.name} at "
+                  f"{best.label(best.light_samples, best.shares, ' light samples')} expected "
                   f"cleanest at equal time ({why}; pilot of {pixels.size} pixels x "
                   f"{len(PILOT_SEEDS)} seeds, light samples (camera samples) {tried})")
